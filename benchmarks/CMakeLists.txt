@@ -1,0 +1,1 @@
+umbra_benchmark(umbra_benchmarks SRCS solve_benchmark.cc transport_benchmark.cc DEPS umbra_estimator)

@@ -1,0 +1,21 @@
+// FNV-1a 64-bit hashing of bytes and files: the scene hash and the model
+// file checksum. Any single changed byte changes the hash (each step is a
+// bijection of the state), which is what corruption detection needs.
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <string>
+
+namespace umbra {
+
+inline constexpr std::uint64_t kFnvOffset = 1469598103934665603ull;
+
+std::uint64_t Fnv1a64(const void* data, std::size_t size, std::uint64_t state = kFnvOffset);
+// Hash of a whole file's bytes, continuing from `state`. Throws
+// std::runtime_error naming the file if it cannot be read.
+std::uint64_t HashFile(const std::string& path, std::uint64_t state = kFnvOffset);
+// 16 lowercase hex digits.
+std::string HexDigest(std::uint64_t hash);
+
+}  // namespace umbra

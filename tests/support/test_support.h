@@ -1,0 +1,32 @@
+// Helpers shared by the tests: where the source tree and the converted assets
+// are, and scratch directories.
+#pragma once
+
+#include <filesystem>
+#include <string>
+
+namespace umbra::testing {
+
+// The source tree (UMBRA_SOURCE_DIR set by ctest, else the compiled-in path).
+std::filesystem::path SourceDir();
+// An asset made by scripts/setup.sh (e.g. "bunny.ply", "hdri/park.exr") under
+// SourceDir()/assets. If it is missing: with CI set, the test fails loudly
+// (ADD_FAILURE naming the file and the set-up command); otherwise it returns
+// an empty path and the caller should GTEST_SKIP() with the returned reason.
+std::filesystem::path AssetPath(const std::string& relative, std::string* skip_reason);
+// A fresh empty directory under the system temp dir, removed by the caller if wanted.
+std::filesystem::path ScratchDir(const std::string& name);
+
+}  // namespace umbra::testing
+
+// Use in a TEST body: resolves an asset or skips (locally) / fails (CI).
+#define UMBRA_REQUIRE_ASSET(var, relative)                                   \
+  std::filesystem::path var;                                                 \
+  {                                                                          \
+    std::string umbra_skip_reason_;                                          \
+    var = ::umbra::testing::AssetPath(relative, &umbra_skip_reason_);        \
+    if (var.empty()) {                                                       \
+      if (umbra_skip_reason_.empty()) return;                                \
+      GTEST_SKIP() << umbra_skip_reason_;                                    \
+    }                                                                        \
+  }
