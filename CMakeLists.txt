@@ -15,7 +15,8 @@ set(CMAKE_CXX_FLAGS_RELEASE "-O2 -DNDEBUG")
 if(UMBRA_NATIVE)
   add_compile_options(-march=native)
 endif()
-add_compile_options(-Wall -Wextra -Wno-unused-parameter)
+# -Wno-(maybe-)uninitialized: GCC 12 false positives (_mm512_undefined_*) inside Eigen's AVX-512 kernels.
+add_compile_options(-Wall -Wextra -Wno-unused-parameter -Wno-maybe-uninitialized -Wno-uninitialized)
 
 option(UMBRA_BUILD_TESTS "Build the test suite" ON)
 option(UMBRA_BUILD_BENCHMARKS "Build the Google Benchmark targets" ON)

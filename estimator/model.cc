@@ -1,1 +1,285 @@
-// placeholder, being written
+#include "estimator/model.h"
+
+#include <algorithm>
+#include <cmath>
+#include <sstream>
+
+#include <Eigen/Cholesky>
+#include <spdlog/fmt/fmt.h>
+#include <spdlog/spdlog.h>
+
+#include "estimator/regularizer.h"
+
+namespace umbra {
+namespace {
+
+std::shared_ptr<spdlog::logger> Logger() {
+  auto logger = spdlog::get("solver");
+  return logger ? logger : spdlog::default_logger();
+}
+
+// Below this reciprocal condition number no digit of a double solve is
+// trustworthy; we refuse rather than emit noise.
+constexpr double kRefuseRcond = 1e-15;
+
+}  // namespace
+
+void Factor::SolveInPlace(Eigen::MatrixXd* rhs) const {
+  if (kind == FactorKind::kLlt) {
+    L.triangularView<Eigen::Lower>().solveInPlace(*rhs);
+    L.triangularView<Eigen::Lower>().transpose().solveInPlace(*rhs);
+    return;
+  }
+  // B = P^T L D L^T P  =>  x = P^T L^-T D^-1 L^-1 P b (Eigen's LDLT convention).
+  Eigen::Transpositions<Eigen::Dynamic> p(transpositions);
+  *rhs = p * (*rhs);
+  L.triangularView<Eigen::UnitLower>().solveInPlace(*rhs);
+  rhs->array().colwise() /= d.array();
+  L.triangularView<Eigen::UnitLower>().transpose().solveInPlace(*rhs);
+  *rhs = p.transpose() * (*rhs);
+}
+
+Factor FactorSpd(const Eigen::MatrixXd& B, const std::string& what, std::string* note) {
+  Factor f;
+  if (!B.allFinite()) throw NumericalError(what + ": the system matrix has non-finite entries (bad transport?)");
+  Eigen::LLT<Eigen::MatrixXd> llt(B);
+  if (llt.info() == Eigen::Success) {
+    f.kind = FactorKind::kLlt;
+    f.rcond = llt.rcond();
+    if (!(f.rcond >= kRefuseRcond))
+      throw NumericalError(fmt::format(
+          "{}: the regularised system is numerically singular (estimated condition number {:.3g}, limit {:.0e}); "
+          "raise regularization.lambda_r or lambda_s",
+          what, 1.0 / f.rcond, 1.0 / kRefuseRcond));
+    f.L = llt.matrixL();
+    if (note) *note = fmt::format("LLT, rcond {:.3g}", f.rcond);
+    return f;
+  }
+  Logger()->warn("{}: Cholesky (LLT) failed: the matrix is not numerically positive definite; "
+                 "falling back to pivoted LDLT",
+                 what);
+  Eigen::LDLT<Eigen::MatrixXd> ldlt(B);
+  const double rcond = ldlt.info() == Eigen::Success ? ldlt.rcond() : 0.0;
+  const double min_pivot = ldlt.info() == Eigen::Success ? ldlt.vectorD().minCoeff() : 0.0;
+  Logger()->warn("{}: LDLT fallback: estimated condition number {:.3g}, smallest pivot {:.3g}", what,
+                 rcond > 0 ? 1.0 / rcond : INFINITY, min_pivot);
+  if (ldlt.info() != Eigen::Success || !(min_pivot > 0) || !(rcond >= kRefuseRcond))
+    throw NumericalError(fmt::format(
+        "{}: the regularised system is singular or indefinite (LLT failed, LDLT smallest pivot {:.3g}, "
+        "estimated condition number {:.3g}); raise regularization.lambda_r (it must be > 0) or lambda_s",
+        what, min_pivot, rcond > 0 ? 1.0 / rcond : INFINITY));
+  f.kind = FactorKind::kLdlt;
+  f.rcond = rcond;
+  f.L = ldlt.matrixL();
+  f.d = ldlt.vectorD();
+  f.transpositions = ldlt.transpositionsP().indices();
+  if (note) *note = fmt::format("LDLT fallback (LLT failed), rcond {:.3g}", f.rcond);
+  return f;
+}
+
+double Model::ConditionEstimate() const {
+  double worst = 0;
+  for (const ChannelSystem& s : systems) worst = std::max(worst, s.factor.rcond > 0 ? 1.0 / s.factor.rcond : INFINITY);
+  return worst;
+}
+
+ChannelSystem BuildChannelSystem(const Eigen::MatrixXf& A, const EnvGrid& grid, const std::vector<int>& kept_texels,
+                                 const Regularization& reg, const std::string& what) {
+  const std::vector<std::string> errors = reg.Check();
+  if (!errors.empty()) throw std::invalid_argument(what + ": " + errors.front());
+  ChannelSystem sys;
+  const Eigen::MatrixXd a = A.cast<double>();
+  const auto n = a.cols();
+  sys.B.noalias() = a.transpose() * a;
+  sys.scale = sys.B.diagonal().mean();
+  if (!(sys.scale > 0)) throw NumericalError(what + ": A is zero: no kept texel lights any kept pixel");
+  if (reg.lambda_s > 0) sys.B.noalias() += (reg.lambda_s * sys.scale) * SmoothnessGram(grid, kept_texels);
+  sys.B.diagonal().array() += reg.lambda_r * sys.scale;
+  (void)n;
+  std::string note;
+  sys.factor = FactorSpd(sys.B, what, &note);
+  Logger()->info("{}: {} x {} system, s = {:.4g}, {}", what, sys.B.rows(), sys.B.cols(), sys.scale, note);
+  return sys;
+}
+
+Model BuildModel(Transport transport, const Scene& scene) {
+  Model model;
+  model.regularization = scene.regularization;
+  model.input = scene.input;
+  model.camera = scene.camera;
+  model.scene_hash = scene.hash;
+  model.scene_source = scene.source;
+  static const char* kChannelNames[3] = {"R", "G", "B"};
+  for (int c = 0; c < transport.channels; ++c) {
+    const std::string what =
+        transport.channels == 1 ? std::string("model") : fmt::format("model channel {}", kChannelNames[c]);
+    model.systems.push_back(
+        BuildChannelSystem(transport.A[c], transport.grid, transport.kept_texels, scene.regularization, what));
+    if (!model.factor_note.empty()) model.factor_note += "; ";
+    model.factor_note += (model.systems.back().factor.kind == FactorKind::kLlt ? "LLT" : "LDLT fallback");
+    model.factor_note += fmt::format(" rcond {:.3g}", model.systems.back().factor.rcond);
+  }
+  model.transport = std::move(transport);
+  return model;
+}
+
+namespace {
+
+// Validates the right-hand side and collects the excluded pixels (valid == 0
+// or any non-finite channel). Returns false with `status` set on bad input.
+bool PrepareRhs(const Model& model, const Eigen::Ref<const Eigen::MatrixXf>& y, const std::vector<std::uint8_t>& valid,
+                std::vector<int>* excluded, SolveStatus* status) {
+  const int m = model.kept_pixels();
+  if (y.rows() != m) {
+    *status = {SolveCode::kBadInput, fmt::format("frame has {} kept-pixel rows, the model {}", y.rows(), m)};
+    return false;
+  }
+  if (y.cols() < 1 || (model.transport.channels == 3 && y.cols() != 3)) {
+    *status = {SolveCode::kBadInput,
+               fmt::format("frame has {} channels; the model's transport has {} (an RGB transport needs RGB frames)",
+                           y.cols(), model.transport.channels)};
+    return false;
+  }
+  if (!valid.empty() && static_cast<int>(valid.size()) != m) {
+    *status = {SolveCode::kBadInput, "valid mask size does not match the kept pixels"};
+    return false;
+  }
+  for (int i = 0; i < m; ++i)
+    if ((!valid.empty() && valid[i] == 0) || !y.row(i).allFinite()) excluded->push_back(i);
+  if (static_cast<int>(excluded->size()) == m) {
+    *status = {SolveCode::kNoValidPixels, "every kept pixel of the frame is saturated or invalid"};
+    return false;
+  }
+  status->excluded_pixels = static_cast<int>(excluded->size());
+  return true;
+}
+
+// z = A^T y over valid pixels, in double, columns = frame channels of group.
+Eigen::MatrixXd Correlate(const Eigen::MatrixXf& A, const Eigen::Ref<const Eigen::MatrixXf>& y,
+                          const std::vector<int>& excluded) {
+  Eigen::MatrixXf masked = y;
+  for (int i : excluded) masked.row(i).setZero();
+  Eigen::MatrixXf z(A.cols(), masked.cols());
+  z.noalias() = A.transpose() * masked;
+  return z.cast<double>();
+}
+
+// B without the excluded pixels' rows of A: exact removal from A^T A.
+Eigen::MatrixXd Downdated(const ChannelSystem& sys, const Eigen::MatrixXf& A, const std::vector<int>& excluded) {
+  Eigen::MatrixXd bad(static_cast<Eigen::Index>(excluded.size()), A.cols());
+  for (size_t k = 0; k < excluded.size(); ++k) bad.row(static_cast<Eigen::Index>(k)) = A.row(excluded[k]).cast<double>();
+  Eigen::MatrixXd B = sys.B;
+  B.noalias() -= bad.transpose() * bad;
+  return B;
+}
+
+// Runs `solve(group_channel, columns)` per transport channel group.
+template <typename Fn>
+SolveStatus ForEachGroup(const Model& model, int frame_channels, Fn fn) {
+  SolveStatus status;
+  if (model.transport.channels == 1) {
+    std::vector<int> cols(frame_channels);
+    for (int c = 0; c < frame_channels; ++c) cols[c] = c;
+    return fn(0, cols);
+  }
+  for (int c = 0; c < 3; ++c) {
+    status = fn(c, std::vector<int>{c});
+    if (!status.ok()) return status;
+  }
+  return status;
+}
+
+}  // namespace
+
+SolveStatus SolveDifferential(const Model& model, const Eigen::Ref<const Eigen::MatrixXf>& dy,
+                              const std::vector<std::uint8_t>& valid, Eigen::MatrixXd* dx) {
+  SolveStatus status;
+  std::vector<int> excluded;
+  if (!PrepareRhs(model, dy, valid, &excluded, &status)) return status;
+  dx->setZero(model.kept_texels(), dy.cols());
+  const int excluded_count = status.excluded_pixels;
+  status = ForEachGroup(model, static_cast<int>(dy.cols()), [&](int g, const std::vector<int>& cols) -> SolveStatus {
+    const ChannelSystem& sys = model.systems[g];
+    const Eigen::MatrixXf& A = model.transport.A[g];
+    Eigen::MatrixXf y(dy.rows(), static_cast<Eigen::Index>(cols.size()));
+    for (size_t k = 0; k < cols.size(); ++k) y.col(static_cast<Eigen::Index>(k)) = dy.col(cols[k]);
+    Eigen::MatrixXd z = Correlate(A, y, excluded);
+    if (excluded.empty()) {
+      sys.factor.SolveInPlace(&z);
+    } else {
+      try {
+        FactorSpd(Downdated(sys, A, excluded), "model without excluded pixels").SolveInPlace(&z);
+      } catch (const NumericalError& e) {
+        return {SolveCode::kSingular, e.what()};
+      }
+    }
+    if (!z.allFinite()) return {SolveCode::kNotFinite, "the solve produced non-finite values"};
+    for (size_t k = 0; k < cols.size(); ++k) dx->col(cols[k]) = z.col(static_cast<Eigen::Index>(k));
+    return {};
+  });
+  status.excluded_pixels = excluded_count;
+  if (!status.ok()) dx->setZero();
+  return status;
+}
+
+SolveStatus EstimateNonNegative(const Model& model, const Eigen::Ref<const Eigen::MatrixXf>& y,
+                                const std::vector<std::uint8_t>& valid, const NonNegativeOptions& options,
+                                Eigen::MatrixXd* x_out, NonNegativeReport* report) {
+  SolveStatus status;
+  std::vector<int> excluded;
+  if (!PrepareRhs(model, y, valid, &excluded, &status)) return status;
+  x_out->setZero(model.kept_texels(), y.cols());
+  NonNegativeReport total;
+  total.converged = true;
+  const int excluded_count = status.excluded_pixels;
+  status = ForEachGroup(model, static_cast<int>(y.cols()), [&](int g, const std::vector<int>& cols) -> SolveStatus {
+    const ChannelSystem& sys = model.systems[g];
+    const Eigen::MatrixXf& A = model.transport.A[g];
+    Eigen::MatrixXf yg(y.rows(), static_cast<Eigen::Index>(cols.size()));
+    for (size_t k = 0; k < cols.size(); ++k) yg.col(static_cast<Eigen::Index>(k)) = y.col(cols[k]);
+    const Eigen::MatrixXd b = Correlate(A, yg, excluded);
+    Eigen::MatrixXd B = excluded.empty() ? sys.B : Downdated(sys, A, excluded);
+    const double rho = B.diagonal().mean();
+    B.diagonal().array() += rho;
+    Factor f;
+    try {
+      f = FactorSpd(B, "ADMM system (B + rho I)");
+    } catch (const NumericalError& e) {
+      return {SolveCode::kSingular, e.what()};
+    }
+    const Eigen::Index n = b.rows(), k = b.cols();
+    Eigen::MatrixXd x = Eigen::MatrixXd::Zero(n, k), z = x, u = x, z_old;
+    int it = 0;
+    bool converged = false;
+    double r_norm = 0, s_norm = 0;
+    for (; it < options.max_iterations; ++it) {
+      x = b + rho * (z - u);
+      f.SolveInPlace(&x);
+      z_old = z;
+      z = (x + u).cwiseMax(0.0);
+      u += x - z;
+      r_norm = (x - z).norm();
+      s_norm = rho * (z - z_old).norm();
+      const double tiny = 1e-300;
+      if (r_norm <= options.tolerance * std::max({x.norm(), z.norm(), tiny}) &&
+          s_norm <= options.tolerance * std::max(rho * u.norm(), tiny)) {
+        converged = true;
+        ++it;
+        break;
+      }
+    }
+    if (!z.allFinite()) return {SolveCode::kNotFinite, "the non-negative solve produced non-finite values"};
+    for (Eigen::Index c = 0; c < k; ++c) x_out->col(cols[c]) = z.col(c);
+    total.iterations = std::max(total.iterations, it);
+    total.converged = total.converged && converged;
+    total.primal_residual = std::max(total.primal_residual, r_norm);
+    total.dual_residual = std::max(total.dual_residual, s_norm);
+    return {};
+  });
+  status.excluded_pixels = excluded_count;
+  if (report) *report = total;
+  if (!status.ok()) x_out->setZero();
+  return status;
+}
+
+}  // namespace umbra

@@ -58,6 +58,18 @@ std::vector<std::string> CameraModel::Check() const {
   return errors;
 }
 
+Eigen::Matrix3d CameraFromWorldLookAt(const Eigen::Vector3d& eye, const Eigen::Vector3d& target,
+                                      const Eigen::Vector3d& up) {
+  const Eigen::Vector3d z = (target - eye).normalized();
+  const Eigen::Vector3d x = z.cross(up).normalized();
+  const Eigen::Vector3d y = z.cross(x);
+  Eigen::Matrix3d r;
+  r.row(0) = x.transpose();
+  r.row(1) = y.transpose();
+  r.row(2) = z.transpose();
+  return r;
+}
+
 Eigen::Vector3f Texture::Lookup(float u, float v) const {
   if (width <= 0 || height <= 0) return Eigen::Vector3f::Zero();
   u -= std::floor(u);

@@ -39,6 +39,12 @@ struct CameraModel {
   std::vector<std::string> Check() const;
 };
 
+// World-to-camera rotation of a camera at `eye` looking at `target`, with
+// `up` (world) appearing upwards in the image (OpenCV axes: x right, y down,
+// z forward). `up` must not be parallel to the viewing direction.
+Eigen::Matrix3d CameraFromWorldLookAt(const Eigen::Vector3d& eye, const Eigen::Vector3d& target,
+                                      const Eigen::Vector3d& up);
+
 // Linear RGB texture, row 0 at the top of the image (v = 1).
 struct Texture {
   int width = 0;

@@ -1,6 +1,6 @@
 add_library(umbra_test_support STATIC support/test_support.cc)
 target_include_directories(umbra_test_support PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(umbra_test_support PUBLIC umbra_io GTest::gtest)
+target_link_libraries(umbra_test_support PUBLIC GTest::gtest)
 
 umbra_test(conventions_test SRCS estimator/conventions_test.cc DEPS umbra_estimator)
 umbra_test(scene_test SRCS estimator/scene_test.cc DEPS umbra_estimator)

@@ -1,2 +1,188 @@
+#include "io/exr_io.h"
+
+#include <cmath>
+#include <filesystem>
+#include <functional>
+#include <limits>
+#include <fstream>
+#include <iterator>
+#include <map>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
 #include <gtest/gtest.h>
-TEST(Placeholder, NotWrittenYet) { GTEST_FAIL() << "test file not written yet"; }
+
+#include "tests/support/test_support.h"
+
+namespace umbra {
+namespace {
+
+namespace fs = std::filesystem;
+
+EnvImage Ramp(int height, int width, int channels) {
+  EnvImage image = EnvImage::Zeros(height, width, channels);
+  for (int r = 0; r < height; ++r)
+    for (int c = 0; c < width; ++c)
+      for (int k = 0; k < channels; ++k)
+        image.at(r, c, k) = 0.001f * r - 0.37f * c + 10.0f * k + 1.0f / (1 + r + c);  // not half-representable
+  return image;
+}
+
+std::vector<char> ReadBytes(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  return std::vector<char>(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+}
+
+void ExpectSame(const EnvImage& a, const EnvImage& b) {
+  ASSERT_EQ(a.height, b.height);
+  ASSERT_EQ(a.width, b.width);
+  ASSERT_EQ(a.channels, b.channels);
+  ASSERT_EQ(a.data.size(), b.data.size());
+  for (std::size_t i = 0; i < a.data.size(); ++i) ASSERT_EQ(a.data[i], b.data[i]) << "value " << i;
+  EXPECT_EQ(a.mask, b.mask);
+}
+
+std::string ErrorOf(const std::function<void()>& f) {
+  try {
+    f();
+  } catch (const std::runtime_error& e) {
+    return e.what();
+  }
+  return "";
+}
+
+TEST(ExrIo, RoundTripThreeChannelsMaskAndAttributes) {
+  const fs::path dir = testing::ScratchDir("exr_rgb");
+  const fs::path path = dir / "map.exr";
+  EnvImage image = Ramp(32, 64, 3);
+  image.mask.assign(32 * 64, 1);
+  for (int c = 0; c < 64; ++c) image.mask[31 * 64 + c] = 0;  // drop the nadir row
+  image.mask[5] = 0;
+  const std::map<std::string, std::string> attributes = {
+      {"conventions", "1"}, {"lambda_s", "0.01"}, {"lambda_r", "0.0001"}, {"scene_hash", "0123abcd"},
+      {"kind", "differential"}};
+  WriteEnvExr(path.string(), image, attributes);
+  EXPECT_TRUE(fs::exists(path));
+  EXPECT_FALSE(fs::exists(path.string() + ".tmp"));
+
+  std::map<std::string, std::string> read_attributes;
+  const EnvImage back = ReadExr(path.string(), &read_attributes);
+  ExpectSame(image, back);
+  EXPECT_EQ(read_attributes, attributes);
+  fs::remove_all(dir);
+}
+
+TEST(ExrIo, RoundTripOneChannelWithoutMask) {
+  const fs::path dir = testing::ScratchDir("exr_y");
+  const fs::path path = dir / "luma.exr";
+  const EnvImage image = Ramp(7, 13, 1);
+  WriteEnvExr(path.string(), image, {});
+  std::map<std::string, std::string> attributes = {{"stale", "x"}};
+  const EnvImage back = ReadExr(path.string(), &attributes);
+  ExpectSame(image, back);
+  EXPECT_TRUE(back.mask.empty());
+  EXPECT_TRUE(attributes.empty());
+  fs::remove_all(dir);
+}
+
+TEST(ExrIo, OverwriteReplacesTheFile) {
+  const fs::path dir = testing::ScratchDir("exr_overwrite");
+  const fs::path path = dir / "map.exr";
+  WriteEnvExr(path.string(), Ramp(4, 8, 3), {{"kind", "a"}});
+  WriteEnvExr(path.string(), Ramp(2, 4, 1), {{"kind", "b"}});
+  std::map<std::string, std::string> attributes;
+  const EnvImage back = ReadExr(path.string(), &attributes);
+  EXPECT_EQ(back.height, 2);
+  EXPECT_EQ(back.channels, 1);
+  EXPECT_EQ(attributes.at("kind"), "b");
+  fs::remove_all(dir);
+}
+
+TEST(ExrIo, NonFiniteValuesSurviveTheRoundTrip) {
+  const fs::path dir = testing::ScratchDir("exr_nan");
+  const fs::path path = dir / "nan.exr";
+  EnvImage image = Ramp(3, 3, 1);
+  image.at(1, 1, 0) = std::numeric_limits<float>::quiet_NaN();
+  image.at(2, 2, 0) = std::numeric_limits<float>::infinity();
+  WriteEnvExr(path.string(), image, {});
+  const EnvImage back = ReadExr(path.string());
+  EXPECT_TRUE(std::isnan(back.at(1, 1, 0)));
+  EXPECT_TRUE(std::isinf(back.at(2, 2, 0)));
+  EXPECT_EQ(back.at(0, 1, 0), image.at(0, 1, 0));
+  fs::remove_all(dir);
+}
+
+TEST(ExrIo, ReadFromMemoryMatchesReadFromFile) {
+  const fs::path dir = testing::ScratchDir("exr_memory");
+  const fs::path path = dir / "map.exr";
+  EnvImage image = Ramp(16, 32, 3);
+  image.mask.assign(16 * 32, 1);
+  image.mask[17] = 0;
+  WriteEnvExr(path.string(), image, {{"kind", "absolute"}});
+  const std::vector<char> bytes = ReadBytes(path);
+  std::map<std::string, std::string> attributes;
+  const EnvImage back = ReadExrFromMemory(bytes.data(), bytes.size(), "in-memory map", &attributes);
+  ExpectSame(image, back);
+  EXPECT_EQ(attributes.at("kind"), "absolute");
+  fs::remove_all(dir);
+}
+
+TEST(ExrIo, TruncatedFileIsAnErrorNamingTheFile) {
+  const fs::path dir = testing::ScratchDir("exr_truncated");
+  const fs::path path = dir / "map.exr";
+  WriteEnvExr(path.string(), Ramp(64, 128, 3), {});
+  const std::vector<char> bytes = ReadBytes(path);
+  ASSERT_GT(bytes.size(), 1000u);
+  for (const std::size_t keep : {bytes.size() / 2, bytes.size() - 10, std::size_t{40}, std::size_t{3}}) {
+    const fs::path truncated = dir / ("truncated_" + std::to_string(keep) + ".exr");
+    {
+      std::ofstream out(truncated, std::ios::binary);
+      out.write(bytes.data(), static_cast<std::streamsize>(keep));
+    }
+    const std::string error = ErrorOf([&] { ReadExr(truncated.string()); });
+    EXPECT_NE(error.find(truncated.string()), std::string::npos) << "keep " << keep << ": '" << error << "'";
+    const std::string memory_error =
+        ErrorOf([&] { ReadExrFromMemory(bytes.data(), keep, "payload of park.exr.js"); });
+    EXPECT_NE(memory_error.find("park.exr.js"), std::string::npos) << "keep " << keep << ": " << memory_error;
+  }
+  fs::remove_all(dir);
+}
+
+TEST(ExrIo, GarbageAndMissingFilesAreErrors) {
+  const fs::path dir = testing::ScratchDir("exr_garbage");
+  const fs::path garbage = dir / "garbage.exr";
+  {
+    std::ofstream out(garbage);
+    out << "this is not an EXR file at all, just text long enough to look like a header.";
+  }
+  EXPECT_NE(ErrorOf([&] { ReadExr(garbage.string()); }).find("garbage.exr"), std::string::npos);
+  const fs::path missing = dir / "missing.exr";
+  EXPECT_NE(ErrorOf([&] { ReadExr(missing.string()); }).find("missing.exr"), std::string::npos);
+  EXPECT_NE(ErrorOf([&] { ReadExrFromMemory(nullptr, 0, "empty buffer"); }).find("empty buffer"),
+            std::string::npos);
+  fs::remove_all(dir);
+}
+
+TEST(ExrIo, BadImagesAndUnwritablePathsAreErrorsNamingThePath) {
+  const fs::path dir = testing::ScratchDir("exr_bad");
+  EnvImage two = EnvImage::Zeros(2, 2, 2);
+  EXPECT_NE(ErrorOf([&] { WriteEnvExr((dir / "two.exr").string(), two, {}); }).find("two.exr"),
+            std::string::npos);
+  EnvImage short_data = EnvImage::Zeros(2, 2, 3);
+  short_data.data.pop_back();
+  EXPECT_NE(ErrorOf([&] { WriteEnvExr((dir / "short.exr").string(), short_data, {}); }).find("short.exr"),
+            std::string::npos);
+  EnvImage bad_mask = EnvImage::Zeros(2, 2, 1);
+  bad_mask.mask.assign(3, 1);
+  EXPECT_NE(ErrorOf([&] { WriteEnvExr((dir / "mask.exr").string(), bad_mask, {}); }).find("mask.exr"),
+            std::string::npos);
+  const std::string nowhere = (dir / "no_such_dir" / "map.exr").string();
+  EXPECT_NE(ErrorOf([&] { WriteEnvExr(nowhere, EnvImage::Zeros(2, 2, 1), {}); }).find(nowhere),
+            std::string::npos);
+  EXPECT_FALSE(fs::exists(dir / "two.exr"));
+  fs::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace umbra

@@ -1,0 +1,114 @@
+// The regularised model and its solves (DESIGN.md "The model and its solves"):
+//   B = A^T W A + lambda_s s D^T D + lambda_r s I,   s = mean(diag(A^T W A)),
+// factored once in double. W is the identity, or 0/1 per pixel when a frame's
+// bad pixels are excluded. Per frame, the differential solve is
+//   dx = B^-1 A^T W (y - y_ref)
+// (one product with A^T and two triangular solves). Setup failures throw
+// NumericalError; per-frame functions return a SolveStatus and never throw or
+// produce NaN/Inf.
+#pragma once
+
+#include <cstdint>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "estimator/scene.h"
+#include "estimator/transport.h"
+
+namespace umbra {
+
+class NumericalError : public std::runtime_error {
+ public:
+  using std::runtime_error::runtime_error;
+};
+
+enum class FactorKind : std::uint32_t { kLlt = 1, kLdlt = 2 };
+
+// A Cholesky (B = L L^T) or pivoted LDL^T (B = P^T L D L^T P) factor of an
+// SPD matrix, stored explicitly so that it can be saved and reloaded.
+struct Factor {
+  FactorKind kind = FactorKind::kLlt;
+  Eigen::MatrixXd L;              // [N x N] lower triangle used (unit diagonal for LDLT)
+  Eigen::VectorXd d;              // LDLT only: D's diagonal
+  Eigen::VectorXi transpositions; // LDLT only: Eigen's transpositions P
+  double rcond = 0;               // reciprocal 1-norm condition estimate of B
+  // rhs <- B^-1 rhs, in place, any number of columns.
+  void SolveInPlace(Eigen::MatrixXd* rhs) const;
+};
+
+// Factors B: LLT first; if that fails, an explicit, logged LDLT fallback; if
+// B is numerically singular (non-positive pivot or rcond below 1e-15 - no
+// digit of the solution would be meaningful) throws NumericalError saying
+// what to change. `what` names the system in messages; `note` (optional)
+// receives one line describing what was done.
+Factor FactorSpd(const Eigen::MatrixXd& B, const std::string& what, std::string* note = nullptr);
+
+struct ChannelSystem {
+  double scale = 0;   // s = mean(diag(A^T A)) for this channel
+  Eigen::MatrixXd B;  // [kept_texels x kept_texels], double
+  Factor factor;
+};
+
+struct Model {
+  Transport transport;
+  Regularization regularization;
+  InputOptions input;
+  CameraModel camera;  // native resolution, with distortion (frames are undistorted in io/)
+  std::string scene_hash;
+  std::string scene_source;
+  std::vector<ChannelSystem> systems;  // one per transport channel
+  std::string factor_note;             // e.g. "LLT, rcond 3.1e-07"
+
+  int kept_pixels() const { return static_cast<int>(transport.kept_pixels.size()); }
+  int kept_texels() const { return static_cast<int>(transport.kept_texels.size()); }
+  // Largest estimated condition number over channels (1 / rcond).
+  double ConditionEstimate() const;
+};
+
+// Forms and factors B for a transport. Throws NumericalError (singular) or
+// std::invalid_argument (bad regularisation).
+Model BuildModel(Transport transport, const Scene& scene);
+// The system for one channel at given lambdas (used by BuildModel and tests).
+ChannelSystem BuildChannelSystem(const Eigen::MatrixXf& A, const EnvGrid& grid, const std::vector<int>& kept_texels,
+                                 const Regularization& reg, const std::string& what);
+
+enum class SolveCode { kOk, kBadInput, kNotFinite, kNoValidPixels, kSingular };
+
+struct SolveStatus {
+  SolveCode code = SolveCode::kOk;
+  std::string message;  // empty when ok
+  int excluded_pixels = 0;
+  bool ok() const { return code == SolveCode::kOk; }
+};
+
+// Differential solve. dy: [kept_pixels x C] (C = frame channels; with one
+// transport channel all frame channels share its factor, else C must equal 3).
+// valid: per kept pixel, 0 = exclude (saturated or invalid), or empty. Bad
+// pixels are removed exactly: B - A_bad^T A_bad is refactored (keeping the
+// regularisation of the full model). dx: [kept_texels x C].
+SolveStatus SolveDifferential(const Model& model, const Eigen::Ref<const Eigen::MatrixXf>& dy,
+                              const std::vector<std::uint8_t>& valid, Eigen::MatrixXd* dx);
+
+struct NonNegativeOptions {
+  int max_iterations = 2000;
+  double tolerance = 1e-4;  // relative primal and dual residual (Boyd et al., ADMM sec. 3.3)
+};
+
+struct NonNegativeReport {
+  int iterations = 0;
+  bool converged = false;
+  double primal_residual = 0, dual_residual = 0;
+};
+
+// Absolute estimate with x >= 0: minimises ||A x - y||^2 + the regulariser by
+// ADMM on the split x = z, z >= 0. The x-update solves (B + rho I) with one
+// factor per call; rho = mean(diag(B)). Stops when both relative residuals
+// are below `tolerance` or after max_iterations (reported, not an error).
+SolveStatus EstimateNonNegative(const Model& model, const Eigen::Ref<const Eigen::MatrixXf>& y,
+                                const std::vector<std::uint8_t>& valid, const NonNegativeOptions& options,
+                                Eigen::MatrixXd* x, NonNegativeReport* report);
+
+}  // namespace umbra

@@ -1,0 +1,57 @@
+// The ray transport matrix A: column n is the model image the scene shows when
+// only env texel n emits unit radiance (DESIGN.md). Built once with Embree;
+// what the scene does not need is left out and counted in TransportStats.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "estimator/equirect.h"
+#include "estimator/progress.h"
+#include "estimator/scene.h"
+
+namespace umbra {
+
+struct TransportStats {
+  std::uint64_t rays = 0;        // primary + occlusion + indirect rays traced
+  double seconds = 0;            // wall time of the build
+  int pixels_total = 0;          // model width * height
+  int pixels_masked = 0;         // dropped by model.mask
+  int pixels_missed = 0;         // no sub-pixel sample hits a modelled surface
+  int pixels_partial = 0;        // some sub-pixel samples miss: the footprint sees unmodelled things
+  int pixels_unobserved = 0;     // the footprint sees a surface marked observed: false
+  int pixels_kept = 0;
+  int texels_total = 0;
+  int texels_dropped = 0;        // column norm below texel_threshold * max
+  int texels_kept = 0;
+  double max_column_norm = 0;
+  bool bounce_pass = false;      // false when bounces == 0: the pass is skipped entirely
+  double RaysPerSecond() const { return seconds > 0 ? rays / seconds : 0; }
+};
+
+struct Transport {
+  EnvGrid grid;
+  int image_width = 0;   // model image
+  int image_height = 0;
+  int channels = 1;      // 1: grey albedo (or mono camera), shared by every frame channel; 3: RGB
+  std::vector<int> kept_texels;  // env texel indices (row * W + col), ascending
+  std::vector<int> kept_pixels;  // model pixel indices (v * width + u), ascending
+  // A[c]: [kept_pixels x kept_texels], column-major float, linear image value per unit radiance.
+  std::vector<Eigen::MatrixXf> A;
+  TransportStats stats;
+};
+
+// Builds A for the scene's camera rescaled to the model resolution. Parallel
+// over pixels with TBB; deterministic for a seed whatever the thread count
+// (each pixel draws from its own random stream). `progress` counts pixels.
+// Throws std::runtime_error if the scene fails Check() or nothing is kept.
+Transport BuildTransport(const Scene& scene, const ProgressCallback& progress = {});
+
+// Keeps only the texels of `transport` whose column norm is at least
+// threshold * max; updates kept_texels, A and stats (used by BuildTransport).
+void PruneTexels(Transport* transport, double threshold);
+
+}  // namespace umbra
