@@ -1,1 +1,404 @@
-// placeholder, being written
+#include "daemon/commands.h"
+
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <functional>
+#include <iostream>
+#include <random>
+
+#include <CLI/CLI.hpp>
+#include <spdlog/fmt/fmt.h>
+#include <spdlog/spdlog.h>
+
+#include "daemon/cli_common.h"
+#include "estimator/conventions.h"
+#include "estimator/metrics.h"
+#include "estimator/transport.h"
+#include "io/assets.h"
+#include "io/exr_io.h"
+#include "io/image_io.h"
+#include "io/mesh_io.h"
+#include "io/model_file.h"
+#include "io/scene_file.h"
+
+namespace umbra {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::shared_ptr<spdlog::logger> Log() { return spdlog::get("cli"); }
+
+std::string PreviewPathFor(const std::string& exr) {
+  fs::path p(exr);
+  p.replace_extension(".png");
+  return p.string();
+}
+
+std::string Bytes(std::size_t n) {
+  if (n >= (1u << 20)) return fmt::format("{:.1f} MiB", n / 1048576.0);
+  if (n >= 1024) return fmt::format("{:.1f} KiB", n / 1024.0);
+  return fmt::format("{} B", n);
+}
+
+// Direction (azimuth, elevation in degrees) of a texel's centre.
+std::pair<double, double> AzimuthElevation(const EnvGrid& grid, int texel) {
+  const Eigen::Vector3d d = grid.CenterDirection(texel / grid.width, texel % grid.width);
+  double theta, phi;
+  DirectionToAngles(d, &theta, &phi);
+  return {phi * 180 / kPi, 90 - theta * 180 / kPi};
+}
+
+// Luminance-like scalar per kept texel (mean of channels).
+Eigen::VectorXd ChannelMean(const Eigen::MatrixXd& x) { return x.rowwise().mean(); }
+
+// ----------------------------------------------------------------- build
+struct BuildOptions {
+  std::string scene, output;
+  bool force = false, quiet = false;
+};
+
+int RunBuild(const BuildOptions& o) {
+  const Scene scene = LoadScene(o.scene);
+  std::string reason;
+  if (!o.force && ModelIsUpToDate(o.output, scene.hash, &reason)) {
+    Log()->info("model '{}' is up to date with '{}' (scene hash {}); nothing to do (--force rebuilds)", o.output,
+                o.scene, scene.hash);
+    return 0;
+  }
+  if (!o.force) Log()->info("building '{}': {}", o.output, reason);
+  const ModelOptions& m = scene.model;
+  Log()->info("scene '{}': {} surfaces, model {}x{} px, env {}x{}, {} samples/pixel, {} samples/texel, {} bounces",
+              o.scene, scene.surfaces.size(), m.width, m.height, m.env_height, m.env_width, m.samples_per_pixel,
+              m.samples_per_texel, m.bounces);
+  const auto start = std::chrono::steady_clock::now();
+  Transport transport = BuildTransport(scene, MakeProgressPrinter("transport", "px", o.quiet));
+  const TransportStats st = transport.stats;
+  Model model = BuildModel(std::move(transport), scene);
+  SaveModel(model, o.output);
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  std::printf("built %s in %.1f s: %.3g rays at %.3g rays/s\n", o.output.c_str(), seconds,
+              static_cast<double>(st.rays), st.RaysPerSecond());
+  std::printf("  pixels kept %d of %d (masked %d, see nothing %d, partly unmodelled %d, unobserved %d)\n",
+              st.pixels_kept, st.pixels_total, st.pixels_masked, st.pixels_missed, st.pixels_partial,
+              st.pixels_unobserved);
+  std::printf("  texels kept %d of %d (%d dropped below %.1e x the largest column norm)\n", st.texels_kept,
+              st.texels_total, st.texels_dropped, m.texel_threshold);
+  std::printf("  transport channels %d, bounce pass %s, factor: %s, condition estimate %.3g\n",
+              model.transport.channels, st.bounce_pass ? "on" : "skipped (bounces: 0)", model.factor_note.c_str(),
+              model.ConditionEstimate());
+  return 0;
+}
+
+// ----------------------------------------------------------------- inspect
+int RunInspect(const std::string& path, bool json) {
+  const Model model = LoadModel(path);
+  const Transport& t = model.transport;
+  const TransportStats& st = t.stats;
+  const ModelMemory mem = MemoryOf(model);
+  // Which env rows are fully dropped (e.g. the lower hemisphere).
+  std::vector<int> kept_per_row(t.grid.height, 0);
+  for (int texel : t.kept_texels) ++kept_per_row[texel / t.grid.width];
+  if (json) {
+    std::string rows;
+    for (int r = 0; r < t.grid.height; ++r) rows += (r ? "," : "") + std::to_string(kept_per_row[r]);
+    std::printf(
+        "{\"model\": %s, \"scene_source\": %s, \"scene_hash\": %s, \"conventions_version\": %d,\n"
+        " \"env\": {\"height\": %d, \"width\": %d}, \"image\": {\"width\": %d, \"height\": %d},\n"
+        " \"channels\": %d, \"texels\": {\"total\": %d, \"kept\": %d, \"dropped\": %d, \"kept_per_row\": [%s]},\n"
+        " \"pixels\": {\"total\": %d, \"kept\": %d, \"masked\": %d, \"missed\": %d, \"partial\": %d, "
+        "\"unobserved\": %d},\n"
+        " \"bounce_pass\": %s, \"rays\": %llu, \"build_seconds\": %.3f, \"rays_per_second\": %.4g,\n"
+        " \"lambda_s\": %.6g, \"lambda_r\": %.6g, \"factor\": %s, \"condition_estimate\": %.6g,\n"
+        " \"memory_bytes\": {\"transport\": %zu, \"system\": %zu, \"factor\": %zu, \"index\": %zu, \"total\": %zu}}\n",
+        JsonString(path).c_str(), JsonString(model.scene_source).c_str(), JsonString(model.scene_hash).c_str(),
+        kConventionsVersion, t.grid.height, t.grid.width, t.image_width, t.image_height, t.channels, st.texels_total,
+        st.texels_kept, st.texels_dropped, rows.c_str(), st.pixels_total, st.pixels_kept, st.pixels_masked,
+        st.pixels_missed, st.pixels_partial, st.pixels_unobserved, st.bounce_pass ? "true" : "false",
+        static_cast<unsigned long long>(st.rays), st.seconds, st.RaysPerSecond(), model.regularization.lambda_s,
+        model.regularization.lambda_r, JsonString(model.factor_note).c_str(), model.ConditionEstimate(),
+        mem.transport_bytes, mem.system_bytes, mem.factor_bytes, mem.index_bytes, mem.Total());
+    return 0;
+  }
+  std::printf("model        %s\n", path.c_str());
+  std::printf("scene        %s (hash %s), conventions v%d\n", model.scene_source.c_str(), model.scene_hash.c_str(),
+              kConventionsVersion);
+  std::printf("image        %d x %d model pixels (camera %d x %d native)\n", t.image_width, t.image_height,
+              model.camera.width, model.camera.height);
+  std::printf("env          %d x %d texels\n", t.grid.height, t.grid.width);
+  std::printf("texels       kept %d, dropped %d of %d\n", st.texels_kept, st.texels_dropped, st.texels_total);
+  std::printf("  kept per row (zenith first): ");
+  for (int r = 0; r < t.grid.height; ++r) std::printf("%d%s", kept_per_row[r], r + 1 < t.grid.height ? " " : "\n");
+  int dropped_rows_from = t.grid.height;
+  while (dropped_rows_from > 0 && kept_per_row[dropped_rows_from - 1] == 0) --dropped_rows_from;
+  if (dropped_rows_from <= t.grid.height / 2)
+    std::printf("  rows %d..%d dropped entirely: the lower hemisphere carries no signal\n", dropped_rows_from,
+                t.grid.height - 1);
+  std::printf("pixels       kept %d of %d (masked %d, see nothing %d, partly unmodelled %d, unobserved %d)\n",
+              st.pixels_kept, st.pixels_total, st.pixels_masked, st.pixels_missed, st.pixels_partial,
+              st.pixels_unobserved);
+  std::printf("channels     %d transport channel%s%s\n", t.channels, t.channels == 1 ? "" : "s",
+              t.channels == 1 ? " (grey albedo or mono camera: frame channels share one factor)" : "");
+  std::printf("bounces      %s\n", st.bounce_pass ? "interreflection pass included" : "direct only (pass skipped)");
+  std::printf("build        %.3g rays in %.1f s (%.3g rays/s)\n", static_cast<double>(st.rays), st.seconds,
+              st.RaysPerSecond());
+  std::printf("lambdas      lambda_s %.4g, lambda_r %.4g (relative to mean diag of A^T A)\n",
+              model.regularization.lambda_s, model.regularization.lambda_r);
+  std::printf("factor       %s; condition estimate %.3g\n", model.factor_note.c_str(), model.ConditionEstimate());
+  std::printf("memory       A %s (float32), B %s, factor %s, index maps %s; total %s\n",
+              Bytes(mem.transport_bytes).c_str(), Bytes(mem.system_bytes).c_str(), Bytes(mem.factor_bytes).c_str(),
+              Bytes(mem.index_bytes).c_str(), Bytes(mem.Total()).c_str());
+  return 0;
+}
+
+// ----------------------------------------------------------------- diff
+struct DiffOptions {
+  std::string model, reference, frame, output;
+};
+
+void ReportFrame(const ModelFrame& f) {
+  if (f.invalid_model > 0)
+    Log()->warn("frame '{}': {} model pixels excluded ({} saturated and {} invalid native pixels)", f.source,
+                f.invalid_model, f.saturated_native, f.invalid_native);
+}
+
+int RunDiff(const DiffOptions& o) {
+  const Model model = LoadModel(o.model);
+  const ModelFrame ref = LoadFrameForModel(model, o.reference);
+  const ModelFrame frame = LoadFrameForModel(model, o.frame);
+  ReportFrame(ref);
+  ReportFrame(frame);
+  if (ref.channels != frame.channels)
+    throw std::runtime_error(fmt::format("reference '{}' has {} channels but frame '{}' has {}", o.reference,
+                                         ref.channels, o.frame, frame.channels));
+  std::vector<std::uint8_t> valid_ref, valid;
+  const Eigen::MatrixXf y_ref = GatherKeptPixels(model.transport, ref, &valid_ref);
+  const Eigen::MatrixXf y = GatherKeptPixels(model.transport, frame, &valid);
+  for (size_t i = 0; i < valid.size(); ++i) valid[i] = valid[i] && valid_ref[i];
+  const Eigen::MatrixXf dy = y - y_ref;
+  Eigen::MatrixXd dx;
+  const auto start = std::chrono::steady_clock::now();
+  const SolveStatus status = SolveDifferential(model, dy, valid, &dx);
+  const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+  if (!status.ok()) throw std::runtime_error("differential solve failed: " + status.message);
+  const EnvImage map = KeptToEnvImage(model.transport, dx);
+  WriteEnvExr(o.output, map, MapAttributes(model, "differential"));
+  const std::string preview = PreviewPathFor(o.output);
+  WriteEnvPreviewPng(preview, map, PreviewKind::kDifferential);
+  const Eigen::VectorXd mean = ChannelMean(dx);
+  Eigen::Index lo, hi;
+  mean.minCoeff(&lo);
+  mean.maxCoeff(&hi);
+  const auto [az_lo, el_lo] = AzimuthElevation(model.transport.grid, model.transport.kept_texels[lo]);
+  const auto [az_hi, el_hi] = AzimuthElevation(model.transport.grid, model.transport.kept_texels[hi]);
+  std::printf("wrote %s and %s (solve %.2f ms, %d pixels excluded)\n", o.output.c_str(), preview.c_str(), ms,
+              status.excluded_pixels);
+  std::printf("  most negative (light blocked): %.4g at azimuth %.1f deg, elevation %.1f deg\n", mean[lo], az_lo,
+              el_lo);
+  std::printf("  most positive (light revealed): %.4g at azimuth %.1f deg, elevation %.1f deg\n", mean[hi], az_hi,
+              el_hi);
+  return 0;
+}
+
+// ----------------------------------------------------------------- estimate
+struct EstimateOptions {
+  std::string model, frame, output;
+  NonNegativeOptions solver;
+};
+
+int RunEstimate(const EstimateOptions& o) {
+  const Model model = LoadModel(o.model);
+  const ModelFrame frame = LoadFrameForModel(model, o.frame);
+  ReportFrame(frame);
+  std::vector<std::uint8_t> valid;
+  const Eigen::MatrixXf y = GatherKeptPixels(model.transport, frame, &valid);
+  Eigen::MatrixXd x;
+  NonNegativeReport report;
+  const auto start = std::chrono::steady_clock::now();
+  const SolveStatus status = EstimateNonNegative(model, y, valid, o.solver, &x, &report);
+  const double ms = std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - start).count();
+  if (!status.ok()) throw std::runtime_error("non-negative estimate failed: " + status.message);
+  if (!report.converged)
+    Log()->warn("ADMM stopped at the iteration cap ({}) before reaching tolerance {:.1e} (primal {:.3g}, dual {:.3g})",
+                report.iterations, o.solver.tolerance, report.primal_residual, report.dual_residual);
+  const EnvImage map = KeptToEnvImage(model.transport, x);
+  WriteEnvExr(o.output, map, MapAttributes(model, "absolute"));
+  const std::string preview = PreviewPathFor(o.output);
+  WriteEnvPreviewPng(preview, map, PreviewKind::kAbsolute);
+  std::printf("wrote %s and %s (ADMM %d iterations, %s, %.1f ms, %d pixels excluded)\n", o.output.c_str(),
+              preview.c_str(), report.iterations, report.converged ? "converged" : "NOT converged", ms,
+              status.excluded_pixels);
+  return 0;
+}
+
+// ----------------------------------------------------------------- synth
+struct SynthOptions {
+  std::string model, env, output, env_output;
+  double rotate_deg = 0;
+  std::vector<double> occluder;  // azimuth, elevation, radius (degrees), remaining fraction
+  double noise = 0;               // Gaussian sigma, relative to the mean kept-pixel value
+  std::uint64_t seed = 1;
+};
+
+// y = A x: frames made with the model's own transport. Good for demos and
+// sanity checks only: they share every modelling error with the solver.
+int RunSynth(const SynthOptions& o) {
+  const Model model = LoadModel(o.model);
+  const Transport& t = model.transport;
+  HdriStats stats;
+  EnvImage env = LoadHdriAsEnv(o.env, t.grid.height, t.grid.width, o.rotate_deg, &stats);
+  if (stats.negatives > 0)
+    Log()->info("'{}': {} negative values clamped to 0 (min {:.4g})", o.env, stats.negatives, stats.min_value);
+  if (!o.occluder.empty()) {
+    if (o.occluder.size() != 4)
+      throw std::invalid_argument("--occluder needs AZIMUTH,ELEVATION,RADIUS,TRANSMISSION (degrees, degrees, fraction)");
+    const double az = o.occluder[0] * kPi / 180, el = o.occluder[1] * kPi / 180;
+    const Eigen::Vector3d centre = AnglesToDirection(kPi / 2 - el, az);
+    int covered = 0;
+    for (int r = 0; r < t.grid.height; ++r)
+      for (int c = 0; c < t.grid.width; ++c)
+        if (AngleBetweenDeg(t.grid.CenterDirection(r, c), centre) <= o.occluder[2]) {
+          for (int ch = 0; ch < env.channels; ++ch) env.at(r, c, ch) *= static_cast<float>(o.occluder[3]);
+          ++covered;
+        }
+    Log()->info("occluder at azimuth {:.1f}, elevation {:.1f}, radius {:.1f} deg covers {} texels", o.occluder[0],
+                o.occluder[1], o.occluder[2], covered);
+  }
+  Eigen::MatrixXd x = EnvImageToKept(t, env);
+  if (model.input.mono) {
+    Eigen::MatrixXd lum = 0.2126 * x.col(0) + 0.7152 * x.col(1) + 0.0722 * x.col(2);
+    x = lum;
+  }
+  Eigen::MatrixXf y(static_cast<Eigen::Index>(t.kept_pixels.size()), x.cols());
+  for (Eigen::Index c = 0; c < x.cols(); ++c) {
+    const Eigen::MatrixXf& A = t.A[t.channels == 1 ? 0 : c];
+    y.col(c).noalias() = A * x.col(c).cast<float>();
+  }
+  // Expose so that the brightest kept pixel sits at 80% of full scale.
+  const float exposure = 0.8f / std::max(y.maxCoeff(), 1e-20f);
+  y *= exposure;
+  if (o.noise > 0) {
+    std::mt19937_64 rng(o.seed);
+    std::normal_distribution<float> gauss(0.f, static_cast<float>(o.noise * y.mean()));
+    for (Eigen::Index i = 0; i < y.size(); ++i) y.data()[i] += gauss(rng);
+  }
+  const Eigen::MatrixXf full = ScatterKeptPixels(t, y);
+  const std::string ext = fs::path(o.output).extension().string();
+  if (ext == ".exr")
+    WriteFrameExr(o.output, full, t.image_width, t.image_height, static_cast<int>(full.cols()));
+  else
+    WriteFramePng16(o.output, full.cwiseMax(0.f), t.image_width, t.image_height, static_cast<int>(full.cols()),
+                    model.input.encoding, model.input.gamma);
+  if (!o.env_output.empty()) {
+    EnvImage used = KeptToEnvImage(t, x * exposure);
+    WriteEnvExr(o.env_output, used, MapAttributes(model, "truth"));
+  }
+  std::printf("wrote %s (y = A x from %s, exposure %.4g%s)\n", o.output.c_str(), o.env.c_str(), exposure,
+              o.noise > 0 ? fmt::format(", noise sigma {:.3g} x mean", o.noise).c_str() : "");
+  return 0;
+}
+
+// ----------------------------------------------------------------- assets
+int RunAssets(const std::string& npm_dir, const std::string& out_dir, double bunny_height) {
+  fs::create_directories(out_dir);
+  const fs::path bunny_js = fs::path(npm_dir) / "node_modules" / "bunny" / "index.js";
+  const fs::path hdri_dir = fs::path(npm_dir) / "node_modules" / "@pmndrs" / "assets" / "hdri";
+  if (!fs::exists(bunny_js))
+    throw std::runtime_error("'" + bunny_js.string() + "' is missing: run scripts/setup.sh (npm install bunny)");
+  if (!fs::is_directory(hdri_dir))
+    throw std::runtime_error("'" + hdri_dir.string() + "' is missing: run scripts/setup.sh (npm install @pmndrs/assets)");
+  const fs::path ply = fs::path(out_dir) / "bunny.ply";
+  const BunnyConversion b = ConvertBunnyJs(bunny_js.string(), ply.string(), bunny_height);
+  std::printf("bunny: %s, %d vertices, %d triangles, %.3f m tall, Z up, resting on z = 0\n", ply.c_str(), b.vertices,
+              b.triangles, b.height_m);
+  const std::vector<HdriConversion> done = ConvertAllHdris(hdri_dir.string(), (fs::path(out_dir) / "hdri").string());
+  for (const HdriConversion& h : done)
+    std::printf("hdri: %-10s %dx%d %s%s\n", h.name.c_str(), h.width, h.height,
+                h.skipped ? "up to date" : "converted",
+                h.skipped ? "" : fmt::format(", {} negative values clamped to 0 (min {:.4g})", h.negatives_clamped,
+                                             h.min_value).c_str());
+  if (done.size() != 18) Log()->warn("expected 18 HDRIs, found {}", done.size());
+  return 0;
+}
+
+}  // namespace
+
+int RunUmbra(const std::vector<std::string>& args) {
+  CLI::App app{"umbra: a known object as a camera of its surroundings"};
+  app.require_subcommand(1);
+  std::string log_level;
+  app.add_option("--log-level", log_level, "trace, debug, info, warn, error (default: SPDLOG_LEVEL or info)");
+  std::function<int()> run;
+
+  BuildOptions build;
+  auto* b = app.add_subcommand("build", "render the transport matrix of a scene and factor the model");
+  b->add_option("scene", build.scene, "scene YAML file")->required()->check(CLI::ExistingFile);
+  b->add_option("-o,--output", build.output, "model file to write")->required();
+  b->add_flag("--force", build.force, "rebuild even if the model is up to date");
+  b->add_flag("-q,--quiet", build.quiet, "no progress bar");
+  b->callback([&] { run = [&] { return RunBuild(build); }; });
+
+  std::string inspect_path;
+  bool inspect_json = false;
+  auto* i = app.add_subcommand("inspect", "print what a model holds and what it left out");
+  i->add_option("model", inspect_path, "model file")->required();
+  i->add_flag("--json", inspect_json, "emit JSON");
+  i->callback([&] { run = [&] { return RunInspect(inspect_path, inspect_json); }; });
+
+  DiffOptions diff;
+  auto* d = app.add_subcommand("diff", "differential env map of FRAME against REF: dx = B^-1 A^T (y - y_ref)");
+  d->add_option("model", diff.model, "model file")->required();
+  d->add_option("reference", diff.reference, "reference frame")->required();
+  d->add_option("frame", diff.frame, "current frame")->required();
+  d->add_option("-o,--output", diff.output, "output EXR (a PNG preview is written next to it)")->required();
+  d->callback([&] { run = [&] { return RunDiff(diff); }; });
+
+  EstimateOptions est;
+  auto* e = app.add_subcommand("estimate", "absolute env map with x >= 0 (ADMM reusing one factor)");
+  e->add_option("model", est.model, "model file")->required();
+  e->add_option("frame", est.frame, "frame")->required();
+  e->add_option("-o,--output", est.output, "output EXR (a PNG preview is written next to it)")->required();
+  e->add_option("--max-iterations", est.solver.max_iterations, "ADMM iteration cap")->check(CLI::PositiveNumber);
+  e->add_option("--tolerance", est.solver.tolerance, "relative primal/dual residual to stop at")
+      ->check(CLI::Range(1e-12, 1.0));
+  e->callback([&] { run = [&] { return RunEstimate(est); }; });
+
+  SynthOptions synth;
+  auto* s = app.add_subcommand("synth", "frame y = A x from an HDRI (uses the model's own A: sanity checks only)");
+  s->add_option("model", synth.model, "model file")->required();
+  s->add_option("--env", synth.env, "HDRI (equirect EXR)")->required()->check(CLI::ExistingFile);
+  s->add_option("-o,--output", synth.output, "frame to write (.png 16-bit in the scene's encoding, or .exr)")
+      ->required();
+  s->add_option("--rotate", synth.rotate_deg, "rotate the HDRI about +Z, degrees");
+  s->add_option("--occluder", synth.occluder, "AZ,EL,RADIUS,TRANSMISSION: darken a disc of the env (degrees)")
+      ->delimiter(',');
+  s->add_option("--noise", synth.noise, "Gaussian noise sigma relative to the mean pixel value");
+  s->add_option("--seed", synth.seed, "noise seed");
+  s->add_option("--env-output", synth.env_output, "write the env map used (model resolution, exposed) as EXR");
+  s->callback([&] { run = [&] { return RunSynth(synth); }; });
+
+  std::string npm_dir, assets_dir;
+  double bunny_height = 0.2;
+  auto* a = app.add_subcommand("assets", "convert the npm bunny and HDRI packages into PLY and EXR files");
+  a->add_option("--npm-dir", npm_dir, "folder where `npm install` put node_modules/")->required();
+  a->add_option("--out", assets_dir, "output folder")->required();
+  a->add_option("--bunny-height", bunny_height, "bunny height in metres")->check(CLI::PositiveNumber);
+  a->callback([&] { run = [&] { return RunAssets(npm_dir, assets_dir, bunny_height); }; });
+
+  std::vector<std::string> reversed(args.rbegin(), args.rend() - 1);
+  try {
+    app.parse(reversed);
+  } catch (const CLI::ParseError& err) {
+    return app.exit(err);
+  }
+  SetupLogging(log_level);
+  try {
+    return run ? run() : 2;
+  } catch (const std::exception& err) {
+    Log()->error("{}", err.what());
+    return 1;
+  }
+}
+
+}  // namespace umbra

@@ -103,8 +103,9 @@ int ResolveObjIndex(const std::string& path, int line, std::string_view token, s
   if (index < 0) {
     const long long resolved = static_cast<long long>(count) + index;
     if (resolved < 0)
-      FailAt(path, line, "relative " + std::string(what) + " index " + std::to_string(index) +
-                             " reaches before the first one (" + std::to_string(count) + " so far)");
+      FailAt(path, line,
+             "relative " + std::string(what) + " index " + std::to_string(index) +
+                 " reaches before the first one (" + std::to_string(count) + " so far)");
     return static_cast<int>(resolved);
   }
   if (index > std::numeric_limits<int>::max())
@@ -200,11 +201,13 @@ MeshData ReadObj(const std::string& path) {
   for (const ObjTriangle& t : triangles)
     for (const ObjCorner& c : t.corners) {
       if (c.v >= static_cast<int>(v.size()))
-        FailAt(path, t.line, "face references vertex " + std::to_string(c.v + 1) + " but there are " +
-                                 std::to_string(v.size()) + " vertices");
+        FailAt(path, t.line,
+               "face references vertex " + std::to_string(c.v + 1) + " but there are " +
+                   std::to_string(v.size()) + " vertices");
       if (c.vt >= static_cast<int>(vt.size()))
-        FailAt(path, t.line, "face references texture coordinate " + std::to_string(c.vt + 1) +
-                                 " but there are " + std::to_string(vt.size()));
+        FailAt(path, t.line,
+               "face references texture coordinate " + std::to_string(c.vt + 1) + " but there are " +
+                   std::to_string(vt.size()));
     }
   if (triangles.empty()) Fail(path, "no faces (a triangle mesh is needed)");
 
@@ -219,8 +222,7 @@ MeshData ReadObj(const std::string& path) {
   // Per-vertex uvs: one output vertex per distinct (position, texture coordinate) pair.
   std::unordered_map<std::uint64_t, int> vertex_of;
   auto vertex = [&](const ObjCorner& c) {
-    const std::uint64_t key =
-        (static_cast<std::uint64_t>(c.v) << 32) | static_cast<std::uint32_t>(c.vt + 1);
+    const std::uint64_t key = (static_cast<std::uint64_t>(c.v) << 32) | static_cast<std::uint32_t>(c.vt + 1);
     const auto [it, inserted] = vertex_of.try_emplace(key, static_cast<int>(mesh.positions.size()));
     if (inserted) {
       mesh.positions.push_back(v[c.v]);
@@ -244,11 +246,11 @@ enum class PlyFormat { kAscii, kBinaryLittleEndian, kBinaryBigEndian };
 
 bool ParsePlyType(std::string_view name, PlyType* type) {
   static const std::pair<std::string_view, PlyType> kNames[] = {
-      {"char", PlyType::kInt8},     {"int8", PlyType::kInt8},       {"uchar", PlyType::kUint8},
-      {"uint8", PlyType::kUint8},   {"short", PlyType::kInt16},     {"int16", PlyType::kInt16},
-      {"ushort", PlyType::kUint16}, {"uint16", PlyType::kUint16},   {"int", PlyType::kInt32},
-      {"int32", PlyType::kInt32},   {"uint", PlyType::kUint32},     {"uint32", PlyType::kUint32},
-      {"float", PlyType::kFloat32}, {"float32", PlyType::kFloat32}, {"double", PlyType::kFloat64},
+      {"char", PlyType::kInt8},      {"int8", PlyType::kInt8},       {"uchar", PlyType::kUint8},
+      {"uint8", PlyType::kUint8},    {"short", PlyType::kInt16},     {"int16", PlyType::kInt16},
+      {"ushort", PlyType::kUint16},  {"uint16", PlyType::kUint16},   {"int", PlyType::kInt32},
+      {"int32", PlyType::kInt32},    {"uint", PlyType::kUint32},     {"uint32", PlyType::kUint32},
+      {"float", PlyType::kFloat32},  {"float32", PlyType::kFloat32}, {"double", PlyType::kFloat64},
       {"float64", PlyType::kFloat64}};
   for (const auto& [n, t] : kNames)
     if (n == name) {
@@ -261,13 +263,17 @@ bool ParsePlyType(std::string_view name, PlyType* type) {
 size_t PlyTypeSize(PlyType type) {
   switch (type) {
     case PlyType::kInt8:
-    case PlyType::kUint8: return 1;
+    case PlyType::kUint8:
+      return 1;
     case PlyType::kInt16:
-    case PlyType::kUint16: return 2;
+    case PlyType::kUint16:
+      return 2;
     case PlyType::kInt32:
     case PlyType::kUint32:
-    case PlyType::kFloat32: return 4;
-    case PlyType::kFloat64: return 8;
+    case PlyType::kFloat32:
+      return 4;
+    case PlyType::kFloat64:
+      return 8;
   }
   return 1;
 }
@@ -310,14 +316,22 @@ class PlyBody {
     const bool file_is_little = format_ == PlyFormat::kBinaryLittleEndian;
     if (file_is_little != (std::endian::native == std::endian::little)) std::reverse(bytes, bytes + size);
     switch (type) {
-      case PlyType::kInt8: return static_cast<double>(static_cast<std::int8_t>(bytes[0]));
-      case PlyType::kUint8: return static_cast<double>(bytes[0]);
-      case PlyType::kInt16: return Load<std::int16_t>(bytes);
-      case PlyType::kUint16: return Load<std::uint16_t>(bytes);
-      case PlyType::kInt32: return Load<std::int32_t>(bytes);
-      case PlyType::kUint32: return Load<std::uint32_t>(bytes);
-      case PlyType::kFloat32: return Load<float>(bytes);
-      case PlyType::kFloat64: return Load<double>(bytes);
+      case PlyType::kInt8:
+        return static_cast<double>(static_cast<std::int8_t>(bytes[0]));
+      case PlyType::kUint8:
+        return static_cast<double>(bytes[0]);
+      case PlyType::kInt16:
+        return Load<std::int16_t>(bytes);
+      case PlyType::kUint16:
+        return Load<std::uint16_t>(bytes);
+      case PlyType::kInt32:
+        return Load<std::int32_t>(bytes);
+      case PlyType::kUint32:
+        return Load<std::uint32_t>(bytes);
+      case PlyType::kFloat32:
+        return Load<float>(bytes);
+      case PlyType::kFloat64:
+        return Load<double>(bytes);
     }
     return 0;
   }
@@ -360,15 +374,16 @@ class PlyBody {
       ++pos_;
     }
     if (pos_ >= data_.size())
-      FailAt(path_, line_, "unexpected end of file inside " + *element_ + " " + std::to_string(index_) +
-                               " (the header declares " + std::to_string(count_) + ")");
+      FailAt(path_, line_,
+             "unexpected end of file inside " + *element_ + " " + std::to_string(index_) +
+                 " (the header declares " + std::to_string(count_) + ")");
     const size_t start = pos_;
     while (pos_ < data_.size() && !IsSpace(data_[pos_]) && data_[pos_] != '\n') ++pos_;
     const std::string_view token = data_.substr(start, pos_ - start);
     double value = 0;
     if (!ParseDouble(token, &value))
-      FailAt(path_, line_, "expected a number in " + *element_ + " " + std::to_string(index_) + ", got " +
-                               Quoted(token));
+      FailAt(path_, line_,
+             "expected a number in " + *element_ + " " + std::to_string(index_) + ", got " + Quoted(token));
     return value;
   }
 
@@ -436,14 +451,16 @@ MeshData ReadPly(const std::string& path) {
       if (elements.empty()) FailAt(path, line, "property before any element");
       PlyProperty p;
       if (tokens.size() >= 2 && tokens[1] == "list") {
-        if (tokens.size() != 5 || !ParsePlyType(tokens[2], &p.count_type) || !ParsePlyType(tokens[3], &p.type))
+        if (tokens.size() != 5 || !ParsePlyType(tokens[2], &p.count_type) ||
+            !ParsePlyType(tokens[3], &p.type))
           FailAt(path, line, "expected 'property list COUNT_TYPE ITEM_TYPE NAME'");
         p.is_list = true;
         p.name = tokens[4];
       } else {
         if (tokens.size() != 3 || !ParsePlyType(tokens[1], &p.type))
-          FailAt(path, line, "expected 'property TYPE NAME' with a PLY type (char, uchar, short, ushort, "
-                             "int, uint, float, double or int8 ... float64)");
+          FailAt(path, line,
+                 "expected 'property TYPE NAME' with a PLY type (char, uchar, short, ushort, "
+                 "int, uint, float, double or int8 ... float64)");
         p.name = tokens[2];
       }
       elements.back().properties.push_back(p);
@@ -461,7 +478,8 @@ MeshData ReadPly(const std::string& path) {
   int xyz[3] = {-1, -1, -1};
   int uv[2] = {-1, -1};
   {
-    const char* kUvNames[][2] = {{"s", "t"}, {"u", "v"}, {"texture_u", "texture_v"}, {"texture_s", "texture_t"}};
+    const char* kUvNames[][2] = {
+        {"s", "t"}, {"u", "v"}, {"texture_u", "texture_v"}, {"texture_s", "texture_t"}};
     const std::vector<PlyProperty>& props = vertex_element->properties;
     for (int k = 0; k < static_cast<int>(props.size()); ++k) {
       if (props[k].is_list) continue;
@@ -470,7 +488,8 @@ MeshData ReadPly(const std::string& path) {
     }
     for (int a = 0; a < 3; ++a)
       if (xyz[a] < 0)
-        Fail(path, std::string("the vertex element has no scalar property '") + static_cast<char>('x' + a) + "'");
+        Fail(path,
+             std::string("the vertex element has no scalar property '") + static_cast<char>('x' + a) + "'");
     for (const auto& names : kUvNames) {
       int found[2] = {-1, -1};
       for (int k = 0; k < static_cast<int>(props.size()); ++k)
@@ -540,8 +559,8 @@ MeshData ReadPly(const std::string& path) {
           polygon.push_back(static_cast<long long>(value));
         }
         if (n < 3) {
-          const std::string what = "face " + std::to_string(i) + " has " + std::to_string(n) +
-                                   " vertices (at least 3 needed)";
+          const std::string what =
+              "face " + std::to_string(i) + " has " + std::to_string(n) + " vertices (at least 3 needed)";
           if (body.is_ascii()) FailAt(path, face_line, what);
           Fail(path, what);
         }
@@ -606,11 +625,12 @@ void WritePlyBinary(const std::string& path, const MeshData& mesh) {
     Fail(path, "cannot write: " + std::to_string(mesh.uvs.size()) + " uvs for " +
                    std::to_string(mesh.positions.size()) + " vertices");
   for (size_t i = 0; i < mesh.triangles.size(); ++i)
-    if (mesh.triangles[i].minCoeff() < 0 || mesh.triangles[i].maxCoeff() >= static_cast<int>(mesh.positions.size()))
+    if (mesh.triangles[i].minCoeff() < 0 ||
+        mesh.triangles[i].maxCoeff() >= static_cast<int>(mesh.positions.size()))
       Fail(path, "cannot write: triangle " + std::to_string(i) + " has an index out of range");
-  std::string bytes =
-      "ply\nformat binary_little_endian 1.0\ncomment written by umbra\nelement vertex " +
-      std::to_string(mesh.positions.size()) + "\nproperty float x\nproperty float y\nproperty float z\n";
+  std::string bytes = "ply\nformat binary_little_endian 1.0\ncomment written by umbra\nelement vertex " +
+                      std::to_string(mesh.positions.size()) +
+                      "\nproperty float x\nproperty float y\nproperty float z\n";
   if (has_uvs) bytes += "property float s\nproperty float t\n";
   bytes += "element face " + std::to_string(mesh.triangles.size()) +
            "\nproperty list uchar int vertex_indices\nend_header\n";
@@ -711,7 +731,9 @@ class JsArrayParser {
   }
 
  private:
-  static bool IsIdentifier(char c) { return std::isalnum(static_cast<unsigned char>(c)) || c == '_' || c == '$'; }
+  static bool IsIdentifier(char c) {
+    return std::isalnum(static_cast<unsigned char>(c)) || c == '_' || c == '$';
+  }
   char Peek() const { return pos_ < text_.size() ? text_[pos_] : '\0'; }
   void SkipSpace() {
     while (pos_ < text_.size() && std::isspace(static_cast<unsigned char>(text_[pos_]))) ++pos_;
@@ -729,15 +751,16 @@ class JsArrayParser {
   double Number() {
     SkipSpace();
     const size_t start = pos_;
-    while (pos_ < text_.size() && (std::isdigit(static_cast<unsigned char>(text_[pos_])) || text_[pos_] == '.' ||
-                                   text_[pos_] == '-' || text_[pos_] == '+' || text_[pos_] == 'e' ||
-                                   text_[pos_] == 'E'))
+    while (pos_ < text_.size() &&
+           (std::isdigit(static_cast<unsigned char>(text_[pos_])) || text_[pos_] == '.' ||
+            text_[pos_] == '-' || text_[pos_] == '+' || text_[pos_] == 'e' || text_[pos_] == 'E'))
       ++pos_;
     const std::string_view token(text_.data() + start, pos_ - start);
     double value = 0;
     if (token.empty() || !ParseDouble(token, &value) || !std::isfinite(value)) {
       pos_ = start;
-      FailAt(path_, Line(), Where() + "expected a number, got " + Quoted(token.empty() ? text_.substr(start, 10) : token));
+      FailAt(path_, Line(),
+             Where() + "expected a number, got " + Quoted(token.empty() ? text_.substr(start, 10) : token));
     }
     return value;
   }
@@ -750,7 +773,8 @@ class JsArrayParser {
 
 }  // namespace
 
-BunnyConversion ConvertBunnyJs(const std::string& index_js_path, const std::string& out_ply, double height_m) {
+BunnyConversion ConvertBunnyJs(const std::string& index_js_path, const std::string& out_ply,
+                               double height_m) {
   const std::string& path = index_js_path;
   if (!(height_m > 0) || !std::isfinite(height_m))
     Fail(path, "the target height must be a positive number of metres");
@@ -776,13 +800,15 @@ BunnyConversion ConvertBunnyJs(const std::string& index_js_path, const std::stri
   for (size_t i = 0; i < cells.size(); ++i) {
     const std::vector<double>& cell = cells[i];
     if (cell.size() < 3)
-      Fail(path, "cells[" + std::to_string(i) + "] has " + std::to_string(cell.size()) + " indices (at least 3 needed)");
+      Fail(path, "cells[" + std::to_string(i) + "] has " + std::to_string(cell.size()) +
+                     " indices (at least 3 needed)");
     for (double index : cell)
       if (!(index >= 0 && index < static_cast<double>(points.size())) || index != std::floor(index))
         Fail(path, "cells[" + std::to_string(i) + "] references vertex " + std::to_string(index) +
                        " but there are " + std::to_string(points.size()) + " vertices");
     for (size_t j = 1; j + 1 < cell.size(); ++j)
-      mesh.triangles.emplace_back(static_cast<int>(cell[0]), static_cast<int>(cell[j]), static_cast<int>(cell[j + 1]));
+      mesh.triangles.emplace_back(static_cast<int>(cell[0]), static_cast<int>(cell[j]),
+                                  static_cast<int>(cell[j + 1]));
   }
   if (mesh.triangles.empty()) Fail(path, "cells is empty");
 

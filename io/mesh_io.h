@@ -58,7 +58,6 @@ struct BunnyConversion {
 // bounding box is at the origin, and with the winding flipped if needed so
 // that the signed volume is positive (faces point outward). Parses the text
 // itself (no JavaScript engine). Throws std::runtime_error naming the file.
-BunnyConversion ConvertBunnyJs(const std::string& index_js_path, const std::string& out_ply,
-                               double height_m);
+BunnyConversion ConvertBunnyJs(const std::string& index_js_path, const std::string& out_ply, double height_m);
 
 }  // namespace umbra

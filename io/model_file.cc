@@ -1,1 +1,313 @@
-// placeholder, being written
+#include "io/model_file.h"
+
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <vector>
+
+#include <spdlog/fmt/fmt.h>
+
+#include "estimator/conventions.h"
+#include "io/hash.h"
+
+namespace umbra {
+namespace {
+
+constexpr char kMagic[8] = {'U', 'M', 'B', 'R', 'A', 'M', 'D', 'L'};
+constexpr std::size_t kHeaderBytes = 8 + 4 + 4 + 8;
+
+class Writer {
+ public:
+  template <typename T>
+  void Pod(const T& value) {
+    static_assert(std::is_trivially_copyable_v<T>);
+    const auto* p = reinterpret_cast<const char*>(&value);
+    bytes_.insert(bytes_.end(), p, p + sizeof(T));
+  }
+  void Raw(const void* data, std::size_t size) {
+    const auto* p = static_cast<const char*>(data);
+    bytes_.insert(bytes_.end(), p, p + size);
+  }
+  void String(const std::string& s) {
+    Pod<std::uint64_t>(s.size());
+    Raw(s.data(), s.size());
+  }
+  template <typename T>
+  void Vector(const std::vector<T>& v) {
+    Pod<std::uint64_t>(v.size());
+    Raw(v.data(), v.size() * sizeof(T));
+  }
+  template <typename Derived>
+  void Matrix(const Eigen::PlainObjectBase<Derived>& m) {
+    Pod<std::int64_t>(m.rows());
+    Pod<std::int64_t>(m.cols());
+    Raw(m.data(), static_cast<std::size_t>(m.size()) * sizeof(typename Derived::Scalar));
+  }
+  const std::vector<char>& bytes() const { return bytes_; }
+
+ private:
+  std::vector<char> bytes_;
+};
+
+class Reader {
+ public:
+  Reader(const char* data, std::size_t size, std::string path) : data_(data), size_(size), path_(std::move(path)) {}
+  template <typename T>
+  T Pod() {
+    T value;
+    Need(sizeof(T), "a field");
+    std::memcpy(&value, data_ + pos_, sizeof(T));
+    pos_ += sizeof(T);
+    return value;
+  }
+  std::string String() {
+    const auto n = Pod<std::uint64_t>();
+    Need(n, "a string");
+    std::string s(data_ + pos_, n);
+    pos_ += n;
+    return s;
+  }
+  template <typename T>
+  std::vector<T> Vector() {
+    const auto n = Pod<std::uint64_t>();
+    if (n > size_ / sizeof(T) + 1) Fail("an array claims more elements than the file holds");
+    Need(n * sizeof(T), "an array");
+    std::vector<T> v(n);
+    std::memcpy(v.data(), data_ + pos_, n * sizeof(T));
+    pos_ += n * sizeof(T);
+    return v;
+  }
+  template <typename M>
+  M Matrix() {
+    const auto rows = Pod<std::int64_t>(), cols = Pod<std::int64_t>();
+    using Scalar = typename M::Scalar;
+    if (rows < 0 || cols < 0 || (cols > 0 && static_cast<std::uint64_t>(rows) > size_ / sizeof(Scalar) / cols + 1))
+      Fail("a matrix has impossible dimensions");
+    const std::size_t bytes = static_cast<std::size_t>(rows * cols) * sizeof(Scalar);
+    Need(bytes, "a matrix");
+    M m(rows, cols);
+    std::memcpy(m.data(), data_ + pos_, bytes);
+    pos_ += bytes;
+    return m;
+  }
+  bool AtEnd() const { return pos_ == size_; }
+  [[noreturn]] void Fail(const std::string& what) const {
+    throw ModelFileError(fmt::format("model file '{}': {} (at payload byte {})", path_, what, pos_));
+  }
+
+ private:
+  void Need(std::size_t n, const char* what) const {
+    if (n > size_ - pos_) Fail(std::string("inconsistent contents: ") + what + " runs past the end of the payload");
+  }
+  const char* data_;
+  std::size_t size_;
+  std::size_t pos_ = 0;
+  std::string path_;
+};
+
+void WritePayload(const Model& m, Writer& w) {
+  w.String(m.scene_hash);
+  w.String(m.scene_source);
+  const CameraModel& c = m.camera;
+  w.Pod<std::int32_t>(c.width);
+  w.Pod<std::int32_t>(c.height);
+  for (double v : {c.fx, c.fy, c.cx, c.cy}) w.Pod(v);
+  w.Vector(c.distortion);
+  w.Matrix(Eigen::Matrix3d(c.camera_from_world_rotation));
+  w.Matrix(Eigen::Vector3d(c.camera_from_world_translation));
+  w.Pod<std::int32_t>(static_cast<std::int32_t>(m.input.encoding));
+  w.Pod(m.input.gamma);
+  w.Pod(m.input.saturation);
+  w.Pod<std::uint8_t>(m.input.mono);
+  w.Pod(m.regularization.lambda_s);
+  w.Pod(m.regularization.lambda_r);
+  const Transport& t = m.transport;
+  w.Pod<std::int32_t>(t.grid.height);
+  w.Pod<std::int32_t>(t.grid.width);
+  w.Pod<std::int32_t>(t.image_width);
+  w.Pod<std::int32_t>(t.image_height);
+  w.Pod<std::int32_t>(t.channels);
+  w.Vector(t.kept_texels);
+  w.Vector(t.kept_pixels);
+  w.Pod(t.stats);
+  for (const Eigen::MatrixXf& a : t.A) w.Matrix(a);
+  w.String(m.factor_note);
+  w.Pod<std::int32_t>(static_cast<std::int32_t>(m.systems.size()));
+  for (const ChannelSystem& s : m.systems) {
+    w.Pod(s.scale);
+    w.Matrix(s.B);
+    w.Pod<std::uint32_t>(static_cast<std::uint32_t>(s.factor.kind));
+    w.Pod(s.factor.rcond);
+    w.Matrix(s.factor.L);
+    w.Matrix(s.factor.d);
+    w.Matrix(s.factor.transpositions);
+  }
+}
+
+Model ReadPayload(Reader& r) {
+  Model m;
+  m.scene_hash = r.String();
+  m.scene_source = r.String();
+  CameraModel& c = m.camera;
+  c.width = r.Pod<std::int32_t>();
+  c.height = r.Pod<std::int32_t>();
+  c.fx = r.Pod<double>();
+  c.fy = r.Pod<double>();
+  c.cx = r.Pod<double>();
+  c.cy = r.Pod<double>();
+  c.distortion = r.Vector<double>();
+  c.camera_from_world_rotation = r.Matrix<Eigen::MatrixXd>();
+  c.camera_from_world_translation = r.Matrix<Eigen::MatrixXd>();
+  const auto encoding = r.Pod<std::int32_t>();
+  if (encoding < 0 || encoding > 2) r.Fail("unknown input encoding");
+  m.input.encoding = static_cast<Encoding>(encoding);
+  m.input.gamma = r.Pod<double>();
+  m.input.saturation = r.Pod<double>();
+  m.input.mono = r.Pod<std::uint8_t>() != 0;
+  m.regularization.lambda_s = r.Pod<double>();
+  m.regularization.lambda_r = r.Pod<double>();
+  Transport& t = m.transport;
+  t.grid.height = r.Pod<std::int32_t>();
+  t.grid.width = r.Pod<std::int32_t>();
+  t.image_width = r.Pod<std::int32_t>();
+  t.image_height = r.Pod<std::int32_t>();
+  t.channels = r.Pod<std::int32_t>();
+  if (t.channels != 1 && t.channels != 3) r.Fail("transport channel count must be 1 or 3");
+  t.kept_texels = r.Vector<int>();
+  t.kept_pixels = r.Vector<int>();
+  t.stats = r.Pod<TransportStats>();
+  for (int k = 0; k < t.channels; ++k) t.A.push_back(r.Matrix<Eigen::MatrixXf>());
+  m.factor_note = r.String();
+  const auto systems = r.Pod<std::int32_t>();
+  if (systems != t.channels) r.Fail("system count differs from the transport's channel count");
+  const auto n = static_cast<Eigen::Index>(t.kept_texels.size());
+  const auto pixels = static_cast<Eigen::Index>(t.kept_pixels.size());
+  for (const Eigen::MatrixXf& a : t.A)
+    if (a.rows() != pixels || a.cols() != n) r.Fail("transport matrix shape does not match the index maps");
+  for (int texel : t.kept_texels)
+    if (texel < 0 || texel >= t.grid.size()) r.Fail("a kept texel index is out of range");
+  for (int pixel : t.kept_pixels)
+    if (pixel < 0 || pixel >= t.image_width * t.image_height) r.Fail("a kept pixel index is out of range");
+  for (int k = 0; k < systems; ++k) {
+    ChannelSystem s;
+    s.scale = r.Pod<double>();
+    s.B = r.Matrix<Eigen::MatrixXd>();
+    const auto kind = r.Pod<std::uint32_t>();
+    if (kind != static_cast<std::uint32_t>(FactorKind::kLlt) && kind != static_cast<std::uint32_t>(FactorKind::kLdlt))
+      r.Fail("unknown factor kind");
+    s.factor.kind = static_cast<FactorKind>(kind);
+    s.factor.rcond = r.Pod<double>();
+    s.factor.L = r.Matrix<Eigen::MatrixXd>();
+    s.factor.d = r.Matrix<Eigen::MatrixXd>();
+    s.factor.transpositions = r.Matrix<Eigen::MatrixXi>();
+    if (s.B.rows() != n || s.B.cols() != n || s.factor.L.rows() != n || s.factor.L.cols() != n)
+      r.Fail("system or factor shape does not match the kept texels");
+    if (s.factor.kind == FactorKind::kLdlt && (s.factor.d.size() != n || s.factor.transpositions.size() != n))
+      r.Fail("LDLT factor is incomplete");
+    m.systems.push_back(std::move(s));
+  }
+  if (!r.AtEnd()) r.Fail("unexpected bytes after the last field");
+  return m;
+}
+
+}  // namespace
+
+void SaveModel(const Model& model, const std::string& path) {
+  Writer w;
+  WritePayload(model, w);
+  const std::vector<char>& payload = w.bytes();
+  const std::uint64_t checksum = Fnv1a64(payload.data(), payload.size());
+  const std::string tmp = path + ".tmp";
+  {
+    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
+    if (!out) throw ModelFileError("cannot write model file '" + tmp + "'");
+    out.write(kMagic, sizeof(kMagic));
+    const std::uint32_t version = kModelFormatVersion, conventions = kConventionsVersion;
+    const std::uint64_t size = payload.size();
+    out.write(reinterpret_cast<const char*>(&version), 4);
+    out.write(reinterpret_cast<const char*>(&conventions), 4);
+    out.write(reinterpret_cast<const char*>(&size), 8);
+    out.write(payload.data(), static_cast<std::streamsize>(payload.size()));
+    out.write(reinterpret_cast<const char*>(&checksum), 8);
+    out.flush();
+    if (!out) {
+      std::error_code ec;
+      std::filesystem::remove(tmp, ec);
+      throw ModelFileError("failed writing model file '" + tmp + "' (disk full?)");
+    }
+  }
+  std::error_code ec;
+  std::filesystem::rename(tmp, path, ec);
+  if (ec) throw ModelFileError("cannot rename '" + tmp + "' to '" + path + "': " + ec.message());
+}
+
+Model LoadModel(const std::string& path) {
+  std::ifstream in(path, std::ios::binary | std::ios::ate);
+  if (!in) throw ModelFileError("cannot open model file '" + path + "'");
+  const auto file_size = static_cast<std::uint64_t>(in.tellg());
+  in.seekg(0);
+  if (file_size < kHeaderBytes + 8)
+    throw ModelFileError(fmt::format("model file '{}' is truncated: {} bytes, less than a header", path, file_size));
+  char header[kHeaderBytes];
+  in.read(header, kHeaderBytes);
+  if (std::memcmp(header, kMagic, 8) != 0)
+    throw ModelFileError("'" + path + "' is not an umbra model file (bad magic); build one with `umbra build`");
+  std::uint32_t version, conventions;
+  std::uint64_t payload_size;
+  std::memcpy(&version, header + 8, 4);
+  std::memcpy(&conventions, header + 12, 4);
+  std::memcpy(&payload_size, header + 16, 8);
+  if (version != kModelFormatVersion)
+    throw ModelFileError(fmt::format("model file '{}' has format version {}, this build reads {}: rebuild it with "
+                                     "`umbra build`",
+                                     path, version, kModelFormatVersion));
+  if (conventions != static_cast<std::uint32_t>(kConventionsVersion))
+    throw ModelFileError(fmt::format("model file '{}' was made under conventions version {}, this build uses {}: "
+                                     "rebuild it with `umbra build`",
+                                     path, conventions, kConventionsVersion));
+  if (payload_size != file_size - kHeaderBytes - 8)
+    throw ModelFileError(fmt::format("model file '{}' is truncated or padded: the header promises {} payload bytes, "
+                                     "the file holds {}",
+                                     path, payload_size, file_size - kHeaderBytes - 8));
+  std::vector<char> payload(payload_size);
+  in.read(payload.data(), static_cast<std::streamsize>(payload_size));
+  std::uint64_t stored;
+  in.read(reinterpret_cast<char*>(&stored), 8);
+  if (!in) throw ModelFileError("read error in model file '" + path + "'");
+  if (Fnv1a64(payload.data(), payload.size()) != stored)
+    throw ModelFileError("model file '" + path + "' is corrupt: checksum mismatch; rebuild it with `umbra build`");
+  Reader r(payload.data(), payload.size(), path);
+  return ReadPayload(r);
+}
+
+bool ModelIsUpToDate(const std::string& path, const std::string& scene_hash, std::string* reason) {
+  if (!std::filesystem::exists(path)) {
+    if (reason) *reason = "no model file yet";
+    return false;
+  }
+  try {
+    const Model m = LoadModel(path);
+    if (m.scene_hash != scene_hash) {
+      if (reason) *reason = "the scene or one of its files changed (hash " + m.scene_hash + " -> " + scene_hash + ")";
+      return false;
+    }
+  } catch (const ModelFileError& e) {
+    if (reason) *reason = e.what();
+    return false;
+  }
+  return true;
+}
+
+ModelMemory MemoryOf(const Model& model) {
+  ModelMemory mem;
+  for (const Eigen::MatrixXf& a : model.transport.A) mem.transport_bytes += a.size() * sizeof(float);
+  for (const ChannelSystem& s : model.systems) {
+    mem.system_bytes += s.B.size() * sizeof(double);
+    mem.factor_bytes += s.factor.L.size() * sizeof(double) + s.factor.d.size() * sizeof(double) +
+                        s.factor.transpositions.size() * sizeof(int);
+  }
+  mem.index_bytes = (model.transport.kept_pixels.size() + model.transport.kept_texels.size()) * sizeof(int);
+  return mem;
+}
+
+}  // namespace umbra

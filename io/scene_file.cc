@@ -47,7 +47,11 @@ std::string FormatAll(const std::string& file, const std::vector<ConfigError::Pr
 }  // namespace
 
 ConfigError::ConfigError(const std::string& file, int line, const std::string& key, const std::string& detail)
-    : std::runtime_error(Format(file, line, key, detail)), file_(file), line_(line), key_(key), detail_(detail) {}
+    : std::runtime_error(Format(file, line, key, detail)),
+      file_(file),
+      line_(line),
+      key_(key),
+      detail_(detail) {}
 
 ConfigError::ConfigError(const std::string& file, const std::vector<Problem>& problems)
     : std::runtime_error(FormatAll(file, problems)), file_(file) {
@@ -111,7 +115,9 @@ class Map {
   }
   Value Require(const std::string& key) const;
   const Value& self() const { return self_; }
-  std::string ChildKey(const std::string& key) const { return self_.key.empty() ? key : self_.key + "." + key; }
+  std::string ChildKey(const std::string& key) const {
+    return self_.key.empty() ? key : self_.key + "." + key;
+  }
 
  private:
   const Value* Find(const std::string& key) const {
@@ -157,7 +163,8 @@ class Loader {
     if (s.empty() || ec != std::errc() || end != s.data() + s.size())
       Fail(v, "expected an integer, got " + Describe(v.node));
     if (value < lo || value > hi)
-      Fail(v, "must be in [" + std::to_string(lo) + ", " + std::to_string(hi) + "], got " + std::to_string(value));
+      Fail(v, "must be in [" + std::to_string(lo) + ", " + std::to_string(hi) + "], got " +
+                  std::to_string(value));
     return value;
   }
 
@@ -188,7 +195,8 @@ class Loader {
     std::vector<Value> out;
     for (size_t i = 0; i < v.node.size(); ++i) {
       const YAML::Node child = v.node[i];
-      out.push_back({child, v.key + "[" + std::to_string(i) + "]", LineOf(child, v.line), LineOf(child, v.line)});
+      out.push_back(
+          {child, v.key + "[" + std::to_string(i) + "]", LineOf(child, v.line), LineOf(child, v.line)});
     }
     return out;
   }
@@ -200,16 +208,17 @@ class Loader {
   }
 
   Eigen::Vector3d Vector3(const Value& v) const {
-    if (!v.node.IsSequence() || v.node.size() != 3) Fail(v, "expected a list of 3 numbers, got " + Describe(v.node));
+    if (!v.node.IsSequence() || v.node.size() != 3)
+      Fail(v, "expected a list of 3 numbers, got " + Describe(v.node));
     const std::vector<double> n = Numbers(v);
     return Eigen::Vector3d(n[0], n[1], n[2]);
   }
 
   // rows x cols, given as `rows` lists of `cols` numbers or as rows*cols numbers (row-major).
   Eigen::MatrixXd Matrix(const Value& v, int rows, int cols) const {
-    const std::string shape = "expected a " + std::to_string(rows) + "x" + std::to_string(cols) + " matrix (" +
-                              std::to_string(rows) + " lists of " + std::to_string(cols) + " numbers, or " +
-                              std::to_string(rows * cols) + " numbers row by row)";
+    const std::string shape = "expected a " + std::to_string(rows) + "x" + std::to_string(cols) +
+                              " matrix (" + std::to_string(rows) + " lists of " + std::to_string(cols) +
+                              " numbers, or " + std::to_string(rows * cols) + " numbers row by row)";
     if (!v.node.IsSequence()) Fail(v, shape + ", got " + Describe(v.node));
     Eigen::MatrixXd m(rows, cols);
     const std::vector<Value> items = Elements(v);
@@ -218,8 +227,9 @@ class Loader {
     } else if (static_cast<int>(items.size()) == rows) {
       for (int r = 0; r < rows; ++r) {
         if (!items[r].node.IsSequence() || static_cast<int>(items[r].node.size()) != cols)
-          Fail(items[r], shape + ", got " + Describe(items[r].node) +
-                             (items[r].node.IsSequence() ? " of " + std::to_string(items[r].node.size()) : ""));
+          Fail(items[r],
+               shape + ", got " + Describe(items[r].node) +
+                   (items[r].node.IsSequence() ? " of " + std::to_string(items[r].node.size()) : ""));
         const std::vector<double> row = Numbers(items[r]);
         for (int c = 0; c < cols; ++c) m(r, c) = row[c];
       }
@@ -271,17 +281,21 @@ class Loader {
 Map::Map(const Loader& loader, const Value& value, std::vector<std::string> allowed)
     : loader_(loader), self_(value) {
   const std::string allowed_text = Join(allowed, ", ");
-  if (!value.node.IsMap()) loader.Fail(value, "expected a map with keys " + allowed_text + "; got " + Describe(value.node));
+  if (!value.node.IsMap())
+    loader.Fail(value, "expected a map with keys " + allowed_text + "; got " + Describe(value.node));
   for (auto it = value.node.begin(); it != value.node.end(); ++it) {
     const YAML::Node key_node = it->first;
     const int key_line = LineOf(key_node, value.line);
-    if (!key_node.IsScalar()) loader.Fail(key_line, value.key, "keys must be plain names, got " + Describe(key_node));
+    if (!key_node.IsScalar())
+      loader.Fail(key_line, value.key, "keys must be plain names, got " + Describe(key_node));
     const std::string key = key_node.Scalar();
     const std::string path = ChildKey(key);
     if (std::find(allowed.begin(), allowed.end(), key) == allowed.end())
       loader.Fail(key_line, path, "unknown key '" + key + "' (allowed: " + allowed_text + ")");
     if (Find(key)) loader.Fail(key_line, path, "duplicate key '" + key + "'");
-    entries_.emplace_back(key, Value{it->second, path, LineOf(it->second, key_line), key_line});
+    // An empty value's mark is wherever the parser stopped (often the next line): use the key's.
+    const int line = it->second.IsNull() ? key_line : LineOf(it->second, key_line);
+    entries_.emplace_back(key, Value{it->second, path, line, key_line});
   }
 }
 
@@ -293,7 +307,8 @@ Value Map::Require(const std::string& key) const {
 
 void Loader::LoadCamera(const Value& v, CameraModel* camera) {
   const Map m(*this, v,
-              {"width", "height", "fx", "fy", "cx", "cy", "distortion", "rvec", "tvec", "R", "t", "camera_from_world"});
+              {"width", "height", "fx", "fy", "cx", "cy", "distortion", "rvec", "tvec", "R", "t",
+               "camera_from_world"});
   camera->width = static_cast<int>(Integer(m.Require("width"), 1, 1 << 20));
   camera->height = static_cast<int>(Integer(m.Require("height"), 1, 1 << 20));
   camera->fx = Number(m.Require("fx"));
@@ -356,8 +371,8 @@ void Loader::LoadCamera(const Value& v, CameraModel* camera) {
 
 void Loader::LoadModel(const Value& v, ModelOptions* model) {
   const Map m(*this, v,
-              {"width", "height", "env", "samples_per_pixel", "samples_per_texel", "bounces", "indirect_samples",
-               "seed", "texel_threshold", "mask"});
+              {"width", "height", "env", "samples_per_pixel", "samples_per_texel", "bounces",
+               "indirect_samples", "seed", "texel_threshold", "mask"});
   constexpr long long kBig = 1 << 20;
   if (const auto e = m.Get("width")) model->width = static_cast<int>(Integer(*e, 1, kBig));
   if (const auto e = m.Get("height")) model->height = static_cast<int>(Integer(*e, 1, kBig));
@@ -390,7 +405,8 @@ std::vector<std::uint8_t> Loader::LoadMask(const Value& v, int width, int height
   cv::resize(any, resized, cv::Size(width, height), 0, 0, cv::INTER_NEAREST);
   std::vector<std::uint8_t> mask(static_cast<size_t>(width) * height);
   for (int r = 0; r < height; ++r)
-    for (int c = 0; c < width; ++c) mask[static_cast<size_t>(r) * width + c] = resized.at<std::uint8_t>(r, c) ? 1 : 0;
+    for (int c = 0; c < width; ++c)
+      mask[static_cast<size_t>(r) * width + c] = resized.at<std::uint8_t>(r, c) ? 1 : 0;
   if (std::none_of(mask.begin(), mask.end(), [](std::uint8_t x) { return x != 0; }))
     Fail(v, "the mask " + path + " excludes every pixel (nonzero = use the pixel)");
   return mask;
@@ -461,7 +477,8 @@ Albedo Loader::LoadAlbedo(const Value& v, bool has_uvs, const std::string& mesh_
                         (mesh_file.empty() ? std::string() : " (" + mesh_file + " has no uvs)"));
     albedo.texture = LoadTexture(texture, srgb);
   } else {
-    Fail(v, "expected a number, [r, g, b] or {texture: FILE, encoding: srgb|linear}; got " + Describe(v.node));
+    Fail(v,
+         "expected a number, [r, g, b] or {texture: FILE, encoding: srgb|linear}; got " + Describe(v.node));
   }
   return albedo;
 }
@@ -508,7 +525,8 @@ Mesh Loader::LoadSurface(const Value& v) {
     return mesh;
   }
 
-  const Map m(*this, v, {"mesh", "name", "transform", "translation", "rotation", "scale", "albedo", "observed"});
+  const Map m(*this, v,
+              {"mesh", "name", "transform", "translation", "rotation", "scale", "albedo", "observed"});
   const Value mesh_value = m.Require("mesh");
   const std::string path = FilePath(mesh_value);
   MeshData data;
@@ -620,11 +638,13 @@ Scene Loader::Load() {
   } catch (const YAML::Exception& e) {
     Fail(e.mark.line >= 0 ? e.mark.line + 1 : 0, "", "invalid YAML: " + e.msg);
   }
-  if (!root.IsDefined() || root.IsNull()) Fail(1, "", "the scene file is empty (it needs camera: and surfaces:)");
+  if (!root.IsDefined() || root.IsNull())
+    Fail(1, "", "the scene file is empty (it needs camera: and surfaces:)");
 
   Scene scene;
   scene.source = file_;
-  const Map top(*this, Value{root, "", LineOf(root, 1), 1}, {"camera", "model", "surfaces", "regularization", "input"});
+  const Map top(*this, Value{root, "", LineOf(root, 1), 1},
+                {"camera", "model", "surfaces", "regularization", "input"});
   for (const char* key : {"camera", "model", "surfaces", "regularization", "input"})
     if (const auto e = top.Get(key)) section_lines_.emplace_back(key, e->key_line);
   LoadCamera(top.Require("camera"), &scene.camera);
@@ -645,8 +665,9 @@ Scene Loader::Load() {
     const Map m(*this, *e, {"encoding", "gamma", "saturation", "mono"});
     if (const auto x = m.Get("encoding")) {
       const std::string encoding = Choice(*x, {"srgb", "gamma", "linear"});
-      scene.input.encoding = encoding == "srgb" ? Encoding::kSrgb : encoding == "gamma" ? Encoding::kGamma
-                                                                                         : Encoding::kLinear;
+      scene.input.encoding = encoding == "srgb"    ? Encoding::kSrgb
+                             : encoding == "gamma" ? Encoding::kGamma
+                                                   : Encoding::kLinear;
     }
     if (const auto x = m.Get("gamma")) scene.input.gamma = Number(*x);
     if (const auto x = m.Get("saturation")) scene.input.saturation = Number(*x);
@@ -659,9 +680,9 @@ Scene Loader::Load() {
   std::stable_sort(references_.begin(), references_.end(),
                    [](const FileReference& a, const FileReference& b) { return a.pos < b.pos; });
   const std::uint32_t version = static_cast<std::uint32_t>(kConventionsVersion);
-  const unsigned char version_bytes[4] = {static_cast<unsigned char>(version), static_cast<unsigned char>(version >> 8),
-                                          static_cast<unsigned char>(version >> 16),
-                                          static_cast<unsigned char>(version >> 24)};
+  const unsigned char version_bytes[4] = {
+      static_cast<unsigned char>(version), static_cast<unsigned char>(version >> 8),
+      static_cast<unsigned char>(version >> 16), static_cast<unsigned char>(version >> 24)};
   std::uint64_t hash = Fnv1a64(version_bytes, sizeof(version_bytes));
   hash = Fnv1a64(text.data(), text.size(), hash);
   for (const FileReference& ref : references_) {

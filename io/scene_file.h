@@ -80,7 +80,8 @@ class ConfigError : public std::runtime_error {
   const std::string& key() const { return key_; }
   const std::string& detail() const { return detail_; }
 
-  static std::string Format(const std::string& file, int line, const std::string& key, const std::string& detail);
+  static std::string Format(const std::string& file, int line, const std::string& key,
+                            const std::string& detail);
 
  private:
   std::string file_;

@@ -207,7 +207,8 @@ std::string BinaryPly(bool little, int bad_index = -1) {
   for (std::uint32_t k : {0u, 1u, 2u, 3u}) Put<std::uint32_t>(&b, k, little);
   Put<std::int32_t>(&b, 43, little);
   Put<std::uint16_t>(&b, 3, little);
-  for (int k : {2, 1, bad_index >= 0 ? bad_index : 0}) Put<std::uint32_t>(&b, static_cast<std::uint32_t>(k), little);
+  for (int k : {2, 1, bad_index >= 0 ? bad_index : 0})
+    Put<std::uint32_t>(&b, static_cast<std::uint32_t>(k), little);
   Put<std::int32_t>(&b, 3, little);
   b += "abc";
   Put<float>(&b, 0.5f, little);
@@ -245,7 +246,8 @@ TEST_F(MeshIoTest, TruncatedBinaryPlyIsAClearErrorAtEveryLength) {
   for (size_t length = body; length < full.size(); ++length) {
     WriteFile(Path("cut.ply"), full.substr(0, length));
     const std::string error = ErrorOf([&] { ReadMesh(Path("cut.ply")); });
-    EXPECT_NE(error.find(Path("cut.ply") + ": file is truncated"), std::string::npos) << length << ": " << error;
+    EXPECT_NE(error.find(Path("cut.ply") + ": file is truncated"), std::string::npos)
+        << length << ": " << error;
   }
   // A cut header and a corrupt, huge count are errors too, not crashes or allocations of the count.
   WriteFile(Path("cut.ply"), full.substr(0, full.find("end_header")));

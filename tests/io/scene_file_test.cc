@@ -124,7 +124,8 @@ TEST_F(SceneFileTest, FullSceneLoadsWithTheRightValues) {
   cv::Mat rotation;
   cv::Rodrigues(cv::Vec3d(2.0, 0.3, -0.4), rotation);
   for (int r = 0; r < 3; ++r)
-    for (int c = 0; c < 3; ++c) EXPECT_NEAR(camera.camera_from_world_rotation(r, c), rotation.at<double>(r, c), 1e-12);
+    for (int c = 0; c < 3; ++c)
+      EXPECT_NEAR(camera.camera_from_world_rotation(r, c), rotation.at<double>(r, c), 1e-12);
   EXPECT_EQ(camera.camera_from_world_translation, Eigen::Vector3d(0.1, -0.2, 1.5));
 
   const ModelOptions& model = scene.model;
@@ -188,7 +189,8 @@ TEST_F(SceneFileTest, ExtrinsicFormsAgree) {
     return std::string(text);
   };
   const double t[3] = {0.1, -0.2, 1.5};
-  std::string nested = "  R:\n", flat = "  R: [", cfw_nested = "  camera_from_world:\n", cfw_flat = "  camera_from_world: [";
+  std::string nested = "  R:\n", flat = "  R: [", cfw_nested = "  camera_from_world:\n",
+              cfw_flat = "  camera_from_world: [";
   for (int r = 0; r < 3; ++r) {
     nested += "    - [";
     cfw_nested += "    - [";
@@ -212,7 +214,9 @@ TEST_F(SceneFileTest, ExtrinsicFormsAgree) {
   for (const std::string& form : {nested, flat, cfw_nested, cfw_flat}) {
     SCOPED_TRACE(form);
     const CameraModel camera = LoadScene(Write(Camera(form) + kSurfaces)).camera;
-    EXPECT_LT((camera.camera_from_world_rotation - reference.camera_from_world_rotation).cwiseAbs().maxCoeff(), 1e-12);
+    EXPECT_LT(
+        (camera.camera_from_world_rotation - reference.camera_from_world_rotation).cwiseAbs().maxCoeff(),
+        1e-12);
     EXPECT_LT((camera.camera_from_world_translation - reference.camera_from_world_translation).norm(), 1e-15);
   }
   // Both forms at once, and none, are errors.
@@ -234,7 +238,9 @@ TEST_F(SceneFileTest, UnknownKeyNamesKeyLineAndAllowedKeys) {
   const std::string what = error.what();
   EXPECT_EQ(error.line(), 4) << what;
   EXPECT_EQ(error.key(), "camera.fxx") << what;
-  EXPECT_EQ(what.rfind((dir_ / "scene.yaml").string() + ":4: camera.fxx: unknown key 'fxx' (allowed: width, height, fx,", 0),
+  EXPECT_EQ(what.rfind((dir_ / "scene.yaml").string() +
+                           ":4: camera.fxx: unknown key 'fxx' (allowed: width, height, fx,",
+                       0),
             0u)
       << what;
 
@@ -247,7 +253,8 @@ TEST_F(SceneFileTest, UnknownKeyNamesKeyLineAndAllowedKeys) {
   const ConfigError item = ErrorFor(nested);
   EXPECT_EQ(item.key(), "surfaces[1].albdo") << item.what();
   EXPECT_EQ(item.line(), 13) << item.what();
-  EXPECT_NE(std::string(item.what()).find("allowed: plane, name, albedo, observed"), std::string::npos) << item.what();
+  EXPECT_NE(std::string(item.what()).find("allowed: plane, name, albedo, observed"), std::string::npos)
+      << item.what();
 
   const ConfigError top = ErrorFor(Camera(kRvec) + kSurfaces + "regularisation: {lambda_s: 1}\n");
   EXPECT_EQ(top.key(), "regularisation") << top.what();
@@ -336,8 +343,8 @@ TEST_F(SceneFileTest, MissingMeshFileIsNamed) {
 }
 
 TEST_F(SceneFileTest, PlaneWithNormalPlusZHasUAxisPlusX) {
-  const Scene scene =
-      LoadScene(Write(Camera(kRvec) + "surfaces:\n  - plane: {center: [1, 2, 0], normal: [0, 0, 1], size: 4}\n"));
+  const Scene scene = LoadScene(
+      Write(Camera(kRvec) + "surfaces:\n  - plane: {center: [1, 2, 0], normal: [0, 0, 1], size: 4}\n"));
   const Mesh& plane = scene.surfaces[0];
   EXPECT_EQ(plane.name, "plane");
   // Corner 0 has uv (0, 0), corner 1 uv (1, 0): the u axis.
@@ -416,13 +423,12 @@ TEST_F(SceneFileTest, TexturesAreDecodedToLinearRgbWithRowZeroAtTheTop) {
   tall.at<std::uint16_t>(0, 0) = 65535;
   tall.at<std::uint16_t>(1, 0) = 0;
   ASSERT_TRUE(cv::imwrite((dir_ / "tall.png").string(), tall));
-  const Scene scene = LoadScene(
-      Write(Camera(kRvec) +
-            "surfaces:\n"
-            "  - plane: {center: [0, 0, 0], normal: [0, 0, 1], size: 1}\n"
-            "    albedo: {texture: tex.png}\n"
-            "  - plane: {center: [0, 0, 1], normal: [0, 0, 1], size: 1}\n"
-            "    albedo: {texture: tall.png, encoding: linear}\n"));
+  const Scene scene =
+      LoadScene(Write(Camera(kRvec) + "surfaces:\n"
+                                      "  - plane: {center: [0, 0, 0], normal: [0, 0, 1], size: 1}\n"
+                                      "    albedo: {texture: tex.png}\n"
+                                      "  - plane: {center: [0, 0, 1], normal: [0, 0, 1], size: 1}\n"
+                                      "    albedo: {texture: tall.png, encoding: linear}\n"));
   const std::shared_ptr<const Texture>& tex = scene.surfaces[0].albedo.texture;
   ASSERT_TRUE(tex);
   EXPECT_EQ(tex->width, 2);
@@ -447,10 +453,11 @@ TEST_F(SceneFileTest, MaskIsResizedNearestToTheModelResolution) {
   cv::Mat mask = cv::Mat::zeros(4, 4, CV_8UC1);
   mask(cv::Rect(2, 0, 2, 2)).setTo(255);  // top-right quarter
   ASSERT_TRUE(cv::imwrite((dir_ / "mask.png").string(), mask));
-  const Scene scene = LoadScene(Write(Camera(kRvec) + "model:\n  mask: mask.png\n  width: 2\n  height: 2\n" + kSurfaces));
+  const Scene scene =
+      LoadScene(Write(Camera(kRvec) + "model:\n  mask: mask.png\n  width: 2\n  height: 2\n" + kSurfaces));
   EXPECT_EQ(scene.model.mask, (std::vector<std::uint8_t>{0, 1, 0, 0}));
-  const std::vector<std::string> files =
-      SceneInputFiles(Write(Camera(kRvec) + "model:\n  mask: mask.png\n  width: 2\n  height: 2\n" + kSurfaces));
+  const std::vector<std::string> files = SceneInputFiles(
+      Write(Camera(kRvec) + "model:\n  mask: mask.png\n  width: 2\n  height: 2\n" + kSurfaces));
   ASSERT_EQ(files.size(), 3u);
   EXPECT_NE(files[1].find("mask.png"), std::string::npos);
   EXPECT_NE(files[2].find("cube.obj"), std::string::npos);
@@ -460,11 +467,13 @@ TEST_F(SceneFileTest, MirroringScaleKeepsFacesOutward) {
   const Scene scene = LoadScene(Write(Camera(kRvec) + kSurfaces + "    scale: [-1, 1, 1]\n"));
   const Mesh& cube = scene.surfaces[0];
   EXPECT_NEAR(SignedVolume(MeshData{cube.positions, cube.triangles, {}}), 1.0, 1e-6);
-  const ConfigError both = ErrorFor(Camera(kRvec) + kSurfaces + "    scale: 2\n    transform: [1, 0, 0, 0, 0, 1, 0, 0, "
-                                                               "0, 0, 1, 0, 0, 0, 0, 1]\n");
+  const ConfigError both = ErrorFor(Camera(kRvec) + kSurfaces +
+                                    "    scale: 2\n    transform: [1, 0, 0, 0, 0, 1, 0, 0, "
+                                    "0, 0, 1, 0, 0, 0, 0, 1]\n");
   EXPECT_EQ(both.key(), "surfaces[0].scale") << both.what();
-  const Scene moved = LoadScene(
-      Write(Camera(kRvec) + kSurfaces + "    transform: [[1, 0, 0, 5], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]\n"));
+  const Scene moved =
+      LoadScene(Write(Camera(kRvec) + kSurfaces +
+                      "    transform: [[1, 0, 0, 5], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]]\n"));
   EXPECT_EQ(moved.surfaces[0].positions[7], Eigen::Vector3f(6, 1, 1));
 }
 
