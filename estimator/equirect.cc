@@ -37,9 +37,9 @@ void EnvGrid::TexelOf(const Eigen::Vector3d& dir, int* row, int* col) const {
 }
 
 void DirectionToAngles(const Eigen::Vector3d& dir, double* theta, double* phi) {
-  const Eigen::Vector3d d = dir.normalized();
-  *theta = std::acos(std::clamp(d.z(), -1.0, 1.0));
-  double p = std::atan2(d.y(), d.x());
+  // atan2 keeps full precision near the poles, where acos(z) does not.
+  *theta = std::atan2(std::hypot(dir.x(), dir.y()), dir.z());
+  double p = std::atan2(dir.y(), dir.x());
   if (p < 0) p += 2.0 * kPi;
   if (p >= 2.0 * kPi) p = 0.0;
   *phi = p;

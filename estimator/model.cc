@@ -239,30 +239,62 @@ SolveStatus EstimateNonNegative(const Model& model, const Eigen::Ref<const Eigen
     for (size_t k = 0; k < cols.size(); ++k) yg.col(static_cast<Eigen::Index>(k)) = y.col(cols[k]);
     const Eigen::MatrixXd b = Correlate(A, yg, excluded);
     Eigen::MatrixXd B = excluded.empty() ? sys.B : Downdated(sys, A, excluded);
-    const double rho = B.diagonal().mean();
-    B.diagonal().array() += rho;
+    // rho = sqrt(lambda_min lambda_max) of B balances ADMM's convergence over
+    // the spectrum (Ghadimi et al., "Optimal parameter selection for ADMM",
+    // 2015, for quadratic objectives); lambda_max by power iteration,
+    // lambda_min by inverse power iteration with B's own factor.
+    double rho;
+    try {
+      const Factor fb = excluded.empty() ? sys.factor : FactorSpd(B, "model without excluded pixels");
+      Eigen::MatrixXd v = Eigen::MatrixXd::Ones(B.rows(), 1), w;
+      double lambda_max = 0, lambda_min_inv = 0;
+      for (int i = 0; i < 30; ++i) {
+        w.noalias() = B * v;
+        lambda_max = w.norm() / v.norm();
+        v = w / w.norm();
+      }
+      v.setOnes();
+      for (int i = 0; i < 30; ++i) {
+        w = v;
+        fb.SolveInPlace(&w);
+        lambda_min_inv = w.norm() / v.norm();
+        v = w / w.norm();
+      }
+      rho = std::sqrt(lambda_max / lambda_min_inv);
+      if (!(rho > 0) || !std::isfinite(rho)) rho = B.diagonal().mean();
+      B.diagonal().array() += rho;
+    } catch (const NumericalError& e) {
+      return {SolveCode::kSingular, e.what()};
+    }
     Factor f;
     try {
       f = FactorSpd(B, "ADMM system (B + rho I)");
     } catch (const NumericalError& e) {
       return {SolveCode::kSingular, e.what()};
     }
+    B.diagonal().array() -= rho;
     const Eigen::Index n = b.rows(), k = b.cols();
-    Eigen::MatrixXd x = Eigen::MatrixXd::Zero(n, k), z = x, u = x, z_old;
+    const Eigen::ArrayXd diag = B.diagonal().array();
+    Eigen::MatrixXd x = Eigen::MatrixXd::Zero(n, k), z = x, u = x, gradient;
     int it = 0;
     bool converged = false;
     double r_norm = 0, s_norm = 0;
     for (; it < options.max_iterations; ++it) {
       x = b + rho * (z - u);
       f.SolveInPlace(&x);
-      z_old = z;
       z = (x + u).cwiseMax(0.0);
       u += x - z;
+      if (it % 10 != 9) continue;
+      // Stopping rule: the KKT conditions of min 1/2 z'Bz - b'z, z >= 0, as
+      // the Jacobi-scaled natural residual ||z - max(0, z - D^-1 (Bz - b))||
+      // relative to ||z||, together with the split residual ||x - z||.
+      gradient.noalias() = B * z;
+      gradient -= b;
+      Eigen::MatrixXd step = z - (z - (gradient.array().colwise() / diag).matrix()).cwiseMax(0.0);
       r_norm = (x - z).norm();
-      s_norm = rho * (z - z_old).norm();
-      const double tiny = 1e-300;
-      if (r_norm <= options.tolerance * std::max({x.norm(), z.norm(), tiny}) &&
-          s_norm <= options.tolerance * std::max(rho * u.norm(), tiny)) {
+      s_norm = step.norm();
+      const double scale = std::max(z.norm(), 1e-300);
+      if (r_norm <= options.tolerance * scale && s_norm <= options.tolerance * scale) {
         converged = true;
         ++it;
         break;

@@ -61,6 +61,7 @@ struct Model {
   std::string scene_source;
   std::vector<ChannelSystem> systems;  // one per transport channel
   std::string factor_note;             // e.g. "LLT, rcond 3.1e-07"
+  int transport_version = kTransportVersion;  // the builder that made A
 
   int kept_pixels() const { return static_cast<int>(transport.kept_pixels.size()); }
   int kept_texels() const { return static_cast<int>(transport.kept_texels.size()); }
@@ -93,20 +94,25 @@ SolveStatus SolveDifferential(const Model& model, const Eigen::Ref<const Eigen::
                               const std::vector<std::uint8_t>& valid, Eigen::MatrixXd* dx);
 
 struct NonNegativeOptions {
-  int max_iterations = 2000;
-  double tolerance = 1e-4;  // relative primal and dual residual (Boyd et al., ADMM sec. 3.3)
+  int max_iterations = 5000;
+  // Stop when both the split residual ||x - z|| and the KKT residual
+  // ||z - max(0, z - D^-1 (B z - b))|| (D = diag B) are below tolerance * ||z||.
+  double tolerance = 1e-5;
 };
 
 struct NonNegativeReport {
   int iterations = 0;
   bool converged = false;
-  double primal_residual = 0, dual_residual = 0;
+  double primal_residual = 0;  // ||x - z||
+  double dual_residual = 0;    // the KKT residual above (in x units)
 };
 
 // Absolute estimate with x >= 0: minimises ||A x - y||^2 + the regulariser by
-// ADMM on the split x = z, z >= 0. The x-update solves (B + rho I) with one
-// factor per call; rho = mean(diag(B)). Stops when both relative residuals
-// are below `tolerance` or after max_iterations (reported, not an error).
+// ADMM on the split x = z, z >= 0 (Boyd et al. 2011, sec. 5.2). The x-update
+// solves (B + rho I) with one factor per call, rho = sqrt(lambda_min
+// lambda_max) of B. Stops when the residuals in NonNegativeOptions are below
+// tolerance (checked every 10 iterations) or after max_iterations (reported
+// in `report`, not an error).
 SolveStatus EstimateNonNegative(const Model& model, const Eigen::Ref<const Eigen::MatrixXf>& y,
                                 const std::vector<std::uint8_t>& valid, const NonNegativeOptions& options,
                                 Eigen::MatrixXd* x, NonNegativeReport* report);

@@ -72,8 +72,9 @@ Eigen::Matrix3d CameraFromWorldLookAt(const Eigen::Vector3d& eye, const Eigen::V
 
 Eigen::Vector3f Texture::Lookup(float u, float v) const {
   if (width <= 0 || height <= 0) return Eigen::Vector3f::Zero();
+  // u wraps (seams of closed meshes); v clamps, so that v = 1 is the top row.
   u -= std::floor(u);
-  v -= std::floor(v);
+  v = std::clamp(v, 0.0f, 1.0f);
   // Texel centres at (col + 0.5)/width; row 0 at the top (v = 1).
   const float x = u * width - 0.5f;
   const float y = (1.0f - v) * height - 0.5f;
@@ -101,7 +102,7 @@ std::vector<std::string> ModelOptions::Check() const {
   std::vector<std::string> errors;
   if (width <= 0 || height <= 0) errors.push_back("model width and height must be positive");
   if (env_height < 2 || env_width < 4) errors.push_back("model env must be at least 2 x 4 texels");
-  if (samples_per_pixel < 1) errors.push_back("model samples_per_pixel must be >= 1");
+  if (samples_per_pixel < 1 || samples_per_pixel > 16) errors.push_back("model samples_per_pixel must be in [1, 16]");
   if (samples_per_texel < 1) errors.push_back("model samples_per_texel must be >= 1");
   if (bounces < 0 || bounces > 2) errors.push_back("model bounces must be 0, 1 or 2");
   if (indirect_samples < 1) errors.push_back("model indirect_samples must be >= 1");
@@ -153,8 +154,17 @@ std::vector<std::string> Scene::Check() const {
     if (m.albedo.texture && m.uvs.empty())
       errors.push_back("surface '" + m.name + "' has an albedo texture but no UVs");
     const Eigen::Vector3f& c = m.albedo.constant;
-    if (!(c.minCoeff() >= 0 && c.maxCoeff() <= 1))
+    // Written so that NaN fails (comparisons with NaN are false).
+    if (!((c.array() >= 0.0f).all() && (c.array() <= 1.0f).all()))
       errors.push_back("surface '" + m.name + "' albedo must be in [0, 1]");
+    if (const auto& tex = m.albedo.texture) {
+      if (tex->width <= 0 || tex->height <= 0 || tex->texels.size() != static_cast<size_t>(tex->width) * tex->height)
+        errors.push_back("surface '" + m.name + "' albedo texture has a size different from width x height");
+      else if (!std::all_of(tex->texels.begin(), tex->texels.end(), [](const Eigen::Vector3f& t) {
+                 return (t.array() >= 0.0f).all() && (t.array() <= 1.0f).all();
+               }))
+        errors.push_back("surface '" + m.name + "' albedo texture has values outside [0, 1]");
+    }
     for (const Eigen::Vector3f& p : m.positions)
       if (!p.allFinite()) {
         errors.push_back("surface '" + m.name + "' has a non-finite vertex");

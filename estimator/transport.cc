@@ -214,22 +214,21 @@ class Builder {
     if (unobserved) return PixelFate::kUnobserved;
 
     std::vector<double> acc(static_cast<size_t>(channels_) * grid_.size(), 0.0);
-    // Direct: A[m, n] = 1 / (pi * spt) * sum_s rho_k(s) I_s, where I_s
-    // estimates the visible cosine integral over texel n from the footprint
-    // point k(s) (TraceTexel).
+    // Direct: A[m, n] = 1 / (pi * spt) * sum_k rho_k count_k I_k, where I_k
+    // estimates the visible cosine integral over texel n from footprint
+    // point k with count_k of the texel's samples (TraceTexel).
     const int spt = opt.samples_per_texel;
     const double direct_weight = 1.0 / (kPi * spt);
     for (int texel = 0; texel < grid_.size(); ++texel) {
       const int row = texel / grid_.width, col = texel % grid_.width;
       Stratified2D(spt, rng, &strata);
-      double sum[3] = {0, 0, 0};
-      TraceTexel(row, col, strata, spp, [&](int k) -> const SurfacePoint& { return points[k]; },
-                 [&](int, int k, double integral) {
-                   for (int c = 0; c < channels_; ++c) sum[c] += points[k].rho[c] * integral;
-                 },
+      double integral[16];
+      int count[16];
+      TraceTexel(row, col, strata, spp, [&](int k) -> const SurfacePoint& { return points[k]; }, integral, count,
                  rays);
-      for (int c = 0; c < channels_; ++c)
-        acc[static_cast<size_t>(c) * grid_.size() + texel] += sum[c] * direct_weight;
+      for (int k = 0; k < spp; ++k)
+        for (int c = 0; c < channels_; ++c)
+          acc[static_cast<size_t>(c) * grid_.size() + texel] += points[k].rho[c] * integral[k] * count[k] * direct_weight;
     }
 
     // Interreflections: cosine-sampled paths from each footprint point; at
@@ -253,11 +252,12 @@ class Builder {
             for (int texel = 0; texel < grid_.size(); ++texel) {
               const int row = texel / grid_.width, col = texel % grid_.width;
               Stratified2D(spt2, rng, &strata);
-              double integral = 0;
-              TraceTexel(row, col, strata, 1, [&](int) -> const SurfacePoint& { return next; },
-                         [&](int, int, double value) { integral += value; }, rays);
+              double integral;
+              int count;
+              TraceTexel(row, col, strata, 1, [&](int) -> const SurfacePoint& { return next; }, &integral, &count,
+                         rays);
               if (integral == 0) continue;
-              const double t = integral / (kPi * spt2) * path_weight;
+              const double t = integral / kPi * path_weight;
               for (int c = 0; c < channels_; ++c)
                 acc[static_cast<size_t>(c) * grid_.size() + texel] += throughput[c] * next.rho[c] * t;
             }
@@ -285,41 +285,49 @@ class Builder {
     return p;
   }
 
-  // Estimates I_s, one per sample, of the integral over the texel of
-  // V(p, w) max(0, n.w) dw, tracing in packets of 16, and calls
-  // estimate(s, I_s). For a point whose horizon does not cross the texel the
-  // cosine integral is known in closed form (TexelCosine), so it is used as a
-  // control variate: I_s = n.W - Omega c_s (1 - V_s) is exact when nothing
-  // occludes, and only occluded samples carry noise. Below the horizon no ray
-  // is traced. Straddling texels use plain Monte Carlo Omega max(0, c_s) V_s.
-  template <typename PointOf, typename Estimate>
+  // Estimates, for each footprint point k, the integral over the texel of
+  // V(p_k, w) max(0, n_k.w) dw from the samples assigned to it (PointIndex),
+  // tracing in packets of 16. integral[k] receives the estimate and count[k]
+  // the number of samples it used.
+  //  - Texel entirely below the local horizon: 0, no ray traced.
+  //  - Entirely above: the unoccluded integral n.W is known in closed form
+  //    (TexelGeometry), so the estimate is n.W times the cosine-weighted
+  //    visible fraction sum(V c) / sum(c): exact when nothing or everything
+  //    is occluded (no noise for open sky, exactly 0 behind the ground), a
+  //    ratio estimator (bias O(1/n)) in between.
+  //  - Straddling the horizon: plain Monte Carlo, Omega * mean(max(0, c) V).
+  template <typename PointOf>
   void TraceTexel(int row, int col, const std::vector<std::array<double, 2>>& strata, int point_count,
-                  PointOf point_of, Estimate estimate, std::uint64_t* rays) const {
-    const TexelGeometry& geo = texel_geometry_[grid_.Index(row, col)];
+                  PointOf point_of, double* integral, int* count, std::uint64_t* rays) const {
+    const int texel = grid_.Index(row, col);
+    const TexelGeometry& geo = texel_geometry_[texel];
     HorizonClass classes[16];
-    double cosine_integral[16];
+    double visible_cos[16], total_cos[16];
     for (int k = 0; k < point_count; ++k) {
-      const Eigen::Vector3d& n = point_of(k).normal;
-      classes[k] = Classify(geo, grid_.Index(row, col), n, point_of(k).texel_of_normal,
-                            point_of(k).texel_of_antinormal);
-      cosine_integral[k] = n.dot(geo.w_integral);
+      const SurfacePoint& p = point_of(k);
+      classes[k] = Classify(geo, texel, p.normal, p.texel_of_normal, p.texel_of_antinormal);
+      visible_cos[k] = total_cos[k] = 0;
+      count[k] = 0;
     }
     const int n = static_cast<int>(strata.size());
     float origins[16][3], dirs[16][3];
     bool active[16], occluded[16];
     double cosines[16];
+    int lane_point[16];
     for (int start = 0; start < n; start += 16) {
-      const int count = std::min(16, n - start);
+      const int lanes = std::min(16, n - start);
       int live = 0;
-      for (int lane = 0; lane < count; ++lane) {
+      for (int lane = 0; lane < lanes; ++lane) {
         const int s = start + lane;
-        const int k = PointIndex(s, row * grid_.width + col, point_count);
+        const int k = PointIndex(s, texel, point_count);
+        lane_point[lane] = k;
+        ++count[k];
         active[lane] = false;
         cosines[lane] = 0;
         if (classes[k] == HorizonClass::kBelow) continue;
         const Eigen::Vector3d w = grid_.DirectionUniform(row, col, strata[s][0], strata[s][1]);
         const SurfacePoint& p = point_of(k);
-        cosines[lane] = p.normal.dot(w);
+        cosines[lane] = std::max(0.0, p.normal.dot(w));
         active[lane] = cosines[lane] > 0;
         if (!active[lane]) continue;
         ++live;
@@ -328,23 +336,25 @@ class Builder {
           dirs[lane][a] = static_cast<float>(w[a]);
         }
       }
-      if (live > 0) {
-        embree_.Occluded16(origins, dirs, active, count, occluded);
-        *rays += live;
+      if (live == 0) continue;
+      embree_.Occluded16(origins, dirs, active, lanes, occluded);
+      *rays += live;
+      for (int lane = 0; lane < lanes; ++lane) {
+        if (!active[lane]) continue;
+        const int k = lane_point[lane];
+        total_cos[k] += cosines[lane];
+        if (!occluded[lane]) visible_cos[k] += cosines[lane];
       }
-      for (int lane = 0; lane < count; ++lane) {
-        const int s = start + lane;
-        const int k = PointIndex(s, row * grid_.width + col, point_count);
-        const bool visible = active[lane] && !occluded[lane];
-        double value = 0;
-        switch (classes[k]) {
-          case HorizonClass::kBelow: value = 0; break;
-          case HorizonClass::kAbove:
-            value = cosine_integral[k] - (visible ? 0.0 : geo.omega * cosines[lane]);
-            break;
-          case HorizonClass::kStraddle: value = visible ? geo.omega * cosines[lane] : 0.0; break;
-        }
-        estimate(s, k, value);
+    }
+    for (int k = 0; k < point_count; ++k) {
+      switch (classes[k]) {
+        case HorizonClass::kBelow: integral[k] = 0; break;
+        case HorizonClass::kAbove:
+          integral[k] = total_cos[k] > 0 ? point_of(k).normal.dot(geo.w_integral) * visible_cos[k] / total_cos[k] : 0;
+          break;
+        case HorizonClass::kStraddle:
+          integral[k] = count[k] > 0 ? geo.omega * visible_cos[k] / count[k] : 0;
+          break;
       }
     }
   }

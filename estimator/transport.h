@@ -15,6 +15,10 @@
 
 namespace umbra {
 
+// Bumped whenever the transport's integration changes what A holds, so that
+// models built by older code are rebuilt rather than reused.
+inline constexpr int kTransportVersion = 2;
+
 struct TransportStats {
   std::uint64_t rays = 0;        // primary + occlusion + indirect rays traced
   double seconds = 0;            // wall time of the build

@@ -28,7 +28,8 @@ std::string ReadText(const std::string& path) {
 }
 
 bool EndsWith(const std::string& text, const std::string& suffix) {
-  return text.size() >= suffix.size() && text.compare(text.size() - suffix.size(), suffix.size(), suffix) == 0;
+  return text.size() >= suffix.size() &&
+         text.compare(text.size() - suffix.size(), suffix.size(), suffix) == 0;
 }
 
 std::string HdriName(const std::string& path) {
@@ -139,16 +140,17 @@ HdriConversion ConvertHdriJs(const std::string& exr_js_path, const std::string& 
                {"source", std::filesystem::path(exr_js_path).filename().string()},
                {"negatives_clamped", std::to_string(result.negatives_clamped)},
                {"min_value", min_text.str()}});
-  IoLogger()->info("{}: {}x{} HDRI written to {}; clamped {} negative or non-finite values to 0 (source minimum {})",
-                   result.name, result.width, result.height, out_exr, result.negatives_clamped,
-                   result.min_value);
+  IoLogger()->info(
+      "{}: {}x{} HDRI written to {}; clamped {} negative or non-finite values to 0 (source minimum {})",
+      result.name, result.width, result.height, out_exr, result.negatives_clamped, result.min_value);
   return result;
 }
 
 std::vector<HdriConversion> ConvertAllHdris(const std::string& hdri_js_dir, const std::string& out_dir) {
   namespace fs = std::filesystem;
   std::error_code ec;
-  if (!fs::is_directory(hdri_js_dir, ec)) throw std::runtime_error("'" + hdri_js_dir + "' is not a directory");
+  if (!fs::is_directory(hdri_js_dir, ec))
+    throw std::runtime_error("'" + hdri_js_dir + "' is not a directory");
   fs::create_directories(out_dir, ec);
   if (ec) throw std::runtime_error("cannot create '" + out_dir + "': " + ec.message());
   std::vector<fs::path> inputs;
@@ -175,12 +177,14 @@ std::vector<HdriConversion> ConvertAllHdris(const std::string& hdri_js_dir, cons
         kept.skipped = true;
         if (auto it = attributes.find("negatives_clamped"); it != attributes.end())
           kept.negatives_clamped = std::stol(it->second);
-        if (auto it = attributes.find("min_value"); it != attributes.end()) kept.min_value = std::stof(it->second);
+        if (auto it = attributes.find("min_value"); it != attributes.end())
+          kept.min_value = std::stof(it->second);
         IoLogger()->debug("{}: {} is up to date", name, output.string());
         results.push_back(kept);
         continue;
       } catch (const std::exception& e) {
-        IoLogger()->warn("{}: existing {} is unreadable ({}), converting again", name, output.string(), e.what());
+        IoLogger()->warn("{}: existing {} is unreadable ({}), converting again", name, output.string(),
+                         e.what());
       }
     }
     results.push_back(ConvertHdriJs(input.string(), output.string()));

@@ -13,13 +13,13 @@
 namespace umbra {
 
 struct HdriConversion {
-  std::string name;             // "park" for park.exr.js
-  std::string output;           // path of the written (or up-to-date) EXR
-  int width = 0;                // pixels
-  int height = 0;               // pixels
-  long negatives_clamped = 0;   // channel values < 0 (and non-finite ones) set to 0
-  float min_value = 0.0f;       // smallest finite value in the source, before clamping
-  bool skipped = false;         // true: the output was newer than the input and was kept
+  std::string name;            // "park" for park.exr.js
+  std::string output;          // path of the written (or up-to-date) EXR
+  int width = 0;               // pixels
+  int height = 0;              // pixels
+  long negatives_clamped = 0;  // channel values < 0 (and non-finite ones) set to 0
+  float min_value = 0.0f;      // smallest finite value in the source, before clamping
+  bool skipped = false;        // true: the output was newer than the input and was kept
 };
 
 // Decodes the base64 data URL in `exr_js_path`, clamps negative (and

@@ -1,13 +1,5 @@
 #include "io/exr_io.h"
 
-#include <algorithm>
-#include <cstring>
-#include <filesystem>
-#include <fstream>
-#include <limits>
-#include <stdexcept>
-#include <system_error>
-
 #include <Imath/ImathBox.h>
 #include <OpenEXR/Iex.h>
 #include <OpenEXR/ImfChannelList.h>
@@ -18,6 +10,14 @@
 #include <OpenEXR/ImfInputFile.h>
 #include <OpenEXR/ImfOutputFile.h>
 #include <OpenEXR/ImfStringAttribute.h>
+
+#include <algorithm>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <stdexcept>
+#include <system_error>
 
 namespace umbra {
 namespace {
@@ -139,8 +139,7 @@ EnvImage ReadFromInputFile(Imf::InputFile& file, std::map<std::string, std::stri
       throw std::runtime_error("channel " + name + " is subsampled, which is not supported");
   }
   const Imf::Channel* mask_channel = header.channels().findChannel(kMaskChannel);
-  if (mask_channel && (mask_channel->xSampling != 1 || mask_channel->ySampling != 1))
-    mask_channel = nullptr;
+  if (mask_channel && (mask_channel->xSampling != 1 || mask_channel->ySampling != 1)) mask_channel = nullptr;
 
   EnvImage image;
   image.width = static_cast<int>(width);
@@ -187,8 +186,8 @@ EnvImage EnvImage::Zeros(int height, int width, int channels) {
   image.height = height;
   image.width = width;
   image.channels = channels;
-  image.data.assign(static_cast<std::size_t>(std::max(0, height)) * std::max(0, width) * std::max(0, channels),
-                    0.0f);
+  image.data.assign(
+      static_cast<std::size_t>(std::max(0, height)) * std::max(0, width) * std::max(0, channels), 0.0f);
   return image;
 }
 

@@ -1,5 +1,7 @@
 #include "io/image_io.h"
 
+#include <spdlog/sinks/stdout_color_sinks.h>
+
 #include <algorithm>
 #include <array>
 #include <cctype>
@@ -9,15 +11,13 @@
 #include <fstream>
 #include <limits>
 #include <mutex>
+#include <opencv2/calib3d.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #include <stdexcept>
 #include <system_error>
 #include <type_traits>
 #include <utility>
-
-#include <opencv2/calib3d.hpp>
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
-#include <spdlog/sinks/stdout_color_sinks.h>
 
 #include "estimator/conventions.h"
 
@@ -27,21 +27,22 @@ namespace {
 // ---------------------------------------------------------------- encodings
 
 // IEC 61966-2-1 sRGB transfer curve and its exact inverse.
-double SrgbToLinear(double e) {
-  return e <= 0.04045 ? e / 12.92 : std::pow((e + 0.055) / 1.055, 2.4);
-}
-double LinearToSrgb(double v) {
-  return v <= 0.0031308 ? v * 12.92 : 1.055 * std::pow(v, 1.0 / 2.4) - 0.055;
-}
+double SrgbToLinear(double e) { return e <= 0.04045 ? e / 12.92 : std::pow((e + 0.055) / 1.055, 2.4); }
+double LinearToSrgb(double v) { return v <= 0.0031308 ? v * 12.92 : 1.055 * std::pow(v, 1.0 / 2.4) - 0.055; }
 
 // Encoded -> linear; odd extension so that (noisy) negative encoded floats stay finite.
 double Linearise(double e, Encoding encoding, double gamma) {
   const double magnitude = std::abs(e);
   double v = magnitude;
   switch (encoding) {
-    case Encoding::kSrgb: v = SrgbToLinear(magnitude); break;
-    case Encoding::kGamma: v = std::pow(magnitude, gamma); break;
-    case Encoding::kLinear: break;
+    case Encoding::kSrgb:
+      v = SrgbToLinear(magnitude);
+      break;
+    case Encoding::kGamma:
+      v = std::pow(magnitude, gamma);
+      break;
+    case Encoding::kLinear:
+      break;
   }
   return e < 0 ? -v : v;
 }
@@ -49,9 +50,12 @@ double Linearise(double e, Encoding encoding, double gamma) {
 double Encode(double v, Encoding encoding, double gamma) {
   v = std::clamp(v, 0.0, 1.0);
   switch (encoding) {
-    case Encoding::kSrgb: return LinearToSrgb(v);
-    case Encoding::kGamma: return std::pow(v, 1.0 / gamma);
-    case Encoding::kLinear: return v;
+    case Encoding::kSrgb:
+      return LinearToSrgb(v);
+    case Encoding::kGamma:
+      return std::pow(v, 1.0 / gamma);
+    case Encoding::kLinear:
+      return v;
   }
   return v;
 }
@@ -80,66 +84,111 @@ std::shared_ptr<const std::vector<float>> LinearTable(int levels, Encoding encod
 
 // ------------------------------------------------------------------- decode
 
+// Full-resolution intermediates. They live in a per-thread workspace so that
+// the daemon's frame loop does not allocate (and page-fault in) tens of MB
+// per frame: cv::Mat::create reuses a buffer of the same size and type.
+struct Workspace {
+  cv::Mat linear;           // CV_32FC(1 or 3), RGB order, finite
+  cv::Mat bad;              // CV_32FC1, 1 = unusable native pixel, else 0
+  cv::Mat undistorted;      // remapped linear
+  cv::Mat undistorted_bad;  // remapped bad, > 0 where a bad pixel or the outside contributes
+};
+
 struct Decoded {
-  cv::Mat linear;    // CV_32FC(1 or 3), RGB order, finite
-  cv::Mat bad;       // CV_8UC1, 1 = unusable native pixel
+  cv::Mat linear;  // header into Workspace::linear
+  cv::Mat bad;     // header into Workspace::bad
   int saturated = 0;
   int invalid = 0;
 };
 
+// Smallest integer level k with k / max_value >= saturation (the test on encoded values).
+double SaturationLevel(double saturation, double max_value) {
+  double k = std::ceil(saturation * max_value);
+  while (k > 0 && (k - 1) / max_value >= saturation) --k;
+  while (k / max_value < saturation) ++k;
+  return k;
+}
+
+// One encoded channel value -> linear value; flags saturated / non-finite.
+// Integer types go through the table; floats are either linear or encoded.
 template <typename T>
-void DecodeRows(const cv::Mat& image, const std::array<int, 3>& colour_index, int colour_channels, bool integer,
-                bool linear_float, const std::vector<float>* table, const InputOptions& input, bool to_mono,
+struct ChannelDecoder {
+  const float* table = nullptr;  // integer types: levels -> linear
+  double saturation_level = 0;   // integer: level, float: encoded value
+  bool linear_float = false;
+  Encoding encoding = Encoding::kLinear;
+  double gamma = 1;
+
+  float operator()(T raw, bool* saturated, bool* invalid) const {
+    if constexpr (std::is_integral_v<T>) {
+      *saturated |= raw >= saturation_level;
+      return table[raw];
+    } else {
+      if (!std::isfinite(raw)) {
+        *invalid = true;
+        return 0.0f;
+      }
+      if (linear_float) return static_cast<float>(raw);
+      *saturated |= raw >= saturation_level;
+      return static_cast<float>(Linearise(raw, encoding, gamma));
+    }
+  }
+};
+
+// Pixel loop specialised on colour (3 colour channels or 1) and mono output:
+// this runs on every native pixel of every frame.
+template <typename T, bool kColour, bool kMono>
+void DecodeRows(const cv::Mat& image, const std::array<int, 3>& colour_index, const ChannelDecoder<T>& decode,
                 Decoded* out) {
   const int in_channels = image.channels();
-  const int out_channels = out->linear.channels();
-  const double max_value = integer ? static_cast<double>(std::numeric_limits<T>::max()) : 1.0;
+  constexpr int kOutChannels = (kColour && !kMono) ? 3 : 1;
+  const int ir = colour_index[0], ig = colour_index[1], ib = colour_index[2];
   for (int v = 0; v < image.rows; ++v) {
     const T* in = image.ptr<T>(v);
     float* lin = out->linear.ptr<float>(v);
-    std::uint8_t* bad = out->bad.ptr<std::uint8_t>(v);
+    float* bad = out->bad.ptr<float>(v);
+    int saturated_count = 0, invalid_count = 0;
     for (int u = 0; u < image.cols; ++u) {
       const T* px = in + static_cast<std::ptrdiff_t>(u) * in_channels;
-      std::array<double, 3> value{0, 0, 0};
-      bool saturated = false;
-      bool invalid = false;
-      for (int c = 0; c < colour_channels; ++c) {
-        const T raw = px[colour_index[c]];
-        if constexpr (std::is_integral_v<T>) {
-          saturated |= raw / max_value >= input.saturation;
-          value[c] = (*table)[raw];
+      float* o = lin + static_cast<std::ptrdiff_t>(u) * kOutChannels;
+      bool saturated = false, invalid = false;
+      if constexpr (kColour) {
+        float r = decode(px[ir], &saturated, &invalid);
+        float g = decode(px[ig], &saturated, &invalid);
+        float b = decode(px[ib], &saturated, &invalid);
+        if (invalid) r = g = b = 0.0f;
+        if constexpr (kMono) {
+          o[0] = 0.2126f * r + 0.7152f * g + 0.0722f * b;  // Rec.709 luminance of linear values
         } else {
-          const double e = static_cast<double>(raw);
-          if (!std::isfinite(e)) {
-            invalid = true;
-            value[c] = 0.0;
-            continue;
-          }
-          if (linear_float) {
-            value[c] = e;
-          } else {
-            saturated |= e >= input.saturation;
-            value[c] = Linearise(e, input.encoding, input.gamma);
-          }
+          o[0] = r;
+          o[1] = g;
+          o[2] = b;
         }
-      }
-      if (invalid) value = {0, 0, 0};
-      float* o = lin + static_cast<std::ptrdiff_t>(u) * out_channels;
-      if (to_mono) {
-        // Rec.709 luminance of the linear values.
-        o[0] = static_cast<float>(0.2126 * value[0] + 0.7152 * value[1] + 0.0722 * value[2]);
       } else {
-        for (int c = 0; c < out_channels; ++c) o[c] = static_cast<float>(value[c]);
+        o[0] = decode(px[0], &saturated, &invalid);
       }
-      bad[u] = (saturated || invalid) ? 1 : 0;
-      out->saturated += saturated ? 1 : 0;
-      out->invalid += invalid ? 1 : 0;
+      bad[u] = (saturated || invalid) ? 1.0f : 0.0f;
+      saturated_count += saturated;
+      invalid_count += invalid;
     }
+    out->saturated += saturated_count;
+    out->invalid += invalid_count;
   }
 }
 
+template <typename T>
+void DecodeAs(const cv::Mat& image, const std::array<int, 3>& colour_index, bool colour, bool mono,
+              const ChannelDecoder<T>& decode, Decoded* out) {
+  if (!colour)
+    DecodeRows<T, false, false>(image, colour_index, decode, out);
+  else if (mono)
+    DecodeRows<T, true, true>(image, colour_index, decode, out);
+  else
+    DecodeRows<T, true, false>(image, colour_index, decode, out);
+}
+
 Decoded Decode(const cv::Mat& image, bool rgb_order, bool is_linear_float, const InputOptions& input,
-               const std::string& name) {
+               const std::string& name, Workspace* workspace) {
   const int depth = image.depth();
   const int in_channels = image.channels();
   if (image.empty()) throw std::runtime_error(name + ": empty frame");
@@ -153,33 +202,41 @@ Decoded Decode(const cv::Mat& image, bool rgb_order, bool is_linear_float, const
     throw std::runtime_error(name + ": linear input must be a float image (32F or 64F)");
 
   const bool colour = in_channels >= 3;
-  const int colour_channels = colour ? 3 : 1;
   std::array<int, 3> colour_index{0, 0, 0};
   if (colour) colour_index = rgb_order ? std::array<int, 3>{0, 1, 2} : std::array<int, 3>{2, 1, 0};
-  const bool to_mono = colour && input.mono;
   const int out_channels = (colour && !input.mono) ? 3 : 1;
 
+  workspace->linear.create(image.rows, image.cols, CV_32FC(out_channels));
+  workspace->bad.create(image.rows, image.cols, CV_32FC1);
   Decoded out;
-  out.linear.create(image.rows, image.cols, CV_32FC(out_channels));
-  out.bad.create(image.rows, image.cols, CV_8UC1);
+  out.linear = workspace->linear;
+  out.bad = workspace->bad;
   std::shared_ptr<const std::vector<float>> table;
   if (integer) table = LinearTable(depth == CV_8U ? 256 : 65536, input.encoding, input.gamma);
+  auto make = [&](auto tag) {
+    using T = decltype(tag);
+    ChannelDecoder<T> decode;
+    decode.table = table ? table->data() : nullptr;
+    decode.saturation_level = std::is_integral_v<T>
+                                  ? SaturationLevel(input.saturation, std::numeric_limits<T>::max())
+                                  : input.saturation;
+    decode.linear_float = is_linear_float;
+    decode.encoding = input.encoding;
+    decode.gamma = input.gamma;
+    DecodeAs<T>(image, colour_index, colour, input.mono, decode, &out);
+  };
   switch (depth) {
     case CV_8U:
-      DecodeRows<std::uint8_t>(image, colour_index, colour_channels, true, false, table.get(), input, to_mono,
-                               &out);
+      make(std::uint8_t{});
       break;
     case CV_16U:
-      DecodeRows<std::uint16_t>(image, colour_index, colour_channels, true, false, table.get(), input, to_mono,
-                                &out);
+      make(std::uint16_t{});
       break;
     case CV_32F:
-      DecodeRows<float>(image, colour_index, colour_channels, false, is_linear_float, nullptr, input, to_mono,
-                        &out);
+      make(float{});
       break;
     default:
-      DecodeRows<double>(image, colour_index, colour_channels, false, is_linear_float, nullptr, input, to_mono,
-                         &out);
+      make(double{});
       break;
   }
   return out;
@@ -199,8 +256,12 @@ struct UndistortMaps {
 // initUndistortRectifyMap is costly at video sizes and the camera rarely
 // changes, so maps are kept for the last few (camera, size) pairs.
 std::shared_ptr<const UndistortMaps> GetUndistortMaps(const CameraModel& camera) {
-  std::vector<double> key = {static_cast<double>(camera.width), static_cast<double>(camera.height), camera.fx,
-                             camera.fy, camera.cx, camera.cy};
+  std::vector<double> key = {static_cast<double>(camera.width),
+                             static_cast<double>(camera.height),
+                             camera.fx,
+                             camera.fy,
+                             camera.cx,
+                             camera.cy};
   key.insert(key.end(), camera.distortion.begin(), camera.distortion.end());
   static std::mutex mutex;
   static std::vector<std::pair<std::vector<double>, std::shared_ptr<const UndistortMaps>>> cache;
@@ -230,19 +291,8 @@ ModelFrame Prepare(const cv::Mat& image, bool rgb_order, bool is_linear_float, c
                              std::to_string(model_height) + " must be positive");
   if (camera_native.width <= 0 || camera_native.height <= 0)
     throw std::runtime_error(name + ": the camera has no native size");
-  Decoded decoded = Decode(image, rgb_order, is_linear_float, input, name);
-  if (!file_mask.empty()) {
-    for (int v = 0; v < image.rows; ++v) {
-      const std::uint8_t* keep = file_mask.ptr<std::uint8_t>(v);
-      std::uint8_t* bad = decoded.bad.ptr<std::uint8_t>(v);
-      for (int u = 0; u < image.cols; ++u)
-        if (!keep[u] && !bad[u]) {
-          bad[u] = 1;
-          ++decoded.invalid;
-        }
-    }
-  }
-
+  if (image.empty()) throw std::runtime_error(name + ": empty frame");
+  // Checked before any pixel work: a wrong-size frame is a configuration error.
   const int width = image.cols, height = image.rows;
   CameraModel camera = camera_native;
   if (width != camera_native.width || height != camera_native.height) {
@@ -260,19 +310,36 @@ ModelFrame Prepare(const cv::Mat& image, bool rgb_order, bool is_linear_float, c
     camera.distortion = camera_native.distortion;
   }
 
+  thread_local Workspace workspace;
+  Decoded decoded = Decode(image, rgb_order, is_linear_float, input, name, &workspace);
+  if (!file_mask.empty()) {
+    for (int v = 0; v < image.rows; ++v) {
+      const std::uint8_t* keep = file_mask.ptr<std::uint8_t>(v);
+      float* bad = decoded.bad.ptr<float>(v);
+      for (int u = 0; u < image.cols; ++u)
+        if (!keep[u] && bad[u] == 0.0f) {
+          bad[u] = 1.0f;
+          ++decoded.invalid;
+        }
+    }
+  }
+
   cv::Mat linear = decoded.linear;
-  cv::Mat bad;
-  decoded.bad.convertTo(bad, CV_32F);
+  cv::Mat bad = decoded.bad;
   if (HasDistortion(camera)) {
-    const std::shared_ptr<const UndistortMaps> maps = GetUndistortMaps(camera);
-    cv::Mat undistorted, undistorted_bad;
-    cv::remap(linear, undistorted, maps->map_x, maps->map_y, cv::INTER_LINEAR, cv::BORDER_CONSTANT,
+    std::shared_ptr<const UndistortMaps> maps;
+    try {
+      maps = GetUndistortMaps(camera);
+    } catch (const cv::Exception& e) {
+      throw std::runtime_error(name + ": cannot build the undistortion map for the camera: " + e.what());
+    }
+    cv::remap(linear, workspace.undistorted, maps->map_x, maps->map_y, cv::INTER_LINEAR, cv::BORDER_CONSTANT,
               cv::Scalar::all(0));
     // Outside the frame counts as bad, so edge pixels without full support are dropped.
-    cv::remap(bad, undistorted_bad, maps->map_x, maps->map_y, cv::INTER_LINEAR, cv::BORDER_CONSTANT,
+    cv::remap(bad, workspace.undistorted_bad, maps->map_x, maps->map_y, cv::INTER_LINEAR, cv::BORDER_CONSTANT,
               cv::Scalar::all(1));
-    linear = undistorted;
-    bad = undistorted_bad;
+    linear = workspace.undistorted;
+    bad = workspace.undistorted_bad;
   }
   if (width != model_width || height != model_height) {
     cv::Mat resized, resized_bad;
@@ -366,8 +433,8 @@ float Percentile99(std::vector<float> values) {
 
 // RdBu-like diverging map in sRGB, t in [-1, 1]: blue, light grey at 0, red.
 cv::Vec3b Diverging(float t) {
-  static constexpr std::array<std::array<float, 3>, 5> kStops = {{
-      {33, 102, 172}, {146, 197, 222}, {240, 240, 240}, {244, 165, 130}, {178, 24, 43}}};
+  static constexpr std::array<std::array<float, 3>, 5> kStops = {
+      {{33, 102, 172}, {146, 197, 222}, {240, 240, 240}, {244, 165, 130}, {178, 24, 43}}};
   const float x = (std::clamp(t, -1.0f, 1.0f) + 1.0f) * 2.0f;  // 0 .. 4
   const int i = std::min(3, static_cast<int>(x));
   const float f = x - i;
@@ -436,8 +503,9 @@ EnvImage FromModelValues(const Eigen::Ref<const Eigen::MatrixXf>& values, int wi
   if (width <= 0 || height <= 0 || values.rows() != static_cast<Eigen::Index>(width) * height ||
       (values.cols() != 1 && values.cols() != 3) ||
       (!valid.empty() && valid.size() != static_cast<std::size_t>(width) * height))
-    throw std::runtime_error("cannot write '" + path + "': values are " + std::to_string(values.rows()) + "x" +
-                             std::to_string(values.cols()) + ", expected " + std::to_string(width * height) +
+    throw std::runtime_error("cannot write '" + path + "': values are " + std::to_string(values.rows()) +
+                             "x" + std::to_string(values.cols()) + ", expected " +
+                             std::to_string(width * height) +
                              " pixels x 1 or 3 channels (and a matching valid mask)");
   EnvImage image = EnvImage::Zeros(height, width, static_cast<int>(values.cols()));
   for (Eigen::Index p = 0; p < values.rows(); ++p)
@@ -460,8 +528,8 @@ std::shared_ptr<spdlog::logger> IoLogger() {
   return logger;
 }
 
-ModelFrame LoadModelFrame(const std::string& path, const CameraModel& camera_native, const InputOptions& input,
-                          int model_width, int model_height) {
+ModelFrame LoadModelFrame(const std::string& path, const CameraModel& camera_native,
+                          const InputOptions& input, int model_width, int model_height) {
   std::error_code ec;
   if (!std::filesystem::is_regular_file(path, ec))
     throw std::runtime_error("cannot read frame '" + path + "': no such file");
@@ -472,8 +540,8 @@ ModelFrame LoadModelFrame(const std::string& path, const CameraModel& camera_nat
     cv::Mat mask;
     if (!exr.mask.empty())
       mask = cv::Mat(exr.height, exr.width, CV_8UC1, const_cast<std::uint8_t*>(exr.mask.data()));
-    return Prepare(image, /*rgb_order=*/true, /*is_linear_float=*/true, mask, camera_native, input, model_width,
-                   model_height, path);
+    return Prepare(image, /*rgb_order=*/true, /*is_linear_float=*/true, mask, camera_native, input,
+                   model_width, model_height, path);
   }
   cv::Mat image;
   try {
@@ -499,16 +567,18 @@ void WriteEnvPreviewPng(const std::string& path, const EnvImage& image, PreviewK
 
 void WriteModelImagePng(const std::string& path, const Eigen::Ref<const Eigen::MatrixXf>& values, int width,
                         int height, const std::vector<std::uint8_t>& valid, PreviewKind kind, int scale) {
-  WritePngAtomically(path, RenderPreview(FromModelValues(values, width, height, valid, path), kind, scale, path));
+  WritePngAtomically(path,
+                     RenderPreview(FromModelValues(values, width, height, valid, path), kind, scale, path));
 }
 
-void WriteFramePng16(const std::string& path, const Eigen::Ref<const Eigen::MatrixXf>& linear_values, int width,
-                     int height, int channels, Encoding encoding, double gamma) {
+void WriteFramePng16(const std::string& path, const Eigen::Ref<const Eigen::MatrixXf>& linear_values,
+                     int width, int height, int channels, Encoding encoding, double gamma) {
   if (channels != 1 && channels != 3)
     throw std::runtime_error("cannot write '" + path + "': " + std::to_string(channels) + " channels");
   if (linear_values.cols() != channels)
-    throw std::runtime_error("cannot write '" + path + "': values have " + std::to_string(linear_values.cols()) +
-                             " columns, expected " + std::to_string(channels));
+    throw std::runtime_error("cannot write '" + path + "': values have " +
+                             std::to_string(linear_values.cols()) + " columns, expected " +
+                             std::to_string(channels));
   if (encoding == Encoding::kGamma && !(gamma > 0))
     throw std::runtime_error("cannot write '" + path + "': gamma must be positive");
   const EnvImage image = FromModelValues(linear_values, width, height, {}, path);
@@ -520,7 +590,8 @@ void WriteFramePng16(const std::string& path, const Eigen::Ref<const Eigen::Matr
         const float value = image.at(v, u, c);
         const double e = Encode(std::isfinite(value) ? value : 0.0, encoding, gamma);
         // OpenCV stores colour as BGR.
-        row[u * channels + (channels == 3 ? 2 - c : 0)] = static_cast<std::uint16_t>(std::lround(e * 65535.0));
+        row[u * channels + (channels == 3 ? 2 - c : 0)] =
+            static_cast<std::uint16_t>(std::lround(e * 65535.0));
       }
     }
   }
@@ -531,8 +602,9 @@ void WriteFrameExr(const std::string& path, const Eigen::Ref<const Eigen::Matrix
                    int height, int channels, const std::vector<std::uint8_t>& valid,
                    const std::map<std::string, std::string>& attributes) {
   if (linear_values.cols() != channels)
-    throw std::runtime_error("cannot write '" + path + "': values have " + std::to_string(linear_values.cols()) +
-                             " columns, expected " + std::to_string(channels));
+    throw std::runtime_error("cannot write '" + path + "': values have " +
+                             std::to_string(linear_values.cols()) + " columns, expected " +
+                             std::to_string(channels));
   WriteEnvExr(path, FromModelValues(linear_values, width, height, valid, path), attributes);
 }
 
@@ -564,17 +636,18 @@ EnvImage ResampleEquirect(const EnvImage& source, int env_height, int env_width,
     for (long k = static_cast<long>(std::floor(u0)); k < u1; ++k) {
       const double overlap = std::min(u1, k + 1.0) - std::max(u0, static_cast<double>(k));
       if (overlap <= 0) continue;
-      column_overlaps[x].push_back({static_cast<int>(((k % env_width) + env_width) % env_width),
-                                    overlap * 2.0 * kPi / env_width});
+      column_overlaps[x].push_back(
+          {static_cast<int>(((k % env_width) + env_width) % env_width), overlap * 2.0 * kPi / env_width});
     }
   }
   // Polar overlaps of every source row with target rows, as cos-theta bands.
   std::vector<std::vector<Overlap>> row_overlaps(source.height);
   for (int y = 0; y < source.height; ++y) {
     const double t0 = kPi * y / source.height, t1 = kPi * (y + 1) / source.height;
-    const int first = std::max(0, static_cast<int>(std::floor(static_cast<double>(y) * env_height / source.height)) - 1);
-    const int last = std::min(env_height - 1,
-                              static_cast<int>(std::ceil(static_cast<double>(y + 1) * env_height / source.height)));
+    const int first =
+        std::max(0, static_cast<int>(std::floor(static_cast<double>(y) * env_height / source.height)) - 1);
+    const int last = std::min(
+        env_height - 1, static_cast<int>(std::ceil(static_cast<double>(y + 1) * env_height / source.height)));
     for (int i = first; i <= last; ++i) {
       const double lo = std::max(t0, kPi * i / env_height), hi = std::min(t1, kPi * (i + 1) / env_height);
       if (hi > lo) row_overlaps[y].push_back({i, CosBand(lo, hi)});
@@ -614,10 +687,12 @@ EnvImage ResampleEquirect(const EnvImage& source, int env_height, int env_width,
   }
   EnvImage env = EnvImage::Zeros(env_height, env_width, 3);
   for (int i = 0; i < env_height; ++i) {
-    const double solid_angle = 2.0 * kPi / env_width * CosBand(kPi * i / env_height, kPi * (i + 1) / env_height);
+    const double solid_angle =
+        2.0 * kPi / env_width * CosBand(kPi * i / env_height, kPi * (i + 1) / env_height);
     for (int j = 0; j < env_width; ++j)
       for (int c = 0; c < 3; ++c)
-        env.at(i, j, c) = static_cast<float>(sum[(static_cast<std::size_t>(i) * env_width + j) * 3 + c] / solid_angle);
+        env.at(i, j, c) =
+            static_cast<float>(sum[(static_cast<std::size_t>(i) * env_width + j) * 3 + c] / solid_angle);
   }
   return env;
 }

@@ -5,15 +5,15 @@
 // are std::runtime_error carrying the file or frame name.
 #pragma once
 
+#include <spdlog/spdlog.h>
+
+#include <Eigen/Core>
 #include <cstdint>
 #include <map>
 #include <memory>
+#include <opencv2/core.hpp>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
-#include <opencv2/core.hpp>
-#include <spdlog/spdlog.h>
 
 #include "estimator/scene.h"
 #include "io/exr_io.h"
@@ -49,8 +49,8 @@ struct ModelFrame {
 // Throws std::runtime_error naming the file if it cannot be read, and
 // "PATH: frame is WxH but the camera is WcxHc (aspect a vs b)" if its aspect
 // ratio differs from the camera's by more than 0.5%.
-ModelFrame LoadModelFrame(const std::string& path, const CameraModel& camera_native, const InputOptions& input,
-                          int model_width, int model_height);
+ModelFrame LoadModelFrame(const std::string& path, const CameraModel& camera_native,
+                          const InputOptions& input, int model_width, int model_height);
 
 // The same from memory (the daemon's capture path). `image`: 1, 3 (BGR, as
 // OpenCV delivers) or 4 (BGRA) channels. Integer depths (8U, 16U) are encoded
@@ -64,6 +64,9 @@ ModelFrame LoadModelFrame(const std::string& path, const CameraModel& camera_nat
 // a bad pixel or the outside of the frame contributes) -> area-average to
 // model_width x model_height. Throws std::runtime_error on an unsupported
 // depth/channel count or the aspect mismatch above (message prefix `name`).
+// Thread-safe; each calling thread keeps its full-resolution scratch buffers
+// (about 8 floats per native pixel) for reuse, and undistortion maps are
+// cached for the last few (camera, size) pairs.
 ModelFrame PrepareModelFrame(const cv::Mat& image, bool is_linear_float, const CameraModel& camera_native,
                              const InputOptions& input, int model_width, int model_height,
                              const std::string& name);
@@ -88,8 +91,8 @@ void WriteModelImagePng(const std::string& path, const Eigen::Ref<const Eigen::M
 // Encodes linear values (clipped to [0, 1]) with `encoding` (sRGB, 1/gamma
 // power, or identity) into a 16-bit grey or RGB PNG that LoadModelFrame reads
 // back. linear_values: [width*height x channels], channels 1 or 3. Atomic.
-void WriteFramePng16(const std::string& path, const Eigen::Ref<const Eigen::MatrixXf>& linear_values, int width,
-                     int height, int channels, Encoding encoding, double gamma = 2.2);
+void WriteFramePng16(const std::string& path, const Eigen::Ref<const Eigen::MatrixXf>& linear_values,
+                     int width, int height, int channels, Encoding encoding, double gamma = 2.2);
 
 // Writes linear values as a float32 EXR frame (exr_io), read back exactly by
 // LoadModelFrame. `valid`, if non-empty, becomes the file's mask channel.

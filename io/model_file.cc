@@ -25,6 +25,7 @@ class Writer {
     bytes_.insert(bytes_.end(), p, p + sizeof(T));
   }
   void Raw(const void* data, std::size_t size) {
+    if (size == 0) return;  // data may be null for empty arrays
     const auto* p = static_cast<const char*>(data);
     bytes_.insert(bytes_.end(), p, p + size);
   }
@@ -73,7 +74,7 @@ class Reader {
     if (n > size_ / sizeof(T) + 1) Fail("an array claims more elements than the file holds");
     Need(n * sizeof(T), "an array");
     std::vector<T> v(n);
-    std::memcpy(v.data(), data_ + pos_, n * sizeof(T));
+    if (n > 0) std::memcpy(v.data(), data_ + pos_, n * sizeof(T));
     pos_ += n * sizeof(T);
     return v;
   }
@@ -86,7 +87,9 @@ class Reader {
     const std::size_t bytes = static_cast<std::size_t>(rows * cols) * sizeof(Scalar);
     Need(bytes, "a matrix");
     M m(rows, cols);
-    std::memcpy(m.data(), data_ + pos_, bytes);
+    // Never memcpy into a null data() (empty matrix): that lets the compiler
+    // assume data() != nullptr and drop the null check in Eigen's free.
+    if (bytes > 0) std::memcpy(m.data(), data_ + pos_, bytes);
     pos_ += bytes;
     return m;
   }
@@ -108,6 +111,7 @@ class Reader {
 void WritePayload(const Model& m, Writer& w) {
   w.String(m.scene_hash);
   w.String(m.scene_source);
+  w.Pod<std::int32_t>(m.transport_version);
   const CameraModel& c = m.camera;
   w.Pod<std::int32_t>(c.width);
   w.Pod<std::int32_t>(c.height);
@@ -148,6 +152,7 @@ Model ReadPayload(Reader& r) {
   Model m;
   m.scene_hash = r.String();
   m.scene_source = r.String();
+  m.transport_version = r.Pod<std::int32_t>();
   CameraModel& c = m.camera;
   c.width = r.Pod<std::int32_t>();
   c.height = r.Pod<std::int32_t>();
@@ -287,6 +292,12 @@ bool ModelIsUpToDate(const std::string& path, const std::string& scene_hash, std
   }
   try {
     const Model m = LoadModel(path);
+    if (m.transport_version != kTransportVersion) {
+      if (reason)
+        *reason = fmt::format("it was built by transport version {}, this build is version {}", m.transport_version,
+                              kTransportVersion);
+      return false;
+    }
     if (m.scene_hash != scene_hash) {
       if (reason) *reason = "the scene or one of its files changed (hash " + m.scene_hash + " -> " + scene_hash + ")";
       return false;

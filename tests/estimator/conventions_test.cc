@@ -261,7 +261,9 @@ TEST(Conventions, UniformSamplesAreUniformInSolidAngle) {
     // The uniform-in-theta mean of cos theta, to show the check has teeth.
     const double t0 = g.ThetaEdge(row), t1 = g.ThetaEdge(row + 1);
     const double wrong = (std::sin(t1) - std::sin(t0)) / (t1 - t0);
-    if (row == 0) EXPECT_GT(std::abs(wrong - 0.5 * (c0 + c1)), 50 * se);
+    if (row == 0) {
+      EXPECT_GT(std::abs(wrong - 0.5 * (c0 + c1)), 50 * se);
+    }
     // Azimuth uniform across the column.
     EXPECT_NEAR(mphi, 0.5 * (g.PhiEdge(5) + g.PhiEdge(6)), 5 * (2 * kPi / g.width) / std::sqrt(12.0 * n));
   }
@@ -313,7 +315,8 @@ TEST(Conventions, AnglesDirectionRoundTrip) {
     // Compare azimuths modulo 2 pi.
     const double dphi = std::remainder(ph2 - ph, 2 * kPi);
     EXPECT_NEAR(dphi, 0.0, 1e-9);
-    ExpectNear3(AnglesToDirection(th2, ph2), d, 1e-12);
+    // acos near the poles: an ulp of z is ~1e-16 / sin(theta) in theta.
+    ExpectNear3(AnglesToDirection(th2, ph2), d, 1e-10);
   }
   // Direction -> angles -> direction for random vectors of any length.
   std::normal_distribution<double> n01;

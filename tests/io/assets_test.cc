@@ -1,5 +1,7 @@
 #include "io/assets.h"
 
+#include <gtest/gtest.h>
+
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
@@ -11,8 +13,6 @@
 #include <stdexcept>
 #include <string>
 #include <vector>
-
-#include <gtest/gtest.h>
 
 #include "io/exr_io.h"
 #include "tests/support/test_support.h"
@@ -143,14 +143,16 @@ TEST(ConvertHdriJs, BadFilesAreErrorsNamingTheFile) {
   const fs::path not_exr = dir / "not_exr.exr.js";
   WriteText(not_exr, "export default 'data:application/exr;base64," +
                          EncodeBase64(std::vector<char>(100, 'x')) + "'\n");
-  EXPECT_NE(ErrorOf([&] { ConvertHdriJs(not_exr.string(), (dir / "c.exr").string()); }).find("not_exr.exr.js"),
-            std::string::npos);
+  EXPECT_NE(
+      ErrorOf([&] { ConvertHdriJs(not_exr.string(), (dir / "c.exr").string()); }).find("not_exr.exr.js"),
+      std::string::npos);
   const fs::path unclosed = dir / "unclosed.exr.js";
   WriteText(unclosed, "export default 'data:application/exr;base64,QUJD");
   EXPECT_NE(ErrorOf([&] { ConvertHdriJs(unclosed.string(), (dir / "d.exr").string()); }).find("unclosed"),
             std::string::npos);
-  EXPECT_NE(ErrorOf([&] { ConvertHdriJs((dir / "missing.exr.js").string(), (dir / "e.exr").string()); })
-                .find("missing.exr.js"),
+  EXPECT_NE(ErrorOf([&] {
+              ConvertHdriJs((dir / "missing.exr.js").string(), (dir / "e.exr").string());
+            }).find("missing.exr.js"),
             std::string::npos);
   for (const char* out : {"a.exr", "b.exr", "c.exr", "d.exr", "e.exr"}) EXPECT_FALSE(fs::exists(dir / out));
   fs::remove_all(dir);
@@ -197,7 +199,8 @@ TEST(ConvertAllHdris, ConvertsEveryFileAndSkipsUpToDateOutputs) {
 // The real files: set UMBRA_PMNDRS_HDRI_DIR to node_modules/@pmndrs/assets/hdri.
 TEST(ConvertHdriJs, RealPmndrsParkIfAvailable) {
   const char* dir = std::getenv("UMBRA_PMNDRS_HDRI_DIR");
-  if (!dir || !*dir) GTEST_SKIP() << "skipped: set UMBRA_PMNDRS_HDRI_DIR to @pmndrs/assets/hdri to test real files";
+  if (!dir || !*dir)
+    GTEST_SKIP() << "skipped: set UMBRA_PMNDRS_HDRI_DIR to @pmndrs/assets/hdri to test real files";
   const fs::path js = fs::path(dir) / "park.exr.js";
   ASSERT_TRUE(fs::exists(js)) << js;
   const fs::path scratch = testing::ScratchDir("hdri_park");

@@ -1,17 +1,17 @@
 #include "io/exr_io.h"
 
+#include <gtest/gtest.h>
+
 #include <cmath>
 #include <filesystem>
-#include <functional>
-#include <limits>
 #include <fstream>
+#include <functional>
 #include <iterator>
+#include <limits>
 #include <map>
 #include <stdexcept>
 #include <string>
 #include <vector>
-
-#include <gtest/gtest.h>
 
 #include "tests/support/test_support.h"
 
@@ -25,7 +25,8 @@ EnvImage Ramp(int height, int width, int channels) {
   for (int r = 0; r < height; ++r)
     for (int c = 0; c < width; ++c)
       for (int k = 0; k < channels; ++k)
-        image.at(r, c, k) = 0.001f * r - 0.37f * c + 10.0f * k + 1.0f / (1 + r + c);  // not half-representable
+        image.at(r, c, k) =
+            0.001f * r - 0.37f * c + 10.0f * k + 1.0f / (1 + r + c);  // not half-representable
   return image;
 }
 
@@ -59,9 +60,11 @@ TEST(ExrIo, RoundTripThreeChannelsMaskAndAttributes) {
   image.mask.assign(32 * 64, 1);
   for (int c = 0; c < 64; ++c) image.mask[31 * 64 + c] = 0;  // drop the nadir row
   image.mask[5] = 0;
-  const std::map<std::string, std::string> attributes = {
-      {"conventions", "1"}, {"lambda_s", "0.01"}, {"lambda_r", "0.0001"}, {"scene_hash", "0123abcd"},
-      {"kind", "differential"}};
+  const std::map<std::string, std::string> attributes = {{"conventions", "1"},
+                                                         {"lambda_s", "0.01"},
+                                                         {"lambda_r", "0.0001"},
+                                                         {"scene_hash", "0123abcd"},
+                                                         {"kind", "differential"}};
   WriteEnvExr(path.string(), image, attributes);
   EXPECT_TRUE(fs::exists(path));
   EXPECT_FALSE(fs::exists(path.string() + ".tmp"));

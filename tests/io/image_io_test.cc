@@ -1,16 +1,16 @@
 #include "io/image_io.h"
 
+#include <gtest/gtest.h>
+
 #include <cmath>
 #include <filesystem>
 #include <functional>
 #include <limits>
+#include <opencv2/imgcodecs.hpp>
 #include <random>
 #include <stdexcept>
 #include <string>
 #include <vector>
-
-#include <gtest/gtest.h>
-#include <opencv2/imgcodecs.hpp>
 
 #include "estimator/conventions.h"
 #include "estimator/equirect.h"
@@ -64,7 +64,7 @@ TEST_F(ImageIoTest, Srgb8BitIsLinearisedExactlyAndBgrBecomesRgb) {
   cv::Mat image(12, 16, CV_8UC3);
   for (int v = 0; v < image.rows; ++v)
     for (int u = 0; u < image.cols; ++u) {
-      const int base = (v * image.cols + u) % 240;  // stays below the saturation level
+      const int base = (v * image.cols + u) % 240;                      // stays below the saturation level
       image.at<cv::Vec3b>(v, u) = cv::Vec3b(base, base / 2, base / 3);  // B, G, R
     }
   WritePng(dir_ / "srgb8.png", image);
@@ -86,7 +86,8 @@ TEST_F(ImageIoTest, Srgb8BitIsLinearisedExactlyAndBgrBecomesRgb) {
 TEST_F(ImageIoTest, Gamma16BitAndLinear16BitGreyAreLinearised) {
   cv::Mat image(8, 8, CV_16UC1);
   for (int v = 0; v < 8; ++v)
-    for (int u = 0; u < 8; ++u) image.at<std::uint16_t>(v, u) = static_cast<std::uint16_t>(1000 * (v * 8 + u));
+    for (int u = 0; u < 8; ++u)
+      image.at<std::uint16_t>(v, u) = static_cast<std::uint16_t>(1000 * (v * 8 + u));
   WritePng(dir_ / "grey16.png", image);
   const ModelFrame gamma =
       LoadModelFrame((dir_ / "grey16.png").string(), MakeCamera(8, 8), Input(Encoding::kGamma, 1.8), 8, 8);
@@ -105,11 +106,11 @@ TEST_F(ImageIoTest, AreaAverageOfLinearValuesOverExactBlocks) {
   std::uniform_int_distribution<int> level(0, 60000);
   cv::Mat image(48, 64, CV_16UC3);
   for (int v = 0; v < 48; ++v)
-    for (int u = 0; u < 64; ++u)
-      image.at<cv::Vec3w>(v, u) = cv::Vec3w(level(rng), level(rng), level(rng));
+    for (int u = 0; u < 64; ++u) image.at<cv::Vec3w>(v, u) = cv::Vec3w(level(rng), level(rng), level(rng));
   WritePng(dir_ / "big.png", image);
   for (const Encoding encoding : {Encoding::kSrgb, Encoding::kLinear}) {
-    const ModelFrame frame = LoadModelFrame((dir_ / "big.png").string(), MakeCamera(64, 48), Input(encoding), 16, 12);
+    const ModelFrame frame =
+        LoadModelFrame((dir_ / "big.png").string(), MakeCamera(64, 48), Input(encoding), 16, 12);
     ASSERT_EQ(frame.width, 16);
     ASSERT_EQ(frame.height, 12);
     for (int mv = 0; mv < 12; ++mv)
@@ -184,8 +185,8 @@ TEST_F(ImageIoTest, MonoTakesRec709LuminanceOfLinearValues) {
   input.mono = true;
   const ModelFrame frame = LoadModelFrame((dir_ / "colour.png").string(), MakeCamera(4, 4), input, 2, 2);
   ASSERT_EQ(frame.channels, 1);
-  const double expected =
-      0.2126 * SrgbToLinear(200 / 255.0) + 0.7152 * SrgbToLinear(120 / 255.0) + 0.0722 * SrgbToLinear(30 / 255.0);
+  const double expected = 0.2126 * SrgbToLinear(200 / 255.0) + 0.7152 * SrgbToLinear(120 / 255.0) +
+                          0.0722 * SrgbToLinear(30 / 255.0);
   for (int p = 0; p < 4; ++p) EXPECT_NEAR(frame.values(p, 0), expected, 1e-6);
 }
 
@@ -236,12 +237,14 @@ TEST_F(ImageIoTest, PrepareFromMemoryReadsBgrFloatAsLinear) {
   // Encoded float input gets the saturation test and the curve.
   cv::Mat encoded(6, 8, CV_32FC1, cv::Scalar(0.5));
   encoded.at<float>(0, 0) = 1.0f;
-  const ModelFrame e = PrepareModelFrame(encoded, false, MakeCamera(8, 6), Input(Encoding::kSrgb), 8, 6, "enc");
+  const ModelFrame e =
+      PrepareModelFrame(encoded, false, MakeCamera(8, 6), Input(Encoding::kSrgb), 8, 6, "enc");
   EXPECT_EQ(e.saturated_native, 1);
   EXPECT_NEAR(e.values(1, 0), SrgbToLinear(0.5), 1e-6);
   // Linear integer input is refused; so is a bad size.
   EXPECT_NE(ErrorOf([&] {
-              PrepareModelFrame(cv::Mat(6, 8, CV_8UC1), true, MakeCamera(8, 6), Input(Encoding::kSrgb), 4, 3, "x");
+              PrepareModelFrame(cv::Mat(6, 8, CV_8UC1), true, MakeCamera(8, 6), Input(Encoding::kSrgb), 4, 3,
+                                "x");
             }).find("x:"),
             std::string::npos);
   EXPECT_NE(ErrorOf([&] {
@@ -274,7 +277,8 @@ TEST_F(ImageIoTest, UndistortionPutsADotBackWithinHalfAPixel) {
         xu = xd / factor;
         yu = yd / factor;
       }
-      distorted.at<float>(vd, ud) = static_cast<float>(ideal(xu * camera.fx + camera.cx, yu * camera.fy + camera.cy));
+      distorted.at<float>(vd, ud) =
+          static_cast<float>(ideal(xu * camera.fx + camera.cx, yu * camera.fy + camera.cy));
     }
   auto centroid = [](const Eigen::MatrixXf& values, int width, double u0, double v0, double radius, double* u,
                      double* v) {
@@ -291,12 +295,14 @@ TEST_F(ImageIoTest, UndistortionPutsADotBackWithinHalfAPixel) {
   };
   CameraModel pinhole = camera;
   pinhole.distortion.clear();
-  const ModelFrame raw = PrepareModelFrame(distorted, true, pinhole, Input(Encoding::kLinear), 320, 240, "raw");
+  const ModelFrame raw =
+      PrepareModelFrame(distorted, true, pinhole, Input(Encoding::kLinear), 320, 240, "raw");
   double u, v;
   centroid(raw.values, 320, dot_u, dot_v, 15, &u, &v);
   EXPECT_GT(std::hypot(u - dot_u, v - dot_v), 3.0) << "the test's distortion is too weak to prove anything";
 
-  const ModelFrame frame = PrepareModelFrame(distorted, true, camera, Input(Encoding::kLinear), 320, 240, "dist");
+  const ModelFrame frame =
+      PrepareModelFrame(distorted, true, camera, Input(Encoding::kLinear), 320, 240, "dist");
   centroid(frame.values, 320, dot_u, dot_v, 12, &u, &v);
   EXPECT_NEAR(u, dot_u, 0.5);
   EXPECT_NEAR(v, dot_v, 0.5);
@@ -307,7 +313,8 @@ TEST_F(ImageIoTest, UndistortionPutsADotBackWithinHalfAPixel) {
   EXPECT_TRUE(AllFinite(frame.values));
 
   // At half resolution (pixel centres: u' + 0.5 = (u + 0.5) / 2), through the cached maps again.
-  const ModelFrame half = PrepareModelFrame(distorted, true, camera, Input(Encoding::kLinear), 160, 120, "half");
+  const ModelFrame half =
+      PrepareModelFrame(distorted, true, camera, Input(Encoding::kLinear), 160, 120, "half");
   centroid(half.values, 160, (dot_u + 0.5) / 2 - 0.5, (dot_v + 0.5) / 2 - 0.5, 7, &u, &v);
   EXPECT_NEAR(u, (dot_u + 0.5) / 2 - 0.5, 0.25);
   EXPECT_NEAR(v, (dot_v + 0.5) / 2 - 0.5, 0.25);
