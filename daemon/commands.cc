@@ -234,10 +234,11 @@ int RunEstimate(const EstimateOptions& o) {
 
 // ----------------------------------------------------------------- synth
 struct SynthOptions {
-  std::string model, env, output, env_output;
+  std::string model, env, output, env_output, diff_output;
   double rotate_deg = 0;
   std::vector<double> occluder;  // azimuth, elevation, radius (degrees), remaining fraction
   double noise = 0;               // Gaussian sigma, relative to the mean kept-pixel value
+  double exposure = 0;            // 0 = auto: the brightest kept pixel at 80% of full scale
   std::uint64_t seed = 1;
 };
 
@@ -248,6 +249,7 @@ int RunSynth(const SynthOptions& o) {
   const Transport& t = model.transport;
   HdriStats stats;
   EnvImage env = LoadHdriAsEnv(o.env, t.grid.height, t.grid.width, o.rotate_deg, &stats);
+  const EnvImage env_without_occluder = env;
   if (stats.negatives > 0)
     Log()->info("'{}': {} negative values clamped to 0 (min {:.4g})", o.env, stats.negatives, stats.min_value);
   if (!o.occluder.empty()) {
@@ -275,8 +277,10 @@ int RunSynth(const SynthOptions& o) {
     const Eigen::MatrixXf& A = t.A[t.channels == 1 ? 0 : c];
     y.col(c).noalias() = A * x.col(c).cast<float>();
   }
-  // Expose so that the brightest kept pixel sits at 80% of full scale.
-  const float exposure = 0.8f / std::max(y.maxCoeff(), 1e-20f);
+  // Auto exposure puts the brightest kept pixel at 80% of full scale; give
+  // --exposure to keep a frame pair on the same scale.
+  const float exposure =
+      o.exposure > 0 ? static_cast<float>(o.exposure) : 0.8f / std::max(y.maxCoeff(), 1e-20f);
   y *= exposure;
   if (o.noise > 0) {
     std::mt19937_64 rng(o.seed);
@@ -293,6 +297,18 @@ int RunSynth(const SynthOptions& o) {
   if (!o.env_output.empty()) {
     EnvImage used = KeptToEnvImage(t, x * exposure);
     WriteEnvExr(o.env_output, used, MapAttributes(model, "truth"));
+    WriteEnvPreviewPng(PreviewPathFor(o.env_output), used, PreviewKind::kAbsolute);
+  }
+  if (!o.diff_output.empty()) {
+    // The true differential map: with minus without the occluder, same exposure.
+    Eigen::MatrixXd before = EnvImageToKept(t, env_without_occluder);
+    if (model.input.mono) {
+      Eigen::MatrixXd lum = 0.2126 * before.col(0) + 0.7152 * before.col(1) + 0.0722 * before.col(2);
+      before = lum;
+    }
+    EnvImage truth = KeptToEnvImage(t, (x - before) * exposure);
+    WriteEnvExr(o.diff_output, truth, MapAttributes(model, "differential"));
+    WriteEnvPreviewPng(PreviewPathFor(o.diff_output), truth, PreviewKind::kDifferential);
   }
   std::printf("wrote %s (y = A x from %s, exposure %.4g%s)\n", o.output.c_str(), o.env.c_str(), exposure,
               o.noise > 0 ? fmt::format(", noise sigma {:.3g} x mean", o.noise).c_str() : "");
@@ -319,6 +335,64 @@ int RunAssets(const std::string& npm_dir, const std::string& out_dir, double bun
                 h.skipped ? "" : fmt::format(", {} negative values clamped to 0 (min {:.4g})", h.negatives_clamped,
                                              h.min_value).c_str());
   if (done.size() != 18) Log()->warn("expected 18 HDRIs, found {}", done.size());
+  return 0;
+}
+
+// ----------------------------------------------------------------- compare
+struct CompareOptions {
+  std::string estimate, truth;
+  bool fit_scale = false;
+  bool json = false;
+};
+
+// Errors of an env map against a reference on the estimate's kept texels
+// (mean over channels): RMSE, SSIM, and where each map is most negative.
+int RunCompare(const CompareOptions& o) {
+  const EnvImage est = ReadExr(o.estimate), truth = ReadExr(o.truth);
+  if (est.height != truth.height || est.width != truth.width)
+    throw std::runtime_error(fmt::format("'{}' is {}x{} but '{}' is {}x{}", o.estimate, est.height, est.width,
+                                         o.truth, truth.height, truth.width));
+  const EnvGrid grid{est.height, est.width};
+  Eigen::VectorXd e(grid.size()), t(grid.size());
+  for (int i = 0; i < grid.size(); ++i) {
+    double se = 0, st = 0;
+    for (int c = 0; c < est.channels; ++c) se += est.data[static_cast<size_t>(i) * est.channels + c];
+    for (int c = 0; c < truth.channels; ++c) st += truth.data[static_cast<size_t>(i) * truth.channels + c];
+    e[i] = se / est.channels;
+    t[i] = st / truth.channels;
+  }
+  std::vector<std::uint8_t> mask = est.mask;
+  double scale = 1;
+  if (o.fit_scale) {  // the estimate is known only up to the camera's exposure
+    double num = 0, den = 0;
+    for (int i = 0; i < grid.size(); ++i)
+      if (mask.empty() || mask[i]) {
+        num += e[i] * t[i];
+        den += e[i] * e[i];
+      }
+    scale = den > 0 ? num / den : 1;
+    e *= scale;
+  }
+  const double rmse = MaskedRmse(e, t, mask), ssim = MaskedSsim(grid, e, t, mask);
+  auto argmin = [&](const Eigen::VectorXd& v) {
+    int best = -1;
+    for (int i = 0; i < grid.size(); ++i)
+      if ((mask.empty() || mask[i]) && (best < 0 || v[i] < v[best])) best = i;
+    return best;
+  };
+  const int me = argmin(e), mt = argmin(t);
+  const double angle = AngleBetweenDeg(grid.CenterDirection(me / grid.width, me % grid.width),
+                                       grid.CenterDirection(mt / grid.width, mt % grid.width));
+  if (o.json) {
+    std::printf("{\"rmse\": %.6g, \"ssim\": %.6f, \"scale\": %.6g, \"min_texel_estimate\": %d, "
+                "\"min_texel_truth\": %d, \"min_angle_deg\": %.3f}\n",
+                rmse, ssim, scale, me, mt, angle);
+  } else {
+    std::printf("RMSE %.4g, SSIM %.4f on kept texels%s\n", rmse, ssim,
+                o.fit_scale ? fmt::format(" (estimate scaled by {:.4g})", scale).c_str() : "");
+    std::printf("most negative texel: estimate (%d, %d), truth (%d, %d), %.1f deg apart\n", me / grid.width,
+                me % grid.width, mt / grid.width, mt % grid.width, angle);
+  }
   return 0;
 }
 
@@ -375,7 +449,10 @@ int RunUmbra(const std::vector<std::string>& args) {
       ->delimiter(',');
   s->add_option("--noise", synth.noise, "Gaussian noise sigma relative to the mean pixel value");
   s->add_option("--seed", synth.seed, "noise seed");
+  s->add_option("--exposure", synth.exposure, "scale from env radiance to image value (default: auto)")
+      ->check(CLI::PositiveNumber);
   s->add_option("--env-output", synth.env_output, "write the env map used (model resolution, exposed) as EXR");
+  s->add_option("--diff-output", synth.diff_output, "write the true differential map (with minus without --occluder)");
   s->callback([&] { run = [&] { return RunSynth(synth); }; });
 
   std::string npm_dir, assets_dir;
@@ -385,6 +462,14 @@ int RunUmbra(const std::vector<std::string>& args) {
   a->add_option("--out", assets_dir, "output folder")->required();
   a->add_option("--bunny-height", bunny_height, "bunny height in metres")->check(CLI::PositiveNumber);
   a->callback([&] { run = [&] { return RunAssets(npm_dir, assets_dir, bunny_height); }; });
+
+  CompareOptions cmp;
+  auto* c = app.add_subcommand("compare", "RMSE and SSIM of an env map against a reference, on kept texels");
+  c->add_option("estimate", cmp.estimate, "estimated map (EXR; its mask channel selects the texels)")->required();
+  c->add_option("truth", cmp.truth, "reference map (EXR)")->required();
+  c->add_flag("--fit-scale", cmp.fit_scale, "scale the estimate by the least-squares factor first (unknown exposure)");
+  c->add_flag("--json", cmp.json, "emit JSON");
+  c->callback([&] { run = [&] { return RunCompare(cmp); }; });
 
   std::vector<std::string> reversed(args.rbegin(), args.rend() - 1);
   try {

@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# One-time (and idempotent) set-up on Debian 12 as root: installs the Debian
+# packages that are missing, fetches the npm asset packages into .cache/npm,
+# builds umbra in build/ and converts the assets into assets/. Every step is
+# skipped when its result is already there, so a second run takes seconds.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+say() { printf '\033[1m[setup]\033[0m %s\n' "$*" >&2; }
+
+PACKAGES=(cmake ninja-build g++ pkg-config
+  libembree-dev libeigen3-dev libopencv-dev libopenexr-dev libspdlog-dev libyaml-cpp-dev libcli11-dev
+  libgtest-dev libgmock-dev libbenchmark-dev libtbb-dev libsystemd-dev python3-numpy python3-scipy)
+missing=()
+for p in "${PACKAGES[@]}"; do
+  dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
+done
+# Node's npm may come from another package than Debian's `npm` (e.g. a bundled nodejs): take any npm.
+command -v npm >/dev/null 2>&1 || missing+=(nodejs npm)
+if ((${#missing[@]})); then
+  say "installing Debian packages: ${missing[*]}"
+  if [[ $(id -u) -ne 0 ]]; then echo "[setup] run as root to install packages" >&2; exit 1; fi
+  apt-get update -q
+  DEBIAN_FRONTEND=noninteractive apt-get install -y -q --no-install-recommends "${missing[@]}"
+else
+  say "Debian packages: all present"
+fi
+
+# Assets: the Stanford bunny and the CC0 HDRIs, as npm packages (pinned).
+NPM_DIR="$ROOT/.cache/npm"
+if [[ -f "$NPM_DIR/node_modules/bunny/index.js" && -d "$NPM_DIR/node_modules/@pmndrs/assets/hdri" ]]; then
+  say "npm assets: present in .cache/npm"
+else
+  say "fetching npm packages bunny@1.0.1 and @pmndrs/assets@1.7.0 into .cache/npm"
+  mkdir -p "$NPM_DIR"
+  npm install --prefix "$NPM_DIR" --no-audit --no-fund --no-package-lock --no-save \
+    bunny@1.0.1 @pmndrs/assets@1.7.0 >&2
+fi
+
+say "building (Release) in build/"
+cmake -S "$ROOT" -B "$ROOT/build" -G Ninja -DCMAKE_BUILD_TYPE=Release >/dev/null
+cmake --build "$ROOT/build" -j"$(nproc)"
+
+say "converting assets into assets/ (bunny.ply, hdri/*.exr)"
+"$ROOT/build/daemon/umbra" assets --npm-dir "$NPM_DIR" --out "$ROOT/assets" --bunny-height 0.2 >&2
