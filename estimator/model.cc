@@ -21,6 +21,9 @@ std::shared_ptr<spdlog::logger> Logger() {
 // Below this reciprocal condition number no digit of a double solve is
 // trustworthy; we refuse rather than emit noise.
 constexpr double kRefuseRcond = 1e-15;
+// Above this condition number a solve is still meaningful in double but
+// amplifies noise strongly: warn.
+constexpr double kWarnRcond = 1e-10;
 
 }  // namespace
 
@@ -99,6 +102,10 @@ ChannelSystem BuildChannelSystem(const Eigen::MatrixXf& A, const EnvGrid& grid, 
   std::string note;
   sys.factor = FactorSpd(sys.B, what, &note);
   Logger()->info("{}: {} x {} system, s = {:.4g}, {}", what, sys.B.rows(), sys.B.cols(), sys.scale, note);
+  if (sys.factor.rcond < kWarnRcond)
+    Logger()->warn("{}: estimated condition number {:.3g} exceeds {:.0e}: solutions will amplify noise and model "
+                   "error; consider raising regularization.lambda_r (now {:.3g}) or lambda_s (now {:.3g})",
+                   what, 1.0 / sys.factor.rcond, 1.0 / kWarnRcond, reg.lambda_r, reg.lambda_s);
   return sys;
 }
 
