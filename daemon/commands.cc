@@ -132,9 +132,9 @@ int RunInspect(const std::string& path, bool json) {
   for (int r = 0; r < t.grid.height; ++r) std::printf("%d%s", kept_per_row[r], r + 1 < t.grid.height ? " " : "\n");
   int dropped_rows_from = t.grid.height;
   while (dropped_rows_from > 0 && kept_per_row[dropped_rows_from - 1] == 0) --dropped_rows_from;
-  if (dropped_rows_from <= t.grid.height / 2)
-    std::printf("  rows %d..%d dropped entirely: the lower hemisphere carries no signal\n", dropped_rows_from,
-                t.grid.height - 1);
+  if (dropped_rows_from < t.grid.height)
+    std::printf("  rows %d..%d (elevation %.1f to -90 deg) dropped entirely: no pixel receives light from there\n",
+                dropped_rows_from, t.grid.height - 1, 90.0 - 180.0 * dropped_rows_from / t.grid.height);
   std::printf("pixels       kept %d of %d (masked %d, see nothing %d, partly unmodelled %d, unobserved %d)\n",
               st.pixels_kept, st.pixels_total, st.pixels_masked, st.pixels_missed, st.pixels_partial,
               st.pixels_unobserved);

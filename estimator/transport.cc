@@ -172,8 +172,8 @@ HorizonClass Classify(const TexelGeometry& g, int texel, const Eigen::Vector3d& 
 
 class Builder {
  public:
-  Builder(const Scene& scene, const EmbreeScene& embree, int channels)
-      : scene_(scene), embree_(embree), grid_{scene.model.env_height, scene.model.env_width},
+  Builder(const Scene& scene, const EmbreeScene& embree, int channels, RayQueries queries)
+      : scene_(scene), embree_(embree), queries_(queries), grid_{scene.model.env_height, scene.model.env_width},
         camera_(scene.camera.Rescaled(scene.model.width, scene.model.height)), channels_(channels) {
     texel_geometry_.resize(grid_.size());
     for (int r = 0; r < grid_.height; ++r)
@@ -337,7 +337,15 @@ class Builder {
         }
       }
       if (live == 0) continue;
-      embree_.Occluded16(origins, dirs, active, lanes, occluded);
+      if (queries_ == RayQueries::kPackets16) {
+        embree_.Occluded16(origins, dirs, active, lanes, occluded);
+      } else {
+        for (int lane = 0; lane < lanes; ++lane)
+          occluded[lane] = active[lane] && embree_.Occluded(Eigen::Vector3f(origins[lane][0], origins[lane][1],
+                                                                            origins[lane][2]).cast<double>(),
+                                                            Eigen::Vector3f(dirs[lane][0], dirs[lane][1],
+                                                                            dirs[lane][2]).cast<double>());
+      }
       *rays += live;
       for (int lane = 0; lane < lanes; ++lane) {
         if (!active[lane]) continue;
@@ -367,6 +375,7 @@ class Builder {
  private:
   const Scene& scene_;
   const EmbreeScene& embree_;
+  RayQueries queries_;
   EnvGrid grid_;
   CameraModel camera_;
   int channels_;
@@ -399,7 +408,7 @@ void PruneTexels(Transport* t, double threshold) {
   t->stats.texels_dropped = t->stats.texels_total - t->stats.texels_kept;
 }
 
-Transport BuildTransport(const Scene& scene, const ProgressCallback& progress_callback) {
+Transport BuildTransport(const Scene& scene, const ProgressCallback& progress_callback, RayQueries queries) {
   const std::vector<std::string> errors = scene.Check();
   if (!errors.empty()) {
     std::string message = "scene '" + scene.source + "' is invalid:";
@@ -419,7 +428,7 @@ Transport BuildTransport(const Scene& scene, const ProgressCallback& progress_ca
   t.stats.bounce_pass = opt.bounces > 0;
 
   EmbreeScene embree(scene.surfaces);
-  Builder builder(scene, embree, t.channels);
+  Builder builder(scene, embree, t.channels, queries);
   std::vector<Eigen::MatrixXf> full(t.channels, Eigen::MatrixXf::Zero(pixels, texels));
   std::vector<Builder::PixelFate> fate(pixels);
   std::atomic<std::uint64_t> rays{0};

@@ -48,11 +48,16 @@ struct Transport {
   TransportStats stats;
 };
 
+// How the builder queries Embree (results are identical either way; the
+// benchmark compares their speed).
+enum class RayQueries { kPackets16, kSingle };
+
 // Builds A for the scene's camera rescaled to the model resolution. Parallel
 // over pixels with TBB; deterministic for a seed whatever the thread count
 // (each pixel draws from its own random stream). `progress` counts pixels.
 // Throws std::runtime_error if the scene fails Check() or nothing is kept.
-Transport BuildTransport(const Scene& scene, const ProgressCallback& progress = {});
+Transport BuildTransport(const Scene& scene, const ProgressCallback& progress = {},
+                         RayQueries queries = RayQueries::kPackets16);
 
 // Keeps only the texels of `transport` whose column norm is at least
 // threshold * max; updates kept_texels, A and stats (used by BuildTransport).

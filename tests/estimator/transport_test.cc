@@ -219,6 +219,15 @@ TEST(Transport, DeterministicForAnyThreadCount) {
   EXPECT_GT((one.A[0] - other.A[0]).cwiseAbs().maxCoeff(), 0.0f) << "the seed changes nothing";
 }
 
+TEST(Transport, PacketAndSingleRayQueriesAgree) {
+  const Scene scene = SphereOnPlane(0);
+  const Transport packets = BuildTransport(scene, {}, RayQueries::kPackets16);
+  const Transport single = BuildTransport(scene, {}, RayQueries::kSingle);
+  ASSERT_EQ(packets.A[0].rows(), single.A[0].rows());
+  ASSERT_EQ(packets.A[0].cols(), single.A[0].cols());
+  EXPECT_EQ((packets.A[0] - single.A[0]).cwiseAbs().maxCoeff(), 0.0f);
+}
+
 TEST(Transport, ColouredAlbedoNeedsThreeChannels) {
   Scene scene = PlaneScene(0.5, 8, 16);
   scene.surfaces[0].albedo.constant = {0.8f, 0.4f, 0.2f};
