@@ -1,1 +1,193 @@
-// placeholder, being written
+// The per-frame solves at the DESIGN.md size: a 32 x 64 env map with its upper
+// hemisphere kept (rows 0..15, 1024 texels) and a 128 x 128 model image
+// (16384 pixels). The transport is synthesised, not traced: the solve's cost
+// depends only on the shapes. The differential solve streams A (64 MiB of
+// float32) once per frame, so its floor is A's bytes at the machine's
+// streaming bandwidth (DESIGN.md: ~55 GB/s, ~1.2 ms); "fraction_of_55GBps"
+// says how close a solve comes to it.
+#include <cmath>
+#include <cstdint>
+#include <numeric>
+#include <random>
+#include <vector>
+
+#include <benchmark/benchmark.h>
+#include <spdlog/spdlog.h>
+
+#include "estimator/conventions.h"
+#include "estimator/equirect.h"
+#include "estimator/model.h"
+#include "estimator/transport.h"
+
+namespace umbra {
+namespace {
+
+constexpr int kEnvHeight = 32, kEnvWidth = 64;
+constexpr int kImageSize = 128;
+constexpr int kKeptRows = kEnvHeight / 2;  // the upper hemisphere
+constexpr double kStreamBytesPerSecond = 55e9;
+
+// A: [16384 x 1024] float, in [0, 1e-3]: a Lambertian term max(0, n_p . d_t)
+// for a random upper-hemisphere normal per pixel (smooth, ill-conditioned,
+// like a real transport) plus uniform noise (so that B is not too singular).
+Transport SynthesiseTransport() {
+  Transport t;
+  t.grid = EnvGrid{kEnvHeight, kEnvWidth};
+  t.image_width = t.image_height = kImageSize;
+  t.channels = 1;
+  t.kept_pixels.resize(kImageSize * kImageSize);
+  std::iota(t.kept_pixels.begin(), t.kept_pixels.end(), 0);
+  t.kept_texels.resize(kKeptRows * kEnvWidth);
+  std::iota(t.kept_texels.begin(), t.kept_texels.end(), 0);  // rows 0..15: indices 0..1023
+  const auto m = static_cast<Eigen::Index>(t.kept_pixels.size());
+  const auto n = static_cast<Eigen::Index>(t.kept_texels.size());
+  Eigen::Matrix3Xf dirs(3, n);
+  for (Eigen::Index k = 0; k < n; ++k) {
+    const int texel = t.kept_texels[k];
+    dirs.col(k) = t.grid.CenterDirection(texel / kEnvWidth, texel % kEnvWidth).cast<float>();
+  }
+  std::mt19937_64 rng(42);
+  std::uniform_real_distribution<float> uniform(0.0f, 1.0f);
+  Eigen::Matrix3Xf normals(3, m);
+  for (Eigen::Index p = 0; p < m; ++p) {
+    const float z = 0.3f + 0.7f * uniform(rng), phi = static_cast<float>(2 * kPi) * uniform(rng);
+    const float r = std::sqrt(1 - z * z);
+    normals.col(p) << r * std::cos(phi), r * std::sin(phi), z;
+  }
+  Eigen::MatrixXf a(m, n);
+  for (Eigen::Index k = 0; k < n; ++k)
+    for (Eigen::Index p = 0; p < m; ++p)
+      a(p, k) = 1e-3f * (0.75f * std::max(0.0f, normals.col(p).dot(dirs.col(k))) + 0.25f * uniform(rng));
+  t.A.push_back(std::move(a));
+  t.stats.pixels_total = t.stats.pixels_kept = static_cast<int>(m);
+  t.stats.texels_total = t.grid.size();
+  t.stats.texels_kept = static_cast<int>(n);
+  t.stats.texels_dropped = t.stats.texels_total - t.stats.texels_kept;
+  return t;
+}
+
+// Built once per program (about a second: A^T A in double).
+const Model& BenchModel() {
+  static const Model model = [] {
+    spdlog::set_level(spdlog::level::warn);
+    Model m;
+    m.transport = SynthesiseTransport();
+    m.regularization = Regularization{1e-2, 1e-4};
+    m.systems.push_back(BuildChannelSystem(m.transport.A[0], m.transport.grid, m.transport.kept_texels,
+                                           m.regularization, "benchmark model"));
+    m.factor_note = "LLT";
+    return m;
+  }();
+  return model;
+}
+
+Eigen::MatrixXf RandomFrame(Eigen::Index rows, Eigen::Index cols, std::uint64_t seed) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<float> noise(0.0f, 1e-3f);
+  Eigen::MatrixXf y(rows, cols);
+  for (Eigen::Index j = 0; j < cols; ++j)
+    for (Eigen::Index i = 0; i < rows; ++i) y(i, j) = noise(rng);
+  return y;
+}
+
+double TransportBytes(const Model& model) {
+  return static_cast<double>(model.transport.A[0].size()) * sizeof(float);
+}
+
+// frames/s, A's bytes streamed per second and that as a fraction of the floor.
+void ReportFrameCounters(benchmark::State& state, const Model& model) {
+  const double bytes = TransportBytes(model);
+  state.counters["frames/s"] = benchmark::Counter(1, benchmark::Counter::kIsIterationInvariantRate);
+  state.counters["A_bytes/s"] = benchmark::Counter(bytes, benchmark::Counter::kIsIterationInvariantRate);
+  state.counters["fraction_of_55GBps"] =
+      benchmark::Counter(bytes / kStreamBytesPerSecond, benchmark::Counter::kIsIterationInvariantRate);
+}
+
+// Arg: frame channels (1 = grey, 3 = RGB sharing the grey transport's factor).
+void BM_SolveDifferential(benchmark::State& state) {
+  const Model& model = BenchModel();
+  const Eigen::MatrixXf dy = RandomFrame(model.kept_pixels(), state.range(0), 1);
+  Eigen::MatrixXd dx;
+  if (!SolveDifferential(model, dy, {}, &dx).ok()) state.SkipWithError("solve failed");
+  for (auto _ : state) {
+    const SolveStatus status = SolveDifferential(model, dy, {}, &dx);
+    benchmark::DoNotOptimize(status.code);
+    benchmark::DoNotOptimize(dx.data());
+    benchmark::ClobberMemory();
+  }
+  ReportFrameCounters(state, model);
+}
+BENCHMARK(BM_SolveDifferential)->ArgName("channels")->Arg(1)->Arg(3)->UseRealTime()->Unit(benchmark::kMillisecond);
+
+// Arg: excluded (saturated) pixels: B - A_bad^T A_bad is refactored per frame.
+void BM_SolveDifferentialExcluded(benchmark::State& state) {
+  const Model& model = BenchModel();
+  const Eigen::MatrixXf dy = RandomFrame(model.kept_pixels(), 1, 2);
+  std::vector<std::uint8_t> valid(model.kept_pixels(), 1);
+  const auto excluded = static_cast<int>(state.range(0));
+  for (int k = 0; k < excluded; ++k) valid[(k * 1021 + 17) % valid.size()] = 0;
+  Eigen::MatrixXd dx;
+  const SolveStatus first = SolveDifferential(model, dy, valid, &dx);
+  if (!first.ok() || first.excluded_pixels != excluded) state.SkipWithError("solve with excluded pixels failed");
+  for (auto _ : state) {
+    const SolveStatus status = SolveDifferential(model, dy, valid, &dx);
+    benchmark::DoNotOptimize(status.code);
+    benchmark::DoNotOptimize(dx.data());
+    benchmark::ClobberMemory();
+  }
+  ReportFrameCounters(state, model);
+}
+BENCHMARK(BM_SolveDifferentialExcluded)
+    ->ArgName("excluded")
+    ->Arg(16)
+    ->UseRealTime()
+    ->MinTime(0.2)
+    ->Unit(benchmark::kMillisecond);
+
+// The LLT of the 1024 x 1024 system (DESIGN.md: ~8 ms), with its rcond estimate.
+void BM_FactorSpd(benchmark::State& state) {
+  const Model& model = BenchModel();
+  const Eigen::MatrixXd& B = model.systems[0].B;
+  for (auto _ : state) {
+    const Factor f = FactorSpd(B, "benchmark");
+    benchmark::DoNotOptimize(f.L.data());
+  }
+  state.counters["N"] = static_cast<double>(B.rows());
+}
+BENCHMARK(BM_FactorSpd)->UseRealTime()->MinTime(0.2)->Unit(benchmark::kMillisecond);
+
+// The absolute (x >= 0) estimate by ADMM, capped at `max_iterations` (Arg).
+void BM_EstimateNonNegative(benchmark::State& state) {
+  const Model& model = BenchModel();
+  // A sky that is dark but for a few bright patches: many active constraints.
+  std::mt19937_64 rng(3);
+  std::uniform_real_distribution<float> uniform(0.0f, 1.0f);
+  Eigen::VectorXf x_true(model.kept_texels());
+  for (Eigen::Index k = 0; k < x_true.size(); ++k) x_true[k] = uniform(rng) < 0.05f ? 10.0f * uniform(rng) : 0.0f;
+  Eigen::MatrixXf y = model.transport.A[0] * x_true;
+  y += RandomFrame(y.rows(), 1, 4);
+  NonNegativeOptions options;
+  options.max_iterations = static_cast<int>(state.range(0));
+  Eigen::MatrixXd x;
+  NonNegativeReport report;
+  for (auto _ : state) {
+    const SolveStatus status = EstimateNonNegative(model, y, {}, options, &x, &report);
+    if (!status.ok()) {
+      state.SkipWithError("non-negative estimate failed");
+      break;
+    }
+    benchmark::DoNotOptimize(x.data());
+  }
+  state.counters["frames/s"] = benchmark::Counter(1, benchmark::Counter::kIsIterationInvariantRate);
+  state.counters["admm_iterations"] = report.iterations;
+  state.counters["converged"] = report.converged ? 1 : 0;
+}
+BENCHMARK(BM_EstimateNonNegative)
+    ->ArgName("max_iterations")
+    ->Arg(200)
+    ->UseRealTime()
+    ->MinTime(0.2)
+    ->Unit(benchmark::kMillisecond);
+
+}  // namespace
+}  // namespace umbra

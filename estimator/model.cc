@@ -166,8 +166,10 @@ Eigen::MatrixXd Correlate(const Eigen::MatrixXf& A, const Eigen::Ref<const Eigen
                           const std::vector<int>& excluded) {
   Eigen::MatrixXf masked = y;
   for (int i : excluded) masked.row(i).setZero();
+  // One matrix-vector product per channel: Eigen's gemm path for a
+  // [N x M] x [M x 3] product is about 2x slower than three gemv here.
   Eigen::MatrixXf z(A.cols(), masked.cols());
-  z.noalias() = A.transpose() * masked;
+  for (Eigen::Index c = 0; c < masked.cols(); ++c) z.col(c).noalias() = A.transpose() * masked.col(c);
   return z.cast<double>();
 }
 

@@ -1,8 +1,11 @@
 #include "io/model_file.h"
 
+#include <algorithm>
+#include <array>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <type_traits>
 #include <vector>
 
 #include <spdlog/fmt/fmt.h>
@@ -108,6 +111,54 @@ class Reader {
   std::string path_;
 };
 
+// TransportStats is stored as its in-memory image (format version 1), but
+// built field by field into zeroed bytes: copying the struct itself would put
+// its padding - uninitialised memory - into the file, so that equal models
+// gave different files and checksums.
+static_assert(sizeof(TransportStats) == 72, "TransportStats changed: the model file format changes with it");
+using StatsImage = std::array<char, sizeof(TransportStats)>;
+
+template <typename Fn>
+void ForEachStatsField(Fn fn) {
+  fn(&TransportStats::rays);
+  fn(&TransportStats::seconds);
+  fn(&TransportStats::pixels_total);
+  fn(&TransportStats::pixels_masked);
+  fn(&TransportStats::pixels_missed);
+  fn(&TransportStats::pixels_partial);
+  fn(&TransportStats::pixels_unobserved);
+  fn(&TransportStats::pixels_kept);
+  fn(&TransportStats::texels_total);
+  fn(&TransportStats::texels_dropped);
+  fn(&TransportStats::texels_kept);
+  fn(&TransportStats::max_column_norm);
+  fn(&TransportStats::bounce_pass);
+}
+
+template <typename Member>
+std::size_t OffsetOf(const TransportStats& s, Member member) {
+  return static_cast<std::size_t>(reinterpret_cast<const char*>(&(s.*member)) - reinterpret_cast<const char*>(&s));
+}
+
+StatsImage ToImage(const TransportStats& s) {
+  StatsImage image{};
+  ForEachStatsField(
+      [&](auto member) { std::memcpy(image.data() + OffsetOf(s, member), &(s.*member), sizeof(s.*member)); });
+  return image;
+}
+
+TransportStats FromImage(const StatsImage& image) {
+  TransportStats s;
+  ForEachStatsField([&](auto member) {
+    using T = std::remove_reference_t<decltype(s.*member)>;
+    if constexpr (std::is_same_v<T, bool>)
+      s.*member = image[OffsetOf(s, member)] != 0;  // any byte but 0/1 in a bool would be undefined
+    else
+      std::memcpy(&(s.*member), image.data() + OffsetOf(s, member), sizeof(T));
+  });
+  return s;
+}
+
 void WritePayload(const Model& m, Writer& w) {
   w.String(m.scene_hash);
   w.String(m.scene_source);
@@ -133,7 +184,7 @@ void WritePayload(const Model& m, Writer& w) {
   w.Pod<std::int32_t>(t.channels);
   w.Vector(t.kept_texels);
   w.Vector(t.kept_pixels);
-  w.Pod(t.stats);
+  w.Pod(ToImage(t.stats));
   for (const Eigen::MatrixXf& a : t.A) w.Matrix(a);
   w.String(m.factor_note);
   w.Pod<std::int32_t>(static_cast<std::int32_t>(m.systems.size()));
@@ -161,8 +212,13 @@ Model ReadPayload(Reader& r) {
   c.cx = r.Pod<double>();
   c.cy = r.Pod<double>();
   c.distortion = r.Vector<double>();
-  c.camera_from_world_rotation = r.Matrix<Eigen::MatrixXd>();
-  c.camera_from_world_translation = r.Matrix<Eigen::MatrixXd>();
+  // Check the shapes before assigning to fixed-size matrices (Eigen does not in release builds).
+  const Eigen::MatrixXd rotation = r.Matrix<Eigen::MatrixXd>();
+  if (rotation.rows() != 3 || rotation.cols() != 3) r.Fail("the camera rotation is not 3 x 3");
+  c.camera_from_world_rotation = rotation;
+  const Eigen::MatrixXd translation = r.Matrix<Eigen::MatrixXd>();
+  if (translation.rows() != 3 || translation.cols() != 1) r.Fail("the camera translation is not 3 x 1");
+  c.camera_from_world_translation = translation;
   const auto encoding = r.Pod<std::int32_t>();
   if (encoding < 0 || encoding > 2) r.Fail("unknown input encoding");
   m.input.encoding = static_cast<Encoding>(encoding);
@@ -180,7 +236,7 @@ Model ReadPayload(Reader& r) {
   if (t.channels != 1 && t.channels != 3) r.Fail("transport channel count must be 1 or 3");
   t.kept_texels = r.Vector<int>();
   t.kept_pixels = r.Vector<int>();
-  t.stats = r.Pod<TransportStats>();
+  t.stats = FromImage(r.Pod<StatsImage>());
   for (int k = 0; k < t.channels; ++k) t.A.push_back(r.Matrix<Eigen::MatrixXf>());
   m.factor_note = r.String();
   const auto systems = r.Pod<std::int32_t>();
@@ -243,7 +299,11 @@ void SaveModel(const Model& model, const std::string& path) {
   }
   std::error_code ec;
   std::filesystem::rename(tmp, path, ec);
-  if (ec) throw ModelFileError("cannot rename '" + tmp + "' to '" + path + "': " + ec.message());
+  if (ec) {
+    std::error_code ignored;
+    std::filesystem::remove(tmp, ignored);
+    throw ModelFileError("cannot rename '" + tmp + "' to '" + path + "': " + ec.message());
+  }
 }
 
 Model LoadModel(const std::string& path) {
@@ -251,12 +311,15 @@ Model LoadModel(const std::string& path) {
   if (!in) throw ModelFileError("cannot open model file '" + path + "'");
   const auto file_size = static_cast<std::uint64_t>(in.tellg());
   in.seekg(0);
+  // The magic first, so that a short file that is not a model is not called truncated.
+  char header[kHeaderBytes] = {};
+  const auto head = static_cast<std::size_t>(std::min<std::uint64_t>(file_size, kHeaderBytes));
+  in.read(header, static_cast<std::streamsize>(head));
+  if (!in) throw ModelFileError("read error in model file '" + path + "'");
+  if (std::memcmp(header, kMagic, std::min(head, sizeof(kMagic))) != 0)
+    throw ModelFileError("'" + path + "' is not an umbra model file (bad magic); build one with `umbra build`");
   if (file_size < kHeaderBytes + 8)
     throw ModelFileError(fmt::format("model file '{}' is truncated: {} bytes, less than a header", path, file_size));
-  char header[kHeaderBytes];
-  in.read(header, kHeaderBytes);
-  if (std::memcmp(header, kMagic, 8) != 0)
-    throw ModelFileError("'" + path + "' is not an umbra model file (bad magic); build one with `umbra build`");
   std::uint32_t version, conventions;
   std::uint64_t payload_size;
   std::memcpy(&version, header + 8, 4);
