@@ -21,13 +21,7 @@ Scene SphereOnPlane(int bounces) {
   ground.constant.setConstant(0.8f);
   scene.surfaces.push_back(MakePlane({0, 0, 0}, {0, 0, 1}, 50, 50, ground, "ground"));
   scene.surfaces.push_back(MakeSphere({0, 0, 0.1}, 0.1, 32, 64, Albedo{}, "ball"));
-  CameraModel& cam = scene.camera;
-  cam.width = cam.height = 32;
-  cam.fx = cam.fy = 50;
-  cam.cx = cam.cy = 15.5;
-  const Eigen::Vector3d eye(0, -0.6, 0.5), target(0, 0, 0.05);
-  cam.camera_from_world_rotation = CameraFromWorldLookAt(eye, target, Eigen::Vector3d::UnitZ());
-  cam.camera_from_world_translation = -cam.camera_from_world_rotation * eye;
+  scene.camera = MakeLookAtCamera({0, -0.6, 0.5}, {0, 0, 0.05}, 32, 32, 50);
   scene.model.width = scene.model.height = 32;
   scene.model.env_height = 16;
   scene.model.env_width = 32;

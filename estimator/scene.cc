@@ -70,6 +70,21 @@ Eigen::Matrix3d CameraFromWorldLookAt(const Eigen::Vector3d& eye, const Eigen::V
   return r;
 }
 
+CameraModel MakeLookAtCamera(const Eigen::Vector3d& eye, const Eigen::Vector3d& target, int width, int height,
+                             double focal_px) {
+  CameraModel cam;
+  cam.width = width;
+  cam.height = height;
+  cam.fx = cam.fy = focal_px;
+  cam.cx = (width - 1) / 2.0;
+  cam.cy = (height - 1) / 2.0;
+  const Eigen::Vector3d forward = (target - eye).normalized();
+  const Eigen::Vector3d up = std::abs(forward.z()) > 0.99 ? Eigen::Vector3d::UnitY() : Eigen::Vector3d::UnitZ();
+  cam.camera_from_world_rotation = CameraFromWorldLookAt(eye, target, up);
+  cam.camera_from_world_translation = -cam.camera_from_world_rotation * eye;
+  return cam;
+}
+
 Eigen::Vector3f Texture::Lookup(float u, float v) const {
   if (width <= 0 || height <= 0) return Eigen::Vector3f::Zero();
   // u wraps (seams of closed meshes); v clamps, so that v = 1 is the top row.

@@ -45,6 +45,12 @@ struct CameraModel {
 Eigen::Matrix3d CameraFromWorldLookAt(const Eigen::Vector3d& eye, const Eigen::Vector3d& target,
                                       const Eigen::Vector3d& up);
 
+// A pinhole camera (square pixels, principal point at the image centre, no
+// distortion) at `eye` looking at `target`, with world +Z up in the image, or
+// +Y when the view is within 8 degrees of vertical.
+CameraModel MakeLookAtCamera(const Eigen::Vector3d& eye, const Eigen::Vector3d& target, int width, int height,
+                             double focal_px);
+
 // Linear RGB texture, row 0 at the top of the image (v = 1).
 struct Texture {
   int width = 0;

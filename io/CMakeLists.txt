@@ -1,5 +1,5 @@
 # Files, images and formats: OpenCV, OpenEXR, yaml-cpp.
 umbra_library(umbra_io
-  SRCS hash.cc mesh_io.cc scene_file.cc image_io.cc exr_io.cc assets.cc model_file.cc
+  SRCS atomic_file.cc hash.cc mesh_io.cc scene_file.cc image_io.cc exr_io.cc assets.cc model_file.cc
   DEPS umbra_estimator opencv_core opencv_imgproc opencv_imgcodecs opencv_calib3d
        OpenEXR::OpenEXR yaml-cpp)

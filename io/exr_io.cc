@@ -19,6 +19,8 @@
 #include <stdexcept>
 #include <system_error>
 
+#include "io/atomic_file.h"
+
 namespace umbra {
 namespace {
 
@@ -85,25 +87,7 @@ class MemoryOStream : public Imf::OStream {
 };
 
 void WriteBytesAtomically(const std::string& path, const std::vector<char>& bytes) {
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) throw std::runtime_error("cannot create '" + tmp + "' to write '" + path + "'");
-    out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
-    out.close();
-    if (!out) {
-      std::error_code ignored;
-      std::filesystem::remove(tmp, ignored);
-      throw std::runtime_error("write error on '" + tmp + "' (disk full?) while writing '" + path + "'");
-    }
-  }
-  std::error_code ec;
-  std::filesystem::rename(tmp, path, ec);
-  if (ec) {
-    std::error_code ignored;
-    std::filesystem::remove(tmp, ignored);
-    throw std::runtime_error("cannot rename '" + tmp + "' to '" + path + "': " + ec.message());
-  }
+  WriteFileAtomically(path, bytes.data(), bytes.size());
 }
 
 // Picks the colour channels to read: R,G,B, else Y, else the only non-alpha,

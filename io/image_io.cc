@@ -20,6 +20,7 @@
 #include <utility>
 
 #include "estimator/conventions.h"
+#include "io/atomic_file.h"
 
 namespace umbra {
 namespace {
@@ -383,27 +384,7 @@ std::string Lowercase(std::string text) {
 
 // --------------------------------------------------------------- previews
 
-void WriteFileAtomically(const std::string& path, const std::vector<uchar>& bytes) {
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) throw std::runtime_error("cannot create '" + tmp + "' to write '" + path + "'");
-    out.write(reinterpret_cast<const char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
-    out.close();
-    if (!out) {
-      std::error_code ignored;
-      std::filesystem::remove(tmp, ignored);
-      throw std::runtime_error("write error on '" + tmp + "' while writing '" + path + "'");
-    }
-  }
-  std::error_code ec;
-  std::filesystem::rename(tmp, path, ec);
-  if (ec) {
-    std::error_code ignored;
-    std::filesystem::remove(tmp, ignored);
-    throw std::runtime_error("cannot rename '" + tmp + "' to '" + path + "': " + ec.message());
-  }
-}
+
 
 void WritePngAtomically(const std::string& path, const cv::Mat& image) {
   std::vector<uchar> bytes;
@@ -414,7 +395,7 @@ void WritePngAtomically(const std::string& path, const cv::Mat& image) {
     throw std::runtime_error("cannot encode PNG '" + path + "': " + e.what());
   }
   if (!ok) throw std::runtime_error("cannot encode PNG '" + path + "'");
-  WriteFileAtomically(path, bytes);
+  WriteFileAtomically(path, bytes.data(), bytes.size());
 }
 
 float Luminance(const EnvImage& image, std::size_t pixel) {

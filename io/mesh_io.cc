@@ -18,6 +18,8 @@
 
 #include <Eigen/Geometry>
 
+#include "io/atomic_file.h"
+
 namespace umbra {
 namespace {
 
@@ -597,25 +599,7 @@ void AppendLittleEndian(std::string* out, const void* value, size_t size) {
   out->append(reinterpret_cast<const char*>(bytes), size);
 }
 
-void WriteFileAtomically(const std::string& path, const std::string& bytes) {
-  const std::string temporary = path + ".tmp";
-  {
-    std::ofstream out(temporary, std::ios::binary | std::ios::trunc);
-    if (!out) Fail(path, std::string("cannot open for writing: ") + std::strerror(errno));
-    out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
-    out.close();
-    if (!out) {
-      std::remove(temporary.c_str());
-      Fail(path, "write failed");
-    }
-  }
-  std::error_code ec;
-  fs::rename(temporary, path, ec);
-  if (ec) {
-    std::remove(temporary.c_str());
-    Fail(path, "cannot rename the written file into place: " + ec.message());
-  }
-}
+
 
 }  // namespace
 
@@ -647,7 +631,7 @@ void WritePlyBinary(const std::string& path, const MeshData& mesh) {
       AppendLittleEndian(&bytes, &index, 4);
     }
   }
-  WriteFileAtomically(path, bytes);
+  WriteFileAtomically(path, bytes.data(), bytes.size());
 }
 
 double SignedVolume(const MeshData& mesh) {

@@ -11,6 +11,7 @@
 #include <spdlog/fmt/fmt.h>
 
 #include "estimator/conventions.h"
+#include "io/atomic_file.h"
 #include "io/hash.h"
 
 namespace umbra {
@@ -278,31 +279,23 @@ void SaveModel(const Model& model, const std::string& path) {
   WritePayload(model, w);
   const std::vector<char>& payload = w.bytes();
   const std::uint64_t checksum = Fnv1a64(payload.data(), payload.size());
-  const std::string tmp = path + ".tmp";
-  {
-    std::ofstream out(tmp, std::ios::binary | std::ios::trunc);
-    if (!out) throw ModelFileError("cannot write model file '" + tmp + "'");
-    out.write(kMagic, sizeof(kMagic));
-    const std::uint32_t version = kModelFormatVersion, conventions = kConventionsVersion;
-    const std::uint64_t size = payload.size();
-    out.write(reinterpret_cast<const char*>(&version), 4);
-    out.write(reinterpret_cast<const char*>(&conventions), 4);
-    out.write(reinterpret_cast<const char*>(&size), 8);
-    out.write(payload.data(), static_cast<std::streamsize>(payload.size()));
-    out.write(reinterpret_cast<const char*>(&checksum), 8);
-    out.flush();
-    if (!out) {
-      std::error_code ec;
-      std::filesystem::remove(tmp, ec);
-      throw ModelFileError("failed writing model file '" + tmp + "' (disk full?)");
-    }
-  }
-  std::error_code ec;
-  std::filesystem::rename(tmp, path, ec);
-  if (ec) {
-    std::error_code ignored;
-    std::filesystem::remove(tmp, ignored);
-    throw ModelFileError("cannot rename '" + tmp + "' to '" + path + "': " + ec.message());
+  std::vector<char> file;
+  file.reserve(kHeaderBytes + payload.size() + 8);
+  auto append = [&](const void* p, std::size_t n) {
+    file.insert(file.end(), static_cast<const char*>(p), static_cast<const char*>(p) + n);
+  };
+  const std::uint32_t version = kModelFormatVersion, conventions = kConventionsVersion;
+  const std::uint64_t size = payload.size();
+  append(kMagic, sizeof(kMagic));
+  append(&version, 4);
+  append(&conventions, 4);
+  append(&size, 8);
+  append(payload.data(), payload.size());
+  append(&checksum, 8);
+  try {
+    WriteFileAtomically(path, file.data(), file.size());
+  } catch (const std::runtime_error& e) {
+    throw ModelFileError(std::string("cannot save model: ") + e.what());
   }
 }
 

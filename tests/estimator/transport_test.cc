@@ -13,17 +13,8 @@
 namespace umbra {
 namespace {
 
-// Camera at `eye` looking at `target` (up = +Z unless looking straight down).
 CameraModel MakeCamera(const Eigen::Vector3d& eye, const Eigen::Vector3d& target, int size, double fx) {
-  CameraModel cam;
-  cam.width = cam.height = size;
-  cam.fx = cam.fy = fx;
-  cam.cx = cam.cy = (size - 1) / 2.0;
-  const Eigen::Vector3d forward = (target - eye).normalized();
-  const Eigen::Vector3d up = std::abs(forward.z()) > 0.99 ? Eigen::Vector3d::UnitY() : Eigen::Vector3d::UnitZ();
-  cam.camera_from_world_rotation = CameraFromWorldLookAt(eye, target, up);
-  cam.camera_from_world_translation = -cam.camera_from_world_rotation * eye;
-  return cam;
+  return MakeLookAtCamera(eye, target, size, size, fx);
 }
 
 Scene PlaneScene(double albedo, int env_h, int env_w) {

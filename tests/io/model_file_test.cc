@@ -39,13 +39,8 @@ Scene SmallScene() {
   ground.constant.setConstant(0.8f);
   scene.surfaces.push_back(MakePlane({0, 0, 0}, {0, 0, 1}, 50, 50, ground, "ground"));
   scene.surfaces.push_back(MakeSphere({0, 0, 0.1}, 0.1, 16, 32, Albedo{}, "ball"));
+  scene.camera = MakeLookAtCamera({0, -0.6, 0.5}, {0, 0, 0.05}, 24, 24, 40);
   CameraModel& cam = scene.camera;
-  cam.width = cam.height = 24;
-  cam.fx = cam.fy = 40;
-  cam.cx = cam.cy = 11.5;
-  const Eigen::Vector3d eye(0, -0.6, 0.5), target(0, 0, 0.05);
-  cam.camera_from_world_rotation = CameraFromWorldLookAt(eye, target, Eigen::Vector3d::UnitZ());
-  cam.camera_from_world_translation = -cam.camera_from_world_rotation * eye;
   cam.distortion = {0.11, -0.052, 0.0013, -0.0021, 0.0074};
   scene.model.width = scene.model.height = 24;
   scene.model.env_height = 8;
