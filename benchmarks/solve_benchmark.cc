@@ -119,18 +119,24 @@ void BM_SolveDifferential(benchmark::State& state) {
 }
 BENCHMARK(BM_SolveDifferential)->ArgName("channels")->Arg(1)->Arg(3)->UseRealTime()->Unit(benchmark::kMillisecond);
 
-// Arg: excluded (saturated) pixels: B - A_bad^T A_bad is refactored per frame.
+// Args: excluded (saturated) pixels k; method 0 = Woodbury update of the
+// prefactored B, 1 = refactor B - A_bad^T A_bad. Both are exact; k = 164 is
+// 1% of the 16384 pixels.
 void BM_SolveDifferentialExcluded(benchmark::State& state) {
   const Model& model = BenchModel();
   const Eigen::MatrixXf dy = RandomFrame(model.kept_pixels(), 1, 2);
   std::vector<std::uint8_t> valid(model.kept_pixels(), 1);
   const auto excluded = static_cast<int>(state.range(0));
   for (int k = 0; k < excluded; ++k) valid[(k * 1021 + 17) % valid.size()] = 0;
+  ExclusionOptions options;
+  if (state.range(1) == 1) options.max_woodbury_rank = 0;
+  const Exclusion expected = state.range(1) == 1 ? Exclusion::kRefactor : Exclusion::kWoodbury;
   Eigen::MatrixXd dx;
-  const SolveStatus first = SolveDifferential(model, dy, valid, &dx);
-  if (!first.ok() || first.excluded_pixels != excluded) state.SkipWithError("solve with excluded pixels failed");
+  const SolveStatus first = SolveDifferential(model, dy, valid, &dx, options);
+  if (!first.ok() || first.excluded_pixels != excluded || first.exclusion != expected)
+    state.SkipWithError("solve with excluded pixels failed or took another path");
   for (auto _ : state) {
-    const SolveStatus status = SolveDifferential(model, dy, valid, &dx);
+    const SolveStatus status = SolveDifferential(model, dy, valid, &dx, options);
     benchmark::DoNotOptimize(status.code);
     benchmark::DoNotOptimize(dx.data());
     benchmark::ClobberMemory();
@@ -138,8 +144,8 @@ void BM_SolveDifferentialExcluded(benchmark::State& state) {
   ReportFrameCounters(state, model);
 }
 BENCHMARK(BM_SolveDifferentialExcluded)
-    ->ArgName("excluded")
-    ->Arg(16)
+    ->ArgNames({"excluded", "refactor"})
+    ->ArgsProduct({{1, 16, 164, 512}, {0, 1}})
     ->UseRealTime()
     ->MinTime(0.2)
     ->Unit(benchmark::kMillisecond);

@@ -200,33 +200,86 @@ SolveStatus ForEachGroup(const Model& model, int frame_channels, Fn fn) {
 
 }  // namespace
 
+const char* ExclusionName(Exclusion e) {
+  switch (e) {
+    case Exclusion::kNone: return "none";
+    case Exclusion::kWoodbury: return "Woodbury update";
+    case Exclusion::kRefactor: return "refactor";
+    case Exclusion::kZeroRhs: return "zeroed right-hand side";
+  }
+  return "?";
+}
+
+namespace {
+
+// Solves (B - U^T U) x = z in place with B's factor, U = A_bad [k x N], by
+// the Woodbury identity:
+//   (B - U^T U)^-1 = B^-1 + B^-1 U^T (I - U B^-1 U^T)^-1 U B^-1.
+// The capacitance C = I - U B^-1 U^T is SPD (its eigenvalues are one minus
+// the excluded pixels' leverages, positive while B - U^T U is). Returns
+// false, leaving z unspecified, if C is too ill-conditioned for the result
+// to match a refactor (rcond below 1e-8): the caller refactors instead.
+bool WoodburySolve(const ChannelSystem& sys, const Eigen::MatrixXf& A, const std::vector<int>& excluded,
+                   Eigen::MatrixXd* z) {
+  const auto k = static_cast<Eigen::Index>(excluded.size());
+  Eigen::MatrixXd Ut(A.cols(), k);  // U^T: [N x k]
+  for (Eigen::Index j = 0; j < k; ++j) Ut.col(j) = A.row(excluded[j]).transpose().cast<double>();
+  Eigen::MatrixXd W = Ut;  // B^-1 U^T
+  sys.factor.SolveInPlace(&W);
+  Eigen::MatrixXd C = -Ut.transpose() * W;
+  C.diagonal().array() += 1.0;
+  Eigen::LLT<Eigen::MatrixXd> llt(C);
+  if (llt.info() != Eigen::Success || !(llt.rcond() >= 1e-8)) return false;
+  sys.factor.SolveInPlace(z);           // x0 = B^-1 z
+  Eigen::MatrixXd s = Ut.transpose() * (*z);  // U x0
+  s = llt.solve(s);
+  z->noalias() += W * s;
+  return true;
+}
+
+}  // namespace
+
 SolveStatus SolveDifferential(const Model& model, const Eigen::Ref<const Eigen::MatrixXf>& dy,
-                              const std::vector<std::uint8_t>& valid, Eigen::MatrixXd* dx) {
+                              const std::vector<std::uint8_t>& valid, Eigen::MatrixXd* dx,
+                              const ExclusionOptions& options) {
   SolveStatus status;
   std::vector<int> excluded;
   if (!PrepareRhs(model, dy, valid, &excluded, &status)) return status;
   dx->setZero(model.kept_texels(), dy.cols());
   const int excluded_count = status.excluded_pixels;
+  Exclusion method = Exclusion::kNone;
   status = ForEachGroup(model, static_cast<int>(dy.cols()), [&](int g, const std::vector<int>& cols) -> SolveStatus {
     const ChannelSystem& sys = model.systems[g];
     const Eigen::MatrixXf& A = model.transport.A[g];
     Eigen::MatrixXf y(dy.rows(), static_cast<Eigen::Index>(cols.size()));
     for (size_t k = 0; k < cols.size(); ++k) y.col(static_cast<Eigen::Index>(k)) = dy.col(cols[k]);
     Eigen::MatrixXd z = Correlate(A, y, excluded);
-    if (excluded.empty()) {
+    const int k = static_cast<int>(excluded.size());
+    if (k == 0) {
+      sys.factor.SolveInPlace(&z);
+    } else if (k > options.max_woodbury_rank && !options.refactor_above_rank) {
+      method = Exclusion::kZeroRhs;
       sys.factor.SolveInPlace(&z);
     } else {
-      try {
-        FactorSpd(Downdated(sys, A, excluded), "model without excluded pixels").SolveInPlace(&z);
-      } catch (const NumericalError& e) {
-        return {SolveCode::kSingular, e.what()};
+      const Eigen::MatrixXd rhs = z;
+      if (k <= options.max_woodbury_rank && WoodburySolve(sys, A, excluded, &z)) {
+        method = Exclusion::kWoodbury;
+      } else {
+        method = Exclusion::kRefactor;
+        z = rhs;
+        try {
+          FactorSpd(Downdated(sys, A, excluded), "model without excluded pixels").SolveInPlace(&z);
+        } catch (const NumericalError& e) {
+          return {SolveCode::kSingular, e.what()};
+        }
       }
     }
     if (!z.allFinite()) return {SolveCode::kNotFinite, "the solve produced non-finite values"};
-    for (size_t k = 0; k < cols.size(); ++k) dx->col(cols[k]) = z.col(static_cast<Eigen::Index>(k));
+    for (size_t c = 0; c < cols.size(); ++c) dx->col(cols[c]) = z.col(static_cast<Eigen::Index>(c));
     return {};
   });
   status.excluded_pixels = excluded_count;
+  status.exclusion = method;
   if (!status.ok()) dx->setZero();
   return status;
 }

@@ -78,20 +78,43 @@ ChannelSystem BuildChannelSystem(const Eigen::MatrixXf& A, const EnvGrid& grid, 
 
 enum class SolveCode { kOk, kBadInput, kNotFinite, kNoValidPixels, kSingular };
 
+// How a solve removed the frame's bad pixels.
+enum class Exclusion {
+  kNone,      // no pixel excluded
+  kWoodbury,  // exact: low-rank update of the prefactored B
+  kRefactor,  // exact: B - A_bad^T A_bad factored anew
+  kZeroRhs,   // approximate: their right-hand side zeroed, B unchanged
+};
+const char* ExclusionName(Exclusion e);
+
+struct ExclusionOptions {
+  // Up to this many excluded pixels are removed exactly by the Woodbury
+  // identity on the prefactored B (cost about 2 N^2 k + k^3/3 for k pixels,
+  // against N^3/3 for a refactor).
+  int max_woodbury_rank = 1024;
+  // Above that: true = refactor exactly; false = zero their right-hand side
+  // only (fast, but B still counts their rows).
+  bool refactor_above_rank = true;
+};
+
 struct SolveStatus {
   SolveCode code = SolveCode::kOk;
   std::string message;  // empty when ok
   int excluded_pixels = 0;
+  Exclusion exclusion = Exclusion::kNone;
   bool ok() const { return code == SolveCode::kOk; }
 };
 
 // Differential solve. dy: [kept_pixels x C] (C = frame channels; with one
 // transport channel all frame channels share its factor, else C must equal 3).
-// valid: per kept pixel, 0 = exclude (saturated or invalid), or empty. Bad
-// pixels are removed exactly: B - A_bad^T A_bad is refactored (keeping the
-// regularisation of the full model). dx: [kept_texels x C].
+// valid: per kept pixel, 0 = exclude (saturated or invalid), or empty; rows
+// with a non-finite value are excluded too. Excluded pixels are removed
+// exactly (per ExclusionOptions), keeping the full model's regularisation:
+// the result is the solve of (B - A_bad^T A_bad) dx = A_good^T dy_good.
+// dx: [kept_texels x C].
 SolveStatus SolveDifferential(const Model& model, const Eigen::Ref<const Eigen::MatrixXf>& dy,
-                              const std::vector<std::uint8_t>& valid, Eigen::MatrixXd* dx);
+                              const std::vector<std::uint8_t>& valid, Eigen::MatrixXd* dx,
+                              const ExclusionOptions& exclusion = {});
 
 struct NonNegativeOptions {
   int max_iterations = 5000;

@@ -495,6 +495,40 @@ TEST(SolveDifferential, ExcludedPixelsAreRemovedExactly) {
   EXPECT_EQ((dx2 - dx).cwiseAbs().maxCoeff(), 0.0);
 }
 
+// The Woodbury path, the refactor path and the full refactor of a model
+// without those rows agree to 1e-8 for k = 1 .. 60 excluded pixels, on a
+// realistic (Lambertian-like) transport; zeroing the right-hand side only is
+// the documented approximation and differs.
+TEST(SolveDifferential, WoodburyMatchesRefactorForManyExclusionCounts) {
+  const int m = 400;
+  const Eigen::MatrixXf A = LambertianMatrix(kGrid, m, 71);
+  const Model model = BuildModel(MakeTransport(kGrid, {A}), SceneWith(1e-2, 1e-4));
+  const Eigen::MatrixXf dy = Eigen::MatrixXf::Random(m, 3);
+  for (int k : {1, 4, 20, 60}) {
+    std::vector<std::uint8_t> valid(m, 1);
+    for (int j = 0; j < k; ++j) valid[(j * 37 + 11) % m] = 0;
+    Eigen::MatrixXd woodbury, refactor, zeroed;
+    const SolveStatus sw = SolveDifferential(model, dy, valid, &woodbury);
+    ASSERT_TRUE(sw.ok()) << sw.message;
+    EXPECT_EQ(sw.exclusion, Exclusion::kWoodbury) << "k = " << k;
+    ExclusionOptions refactor_only;
+    refactor_only.max_woodbury_rank = 0;
+    const SolveStatus sr = SolveDifferential(model, dy, valid, &refactor, refactor_only);
+    ASSERT_TRUE(sr.ok()) << sr.message;
+    EXPECT_EQ(sr.exclusion, Exclusion::kRefactor);
+    EXPECT_LE(RelErr(woodbury, refactor), 1e-8) << "k = " << k;
+    ExclusionOptions zero_only = refactor_only;
+    zero_only.refactor_above_rank = false;
+    const SolveStatus sz = SolveDifferential(model, dy, valid, &zeroed, zero_only);
+    ASSERT_TRUE(sz.ok());
+    EXPECT_EQ(sz.exclusion, Exclusion::kZeroRhs);
+    EXPECT_GT(RelErr(zeroed, refactor), 1e-6) << "zeroing the rhs should not be exact";
+  }
+  Eigen::MatrixXd dx;
+  const SolveStatus none = SolveDifferential(model, dy, {}, &dx);
+  EXPECT_EQ(none.exclusion, Exclusion::kNone);
+}
+
 TEST(SolveDifferential, BadInputIsReportedNotThrown) {
   const int m = 64;
   const Eigen::MatrixXf A = DyadicMatrix(m, kGrid.size(), 71);
