@@ -128,7 +128,7 @@ void BM_SolveDifferentialExcluded(benchmark::State& state) {
   std::vector<std::uint8_t> valid(model.kept_pixels(), 1);
   const auto excluded = static_cast<int>(state.range(0));
   for (int k = 0; k < excluded; ++k) valid[(k * 1021 + 17) % valid.size()] = 0;
-  ExclusionOptions options;
+  SolveOptions options;
   if (state.range(1) == 1) options.max_woodbury_rank = 0;
   const Exclusion expected = state.range(1) == 1 ? Exclusion::kRefactor : Exclusion::kWoodbury;
   Eigen::MatrixXd dx;

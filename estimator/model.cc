@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <memory>
 #include <sstream>
 
 #include <Eigen/Cholesky>
@@ -101,6 +102,7 @@ ChannelSystem BuildChannelSystem(const Eigen::MatrixXf& A, const EnvGrid& grid, 
   (void)n;
   std::string note;
   sys.factor = FactorSpd(sys.B, what, &note);
+  sys.b_norm = sys.B.norm();
   Logger()->info("{}: {} x {} system, s = {:.4g}, {}", what, sys.B.rows(), sys.B.cols(), sys.scale, note);
   if (sys.factor.rcond < kWarnRcond)
     Logger()->warn("{}: estimated condition number {:.3g} exceeds {:.0e}: solutions will amplify noise and model "
@@ -212,67 +214,122 @@ const char* ExclusionName(Exclusion e) {
 
 namespace {
 
-// Solves (B - U^T U) x = z in place with B's factor, U = A_bad [k x N], by
-// the Woodbury identity:
+// Solves (B - U^T U) x = z with B's factor, U = A_bad [k x N], by the
+// Woodbury identity:
 //   (B - U^T U)^-1 = B^-1 + B^-1 U^T (I - U B^-1 U^T)^-1 U B^-1.
 // The capacitance C = I - U B^-1 U^T is SPD (its eigenvalues are one minus
-// the excluded pixels' leverages, positive while B - U^T U is). Returns
-// false, leaving z unspecified, if C is too ill-conditioned for the result
-// to match a refactor (rcond below 1e-8): the caller refactors instead.
-bool WoodburySolve(const ChannelSystem& sys, const Eigen::MatrixXf& A, const std::vector<int>& excluded,
-                   Eigen::MatrixXd* z) {
-  const auto k = static_cast<Eigen::Index>(excluded.size());
-  Eigen::MatrixXd Ut(A.cols(), k);  // U^T: [N x k]
-  for (Eigen::Index j = 0; j < k; ++j) Ut.col(j) = A.row(excluded[j]).transpose().cast<double>();
-  Eigen::MatrixXd W = Ut;  // B^-1 U^T
-  sys.factor.SolveInPlace(&W);
-  Eigen::MatrixXd C = -Ut.transpose() * W;
-  C.diagonal().array() += 1.0;
-  Eigen::LLT<Eigen::MatrixXd> llt(C);
-  if (llt.info() != Eigen::Success || !(llt.rcond() >= 1e-8)) return false;
-  sys.factor.SolveInPlace(z);           // x0 = B^-1 z
-  Eigen::MatrixXd s = Ut.transpose() * (*z);  // U x0
-  s = llt.solve(s);
-  z->noalias() += W * s;
-  return true;
-}
+// the excluded pixels' leverages, positive while B - U^T U is). ok() is
+// false if C is too ill-conditioned for the result to match a refactor
+// (rcond below 1e-8): the caller refactors instead.
+class WoodburySolver {
+ public:
+  WoodburySolver(const ChannelSystem& sys, const Eigen::MatrixXf& A, const std::vector<int>& excluded)
+      : sys_(sys) {
+    const auto k = static_cast<Eigen::Index>(excluded.size());
+    Ut_.resize(A.cols(), k);  // U^T: [N x k]
+    for (Eigen::Index j = 0; j < k; ++j) Ut_.col(j) = A.row(excluded[j]).transpose().cast<double>();
+    W_ = Ut_;  // B^-1 U^T
+    sys.factor.SolveInPlace(&W_);
+    Eigen::MatrixXd C = -Ut_.transpose() * W_;
+    C.diagonal().array() += 1.0;
+    llt_.compute(C);
+    ok_ = llt_.info() == Eigen::Success && llt_.rcond() >= 1e-8;
+  }
+  bool ok() const { return ok_; }
+  void SolveInPlace(Eigen::MatrixXd* z) const {
+    sys_.factor.SolveInPlace(z);  // x0 = B^-1 z
+    Eigen::MatrixXd s = Ut_.transpose() * (*z);  // U x0
+    s = llt_.solve(s);
+    z->noalias() += W_ * s;
+  }
+
+ private:
+  const ChannelSystem& sys_;
+  Eigen::MatrixXd Ut_, W_;
+  Eigen::LLT<Eigen::MatrixXd> llt_;
+  bool ok_ = false;
+};
 
 }  // namespace
 
 SolveStatus SolveDifferential(const Model& model, const Eigen::Ref<const Eigen::MatrixXf>& dy,
                               const std::vector<std::uint8_t>& valid, Eigen::MatrixXd* dx,
-                              const ExclusionOptions& options) {
+                              const SolveOptions& options) {
   SolveStatus status;
   std::vector<int> excluded;
   if (!PrepareRhs(model, dy, valid, &excluded, &status)) return status;
   dx->setZero(model.kept_texels(), dy.cols());
   const int excluded_count = status.excluded_pixels;
   Exclusion method = Exclusion::kNone;
+  double backward_error = 0;
+  bool refined = false;
   status = ForEachGroup(model, static_cast<int>(dy.cols()), [&](int g, const std::vector<int>& cols) -> SolveStatus {
     const ChannelSystem& sys = model.systems[g];
     const Eigen::MatrixXf& A = model.transport.A[g];
     Eigen::MatrixXf y(dy.rows(), static_cast<Eigen::Index>(cols.size()));
     for (size_t k = 0; k < cols.size(); ++k) y.col(static_cast<Eigen::Index>(k)) = dy.col(cols[k]);
-    Eigen::MatrixXd z = Correlate(A, y, excluded);
+    const Eigen::MatrixXd rhs = Correlate(A, y, excluded);
     const int k = static_cast<int>(excluded.size());
-    if (k == 0) {
-      sys.factor.SolveInPlace(&z);
-    } else if (k > options.max_woodbury_rank && !options.refactor_above_rank) {
-      method = Exclusion::kZeroRhs;
-      sys.factor.SolveInPlace(&z);
-    } else {
-      const Eigen::MatrixXd rhs = z;
-      if (k <= options.max_woodbury_rank && WoodburySolve(sys, A, excluded, &z)) {
-        method = Exclusion::kWoodbury;
+    // Picks the path once; `solve` then applies it to any right-hand side
+    // (the refinement step reuses it).
+    Exclusion path = Exclusion::kNone;
+    Factor refactored;
+    std::unique_ptr<WoodburySolver> woodbury;
+    if (k > 0) {
+      if (k > options.max_woodbury_rank && !options.refactor_above_rank) {
+        path = Exclusion::kZeroRhs;
       } else {
-        method = Exclusion::kRefactor;
-        z = rhs;
-        try {
-          FactorSpd(Downdated(sys, A, excluded), "model without excluded pixels").SolveInPlace(&z);
-        } catch (const NumericalError& e) {
-          return {SolveCode::kSingular, e.what()};
+        if (k <= options.max_woodbury_rank) woodbury = std::make_unique<WoodburySolver>(sys, A, excluded);
+        if (woodbury && woodbury->ok()) {
+          path = Exclusion::kWoodbury;
+        } else {
+          path = Exclusion::kRefactor;
+          try {
+            refactored = FactorSpd(Downdated(sys, A, excluded), "model without excluded pixels");
+          } catch (const NumericalError& e) {
+            return {SolveCode::kSingular, e.what()};
+          }
         }
       }
+    }
+    method = path;
+    auto solve = [&](Eigen::MatrixXd* b) {
+      switch (path) {
+        case Exclusion::kNone:
+        case Exclusion::kZeroRhs: sys.factor.SolveInPlace(b); break;
+        case Exclusion::kWoodbury: woodbury->SolveInPlace(b); break;
+        case Exclusion::kRefactor: refactored.SolveInPlace(b); break;
+      }
+    };
+    Eigen::MatrixXd z = rhs;
+    solve(&z);
+    if (options.check_backward_error && z.allFinite()) {
+      // The system actually solved: B, minus the excluded rows' A^T A
+      // unless their right-hand side was only zeroed.
+      auto residual = [&](const Eigen::MatrixXd& x) {
+        Eigen::MatrixXd r = rhs;
+        r.noalias() -= sys.B * x;
+        if (path == Exclusion::kWoodbury || path == Exclusion::kRefactor)
+          for (int i : excluded) {
+            const Eigen::VectorXd a = A.row(i).transpose().cast<double>();
+            r.noalias() += a * (a.transpose() * x);
+          }
+        return r;
+      };
+      const double b_norm = sys.b_norm > 0 ? sys.b_norm : sys.B.norm();  // Frobenius: bounds the 2-norm
+      auto backward = [&](const Eigen::MatrixXd& x, const Eigen::MatrixXd& r) {
+        const double denominator = b_norm * x.norm() + rhs.norm();
+        return denominator > 0 ? r.norm() / denominator : 0.0;
+      };
+      Eigen::MatrixXd r = residual(z);
+      double error = backward(z, r);
+      if (error > options.refine_above) {
+        solve(&r);
+        z += r;
+        error = backward(z, residual(z));
+        refined = true;
+      }
+      backward_error = std::max(backward_error, error);
     }
     if (!z.allFinite()) return {SolveCode::kNotFinite, "the solve produced non-finite values"};
     for (size_t c = 0; c < cols.size(); ++c) dx->col(cols[c]) = z.col(static_cast<Eigen::Index>(c));
@@ -280,6 +337,8 @@ SolveStatus SolveDifferential(const Model& model, const Eigen::Ref<const Eigen::
   });
   status.excluded_pixels = excluded_count;
   status.exclusion = method;
+  status.backward_error = backward_error;
+  status.refined = refined;
   if (!status.ok()) dx->setZero();
   return status;
 }

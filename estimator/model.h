@@ -50,6 +50,7 @@ struct ChannelSystem {
   double scale = 0;   // s = mean(diag(A^T A)) for this channel
   Eigen::MatrixXd B;  // [kept_texels x kept_texels], double
   Factor factor;
+  double b_norm = 0;  // ||B||_F, for backward errors (derived from B, not stored in files)
 };
 
 struct Model {
@@ -87,7 +88,7 @@ enum class Exclusion {
 };
 const char* ExclusionName(Exclusion e);
 
-struct ExclusionOptions {
+struct SolveOptions {
   // Up to this many excluded pixels are removed exactly by the Woodbury
   // identity on the prefactored B (cost about 2 N^2 k + k^3/3 for k pixels,
   // against N^3/3 for a refactor).
@@ -95,6 +96,11 @@ struct ExclusionOptions {
   // Above that: true = refactor exactly; false = zero their right-hand side
   // only (fast, but B still counts their rows).
   bool refactor_above_rank = true;
+  // Measure the normwise backward error ||B dx - z|| / (||B|| ||dx|| + ||z||)
+  // (one extra product with B, about 20% of a solve) and, where it exceeds
+  // refine_above, apply one step of iterative refinement.
+  bool check_backward_error = true;
+  double refine_above = 1e-12;
 };
 
 struct SolveStatus {
@@ -102,6 +108,8 @@ struct SolveStatus {
   std::string message;  // empty when ok
   int excluded_pixels = 0;
   Exclusion exclusion = Exclusion::kNone;
+  double backward_error = 0;  // after refinement, worst channel (0 if not checked)
+  bool refined = false;       // one step of iterative refinement was applied
   bool ok() const { return code == SolveCode::kOk; }
 };
 
@@ -109,12 +117,12 @@ struct SolveStatus {
 // transport channel all frame channels share its factor, else C must equal 3).
 // valid: per kept pixel, 0 = exclude (saturated or invalid), or empty; rows
 // with a non-finite value are excluded too. Excluded pixels are removed
-// exactly (per ExclusionOptions), keeping the full model's regularisation:
+// exactly (per SolveOptions), keeping the full model's regularisation:
 // the result is the solve of (B - A_bad^T A_bad) dx = A_good^T dy_good.
 // dx: [kept_texels x C].
 SolveStatus SolveDifferential(const Model& model, const Eigen::Ref<const Eigen::MatrixXf>& dy,
                               const std::vector<std::uint8_t>& valid, Eigen::MatrixXd* dx,
-                              const ExclusionOptions& exclusion = {});
+                              const SolveOptions& options = {});
 
 struct NonNegativeOptions {
   int max_iterations = 5000;

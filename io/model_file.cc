@@ -254,6 +254,7 @@ Model ReadPayload(Reader& r) {
     ChannelSystem s;
     s.scale = r.Pod<double>();
     s.B = r.Matrix<Eigen::MatrixXd>();
+    s.b_norm = s.B.norm();
     const auto kind = r.Pod<std::uint32_t>();
     if (kind != static_cast<std::uint32_t>(FactorKind::kLlt) && kind != static_cast<std::uint32_t>(FactorKind::kLdlt))
       r.Fail("unknown factor kind");

@@ -511,13 +511,13 @@ TEST(SolveDifferential, WoodburyMatchesRefactorForManyExclusionCounts) {
     const SolveStatus sw = SolveDifferential(model, dy, valid, &woodbury);
     ASSERT_TRUE(sw.ok()) << sw.message;
     EXPECT_EQ(sw.exclusion, Exclusion::kWoodbury) << "k = " << k;
-    ExclusionOptions refactor_only;
+    SolveOptions refactor_only;
     refactor_only.max_woodbury_rank = 0;
     const SolveStatus sr = SolveDifferential(model, dy, valid, &refactor, refactor_only);
     ASSERT_TRUE(sr.ok()) << sr.message;
     EXPECT_EQ(sr.exclusion, Exclusion::kRefactor);
     EXPECT_LE(RelErr(woodbury, refactor), 1e-8) << "k = " << k;
-    ExclusionOptions zero_only = refactor_only;
+    SolveOptions zero_only = refactor_only;
     zero_only.refactor_above_rank = false;
     const SolveStatus sz = SolveDifferential(model, dy, valid, &zeroed, zero_only);
     ASSERT_TRUE(sz.ok());
@@ -527,6 +527,41 @@ TEST(SolveDifferential, WoodburyMatchesRefactorForManyExclusionCounts) {
   Eigen::MatrixXd dx;
   const SolveStatus none = SolveDifferential(model, dy, {}, &dx);
   EXPECT_EQ(none.exclusion, Exclusion::kNone);
+}
+
+// The normwise backward error of every solve path is measured and, in
+// double on a well-posed system, stays below 1e-12 (after at most one step
+// of iterative refinement); a stiff system (tiny ridge, no smoothing) is
+// still solved to that bound.
+TEST(SolveDifferential, BackwardErrorIsMeasuredAndBounded) {
+  const int m = 400;
+  const Eigen::MatrixXf A = LambertianMatrix(kGrid, m, 81);
+  const Eigen::MatrixXf dy = Eigen::MatrixXf::Random(m, 2);
+  std::vector<std::uint8_t> valid(m, 1);
+  for (int j = 0; j < 30; ++j) valid[(j * 13 + 5) % m] = 0;
+  for (const auto& [ls, lr] : {std::pair{1e-2, 1e-4}, std::pair{0.0, 1e-9}}) {
+    const Model model = BuildModel(MakeTransport(kGrid, {A}), SceneWith(ls, lr));
+    for (bool with_exclusions : {false, true}) {
+      for (int max_rank : {1024, 0}) {
+        SolveOptions options;
+        options.max_woodbury_rank = max_rank;
+        Eigen::MatrixXd dx;
+        const SolveStatus st =
+            SolveDifferential(model, dy, with_exclusions ? valid : std::vector<std::uint8_t>{}, &dx, options);
+        ASSERT_TRUE(st.ok()) << st.message;
+        EXPECT_GT(st.backward_error, 0.0);
+        EXPECT_LE(st.backward_error, 1e-12) << "lambda_r " << lr << " exclusions " << with_exclusions << " path "
+                                            << ExclusionName(st.exclusion);
+        ASSERT_TRUE(dx.allFinite());
+      }
+    }
+    SolveOptions unchecked;
+    unchecked.check_backward_error = false;
+    Eigen::MatrixXd dx;
+    const SolveStatus st = SolveDifferential(model, dy, {}, &dx, unchecked);
+    EXPECT_EQ(st.backward_error, 0.0);
+    EXPECT_FALSE(st.refined);
+  }
 }
 
 TEST(SolveDifferential, BadInputIsReportedNotThrown) {
