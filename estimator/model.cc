@@ -163,11 +163,31 @@ bool PrepareRhs(const Model& model, const Eigen::Ref<const Eigen::MatrixXf>& y, 
   return true;
 }
 
-// z = A^T y over valid pixels, in double, columns = frame channels of group.
+// Below this reciprocal condition number the float32 rounding of A^T y
+// (~1e-7 relative) would dominate the solution error (it is amplified by the
+// condition number: docs/STABILITY.md), so A^T y is accumulated in double.
+constexpr double kDoubleAccumulationRcond = 1e-6;
+
+// z = A^T y over valid pixels, columns = frame channels of the group.
+// Float32 products by default (half the bytes streamed per frame); double
+// accumulation, in column blocks so that no full double copy of A is made,
+// when `in_double`.
 Eigen::MatrixXd Correlate(const Eigen::MatrixXf& A, const Eigen::Ref<const Eigen::MatrixXf>& y,
-                          const std::vector<int>& excluded) {
+                          const std::vector<int>& excluded, bool in_double = false) {
   Eigen::MatrixXf masked = y;
   for (int i : excluded) masked.row(i).setZero();
+  if (in_double) {
+    const Eigen::MatrixXd yd = masked.cast<double>();
+    Eigen::MatrixXd z(A.cols(), masked.cols());
+    constexpr Eigen::Index kBlock = 64;
+    Eigen::MatrixXd block;
+    for (Eigen::Index j = 0; j < A.cols(); j += kBlock) {
+      const Eigen::Index w = std::min(kBlock, A.cols() - j);
+      block = A.middleCols(j, w).cast<double>();
+      z.middleRows(j, w).noalias() = block.transpose() * yd;
+    }
+    return z;
+  }
   // One matrix-vector product per channel: Eigen's gemm path for a
   // [N x M] x [M x 3] product is about 2x slower than three gemv here.
   Eigen::MatrixXf z(A.cols(), masked.cols());
@@ -268,7 +288,7 @@ SolveStatus SolveDifferential(const Model& model, const Eigen::Ref<const Eigen::
     const Eigen::MatrixXf& A = model.transport.A[g];
     Eigen::MatrixXf y(dy.rows(), static_cast<Eigen::Index>(cols.size()));
     for (size_t k = 0; k < cols.size(); ++k) y.col(static_cast<Eigen::Index>(k)) = dy.col(cols[k]);
-    const Eigen::MatrixXd rhs = Correlate(A, y, excluded);
+    const Eigen::MatrixXd rhs = Correlate(A, y, excluded, sys.factor.rcond < kDoubleAccumulationRcond);
     const int k = static_cast<int>(excluded.size());
     // Picks the path once; `solve` then applies it to any right-hand side
     // (the refinement step reuses it).
@@ -358,7 +378,7 @@ SolveStatus EstimateNonNegative(const Model& model, const Eigen::Ref<const Eigen
     const Eigen::MatrixXf& A = model.transport.A[g];
     Eigen::MatrixXf yg(y.rows(), static_cast<Eigen::Index>(cols.size()));
     for (size_t k = 0; k < cols.size(); ++k) yg.col(static_cast<Eigen::Index>(k)) = y.col(cols[k]);
-    const Eigen::MatrixXd b = Correlate(A, yg, excluded);
+    const Eigen::MatrixXd b = Correlate(A, yg, excluded, sys.factor.rcond < kDoubleAccumulationRcond);
     Eigen::MatrixXd B = excluded.empty() ? sys.B : Downdated(sys, A, excluded);
     // rho = sqrt(lambda_min lambda_max) of B balances ADMM's convergence over
     // the spectrum (Ghadimi et al., "Optimal parameter selection for ADMM",
