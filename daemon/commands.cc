@@ -1,5 +1,6 @@
 #include "daemon/commands.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cmath>
 #include <filesystem>
@@ -9,14 +10,19 @@
 #include <random>
 
 #include <CLI/CLI.hpp>
+#include <opencv2/imgcodecs.hpp>
 #include <spdlog/fmt/fmt.h>
 #include <spdlog/spdlog.h>
 
 #include "daemon/cli_common.h"
 #include "estimator/conventions.h"
+#include "estimator/environment.h"
 #include "estimator/metrics.h"
+#include "estimator/path_tracer.h"
+#include "estimator/sensor.h"
 #include "estimator/transport.h"
 #include "io/assets.h"
+#include "io/atomic_file.h"
 #include "io/exr_io.h"
 #include "io/image_io.h"
 #include "io/mesh_io.h"
@@ -315,6 +321,164 @@ int RunSynth(const SynthOptions& o) {
   return 0;
 }
 
+// ----------------------------------------------------------------- render
+struct RenderCliOptions {
+  std::string scene, env, output;
+  double rotate_deg = 0;
+  RenderOptions render;
+  SensorOptions sensor;
+  bool bits_given = false;  // --bits was on the command line
+  bool linear = false, quiet = false;
+};
+
+std::string JoinProblems(const std::vector<std::string>& problems) {
+  std::string s;
+  for (const std::string& p : problems) s += (s.empty() ? "" : "; ") + p;
+  return s;
+}
+
+// Encoded values in [0, 1] on the 2^8 - 1 grid -> 8-bit RGB PNG (OpenCV BGR), atomically.
+void WriteEncodedPng8(const std::string& path, const Eigen::MatrixXf& encoded, int width, int height) {
+  cv::Mat png(height, width, CV_8UC3);
+  for (int v = 0; v < height; ++v) {
+    std::uint8_t* row = png.ptr<std::uint8_t>(v);
+    for (int u = 0; u < width; ++u)
+      for (int c = 0; c < 3; ++c)
+        row[u * 3 + 2 - c] = static_cast<std::uint8_t>(
+            std::lround(255.0 * std::clamp(encoded(static_cast<Eigen::Index>(v) * width + u, c), 0.0f, 1.0f)));
+  }
+  std::vector<std::uint8_t> bytes;
+  if (!cv::imencode(".png", png, bytes)) throw std::runtime_error("cannot encode '" + path + "' as PNG");
+  WriteFileAtomically(path, bytes.data(), bytes.size());
+}
+
+// A frame rendered by the independent path tracer (estimator/path_tracer.h)
+// through the sensor model (estimator/sensor.h): frames that share no
+// integration code with the transport.
+int RunRender(RenderCliOptions o) {
+  std::string ext = fs::path(o.output).extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+  if (ext != ".png" && ext != ".exr")
+    throw std::invalid_argument("output '" + o.output + "' must end in .png (encoded) or .exr (linear float)");
+  if (o.linear && ext != ".exr")
+    throw std::invalid_argument("--linear writes a float EXR: give an .exr output, not '" + o.output + "'");
+  if (ext == ".exr") {
+    if (o.bits_given) throw std::invalid_argument("--bits applies to PNG output; an .exr frame is linear float");
+    o.sensor.bits = 0;
+  }
+  o.sensor.seed = o.render.seed;  // one seed; the sensor's streams are separate from the renderer's
+  // Every bad setting at once, before any file is read.
+  std::vector<std::string> problems = o.render.Check();
+  for (const std::string& p : o.sensor.Check()) problems.push_back(p);
+  if (!std::isfinite(o.rotate_deg)) problems.push_back("--rotate must be finite");
+  if (!problems.empty()) throw std::invalid_argument("bad render settings: " + JoinProblems(problems));
+
+  const Scene scene = LoadScene(o.scene);
+  if (o.sensor.bits > 0) {
+    // The PNG must decode with the scene's own input encoding (umbra diff / umbrad read it so).
+    if (scene.input.encoding == Encoding::kGamma)
+      throw std::invalid_argument("scene '" + o.scene +
+                                  "' reads frames with a power gamma, which the sensor model does not write: "
+                                  "set input.encoding to srgb or linear, or write an .exr");
+    o.sensor.srgb = scene.input.encoding == Encoding::kSrgb;
+  }
+  const CameraModel& camera = scene.camera;
+
+  EnvImage hdri = ReadExr(o.env);
+  long negatives = 0, non_finite = 0;
+  float min_value = 0;
+  for (float& value : hdri.data) {
+    if (!std::isfinite(value)) {
+      ++non_finite;
+      value = 0;
+    } else if (value < 0) {
+      ++negatives;
+      min_value = std::min(min_value, value);
+      value = 0;
+    }
+  }
+  if (negatives > 0 || non_finite > 0)
+    Log()->info("'{}': {} negative (min {:.4g}) and {} non-finite values set to 0", o.env, negatives, min_value,
+                non_finite);
+  const EnvironmentLight env(hdri.height, hdri.width, hdri.channels, hdri.data, o.rotate_deg);
+  Log()->info("rendering '{}' ({} surfaces, camera {}x{}{}) under '{}' ({}x{}, rotated {:.1f} deg): {} spp, "
+              "{} bounces, seed {}",
+              o.scene, scene.surfaces.size(), camera.width, camera.height,
+              camera.distortion.empty() ? "" : ", distorted", o.env, hdri.height, hdri.width, o.rotate_deg,
+              o.render.samples_per_pixel, o.render.max_bounces, o.render.seed);
+
+  RenderStats stats;
+  const Eigen::MatrixXf linear =
+      RenderImage(scene, env, o.render, MakeProgressPrinter("render", "px", o.quiet), &stats);
+  if (stats.invalid_samples > 0)
+    Log()->warn("{} of {} samples were not finite and were dropped", stats.invalid_samples, stats.samples);
+  const Eigen::MatrixXf frame = ApplySensor(linear, camera.width, camera.height, camera, o.sensor);
+
+  const std::string encoding = o.sensor.bits == 0 ? "linear float" : (o.sensor.srgb ? "srgb" : "linear");
+  std::vector<std::pair<std::string, std::string>> settings = {
+      {"renderer", "umbra path tracer (estimator/path_tracer.cc): env importance sampling + cosine BSDF "
+                   "sampling, power-heuristic MIS"},
+      {"conventions_version", std::to_string(kConventionsVersion)},
+      {"scene", o.scene},
+      {"scene_hash", scene.hash},
+      {"width", std::to_string(camera.width)},
+      {"height", std::to_string(camera.height)},
+      {"env", o.env},
+      {"env_size", fmt::format("{}x{}", hdri.height, hdri.width)},
+      {"env_values_clamped", std::to_string(negatives + non_finite)},
+      {"env_lookup", "bilinear"},
+      {"rotation_deg", fmt::format("{}", o.rotate_deg)},
+      {"samples_per_pixel", std::to_string(o.render.samples_per_pixel)},
+      {"max_bounces", std::to_string(o.render.max_bounces)},
+      {"rr_start", std::to_string(o.render.rr_start)},
+      {"seed", std::to_string(o.render.seed)},
+      {"exposure", fmt::format("{}", o.sensor.exposure)},
+      {"photons_per_unit", fmt::format("{}", o.sensor.photons_per_unit)},
+      {"read_noise", fmt::format("{}", o.sensor.read_noise)},
+      {"vignetting", fmt::format("{}", o.sensor.vignetting)},
+      {"saturation", fmt::format("{}", o.sensor.saturation)},
+      {"bits", std::to_string(o.sensor.bits)},
+      {"encoding", encoding},
+      {"rays", std::to_string(stats.rays)},
+      {"render_seconds", fmt::format("{:.3f}", stats.seconds)},
+  };
+  if (ext == ".exr") {
+    std::map<std::string, std::string> attributes(settings.begin(), settings.end());
+    attributes["kind"] = "rendered frame";
+    WriteFrameExr(o.output, frame, camera.width, camera.height, 3, {}, attributes);
+  } else {
+    if (o.sensor.bits == 8)
+      WriteEncodedPng8(o.output, frame, camera.width, camera.height);
+    else  // 12 or 16 bits: values on the 2^bits - 1 grid, stored scaled to the full 16-bit range
+      WriteFramePng16(o.output, frame, camera.width, camera.height, 3, Encoding::kLinear);
+    std::string yaml = "# Settings of " + fs::path(o.output).filename().string() + ", written by `umbra render`.\n";
+    for (const auto& [key, value] : settings) {
+      const bool number = !value.empty() && value.find_first_not_of("0123456789.+-e") == std::string::npos &&
+                          key != "scene_hash";
+      yaml += key + ": " + (number ? value : JsonString(value)) + "\n";
+    }
+    WriteFileAtomically(o.output + ".yaml", yaml.data(), yaml.size());
+  }
+
+  // How much of the frame sits at the clip level: a hint to adjust --exposure.
+  const float clip = o.sensor.bits > 0 ? 1.0f : static_cast<float>(o.sensor.saturation);
+  long clipped = 0;
+  for (Eigen::Index i = 0; i < frame.rows(); ++i) clipped += frame.row(i).maxCoeff() >= clip;
+  const double clipped_fraction = static_cast<double>(clipped) / frame.rows();
+  std::printf("wrote %s (%dx%d, %s%s)%s\n", o.output.c_str(), camera.width, camera.height,
+              o.sensor.bits > 0 ? fmt::format("{}-bit ", o.sensor.bits).c_str() : "", encoding.c_str(),
+              ext == ".png" ? fmt::format(" and {}.yaml", o.output).c_str() : "");
+  std::printf("  rendered in %.2f s: %.3g rays at %.3g rays/s (%d spp, %d bounces)\n", stats.seconds,
+              static_cast<double>(stats.rays), stats.RaysPerSecond(), o.render.samples_per_pixel,
+              o.render.max_bounces);
+  std::printf("  linear mean %.4g, max %.4g; %.2f%% of pixels at the clip level\n",
+              linear.mean() * o.sensor.exposure, linear.maxCoeff() * o.sensor.exposure, 100 * clipped_fraction);
+  if (clipped_fraction > 0.01)
+    Log()->warn("{:.1f}% of the pixels are saturated: lower --exposure (now {})", 100 * clipped_fraction,
+                o.sensor.exposure);
+  return 0;
+}
+
 // ----------------------------------------------------------------- assets
 int RunAssets(const std::string& npm_dir, const std::string& out_dir, double bunny_height) {
   fs::create_directories(out_dir);
@@ -454,6 +618,30 @@ int RunUmbra(const std::vector<std::string>& args) {
   s->add_option("--env-output", synth.env_output, "write the env map used (model resolution, exposed) as EXR");
   s->add_option("--diff-output", synth.diff_output, "write the true differential map (with minus without --occluder)");
   s->callback([&] { run = [&] { return RunSynth(synth); }; });
+
+  RenderCliOptions render;
+  auto* r = app.add_subcommand("render", "render a frame with the independent path tracer and a sensor model");
+  r->add_option("scene", render.scene, "scene YAML file")->required()->check(CLI::ExistingFile);
+  r->add_option("--env", render.env, "HDRI (equirect EXR, full resolution)")->required()->check(CLI::ExistingFile);
+  r->add_option("-o,--output", render.output, "frame to write: .png (encoded, sidecar FRAME.png.yaml) or .exr")
+      ->required();
+  r->add_option("--spp", render.render.samples_per_pixel, "samples per native pixel");
+  r->add_option("--max-bounces", render.render.max_bounces, "interreflections after the first hit (0 = direct only)");
+  r->add_option("--rotate", render.rotate_deg, "rotate the HDRI about +Z, degrees");
+  r->add_option("--seed", render.render.seed, "seed of the renderer and the sensor noise");
+  r->add_option("--exposure", render.sensor.exposure, "scale from radiance to image value (1 = full scale)");
+  r->add_option("--photons-per-unit", render.sensor.photons_per_unit,
+                "shot noise: mean photon count at image value 1 (0 = none)");
+  r->add_option("--read-noise", render.sensor.read_noise, "Gaussian read noise sigma, image units");
+  r->add_option("--vignetting", render.sensor.vignetting, "cos^4 vignetting strength, 0..1");
+  auto* bits = r->add_option("--bits", render.sensor.bits, "PNG bit depth: 8, 12 (stored in 16) or 16")
+                   ->check(CLI::IsMember({8, 12, 16}));
+  r->add_flag("--linear", render.linear, "write linear float values (needs an .exr output)");
+  r->add_flag("-q,--quiet", render.quiet, "no progress bar");
+  r->callback([&, bits] {
+    render.bits_given = bits->count() > 0;
+    run = [&] { return RunRender(render); };
+  });
 
   std::string npm_dir, assets_dir;
   double bunny_height = 0.2;
