@@ -198,8 +198,10 @@ int RunDiff(const DiffOptions& o) {
   mean.maxCoeff(&hi);
   const auto [az_lo, el_lo] = AzimuthElevation(model.transport.grid, model.transport.kept_texels[lo]);
   const auto [az_hi, el_hi] = AzimuthElevation(model.transport.grid, model.transport.kept_texels[hi]);
-  std::printf("wrote %s and %s (solve %.2f ms, %d pixels excluded)\n", o.output.c_str(), preview.c_str(), ms,
-              status.excluded_pixels);
+  std::printf("wrote %s and %s (solve %.2f ms, %d pixels excluded%s, backward error %.2g%s)\n", o.output.c_str(),
+              preview.c_str(), ms, status.excluded_pixels,
+              status.excluded_pixels > 0 ? fmt::format(" by {}", ExclusionName(status.exclusion)).c_str() : "",
+              status.backward_error, status.refined ? " after one refinement step" : "");
   std::printf("  most negative (light blocked): %.4g at azimuth %.1f deg, elevation %.1f deg\n", mean[lo], az_lo,
               el_lo);
   std::printf("  most positive (light revealed): %.4g at azimuth %.1f deg, elevation %.1f deg\n", mean[hi], az_hi,
@@ -325,6 +327,7 @@ int RunSynth(const SynthOptions& o) {
 struct RenderCliOptions {
   std::string scene, env, output;
   double rotate_deg = 0;
+  std::vector<double> occluder;  // azimuth, elevation, radius (degrees), transmission
   RenderOptions render;
   SensorOptions sensor;
   bool bits_given = false;  // --bits was on the command line
@@ -400,6 +403,27 @@ int RunRender(RenderCliOptions o) {
   if (negatives > 0 || non_finite > 0)
     Log()->info("'{}': {} negative (min {:.4g}) and {} non-finite values set to 0", o.env, negatives, min_value,
                 non_finite);
+  if (!o.occluder.empty()) {
+    // A distant occluder: a disc of the full-resolution HDRI darkened. The
+    // disc is given in world directions; HDRI column x holds azimuth
+    // 2 pi (x + 0.5) / W before the rotation, phi + rotation after it.
+    if (o.occluder.size() != 4 || !(o.occluder[2] > 0) || !(o.occluder[3] >= 0 && o.occluder[3] <= 1))
+      throw std::invalid_argument("--occluder needs AZIMUTH,ELEVATION,RADIUS,TRANSMISSION (degrees, degrees, "
+                                  "degrees > 0, fraction in [0, 1])");
+    const Eigen::Vector3d centre = AnglesToDirection(kPi / 2 - o.occluder[1] * kPi / 180, o.occluder[0] * kPi / 180);
+    long covered = 0;
+    for (int r = 0; r < hdri.height; ++r)
+      for (int c = 0; c < hdri.width; ++c) {
+        const double theta = kPi * (r + 0.5) / hdri.height;
+        const double phi = 2 * kPi * (c + 0.5) / hdri.width + o.rotate_deg * kPi / 180;
+        if (AngleBetweenDeg(AnglesToDirection(theta, phi), centre) > o.occluder[2]) continue;
+        for (int ch = 0; ch < hdri.channels; ++ch) hdri.at(r, c, ch) *= static_cast<float>(o.occluder[3]);
+        ++covered;
+      }
+    Log()->info("occluder at azimuth {:.1f}, elevation {:.1f}, radius {:.1f} deg (transmission {:.2f}) covers {} "
+                "HDRI pixels",
+                o.occluder[0], o.occluder[1], o.occluder[2], o.occluder[3], covered);
+  }
   const EnvironmentLight env(hdri.height, hdri.width, hdri.channels, hdri.data, o.rotate_deg);
   Log()->info("rendering '{}' ({} surfaces, camera {}x{}{}) under '{}' ({}x{}, rotated {:.1f} deg): {} spp, "
               "{} bounces, seed {}",
@@ -428,6 +452,9 @@ int RunRender(RenderCliOptions o) {
       {"env_values_clamped", std::to_string(negatives + non_finite)},
       {"env_lookup", "bilinear"},
       {"rotation_deg", fmt::format("{}", o.rotate_deg)},
+      {"occluder", o.occluder.empty() ? std::string("none")
+                                      : fmt::format("azimuth {} deg, elevation {} deg, radius {} deg, transmission {}",
+                                                    o.occluder[0], o.occluder[1], o.occluder[2], o.occluder[3])},
       {"samples_per_pixel", std::to_string(o.render.samples_per_pixel)},
       {"max_bounces", std::to_string(o.render.max_bounces)},
       {"rr_start", std::to_string(o.render.rr_start)},
@@ -628,6 +655,8 @@ int RunUmbra(const std::vector<std::string>& args) {
   r->add_option("--spp", render.render.samples_per_pixel, "samples per native pixel");
   r->add_option("--max-bounces", render.render.max_bounces, "interreflections after the first hit (0 = direct only)");
   r->add_option("--rotate", render.rotate_deg, "rotate the HDRI about +Z, degrees");
+  r->add_option("--occluder", render.occluder, "AZ,EL,RADIUS,TRANSMISSION: darken a disc of the HDRI (degrees)")
+      ->delimiter(',');
   r->add_option("--seed", render.render.seed, "seed of the renderer and the sensor noise");
   r->add_option("--exposure", render.sensor.exposure, "scale from radiance to image value (1 = full scale)");
   r->add_option("--photons-per-unit", render.sensor.photons_per_unit,

@@ -84,6 +84,33 @@ TEST_F(RenderCli, LinearExrHoldsAlbedoTimesRadianceAndItsSettings) {
   EXPECT_THAT(attributes["renderer"], HasSubstr("path tracer"));
 }
 
+// A black cap of radius 30 degrees around the zenith over the uniform sky:
+// a plane point loses the cosine-weighted fraction sin^2(alpha) of its light,
+// i.e. 25% for alpha = 30 deg. The HDRI here has 11.25-degree rows, so the
+// darkened pixels (centres within 30 deg) reach alpha = 33.75 deg and the
+// bilinear lookup blurs the edge: each pixel must lie between the values for
+// alpha = 22.5 and 38 degrees.
+TEST_F(RenderCli, OccluderDarkensTheHdriDisc) {
+  const fs::path out = dir_ / "occluded.exr";
+  const auto [code, text] =
+      UmbraCaptured({"render", scene_.string(), "--env", env_.string(), "-o", out.string(), "--spp", "64",
+                     "--exposure", "0.5", "--occluder", "0,90,30,0", "-q"});
+  ASSERT_EQ(code, 0) << text;
+  std::map<std::string, std::string> attributes;
+  const EnvImage frame = ReadExr(out.string(), &attributes);
+  const double open = 0.5 * 0.8 * 0.5;
+  auto lit = [&](double alpha_deg) { return open * (1 - std::pow(std::sin(alpha_deg * 3.14159265358979 / 180), 2)); };
+  for (float v : frame.data) {
+    EXPECT_LE(v, lit(22.5) + 0.005);
+    EXPECT_GE(v, lit(38.0) - 0.005);
+  }
+  EXPECT_THAT(attributes["occluder"], HasSubstr("radius 30 deg"));
+  const auto [bad, message] = UmbraCaptured(
+      {"render", scene_.string(), "--env", env_.string(), "-o", out.string(), "--occluder", "0,90,30", "-q"});
+  EXPECT_EQ(bad, 1);
+  EXPECT_THAT(message, HasSubstr("--occluder"));
+}
+
 TEST_F(RenderCli, PngsDecodeToTheRenderedValuesAndHaveASidecar) {
   const double expected = 0.5 * 0.8;  // rho L at exposure 1
   for (const std::string bits : {"8", "12", "16"}) {
