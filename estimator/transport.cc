@@ -13,6 +13,7 @@
 
 #include "estimator/conventions.h"
 #include "estimator/embree_scene.h"
+#include "estimator/random.h"
 
 namespace umbra {
 namespace {
@@ -22,38 +23,9 @@ std::shared_ptr<spdlog::logger> Logger() {
   return logger ? logger : spdlog::default_logger();
 }
 
-// splitmix64: seeds a per-pixel stream from (seed, pixel) so that results do
-// not depend on how pixels are spread over threads.
-std::uint64_t SplitMix64(std::uint64_t x) {
-  x += 0x9E3779B97F4A7C15ull;
-  x = (x ^ (x >> 30)) * 0xBF58476D1CE4E5B9ull;
-  x = (x ^ (x >> 27)) * 0x94D049BB133111EBull;
-  return x ^ (x >> 31);
-}
-
-// xoshiro256+ for doubles in [0, 1).
-class Rng {
- public:
-  Rng(std::uint64_t seed, std::uint64_t stream) {
-    std::uint64_t x = SplitMix64(seed ^ SplitMix64(stream + 0x1234567ull));
-    for (auto& s : s_) s = x = SplitMix64(x);
-  }
-  double Uniform() {
-    const std::uint64_t result = s_[0] + s_[3];
-    const std::uint64_t t = s_[1] << 17;
-    s_[2] ^= s_[0];
-    s_[3] ^= s_[1];
-    s_[1] ^= s_[2];
-    s_[0] ^= s_[3];
-    s_[2] ^= t;
-    s_[3] = (s_[3] << 45) | (s_[3] >> 19);
-    return (result >> 11) * 0x1.0p-53;
-  }
-  int Below(int n) { return std::min(n - 1, static_cast<int>(Uniform() * n)); }
-
- private:
-  std::uint64_t s_[4];
-};
+// Each pixel draws from its own stream seeded by (seed, pixel), so results
+// do not depend on how pixels are spread over threads.
+using Rng = Random;
 
 // Stratified 2D points in [0,1)^2: a jittered grid when n is a perfect
 // square, else Latin hypercube (n-rooks) with a random permutation.

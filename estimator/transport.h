@@ -17,7 +17,7 @@ namespace umbra {
 
 // Bumped whenever the transport's integration changes what A holds, so that
 // models built by older code are rebuilt rather than reused.
-inline constexpr int kTransportVersion = 2;
+inline constexpr int kTransportVersion = 3;
 
 struct TransportStats {
   std::uint64_t rays = 0;        // primary + occlusion + indirect rays traced
