@@ -119,6 +119,35 @@ void BM_SolveDifferential(benchmark::State& state) {
 }
 BENCHMARK(BM_SolveDifferential)->ArgName("channels")->Arg(1)->Arg(3)->UseRealTime()->Unit(benchmark::kMillisecond);
 
+// Arg: 0 = the default solve, 1 = without the backward-error check, 2 = with
+// A^T y accumulated in double (what an ill-conditioned model gets: forced
+// here by lowering the stored rcond below the switch, same factor).
+void BM_SolveDifferentialVariants(benchmark::State& state) {
+  static const Model stiff = [] {
+    Model m = BenchModel();
+    m.systems[0].factor.rcond = 1e-7;
+    return m;
+  }();
+  const Model& model = state.range(0) == 2 ? stiff : BenchModel();
+  const Eigen::MatrixXf dy = RandomFrame(model.kept_pixels(), 1, 3);
+  SolveOptions options;
+  options.check_backward_error = state.range(0) != 1;
+  Eigen::MatrixXd dx;
+  for (auto _ : state) {
+    const SolveStatus status = SolveDifferential(model, dy, {}, &dx, options);
+    benchmark::DoNotOptimize(status.code);
+    benchmark::DoNotOptimize(dx.data());
+  }
+  ReportFrameCounters(state, model);
+}
+BENCHMARK(BM_SolveDifferentialVariants)
+    ->ArgName("variant")
+    ->Arg(0)
+    ->Arg(1)
+    ->Arg(2)
+    ->UseRealTime()
+    ->Unit(benchmark::kMillisecond);
+
 // Args: excluded (saturated) pixels k; method 0 = Woodbury update of the
 // prefactored B, 1 = refactor B - A_bad^T A_bad. Both are exact; k = 164 is
 // 1% of the 16384 pixels.

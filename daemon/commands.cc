@@ -15,6 +15,8 @@
 #include <spdlog/spdlog.h>
 
 #include "daemon/cli_common.h"
+#include "daemon/render_frame.h"
+#include "daemon/sequence.h"
 #include "estimator/conventions.h"
 #include "estimator/environment.h"
 #include "estimator/metrics.h"
@@ -332,33 +334,29 @@ struct RenderCliOptions {
   SensorOptions sensor;
   bool bits_given = false;  // --bits was on the command line
   bool linear = false, quiet = false;
+  std::string sequence;  // --sequence SPEC.yaml: -o is then a recording directory (daemon/sequence.h)
 };
-
-std::string JoinProblems(const std::vector<std::string>& problems) {
-  std::string s;
-  for (const std::string& p : problems) s += (s.empty() ? "" : "; ") + p;
-  return s;
-}
-
-// Encoded values in [0, 1] on the 2^8 - 1 grid -> 8-bit RGB PNG (OpenCV BGR), atomically.
-void WriteEncodedPng8(const std::string& path, const Eigen::MatrixXf& encoded, int width, int height) {
-  cv::Mat png(height, width, CV_8UC3);
-  for (int v = 0; v < height; ++v) {
-    std::uint8_t* row = png.ptr<std::uint8_t>(v);
-    for (int u = 0; u < width; ++u)
-      for (int c = 0; c < 3; ++c)
-        row[u * 3 + 2 - c] = static_cast<std::uint8_t>(
-            std::lround(255.0 * std::clamp(encoded(static_cast<Eigen::Index>(v) * width + u, c), 0.0f, 1.0f)));
-  }
-  std::vector<std::uint8_t> bytes;
-  if (!cv::imencode(".png", png, bytes)) throw std::runtime_error("cannot encode '" + path + "' as PNG");
-  WriteFileAtomically(path, bytes.data(), bytes.size());
-}
 
 // A frame rendered by the independent path tracer (estimator/path_tracer.h)
 // through the sensor model (estimator/sensor.h): frames that share no
 // integration code with the transport.
 int RunRender(RenderCliOptions o) {
+  if (!o.sequence.empty()) {
+    if (!o.occluder.empty())
+      throw std::invalid_argument("--occluder renders one frame; a sequence describes its occluder in the spec");
+    SequenceRunSettings s;
+    s.scene = o.scene;
+    s.env = o.env;
+    s.spec = o.sequence;
+    s.output_dir = o.output;
+    s.rotate_deg = o.rotate_deg;
+    s.render = o.render;
+    s.sensor = o.sensor;
+    s.linear = o.linear;
+    s.bits_given = o.bits_given;
+    s.quiet = o.quiet;
+    return RunSequence(s);
+  }
   std::string ext = fs::path(o.output).extension().string();
   std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
   if (ext != ".png" && ext != ".exr")
@@ -387,22 +385,8 @@ int RunRender(RenderCliOptions o) {
   }
   const CameraModel& camera = scene.camera;
 
-  EnvImage hdri = ReadExr(o.env);
-  long negatives = 0, non_finite = 0;
-  float min_value = 0;
-  for (float& value : hdri.data) {
-    if (!std::isfinite(value)) {
-      ++non_finite;
-      value = 0;
-    } else if (value < 0) {
-      ++negatives;
-      min_value = std::min(min_value, value);
-      value = 0;
-    }
-  }
-  if (negatives > 0 || non_finite > 0)
-    Log()->info("'{}': {} negative (min {:.4g}) and {} non-finite values set to 0", o.env, negatives, min_value,
-                non_finite);
+  HdriClampCounts clamp;
+  EnvImage hdri = ReadHdriClamped(o.env, &clamp);
   if (!o.occluder.empty()) {
     // A distant occluder: a disc of the full-resolution HDRI darkened. The
     // disc is given in world directions; HDRI column x holds azimuth
@@ -411,15 +395,10 @@ int RunRender(RenderCliOptions o) {
       throw std::invalid_argument("--occluder needs AZIMUTH,ELEVATION,RADIUS,TRANSMISSION (degrees, degrees, "
                                   "degrees > 0, fraction in [0, 1])");
     const Eigen::Vector3d centre = AnglesToDirection(kPi / 2 - o.occluder[1] * kPi / 180, o.occluder[0] * kPi / 180);
-    long covered = 0;
-    for (int r = 0; r < hdri.height; ++r)
-      for (int c = 0; c < hdri.width; ++c) {
-        const double theta = kPi * (r + 0.5) / hdri.height;
-        const double phi = 2 * kPi * (c + 0.5) / hdri.width + o.rotate_deg * kPi / 180;
-        if (AngleBetweenDeg(AnglesToDirection(theta, phi), centre) > o.occluder[2]) continue;
-        for (int ch = 0; ch < hdri.channels; ++ch) hdri.at(r, c, ch) *= static_cast<float>(o.occluder[3]);
-        ++covered;
-      }
+    const double radius = o.occluder[2];
+    const long covered = DarkenHdri(&hdri, o.rotate_deg, o.occluder[3], [&](double azimuth, double elevation) {
+      return AngleBetweenDeg(AnglesToDirection(kPi / 2 - elevation, azimuth), centre) <= radius;
+    });
     Log()->info("occluder at azimuth {:.1f}, elevation {:.1f}, radius {:.1f} deg (transmission {:.2f}) covers {} "
                 "HDRI pixels",
                 o.occluder[0], o.occluder[1], o.occluder[2], o.occluder[3], covered);
@@ -431,61 +410,19 @@ int RunRender(RenderCliOptions o) {
               camera.distortion.empty() ? "" : ", distorted", o.env, hdri.height, hdri.width, o.rotate_deg,
               o.render.samples_per_pixel, o.render.max_bounces, o.render.seed);
 
-  RenderStats stats;
-  const Eigen::MatrixXf linear =
-      RenderImage(scene, env, o.render, MakeProgressPrinter("render", "px", o.quiet), &stats);
-  if (stats.invalid_samples > 0)
-    Log()->warn("{} of {} samples were not finite and were dropped", stats.invalid_samples, stats.samples);
-  const Eigen::MatrixXf frame = ApplySensor(linear, camera.width, camera.height, camera, o.sensor);
-
+  const RenderedFrame rendered =
+      RenderSensorFrame(scene, env, o.render, o.sensor, MakeProgressPrinter("render", "px", o.quiet));
+  const RenderStats& stats = rendered.stats;
+  const Eigen::MatrixXf& linear = rendered.linear;
+  const Eigen::MatrixXf& frame = rendered.frame;
   const std::string encoding = o.sensor.bits == 0 ? "linear float" : (o.sensor.srgb ? "srgb" : "linear");
-  std::vector<std::pair<std::string, std::string>> settings = {
-      {"renderer", "umbra path tracer (estimator/path_tracer.cc): env importance sampling + cosine BSDF "
-                   "sampling, power-heuristic MIS"},
-      {"conventions_version", std::to_string(kConventionsVersion)},
-      {"scene", o.scene},
-      {"scene_hash", scene.hash},
-      {"width", std::to_string(camera.width)},
-      {"height", std::to_string(camera.height)},
-      {"env", o.env},
-      {"env_size", fmt::format("{}x{}", hdri.height, hdri.width)},
-      {"env_values_clamped", std::to_string(negatives + non_finite)},
-      {"env_lookup", "bilinear"},
-      {"rotation_deg", fmt::format("{}", o.rotate_deg)},
-      {"occluder", o.occluder.empty() ? std::string("none")
-                                      : fmt::format("azimuth {} deg, elevation {} deg, radius {} deg, transmission {}",
-                                                    o.occluder[0], o.occluder[1], o.occluder[2], o.occluder[3])},
-      {"samples_per_pixel", std::to_string(o.render.samples_per_pixel)},
-      {"max_bounces", std::to_string(o.render.max_bounces)},
-      {"rr_start", std::to_string(o.render.rr_start)},
-      {"seed", std::to_string(o.render.seed)},
-      {"exposure", fmt::format("{}", o.sensor.exposure)},
-      {"photons_per_unit", fmt::format("{}", o.sensor.photons_per_unit)},
-      {"read_noise", fmt::format("{}", o.sensor.read_noise)},
-      {"vignetting", fmt::format("{}", o.sensor.vignetting)},
-      {"saturation", fmt::format("{}", o.sensor.saturation)},
-      {"bits", std::to_string(o.sensor.bits)},
-      {"encoding", encoding},
-      {"rays", std::to_string(stats.rays)},
-      {"render_seconds", fmt::format("{:.3f}", stats.seconds)},
-  };
-  if (ext == ".exr") {
-    std::map<std::string, std::string> attributes(settings.begin(), settings.end());
-    attributes["kind"] = "rendered frame";
-    WriteFrameExr(o.output, frame, camera.width, camera.height, 3, {}, attributes);
-  } else {
-    if (o.sensor.bits == 8)
-      WriteEncodedPng8(o.output, frame, camera.width, camera.height);
-    else  // 12 or 16 bits: values on the 2^bits - 1 grid, stored scaled to the full 16-bit range
-      WriteFramePng16(o.output, frame, camera.width, camera.height, 3, Encoding::kLinear);
-    std::string yaml = "# Settings of " + fs::path(o.output).filename().string() + ", written by `umbra render`.\n";
-    for (const auto& [key, value] : settings) {
-      const bool number = !value.empty() && value.find_first_not_of("0123456789.+-e") == std::string::npos &&
-                          key != "scene_hash";
-      yaml += key + ": " + (number ? value : JsonString(value)) + "\n";
-    }
-    WriteFileAtomically(o.output + ".yaml", yaml.data(), yaml.size());
-  }
+  const std::string occluder =
+      o.occluder.empty() ? std::string("none")
+                         : fmt::format("azimuth {} deg, elevation {} deg, radius {} deg, transmission {}",
+                                       o.occluder[0], o.occluder[1], o.occluder[2], o.occluder[3]);
+  const FrameSettings settings = BasicFrameSettings(scene, o.scene, o.env, hdri, clamp.negatives + clamp.non_finite,
+                                                    o.rotate_deg, occluder, o.render, o.sensor, stats);
+  WriteRenderedFrame(o.output, frame, camera, o.sensor.bits, settings, /*sidecar=*/true);
 
   // How much of the frame sits at the clip level: a hint to adjust --exposure.
   const float clip = o.sensor.bits > 0 ? 1.0f : static_cast<float>(o.sensor.saturation);
@@ -650,7 +587,7 @@ int RunUmbra(const std::vector<std::string>& args) {
   auto* r = app.add_subcommand("render", "render a frame with the independent path tracer and a sensor model");
   r->add_option("scene", render.scene, "scene YAML file")->required()->check(CLI::ExistingFile);
   r->add_option("--env", render.env, "HDRI (equirect EXR, full resolution)")->required()->check(CLI::ExistingFile);
-  r->add_option("-o,--output", render.output, "frame to write: .png (encoded, sidecar FRAME.png.yaml) or .exr")
+  r->add_option("-o,--output", render.output, "frame to write: .png (encoded, sidecar FRAME.png.yaml) or .exr; with --sequence the recording directory")
       ->required();
   r->add_option("--spp", render.render.samples_per_pixel, "samples per native pixel");
   r->add_option("--max-bounces", render.render.max_bounces, "interreflections after the first hit (0 = direct only)");
@@ -667,6 +604,8 @@ int RunUmbra(const std::vector<std::string>& args) {
                    ->check(CLI::IsMember({8, 12, 16}));
   r->add_flag("--linear", render.linear, "write linear float values (needs an .exr output)");
   r->add_flag("-q,--quiet", render.quiet, "no progress bar");
+  r->add_option("--sequence", render.sequence, "sequence spec YAML: render a recording into the directory -o")
+      ->check(CLI::ExistingFile);
   r->callback([&, bits] {
     render.bits_given = bits->count() > 0;
     run = [&] { return RunRender(render); };

@@ -333,7 +333,9 @@ TEST(Stability, SignalBelowOneQuantisationStep) {
     ASSERT_TRUE(SolveDifferential(model, dy, {}, &dx).ok());
     ASSERT_TRUE(dx.allFinite());
     const double corr = dx.norm() > 0 ? dx.col(0).dot(truth.col(0)) / (dx.norm() * truth.norm()) : 0.0;
-    if (bits == 16) EXPECT_GT(corr, 0.99);
+    if (bits == 16) {
+      EXPECT_GT(corr, 0.99);
+    }
     AddRow(fmt::format("{}-bit frames, largest change {:.2f}% of the mean pixel", bits, 100 * change), NAN, NAN,
            NAN, fmt::format("correlation with the unquantised dx: {:.3f}", corr));
   }

@@ -1,0 +1,137 @@
+#include "daemon/render_frame.h"
+
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+
+#include <opencv2/core.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <spdlog/fmt/fmt.h>
+#include <spdlog/spdlog.h>
+
+#include "daemon/cli_common.h"
+#include "estimator/conventions.h"
+#include "io/atomic_file.h"
+#include "io/image_io.h"
+
+namespace umbra {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+std::shared_ptr<spdlog::logger> Log() { return spdlog::get("cli"); }
+
+// Encoded values in [0, 1] on the 2^8 - 1 grid -> 8-bit RGB PNG (OpenCV BGR), atomically.
+void WriteEncodedPng8(const std::string& path, const Eigen::MatrixXf& encoded, int width, int height) {
+  cv::Mat png(height, width, CV_8UC3);
+  for (int v = 0; v < height; ++v) {
+    std::uint8_t* row = png.ptr<std::uint8_t>(v);
+    for (int u = 0; u < width; ++u)
+      for (int c = 0; c < 3; ++c)
+        row[u * 3 + 2 - c] = static_cast<std::uint8_t>(
+            std::lround(255.0 * std::clamp(encoded(static_cast<Eigen::Index>(v) * width + u, c), 0.0f, 1.0f)));
+  }
+  std::vector<std::uint8_t> bytes;
+  if (!cv::imencode(".png", png, bytes)) throw std::runtime_error("cannot encode '" + path + "' as PNG");
+  WriteFileAtomically(path, bytes.data(), bytes.size());
+}
+
+}  // namespace
+
+std::string JoinProblems(const std::vector<std::string>& problems) {
+  std::string s;
+  for (const std::string& p : problems) s += (s.empty() ? "" : "; ") + p;
+  return s;
+}
+
+EnvImage ReadHdriClamped(const std::string& path, HdriClampCounts* counts) {
+  EnvImage hdri = ReadExr(path);
+  HdriClampCounts n;
+  for (float& value : hdri.data) {
+    if (!std::isfinite(value)) {
+      ++n.non_finite;
+      value = 0;
+    } else if (value < 0) {
+      ++n.negatives;
+      n.min_value = std::min(n.min_value, value);
+      value = 0;
+    }
+  }
+  if (n.negatives > 0 || n.non_finite > 0)
+    Log()->info("'{}': {} negative (min {:.4g}) and {} non-finite values set to 0", path, n.negatives, n.min_value,
+                n.non_finite);
+  if (counts) *counts = n;
+  return hdri;
+}
+
+RenderedFrame RenderSensorFrame(const Scene& scene, const EnvironmentLight& env, const RenderOptions& render,
+                                const SensorOptions& sensor, const ProgressCallback& progress) {
+  RenderedFrame out;
+  out.linear = RenderImage(scene, env, render, progress, &out.stats);
+  if (out.stats.invalid_samples > 0)
+    Log()->warn("{} of {} samples were not finite and were dropped", out.stats.invalid_samples, out.stats.samples);
+  out.frame = ApplySensor(out.linear, scene.camera.width, scene.camera.height, scene.camera, sensor);
+  return out;
+}
+
+FrameSettings BasicFrameSettings(const Scene& scene, const std::string& scene_path, const std::string& env_path,
+                                 const EnvImage& hdri, long clamped, double rotation_deg,
+                                 const std::string& occluder, const RenderOptions& render,
+                                 const SensorOptions& sensor, const RenderStats& stats) {
+  const std::string encoding = sensor.bits == 0 ? "linear float" : (sensor.srgb ? "srgb" : "linear");
+  return {
+      {"renderer", "umbra path tracer (estimator/path_tracer.cc): env importance sampling + cosine BSDF "
+                   "sampling, power-heuristic MIS"},
+      {"conventions_version", std::to_string(kConventionsVersion)},
+      {"scene", scene_path},
+      {"scene_hash", scene.hash},
+      {"width", std::to_string(scene.camera.width)},
+      {"height", std::to_string(scene.camera.height)},
+      {"env", env_path},
+      {"env_size", fmt::format("{}x{}", hdri.height, hdri.width)},
+      {"env_values_clamped", std::to_string(clamped)},
+      {"env_lookup", "bilinear"},
+      {"rotation_deg", fmt::format("{}", rotation_deg)},
+      {"occluder", occluder},
+      {"samples_per_pixel", std::to_string(render.samples_per_pixel)},
+      {"max_bounces", std::to_string(render.max_bounces)},
+      {"rr_start", std::to_string(render.rr_start)},
+      {"seed", std::to_string(render.seed)},
+      {"exposure", fmt::format("{}", sensor.exposure)},
+      {"photons_per_unit", fmt::format("{}", sensor.photons_per_unit)},
+      {"read_noise", fmt::format("{}", sensor.read_noise)},
+      {"vignetting", fmt::format("{}", sensor.vignetting)},
+      {"saturation", fmt::format("{}", sensor.saturation)},
+      {"bits", std::to_string(sensor.bits)},
+      {"encoding", encoding},
+      {"rays", std::to_string(stats.rays)},
+      {"render_seconds", fmt::format("{:.3f}", stats.seconds)},
+  };
+}
+
+void WriteRenderedFrame(const std::string& path, const Eigen::MatrixXf& frame, const CameraModel& camera,
+                        int bits, const FrameSettings& settings, bool sidecar) {
+  std::string ext = fs::path(path).extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+  if (ext == ".exr") {
+    std::map<std::string, std::string> attributes(settings.begin(), settings.end());
+    attributes["kind"] = "rendered frame";
+    WriteFrameExr(path, frame, camera.width, camera.height, 3, {}, attributes);
+    return;
+  }
+  if (bits == 8)
+    WriteEncodedPng8(path, frame, camera.width, camera.height);
+  else  // 12 or 16 bits: values on the 2^bits - 1 grid, stored scaled to the full 16-bit range
+    WriteFramePng16(path, frame, camera.width, camera.height, 3, Encoding::kLinear);
+  if (!sidecar) return;
+  std::string yaml = "# Settings of " + fs::path(path).filename().string() + ", written by `umbra render`.\n";
+  for (const auto& [key, value] : settings) {
+    const bool number = !value.empty() && value.find_first_not_of("0123456789.+-e") == std::string::npos &&
+                        key != "scene_hash";
+    yaml += key + ": " + (number ? value : JsonString(value)) + "\n";
+  }
+  WriteFileAtomically(path + ".yaml", yaml.data(), yaml.size());
+}
+
+}  // namespace umbra

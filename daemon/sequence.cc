@@ -1,0 +1,410 @@
+#include "daemon/sequence.h"
+
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <set>
+#include <sstream>
+
+#include <spdlog/fmt/fmt.h>
+#include <spdlog/spdlog.h>
+#include <yaml-cpp/yaml.h>
+
+#include "daemon/render_frame.h"
+#include "estimator/conventions.h"
+#include "io/atomic_file.h"
+#include "io/exr_io.h"
+#include "io/image_io.h"
+#include "io/recording.h"
+#include "io/scene_file.h"
+
+namespace umbra {
+
+namespace fs = std::filesystem;
+
+namespace {
+
+std::shared_ptr<spdlog::logger> Log() { return spdlog::get("cli"); }
+
+int LineOf(const YAML::Node& node) {
+  const YAML::Mark mark = node.Mark();
+  return mark.line >= 0 ? mark.line + 1 : 0;
+}
+
+double ToNumber(const std::string& file, const YAML::Node& n, const std::string& key) {
+  if (!n.IsScalar() || n.Tag() == "!") throw ConfigError(file, LineOf(n), key, "must be a number");
+  try {
+    std::size_t used = 0;
+    const double v = std::stod(n.Scalar(), &used);
+    if (used == n.Scalar().size() && std::isfinite(v)) return v;
+  } catch (const std::logic_error&) {
+  }
+  throw ConfigError(file, LineOf(n), key, "must be a finite number, not '" + n.Scalar() + "'");
+}
+
+std::array<double, 2> ToPair(const std::string& file, const YAML::Node& n, const std::string& key) {
+  if (!n.IsSequence() || n.size() != 2) throw ConfigError(file, LineOf(n), key, "must be a list of two numbers");
+  return {ToNumber(file, n[0], key + "[0]"), ToNumber(file, n[1], key + "[1]")};
+}
+
+double WrapDeg(double a) {
+  a = std::fmod(a + 180.0, 360.0);
+  if (a < 0) a += 360.0;
+  return a - 180.0;
+}
+
+}  // namespace
+
+double SequenceSpec::GlobalScale(int i) const {
+  if (kind == SequenceKind::kDrift) return 1 + amplitude * std::sin(2 * kPi * (i / fps) / period_s);
+  if (kind == SequenceKind::kJump) return i < frame_index ? 1.0 : factor;
+  return 1.0;
+}
+
+SequenceSpec LoadSequenceSpec(const std::string& path) {
+  SequenceSpec spec;
+  spec.file = path;
+  {
+    std::ifstream in(path);
+    if (!in) throw ConfigError(path, 0, "", "cannot open the file");
+    std::stringstream s;
+    s << in.rdbuf();
+    spec.text = s.str();
+  }
+  YAML::Node root;
+  try {
+    root = YAML::Load(spec.text);
+  } catch (const YAML::ParserException& e) {
+    throw ConfigError(path, e.mark.line >= 0 ? e.mark.line + 1 : 0, "", "YAML syntax error: " + e.msg);
+  }
+  if (!root.IsMap()) throw ConfigError(path, LineOf(root), "", "must be a mapping (frames, fps, kind, ...)");
+  if (!root["kind"]) throw ConfigError(path, LineOf(root), "kind", "required key is missing");
+  const std::string kind = root["kind"].as<std::string>();
+  std::vector<std::string> allowed = {"frames", "fps", "start_time", "kind"};
+  std::vector<std::string> required;
+  if (kind == "distant_occluder") {
+    spec.kind = SequenceKind::kDistantOccluder;
+    required = {"azimuth_start_deg", "azimuth_end_deg", "elevation_deg", "width_deg"};
+    allowed.push_back("transmission");
+  } else if (kind == "walking_occluder") {
+    spec.kind = SequenceKind::kWalkingOccluder;
+    required = {"path_start", "path_end"};
+    for (const char* k : {"height_m", "radius_m", "albedo", "ground_z"}) allowed.push_back(k);
+  } else if (kind == "drift") {
+    spec.kind = SequenceKind::kDrift;
+    required = {"amplitude", "period_s"};
+  } else if (kind == "jump") {
+    spec.kind = SequenceKind::kJump;
+    required = {"frame_index", "factor"};
+  } else if (kind == "static") {
+    spec.kind = SequenceKind::kStatic;
+  } else {
+    throw ConfigError(path, LineOf(root["kind"]), "kind",
+                      "must be distant_occluder, walking_occluder, drift, jump or static, not '" + kind + "'");
+  }
+  for (const std::string& r : required) allowed.push_back(r);
+  required.push_back("frames");
+  required.push_back("fps");
+  std::set<std::string> seen;
+  for (const auto& entry : root) {
+    const std::string key = entry.first.as<std::string>();
+    if (std::find(allowed.begin(), allowed.end(), key) == allowed.end()) {
+      std::string list;
+      for (const std::string& a : allowed) list += (list.empty() ? "" : ", ") + a;
+      throw ConfigError(path, LineOf(entry.first), key, "unknown key for kind " + kind + " (allowed: " + list + ")");
+    }
+    seen.insert(key);
+  }
+  for (const std::string& r : required)
+    if (!seen.count(r)) throw ConfigError(path, LineOf(root), r, "required key is missing (kind " + kind + ")");
+  auto number = [&](const std::string& key) { return ToNumber(path, root[key], key); };
+  auto fail = [&](const std::string& key, const std::string& detail) {
+    throw ConfigError(path, LineOf(root[key]), key, detail);
+  };
+  const double frames = number("frames");
+  if (frames != std::floor(frames) || frames < 1 || frames > 1e7) fail("frames", "must be an integer >= 1");
+  spec.frames = static_cast<int>(frames);
+  spec.fps = number("fps");
+  if (!(spec.fps > 0)) fail("fps", "must be > 0");
+  if (seen.count("start_time")) {
+    if (!root["start_time"].IsScalar()) fail("start_time", "must be an ISO 8601 string");
+    spec.start_time = root["start_time"].Scalar();
+  }
+  switch (spec.kind) {
+    case SequenceKind::kDistantOccluder:
+      spec.azimuth_start_deg = number("azimuth_start_deg");
+      spec.azimuth_end_deg = number("azimuth_end_deg");
+      spec.elevation_deg = ToPair(path, root["elevation_deg"], "elevation_deg");
+      if (!(spec.elevation_deg[0] >= -90 && spec.elevation_deg[0] < spec.elevation_deg[1] &&
+            spec.elevation_deg[1] <= 90))
+        fail("elevation_deg", "must be [lo, hi] with -90 <= lo < hi <= 90");
+      spec.width_deg = number("width_deg");
+      if (!(spec.width_deg > 0 && spec.width_deg <= 360)) fail("width_deg", "must be in (0, 360]");
+      if (seen.count("transmission")) spec.transmission = number("transmission");
+      if (!(spec.transmission >= 0 && spec.transmission <= 1)) fail("transmission", "must be in [0, 1]");
+      break;
+    case SequenceKind::kWalkingOccluder:
+      spec.path_start = ToPair(path, root["path_start"], "path_start");
+      spec.path_end = ToPair(path, root["path_end"], "path_end");
+      if (seen.count("height_m")) spec.height_m = number("height_m");
+      if (seen.count("radius_m")) spec.radius_m = number("radius_m");
+      if (seen.count("albedo")) spec.albedo = number("albedo");
+      if (seen.count("ground_z")) spec.ground_z = number("ground_z");
+      if (!(spec.radius_m > 0)) fail("radius_m", "must be > 0");
+      if (!(spec.height_m > 2 * spec.radius_m)) fail("height_m", "must exceed twice radius_m");
+      if (!(spec.albedo >= 0 && spec.albedo <= 1)) fail("albedo", "must be in [0, 1]");
+      break;
+    case SequenceKind::kDrift:
+      spec.amplitude = number("amplitude");
+      spec.period_s = number("period_s");
+      if (!(std::fabs(spec.amplitude) < 1)) fail("amplitude", "must be in (-1, 1) so the scale stays positive");
+      if (!(spec.period_s > 0)) fail("period_s", "must be > 0");
+      break;
+    case SequenceKind::kJump: {
+      const double f = number("frame_index");
+      if (f != std::floor(f) || f < 0 || f >= spec.frames) fail("frame_index", "must be an integer in [0, frames)");
+      spec.frame_index = static_cast<int>(f);
+      spec.factor = number("factor");
+      if (!(spec.factor >= 0)) fail("factor", "must be >= 0");
+      break;
+    }
+    case SequenceKind::kStatic:
+      break;
+  }
+  return spec;
+}
+
+Mesh MakeCapsule(double x, double y, double ground_z, double height, double radius, const Albedo& albedo,
+                 const std::string& name) {
+  constexpr int kSegments = 24, kCapRings = 6;
+  const double top_centre = ground_z + height - radius, bottom_centre = ground_z + radius;
+  // Profile from the top pole down: (z, ring radius); the poles are separate vertices.
+  std::vector<std::pair<double, double>> rings;
+  for (int k = 1; k <= kCapRings; ++k) {
+    const double a = k * kPi / 2 / kCapRings;
+    rings.push_back({top_centre + radius * std::cos(a), radius * std::sin(a)});
+  }
+  for (int k = kCapRings; k >= 1; --k) {
+    const double a = k * kPi / 2 / kCapRings;
+    rings.push_back({bottom_centre - radius * std::cos(a), radius * std::sin(a)});
+  }
+  Mesh mesh;
+  mesh.name = name;
+  mesh.albedo = albedo;
+  mesh.positions.push_back(Eigen::Vector3f(x, y, ground_z + height));  // 0: top pole
+  for (const auto& [z, r] : rings)
+    for (int j = 0; j < kSegments; ++j) {
+      const double phi = 2 * kPi * j / kSegments;
+      mesh.positions.push_back(Eigen::Vector3f(x + r * std::cos(phi), y + r * std::sin(phi), z));
+    }
+  const int bottom = static_cast<int>(mesh.positions.size());
+  mesh.positions.push_back(Eigen::Vector3f(x, y, ground_z));
+  auto at = [&](int ring, int j) { return 1 + ring * kSegments + (j % kSegments); };
+  const int n = static_cast<int>(rings.size());
+  for (int j = 0; j < kSegments; ++j) {
+    mesh.triangles.push_back({0, at(0, j), at(0, j + 1)});
+    for (int i = 0; i + 1 < n; ++i) {
+      mesh.triangles.push_back({at(i, j), at(i + 1, j), at(i + 1, j + 1)});
+      mesh.triangles.push_back({at(i, j), at(i + 1, j + 1), at(i, j + 1)});
+    }
+    mesh.triangles.push_back({at(n - 1, j), bottom, at(n - 1, j + 1)});
+  }
+  return mesh;
+}
+
+int RunSequence(const SequenceRunSettings& in) {
+  SequenceRunSettings o = in;
+  if (o.linear) {
+    if (o.bits_given) throw std::invalid_argument("--bits applies to PNG frames; --linear frames are float EXR");
+    o.sensor.bits = 0;
+  }
+  std::vector<std::string> problems = o.render.Check();
+  for (const std::string& p : o.sensor.Check()) problems.push_back(p);
+  if (!std::isfinite(o.rotate_deg)) problems.push_back("--rotate must be finite");
+  if (!problems.empty()) throw std::invalid_argument("bad render settings: " + JoinProblems(problems));
+  const SequenceSpec spec = LoadSequenceSpec(o.spec);
+  const Scene scene = LoadScene(o.scene);
+  if (o.sensor.bits > 0) {
+    if (scene.input.encoding == Encoding::kGamma)
+      throw std::invalid_argument("scene '" + o.scene +
+                                  "' reads frames with a power gamma, which the sensor model does not write: "
+                                  "set input.encoding to srgb or linear, or use --linear");
+    o.sensor.srgb = scene.input.encoding == Encoding::kSrgb;
+  }
+  HdriClampCounts clamp;
+  const EnvImage base = ReadHdriClamped(o.env, &clamp);
+  const int env_h = scene.model.env_height, env_w = scene.model.env_width;
+  const EnvImage reference = ResampleEquirect(base, env_h, env_w, o.rotate_deg);
+
+  const fs::path dir(o.output_dir);
+  fs::create_directories(dir / "truth");
+  const std::string ext = o.sensor.bits == 0 ? ".exr" : ".png";
+  const std::string frame_pattern = "frame_%05d" + ext;
+  const bool has_diff = spec.kind != SequenceKind::kWalkingOccluder;
+
+  static const char* kKindNames[] = {"distant_occluder", "walking_occluder", "drift", "jump", "static"};
+  const std::string kind_name = kKindNames[static_cast<int>(spec.kind)];
+  Log()->info("sequence '{}': {} frames of kind {} at {} fps under '{}' into '{}' ({} spp, base seed {})", o.spec,
+              spec.frames, kind_name, spec.fps, o.env, o.output_dir, o.render.samples_per_pixel, o.render.seed);
+  const auto started = std::chrono::steady_clock::now();
+  for (int i = 0; i < spec.frames; ++i) {
+    const double t = i / spec.fps;
+    const double scale = spec.GlobalScale(i);
+    EnvImage hdri = base;
+    if (scale != 1.0)
+      for (float& v : hdri.data) v *= static_cast<float>(scale);
+    Scene frame_scene = scene;
+    YAML::Emitter truth;
+    truth.SetDoublePrecision(12);
+    truth << YAML::BeginMap << YAML::Key << "frame" << YAML::Value << i << YAML::Key << "time_s" << YAML::Value << t
+          << YAML::Key << "kind" << YAML::Value << kind_name << YAML::Key << "global_scale" << YAML::Value << scale;
+    std::string occluder_text = "none";
+    if (spec.kind == SequenceKind::kDistantOccluder) {
+      double az = spec.azimuth_start_deg + (spec.azimuth_end_deg - spec.azimuth_start_deg) * spec.Progress(i);
+      az = std::fmod(az, 360.0);
+      if (az < 0) az += 360.0;
+      const double lo = spec.elevation_deg[0] * kPi / 180, hi = spec.elevation_deg[1] * kPi / 180;
+      const double half = spec.width_deg / 2;
+      const long covered = DarkenHdri(&hdri, o.rotate_deg, spec.transmission, [&](double azimuth, double elevation) {
+        return elevation >= lo && elevation <= hi && std::fabs(WrapDeg(azimuth * 180 / kPi - az)) <= half;
+      });
+      truth << YAML::Key << "occluder" << YAML::Value << YAML::BeginMap << YAML::Key << "kind" << YAML::Value
+            << "distant" << YAML::Key << "azimuth_deg" << YAML::Value << az << YAML::Key << "elevation_deg"
+            << YAML::Value << YAML::Flow << YAML::BeginSeq << spec.elevation_deg[0] << spec.elevation_deg[1]
+            << YAML::EndSeq << YAML::Key << "elevation_centre_deg" << YAML::Value
+            << (spec.elevation_deg[0] + spec.elevation_deg[1]) / 2 << YAML::Key << "width_deg" << YAML::Value
+            << spec.width_deg << YAML::Key << "height_deg" << YAML::Value
+            << spec.elevation_deg[1] - spec.elevation_deg[0] << YAML::Key << "transmission" << YAML::Value
+            << spec.transmission << YAML::Key << "hdri_pixels" << YAML::Value << covered << YAML::EndMap;
+      occluder_text = fmt::format("distant: azimuth {:.2f} deg, elevation [{}, {}] deg, width {} deg, transmission {}",
+                                  az, spec.elevation_deg[0], spec.elevation_deg[1], spec.width_deg, spec.transmission);
+    } else if (spec.kind == SequenceKind::kWalkingOccluder) {
+      const double f = spec.Progress(i);
+      const double x = spec.path_start[0] + (spec.path_end[0] - spec.path_start[0]) * f;
+      const double y = spec.path_start[1] + (spec.path_end[1] - spec.path_start[1]) * f;
+      Albedo albedo;
+      albedo.constant = Eigen::Vector3f::Constant(static_cast<float>(spec.albedo));
+      Mesh capsule = MakeCapsule(x, y, spec.ground_z, spec.height_m, spec.radius_m, albedo);
+      capsule.observed = true;
+      // Is it in the camera's view (it should not be)?
+      int visible = 0;
+      for (const Eigen::Vector3f& p : capsule.positions) {
+        double u, v;
+        if (scene.camera.Project(p.cast<double>(), &u, &v) && u >= -0.5 && v >= -0.5 &&
+            u <= scene.camera.width - 0.5 && v <= scene.camera.height - 0.5)
+          ++visible;
+      }
+      if (visible > 0) Log()->warn("frame {}: the walking occluder is in the camera's view ({} vertices)", i, visible);
+      frame_scene.surfaces.push_back(std::move(capsule));
+      const double rho = std::hypot(x, y);
+      if (rho < 2 || rho > 5)
+        Log()->warn("frame {}: the walking occluder is {:.2f} m from the object (2-5 m intended)", i, rho);
+      const double cz = spec.ground_z + spec.height_m / 2;
+      double az = std::atan2(y, x) * 180 / kPi;
+      if (az < 0) az += 360;
+      const double el = std::atan2(cz, rho) * 180 / kPi;
+      const double width = 2 * std::asin(std::min(1.0, spec.radius_m / std::max(rho, 1e-9))) * 180 / kPi;
+      const double height =
+          (std::atan2(spec.ground_z + spec.height_m, rho) - std::atan2(spec.ground_z, rho)) * 180 / kPi;
+      truth << YAML::Key << "occluder" << YAML::Value << YAML::BeginMap << YAML::Key << "kind" << YAML::Value
+            << "capsule" << YAML::Key << "position_m" << YAML::Value << YAML::Flow << YAML::BeginSeq << x << y
+            << spec.ground_z << YAML::EndSeq << YAML::Key << "height_m" << YAML::Value << spec.height_m << YAML::Key
+            << "radius_m" << YAML::Value << spec.radius_m << YAML::Key << "distance_m" << YAML::Value
+            << std::sqrt(rho * rho + cz * cz) << YAML::Key << "azimuth_deg" << YAML::Value << az << YAML::Key
+            << "elevation_deg" << YAML::Value << el << YAML::Key << "width_deg" << YAML::Value << width << YAML::Key
+            << "height_deg" << YAML::Value << height << YAML::Key << "in_view" << YAML::Value << (visible > 0)
+            << YAML::EndMap;
+      occluder_text = fmt::format("capsule at ({:.3f}, {:.3f}) m: azimuth {:.2f} deg, elevation {:.2f} deg", x, y,
+                                  az, el);
+    } else {
+      truth << YAML::Key << "occluder" << YAML::Value << YAML::Null;
+    }
+
+    RenderOptions render = o.render;
+    render.seed = o.render.seed + static_cast<std::uint64_t>(i);
+    SensorOptions sensor = o.sensor;
+    sensor.seed = render.seed;
+    const EnvironmentLight env(hdri.height, hdri.width, hdri.channels, hdri.data, o.rotate_deg);
+    const RenderedFrame rendered = RenderSensorFrame(frame_scene, env, render, sensor, {});
+    FrameSettings settings = BasicFrameSettings(scene, o.scene, o.env, base, clamp.negatives + clamp.non_finite,
+                                                o.rotate_deg, occluder_text, render, sensor, rendered.stats);
+    settings.push_back({"frame_index", std::to_string(i)});
+    settings.push_back({"time_s", fmt::format("{}", t)});
+    settings.push_back({"global_scale", fmt::format("{}", scale)});
+    const std::string frame_name = FormatFramePattern(frame_pattern, i);
+    WriteRenderedFrame((dir / frame_name).string(), rendered.frame, scene.camera, sensor.bits, settings, false);
+
+    if (has_diff) {
+      const std::string diff_name = FormatFramePattern("truth/diff_%05d.exr", i);
+      EnvImage diff = ResampleEquirect(hdri, env_h, env_w, o.rotate_deg);
+      for (std::size_t k = 0; k < diff.data.size(); ++k) diff.data[k] -= reference.data[k];
+      WriteEnvExr((dir / diff_name).string(), diff,
+                  {{"kind", "true differential map"},
+                   {"conventions_version", std::to_string(kConventionsVersion)},
+                   {"frame_index", std::to_string(i)},
+                   {"units", "HDRI radiance (times the exposure " + fmt::format("{}", o.sensor.exposure) +
+                                 " = image-value units)"},
+                   {"reference", "the unmodified HDRI " + o.env + " (scale 1, no occluder)"}});
+      truth << YAML::Key << "diff" << YAML::Value << fs::path(diff_name).filename().string();
+    }
+    truth << YAML::Key << "seed" << YAML::Value << render.seed << YAML::EndMap;
+    const std::string truth_text = std::string(truth.c_str()) + "\n";
+    WriteFileAtomically((dir / FormatFramePattern("truth/frame_%05d.yaml", i)).string(), truth_text.data(),
+                        truth_text.size());
+    Log()->info("frame {}/{} (t = {:.3f} s, {}): rendered in {:.2f} s, {}", i + 1, spec.frames, t, frame_name,
+                rendered.stats.seconds, occluder_text);
+  }
+
+  RecordingInfo info;
+  info.fps = spec.fps;
+  info.start_time = spec.start_time;
+  info.frame_pattern = frame_pattern;
+  info.frame_count = spec.frames;
+  info.encoding = o.sensor.bits == 0 ? Encoding::kLinear : (o.sensor.srgb ? Encoding::kSrgb : Encoding::kLinear);
+  info.bit_depth = o.sensor.bits == 0 ? 32 : o.sensor.bits;
+  std::error_code ec;
+  const fs::path scene_abs = fs::absolute(o.scene);
+  const fs::path dir_abs = fs::absolute(dir).lexically_normal();
+  const fs::path scene_rel = fs::relative(scene_abs, dir_abs, ec);
+  // Relative when the two share more than the root (a recording moved with its scene tree stays valid).
+  const bool share_top = std::next(scene_abs.lexically_normal().begin()) != scene_abs.lexically_normal().end() &&
+                         std::next(dir_abs.begin()) != dir_abs.end() &&
+                         *std::next(scene_abs.lexically_normal().begin()) == *std::next(dir_abs.begin());
+  info.scene = (ec || scene_rel.empty() || !share_top) ? scene_abs.lexically_normal().string() : scene_rel.string();
+  info.ground_truth.per_frame = "truth/frame_%05d.yaml";
+  if (has_diff) info.ground_truth.diff_pattern = "truth/diff_%05d.exr";
+  YAML::Node generator;
+  generator["tool"] = "umbra render --sequence";
+  generator["command"] = fmt::format("umbra render {} --env {} --sequence {} -o {}{} --spp {} --max-bounces {} --seed {}",
+                                     o.scene, o.env, o.spec, o.output_dir, o.linear ? " --linear" : "",
+                                     o.render.samples_per_pixel, o.render.max_bounces, o.render.seed);
+  generator["env"] = fs::absolute(o.env).string();
+  generator["env_size"] = fmt::format("{}x{}", base.height, base.width);
+  generator["rotation_deg"] = o.rotate_deg;
+  generator["samples_per_pixel"] = o.render.samples_per_pixel;
+  generator["max_bounces"] = o.render.max_bounces;
+  generator["rr_start"] = o.render.rr_start;
+  generator["base_seed"] = o.render.seed;
+  generator["exposure"] = o.sensor.exposure;
+  generator["photons_per_unit"] = o.sensor.photons_per_unit;
+  generator["read_noise"] = o.sensor.read_noise;
+  generator["vignetting"] = o.sensor.vignetting;
+  generator["saturation"] = o.sensor.saturation;
+  generator["bits"] = o.sensor.bits;
+  generator["scene_hash"] = scene.hash;
+  generator["truth_env_resolution"] = fmt::format("{}x{}", env_h, env_w);
+  generator["spec_file"] = o.spec;
+  generator["spec"] = YAML::Load(spec.text);
+  YAML::Emitter g;
+  g.SetDoublePrecision(12);
+  g << generator;
+  info.generator_yaml = g.c_str();
+  WriteRecordingYaml((dir / "recording.yaml").string(), info);
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
+  std::printf("wrote %s: %d frames (%s), recording.yaml and truth/ in %.2f s (%.2f s per frame)\n",
+              o.output_dir.c_str(), spec.frames, frame_pattern.c_str(), seconds, seconds / spec.frames);
+  return 0;
+}
+
+}  // namespace umbra

@@ -1,0 +1,416 @@
+#include "io/recording.h"
+
+#include <algorithm>
+#include <cctype>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <map>
+#include <regex>
+#include <set>
+#include <stdexcept>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/videoio.hpp>
+#include <spdlog/fmt/fmt.h>
+#include <yaml-cpp/yaml.h>
+
+#include "io/atomic_file.h"
+#include "io/exr_io.h"
+#include "io/image_io.h"
+#include "io/scene_file.h"
+
+namespace umbra {
+
+namespace fs = std::filesystem;
+
+std::string FormatFramePattern(const std::string& pattern, int index) {
+  std::string out;
+  int conversions = 0;
+  for (std::size_t i = 0; i < pattern.size(); ++i) {
+    if (pattern[i] != '%') {
+      out += pattern[i];
+      continue;
+    }
+    if (i + 1 < pattern.size() && pattern[i + 1] == '%') {
+      out += '%';
+      ++i;
+      continue;
+    }
+    std::size_t j = i + 1;
+    const bool zero = j < pattern.size() && pattern[j] == '0';
+    if (zero) ++j;
+    int width = 0;
+    while (j < pattern.size() && std::isdigit(static_cast<unsigned char>(pattern[j])) && width < 100)
+      width = width * 10 + (pattern[j++] - '0');
+    if (j >= pattern.size() || pattern[j] != 'd' || width > 20)
+      throw std::invalid_argument("frame pattern '" + pattern + "': only %d, %Nd or %0Nd conversions are allowed");
+    std::string digits = std::to_string(index);
+    while (static_cast<int>(digits.size()) < width) digits.insert(digits.begin(), zero ? '0' : ' ');
+    out += digits;
+    ++conversions;
+    i = j;
+  }
+  if (conversions != 1)
+    throw std::invalid_argument("frame pattern '" + pattern + "' must hold exactly one %d conversion");
+  return out;
+}
+
+namespace {
+
+int LineOf(const YAML::Node& node) {
+  const YAML::Mark mark = node.Mark();
+  return mark.line >= 0 ? mark.line + 1 : 0;
+}
+
+// Strict access to one mapping of recording.yaml.
+class StrictMap {
+ public:
+  StrictMap(const std::string& file, const YAML::Node& node, const std::string& key,
+            const std::vector<std::string>& allowed)
+      : file_(file), node_(node), key_(key) {
+    if (!node.IsMap()) throw ConfigError(file_, LineOf(node), key_.empty() ? "" : key_, "must be a mapping");
+    for (const auto& entry : node) {
+      const std::string name = entry.first.as<std::string>();
+      if (std::find(allowed.begin(), allowed.end(), name) == allowed.end()) {
+        std::string list;
+        for (const std::string& a : allowed) list += (list.empty() ? "" : ", ") + a;
+        throw ConfigError(file_, LineOf(entry.first), Child(name), "unknown key (allowed: " + list + ")");
+      }
+      if (!seen_.insert(name).second)
+        throw ConfigError(file_, LineOf(entry.first), Child(name), "given twice");
+    }
+  }
+  bool Has(const std::string& name) const { return seen_.count(name) > 0; }
+  YAML::Node Node(const std::string& name) const { return node_[name]; }
+  std::string Child(const std::string& name) const { return key_.empty() ? name : key_ + "." + name; }
+  [[noreturn]] void Fail(const std::string& name, const std::string& detail) const {
+    throw ConfigError(file_, LineOf(node_[name]), Child(name), detail);
+  }
+  YAML::Node Require(const std::string& name) const {
+    if (!Has(name)) throw ConfigError(file_, LineOf(node_), Child(name), "required key is missing");
+    return node_[name];
+  }
+  std::string String(const std::string& name) const {
+    const YAML::Node n = Require(name);
+    if (!n.IsScalar() || n.Scalar().empty()) Fail(name, "must be a non-empty string");
+    return n.Scalar();
+  }
+  double Number(const std::string& name) const {
+    const YAML::Node n = Require(name);
+    if (!n.IsScalar() || n.Tag() == "!") Fail(name, "must be a number");
+    try {
+      std::size_t used = 0;
+      const double v = std::stod(n.Scalar(), &used);
+      if (used != n.Scalar().size() || !std::isfinite(v)) Fail(name, "must be a finite number");
+      return v;
+    } catch (const std::logic_error&) {
+      Fail(name, "must be a number, not '" + n.Scalar() + "'");
+    }
+  }
+  int Integer(const std::string& name) const {
+    const double v = Number(name);
+    if (v != std::floor(v) || std::fabs(v) > 2e9) Fail(name, "must be an integer");
+    return static_cast<int>(v);
+  }
+
+ private:
+  std::string file_;
+  YAML::Node node_;
+  std::string key_;
+  std::set<std::string> seen_;
+};
+
+void CheckPattern(const StrictMap& map, const std::string& name, const std::string& pattern) {
+  try {
+    FormatFramePattern(pattern, 0);
+  } catch (const std::invalid_argument& e) {
+    map.Fail(name, e.what());
+  }
+}
+
+bool IsIso8601(const std::string& s) {
+  static const std::regex re(
+      R"(^\d{4}-\d{2}-\d{2}([T ]\d{2}:\d{2}(:\d{2}(\.\d+)?)?(Z|[+-]\d{2}(:?\d{2})?)?)?$)");
+  return std::regex_match(s, re);
+}
+
+const char* EncodingName(Encoding e) {
+  switch (e) {
+    case Encoding::kSrgb: return "srgb";
+    case Encoding::kGamma: return "gamma";
+    case Encoding::kLinear: return "linear";
+  }
+  return "srgb";
+}
+
+bool IsImageFile(const fs::path& p) {
+  std::string ext = p.extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+  static const std::set<std::string> kExtensions = {".png", ".jpg", ".jpeg", ".tif", ".tiff",
+                                                    ".exr", ".bmp", ".pgm", ".ppm"};
+  return kExtensions.count(ext) > 0;
+}
+
+bool IsExr(const std::string& path) {
+  std::string ext = fs::path(path).extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char c) { return std::tolower(c); });
+  return ext == ".exr";
+}
+
+std::string SizeText(const cv::Size& s) { return fmt::format("{}x{}", s.width, s.height); }
+
+}  // namespace
+
+RecordingInfo LoadRecordingYaml(const std::string& yaml_path) {
+  YAML::Node root;
+  try {
+    root = YAML::LoadFile(yaml_path);
+  } catch (const YAML::BadFile&) {
+    throw ConfigError(yaml_path, 0, "", "cannot open the file");
+  } catch (const YAML::ParserException& e) {
+    throw ConfigError(yaml_path, e.mark.line >= 0 ? e.mark.line + 1 : 0, "", "YAML syntax error: " + e.msg);
+  }
+  if (!root.IsDefined() || root.IsNull()) throw ConfigError(yaml_path, 0, "", "the file is empty");
+  const StrictMap top(yaml_path, root, "",
+                      {"fps", "start_time", "frames", "video", "encoding", "gamma", "bit_depth", "scene",
+                       "ground_truth", "generator"});
+  RecordingInfo info;
+  info.source = RecordingInfo::Source::kRecording;
+  info.path = yaml_path;
+  info.directory = fs::path(yaml_path).parent_path().string();
+  if (info.directory.empty()) info.directory = ".";
+  const fs::path dir(info.directory);
+
+  info.fps = top.Number("fps");
+  if (!(info.fps > 0)) top.Fail("fps", "must be > 0");
+  if (top.Has("start_time")) {
+    info.start_time = top.String("start_time");
+    if (!IsIso8601(info.start_time))
+      top.Fail("start_time", "must be an ISO 8601 date-time such as 2026-01-31T14:05:00Z, not '" +
+                                 info.start_time + "'");
+  }
+  if (top.Has("frames") == top.Has("video"))
+    throw ConfigError(yaml_path, LineOf(root), top.Has("frames") ? "video" : "frames",
+                      "give exactly one of `frames: {pattern, count}` and `video: FILE`");
+  if (top.Has("frames")) {
+    const StrictMap frames(yaml_path, top.Node("frames"), "frames", {"pattern", "count"});
+    info.frame_pattern = frames.String("pattern");
+    CheckPattern(frames, "pattern", info.frame_pattern);
+    info.frame_count = frames.Integer("count");
+    if (info.frame_count < 1) frames.Fail("count", "must be >= 1");
+  } else {
+    info.video = top.String("video");
+  }
+  if (top.Has("encoding")) {
+    const std::string e = top.String("encoding");
+    if (e == "srgb") info.encoding = Encoding::kSrgb;
+    else if (e == "linear") info.encoding = Encoding::kLinear;
+    else if (e == "gamma") info.encoding = Encoding::kGamma;
+    else top.Fail("encoding", "must be srgb, linear or gamma, not '" + e + "'");
+  }
+  if (top.Has("gamma")) {
+    info.gamma = top.Number("gamma");
+    if (!(info.gamma > 0)) top.Fail("gamma", "must be > 0");
+  }
+  if (top.Has("bit_depth")) {
+    info.bit_depth = top.Integer("bit_depth");
+    if (info.bit_depth != 8 && info.bit_depth != 12 && info.bit_depth != 16 && info.bit_depth != 32)
+      top.Fail("bit_depth", "must be 8, 12, 16 or 32 (float)");
+  }
+  if (top.Has("scene")) info.scene = (dir / top.String("scene")).lexically_normal().string();
+  if (top.Has("ground_truth")) {
+    const StrictMap gt(yaml_path, top.Node("ground_truth"), "ground_truth",
+                       {"per_frame", "env_pattern", "diff_pattern"});
+    auto pattern = [&](const std::string& name, std::string* out) {
+      if (!gt.Has(name)) return;
+      *out = gt.String(name);
+      CheckPattern(gt, name, *out);
+    };
+    pattern("per_frame", &info.ground_truth.per_frame);
+    pattern("env_pattern", &info.ground_truth.env_pattern);
+    pattern("diff_pattern", &info.ground_truth.diff_pattern);
+  }
+  if (top.Has("generator")) {
+    const YAML::Node g = top.Node("generator");
+    if (!g.IsMap()) top.Fail("generator", "must be a mapping of the generator's settings");
+    YAML::Emitter out;
+    out << g;
+    info.generator_yaml = out.c_str();
+  }
+  if (!info.frame_pattern.empty())
+    for (int i = 0; i < info.frame_count; ++i)
+      info.frame_files.push_back((dir / FormatFramePattern(info.frame_pattern, i)).string());
+  return info;
+}
+
+void WriteRecordingYaml(const std::string& yaml_path, const RecordingInfo& info) {
+  YAML::Emitter out;
+  out << YAML::BeginMap;
+  out << YAML::Key << "fps" << YAML::Value << info.fps;
+  if (!info.start_time.empty()) out << YAML::Key << "start_time" << YAML::Value << YAML::DoubleQuoted
+                                    << info.start_time;
+  if (!info.video.empty()) {
+    out << YAML::Key << "video" << YAML::Value << info.video;
+  } else {
+    out << YAML::Key << "frames" << YAML::Value << YAML::BeginMap << YAML::Key << "pattern" << YAML::Value
+        << YAML::DoubleQuoted << info.frame_pattern << YAML::Key << "count" << YAML::Value << info.frame_count
+        << YAML::EndMap;
+  }
+  out << YAML::Key << "encoding" << YAML::Value << EncodingName(info.encoding);
+  if (info.encoding == Encoding::kGamma) out << YAML::Key << "gamma" << YAML::Value << info.gamma;
+  out << YAML::Key << "bit_depth" << YAML::Value << info.bit_depth;
+  if (!info.scene.empty()) out << YAML::Key << "scene" << YAML::Value << info.scene;
+  const GroundTruthPaths& gt = info.ground_truth;
+  if (!gt.per_frame.empty() || !gt.env_pattern.empty() || !gt.diff_pattern.empty()) {
+    out << YAML::Key << "ground_truth" << YAML::Value << YAML::BeginMap;
+    if (!gt.per_frame.empty()) out << YAML::Key << "per_frame" << YAML::Value << YAML::DoubleQuoted << gt.per_frame;
+    if (!gt.env_pattern.empty())
+      out << YAML::Key << "env_pattern" << YAML::Value << YAML::DoubleQuoted << gt.env_pattern;
+    if (!gt.diff_pattern.empty())
+      out << YAML::Key << "diff_pattern" << YAML::Value << YAML::DoubleQuoted << gt.diff_pattern;
+    out << YAML::EndMap;
+  }
+  if (!info.generator_yaml.empty()) out << YAML::Key << "generator" << YAML::Value << YAML::Load(info.generator_yaml);
+  out << YAML::EndMap;
+  const std::string text = std::string("# A umbra recording (format: recordings/README.md).\n") + out.c_str() + "\n";
+  WriteFileAtomically(yaml_path, text.data(), text.size());
+}
+
+struct RecordingReader::Video {
+  cv::VideoCapture capture;
+};
+
+RecordingReader::RecordingReader() = default;
+RecordingReader::RecordingReader(RecordingReader&&) noexcept = default;
+RecordingReader& RecordingReader::operator=(RecordingReader&&) noexcept = default;
+RecordingReader::~RecordingReader() = default;
+
+RecordingReader RecordingReader::Open(const std::string& path, double fps_override) {
+  if (fps_override < 0 || !std::isfinite(fps_override))
+    throw std::invalid_argument(fmt::format("frame rate override {} must be > 0", fps_override));
+  RecordingReader reader;
+  RecordingInfo& info = reader.info_;
+  std::error_code ec;
+  if (!fs::exists(path, ec)) throw std::runtime_error("'" + path + "': no such file or directory");
+  fs::path yaml;
+  if (fs::is_directory(path, ec) && fs::exists(fs::path(path) / "recording.yaml", ec))
+    yaml = fs::path(path) / "recording.yaml";
+  else if (fs::path(path).filename() == "recording.yaml")
+    yaml = path;
+
+  std::string video_path;
+  if (!yaml.empty()) {
+    info = LoadRecordingYaml(yaml.string());
+    if (!info.video.empty()) video_path = (fs::path(info.directory) / info.video).string();
+    for (int i = 0; i < static_cast<int>(info.frame_files.size()); ++i)
+      if (!fs::is_regular_file(info.frame_files[i], ec))
+        throw std::runtime_error(fmt::format("{}: frame {} of {} is missing: '{}'", yaml.string(), i,
+                                             info.frame_count, info.frame_files[i]));
+  } else if (fs::is_directory(path, ec)) {
+    info.source = RecordingInfo::Source::kImageDirectory;
+    info.path = path;
+    info.directory = path;
+    std::map<long long, std::string> numbered;
+    for (const auto& entry : fs::directory_iterator(path)) {
+      if (!entry.is_regular_file() || !IsImageFile(entry.path())) continue;
+      const std::string stem = entry.path().stem().string();
+      std::size_t end = stem.find_last_of("0123456789");
+      if (end == std::string::npos) continue;
+      std::size_t begin = end;
+      while (begin > 0 && std::isdigit(static_cast<unsigned char>(stem[begin - 1]))) --begin;
+      const std::string digits = stem.substr(begin, std::min<std::size_t>(end - begin + 1, 17));
+      const long long number = std::stoll(digits);
+      const auto [it, inserted] = numbered.emplace(number, entry.path().string());
+      if (!inserted)
+        throw std::runtime_error(fmt::format("'{}': frames '{}' and '{}' have the same number {}", path,
+                                             it->second, entry.path().string(), number));
+    }
+    if (numbered.empty())
+      throw std::runtime_error("'" + path + "' holds neither recording.yaml nor numbered image files");
+    for (const auto& [number, file] : numbered) info.frame_files.push_back(file);
+    info.frame_count = static_cast<int>(info.frame_files.size());
+    if (!(fps_override > 0))
+      throw std::runtime_error("'" + path + "' is a plain directory of " + std::to_string(info.frame_count) +
+                               " images without recording.yaml: give its frame rate with --fps");
+    info.fps = fps_override;
+    info.encoding = Encoding::kSrgb;
+    info.bit_depth = 0;  // per file
+  } else {
+    info.source = RecordingInfo::Source::kVideo;
+    info.path = path;
+    info.directory = fs::path(path).parent_path().string();
+    info.video = fs::path(path).filename().string();
+    info.bit_depth = 8;
+    video_path = path;
+  }
+
+  if (!video_path.empty()) {
+    reader.video_ = std::make_unique<Video>();
+    if (!reader.video_->capture.open(video_path) || !reader.video_->capture.isOpened())
+      throw std::runtime_error("'" + video_path + "': cannot open the video (no OpenCV backend decodes it, or "
+                               "the file is corrupt)");
+    const double count = reader.video_->capture.get(cv::CAP_PROP_FRAME_COUNT);
+    info.frame_count = count > 0 ? static_cast<int>(std::lround(count)) : 0;
+    if (info.source == RecordingInfo::Source::kVideo) {
+      const double fps = reader.video_->capture.get(cv::CAP_PROP_FPS);
+      info.fps = fps > 0 && std::isfinite(fps) ? fps : 0;
+    }
+  }
+  if (fps_override > 0) info.fps = fps_override;
+  if (!(info.fps > 0))
+    throw std::runtime_error("'" + path + "' does not state its frame rate: give it with --fps");
+  return reader;
+}
+
+bool RecordingReader::Next(Frame* frame) {
+  cv::Mat image;
+  std::string name;
+  bool linear = false;
+  if (video_) {
+    if (!video_->capture.read(image) || image.empty()) return false;
+    name = fmt::format("{}#{}", info_.video, next_);
+    ++next_;
+  } else {
+    if (next_ >= static_cast<int>(info_.frame_files.size())) return false;
+    name = info_.frame_files[next_];
+    ++next_;  // a bad frame is reported once; the next call moves on
+    if (IsExr(name)) {
+      const EnvImage exr = ReadExr(name);  // throws naming the file
+      if (exr.channels == 1) {
+        image = cv::Mat(exr.height, exr.width, CV_32FC1);
+        std::copy(exr.data.begin(), exr.data.end(), image.ptr<float>(0));
+      } else {
+        image = cv::Mat(exr.height, exr.width, CV_32FC3);
+        for (int r = 0; r < exr.height; ++r) {
+          float* row = image.ptr<float>(r);
+          for (int c = 0; c < exr.width; ++c)
+            for (int ch = 0; ch < 3; ++ch) row[c * 3 + 2 - ch] = exr.at(r, c, ch);  // RGB -> BGR
+        }
+      }
+      linear = true;
+    } else {
+      if (!fs::is_regular_file(name)) throw std::runtime_error("'" + name + "': frame file is missing");
+      image = cv::imread(name, cv::IMREAD_UNCHANGED);
+      if (image.empty())
+        throw std::runtime_error("'" + name + "': cannot decode the frame (corrupt or unsupported image file)");
+    }
+  }
+  const int index = next_ - 1;
+  const cv::Size size = image.size();
+  if (first_name_.empty()) {
+    first_size_ = size;
+    first_name_ = name;
+  } else if (size != first_size_) {
+    throw std::runtime_error(fmt::format("'{}': frame is {} but the first frame '{}' is {} (mixed sizes)", name,
+                                         SizeText(size), first_name_, SizeText(first_size_)));
+  }
+  frame->image = image;
+  frame->is_linear_float = linear;
+  frame->index = index;
+  frame->timestamp = index / info_.fps;
+  frame->source = name;
+  return true;
+}
+
+}  // namespace umbra
