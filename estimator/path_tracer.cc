@@ -220,9 +220,9 @@ Eigen::MatrixXf RenderImage(const Scene& scene, const EnvironmentLight& env, con
               // f = rho / pi, w_env = pdf_env^2 / (pdf_env^2 + pdf_bsdf^2),
               // pdf_bsdf = cos / pi.
               const Point2 ul = depth == 0 ? light_first[s] : Point2{rng.Uniform(), rng.Uniform()};
-              const EnvSample light = env.Sample(ul[0], ul[1]);
+              const EnvSample light = options.env_sampling ? env.Sample(ul[0], ul[1]) : EnvSample{};
               const double cos_light = normal.dot(light.dir);
-              if (light.pdf > 0 && cos_light > 0 && light.radiance.maxCoeff() > 0) {
+              if (options.env_sampling && light.pdf > 0 && cos_light > 0 && light.radiance.maxCoeff() > 0) {
                 ++rays;
                 if (!embree.Occluded(origin, light.dir)) {
                   const double weight = PowerHeuristic(light.pdf, cos_light / kPi);
@@ -241,7 +241,7 @@ Eigen::MatrixXf RenderImage(const Scene& scene, const EnvironmentLight& env, con
               ++rays;
               const SurfaceHit next = embree.Intersect(origin, next_dir);
               if (!next.hit) {
-                const double weight = PowerHeuristic(cos_next / kPi, env.Pdf(next_dir));
+                const double weight = options.env_sampling ? PowerHeuristic(cos_next / kPi, env.Pdf(next_dir)) : 1.0;
                 radiance += throughput.cwiseProduct(albedo).cwiseProduct(env.Radiance(next_dir).cast<double>()) *
                             weight;
                 break;

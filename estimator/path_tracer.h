@@ -48,6 +48,10 @@ struct RenderOptions {
   int max_bounces = 3;         // surface interactions after the first hit, [0, 64]; 0 = direct light only
   int rr_start = 2;            // Russian roulette from this interaction on (>= 0; 1 = from the first bounce)
   std::uint64_t seed = 1;      // any value
+  // false: no next-event estimation; light is found only by cosine-sampled
+  // rays that escape (with MIS weight 1). For comparisons only: it shows
+  // what env importance sampling buys (PathTracer.ImportanceSamplingPaysOff).
+  bool env_sampling = true;
   // Lists every violation (empty = fine).
   std::vector<std::string> Check() const;
 };

@@ -315,8 +315,62 @@ TEST(PathTracer, AgreesWithTheTransportBuilderOnDirectLight) {
   const CrossCheck b = Compare(scene, transport, constant_texels, Kept(transport, x), 256);
   std::printf("piecewise-constant map vs A x: relative RMS %.2f%%, mean %+.2f%%\n", 100 * b.relative_rms,
               100 * b.relative_mean);
-  EXPECT_LT(b.relative_rms, 0.02);
+  EXPECT_LT(b.relative_rms, 0.01);
   EXPECT_LT(std::abs(b.relative_mean), 0.005);
+  // Convergence: the difference is the renderer's Monte Carlo noise (A's own
+  // error is far smaller), so it must fall at least as fast as 1/sqrt(spp)
+  // from 16 to 64 spp (a factor 2; stratification may make it faster).
+  const CrossCheck at16 = Compare(scene, transport, constant_texels, Kept(transport, x), 16);
+  const CrossCheck at64 = Compare(scene, transport, constant_texels, Kept(transport, x), 64);
+  std::printf("piecewise-constant map vs A x: relative RMS %.2f%% at 16 spp, %.2f%% at 64 spp (ratio %.2f)\n",
+              100 * at16.relative_rms, 100 * at64.relative_rms, at16.relative_rms / at64.relative_rms);
+  EXPECT_GT(at16.relative_rms / at64.relative_rms, 1.7);
+  EXPECT_GT(at64.relative_rms / b.relative_rms, 1.7);
+}
+
+}  // namespace
+}  // namespace umbra
+
+namespace umbra {
+namespace {
+
+// A sharp "sun" (a 2 x 2 pixel patch of radiance 2000 at 45 degrees
+// elevation) over a dim sky, looked up piecewise constantly, so the exact
+// irradiance of the bare plane is a sum over HDRI pixels:
+//   E = sum_p L_p dphi (sin^2 t1 - sin^2 t0) / 2 over the upper hemisphere.
+// At equal time (MIS traces two rays per sample, cosine sampling one, so it
+// gets twice the samples) the RMS error with env importance sampling + MIS
+// must be well below that of cosine sampling alone.
+TEST(PathTracer, ImportanceSamplingPaysOff) {
+  const int h = 64, w = 128;
+  std::vector<float> data(static_cast<size_t>(h) * w * 3, 0.05f);
+  for (int r = 15; r < 17; ++r)
+    for (int c = 20; c < 22; ++c)
+      for (int ch = 0; ch < 3; ++ch) data[(static_cast<size_t>(r) * w + c) * 3 + ch] = 2000.0f;
+  const EnvironmentLight env(h, w, 3, data, 0.0, EnvLookup::kNearest);
+  double irradiance = 0;
+  for (int r = 0; r < h / 2; ++r) {
+    const double t0 = kPi * r / h, t1 = kPi * (r + 1) / h;
+    const double band = 2 * kPi / w * 0.5 * (std::pow(std::sin(t1), 2) - std::pow(std::sin(t0), 2));
+    for (int c = 0; c < w; ++c) irradiance += data[(static_cast<size_t>(r) * w + c) * 3] * band;
+  }
+  const double rho = 0.5, exact = rho / kPi * irradiance;
+  Scene scene = BarePlaneFromAbove(rho);
+  scene.camera = MakeLookAtCamera({0.1, 0.2, 2.0}, {0.1, 0.2, 0.0}, 16, 16, 20);
+  auto rms = [&](bool env_sampling, int spp) {
+    RenderOptions options;
+    options.max_bounces = 0;
+    options.samples_per_pixel = spp;
+    options.env_sampling = env_sampling;
+    const Eigen::MatrixXf image = RenderImage(scene, env, options, {}, nullptr);
+    return std::sqrt((image.col(0).cast<double>().array() - exact).square().mean()) / exact;
+  };
+  const double with_mis = rms(true, 16), cosine_only = rms(false, 32);
+  EXPECT_LT(with_mis, 0.06) << "MIS at 16 spp";
+  std::printf("relative RMS at equal time: MIS %.4f (16 spp), cosine only %.4f (32 spp)\n", with_mis, cosine_only);
+  EXPECT_LT(with_mis, 0.25 * cosine_only) << "MIS " << with_mis << " vs cosine-only " << cosine_only;
+  // Both are unbiased: with many samples cosine sampling gets there too.
+  EXPECT_LT(rms(false, 4096), 0.1);
 }
 
 }  // namespace
