@@ -20,6 +20,7 @@
 #include "estimator/conventions.h"
 #include "estimator/environment.h"
 #include "estimator/metrics.h"
+#include "estimator/regularizer.h"
 #include "estimator/path_tracer.h"
 #include "estimator/sensor.h"
 #include "estimator/transport.h"
@@ -118,14 +119,16 @@ int RunInspect(const std::string& path, bool json) {
         " \"pixels\": {\"total\": %d, \"kept\": %d, \"masked\": %d, \"missed\": %d, \"partial\": %d, "
         "\"unobserved\": %d},\n"
         " \"bounce_pass\": %s, \"rays\": %llu, \"build_seconds\": %.3f, \"rays_per_second\": %.4g,\n"
-        " \"lambda_s\": %.6g, \"lambda_r\": %.6g, \"factor\": %s, \"condition_estimate\": %.6g,\n"
+        " \"lambda_s\": %.6g, \"lambda_r\": %.6g, \"smoothness_pairs\": %d, \"factor\": %s, "
+        "\"condition_estimate\": %.6g,\n"
         " \"memory_bytes\": {\"transport\": %zu, \"system\": %zu, \"factor\": %zu, \"index\": %zu, \"total\": %zu}}\n",
         JsonString(path).c_str(), JsonString(model.scene_source).c_str(), JsonString(model.scene_hash).c_str(),
         kConventionsVersion, t.grid.height, t.grid.width, t.image_width, t.image_height, t.channels, st.texels_total,
         st.texels_kept, st.texels_dropped, rows.c_str(), st.pixels_total, st.pixels_kept, st.pixels_masked,
         st.pixels_missed, st.pixels_partial, st.pixels_unobserved, st.bounce_pass ? "true" : "false",
         static_cast<unsigned long long>(st.rays), st.seconds, st.RaysPerSecond(), model.regularization.lambda_s,
-        model.regularization.lambda_r, JsonString(model.factor_note).c_str(), model.ConditionEstimate(),
+        model.regularization.lambda_r, SmoothnessEdgeCount(t.grid, t.kept_texels),
+        JsonString(model.factor_note).c_str(), model.ConditionEstimate(),
         mem.transport_bytes, mem.system_bytes, mem.factor_bytes, mem.index_bytes, mem.Total());
     return 0;
   }
@@ -151,6 +154,8 @@ int RunInspect(const std::string& path, bool json) {
   std::printf("bounces      %s\n", st.bounce_pass ? "interreflection pass included" : "direct only (pass skipped)");
   std::printf("build        %.3g rays in %.1f s (%.3g rays/s)\n", static_cast<double>(st.rays), st.seconds,
               st.RaysPerSecond());
+  std::printf("regulariser  first differences over %d neighbour pairs of kept texels (azimuth wraps)\n",
+              SmoothnessEdgeCount(t.grid, t.kept_texels));
   std::printf("lambdas      lambda_s %.4g, lambda_r %.4g (relative to mean diag of A^T A)\n",
               model.regularization.lambda_s, model.regularization.lambda_r);
   std::printf("factor       %s; condition estimate %.3g\n", model.factor_note.c_str(), model.ConditionEstimate());
@@ -369,20 +374,9 @@ int RunRender(RenderCliOptions o) {
   }
   o.sensor.seed = o.render.seed;  // one seed; the sensor's streams are separate from the renderer's
   // Every bad setting at once, before any file is read.
-  std::vector<std::string> problems = o.render.Check();
-  for (const std::string& p : o.sensor.Check()) problems.push_back(p);
-  if (!std::isfinite(o.rotate_deg)) problems.push_back("--rotate must be finite");
-  if (!problems.empty()) throw std::invalid_argument("bad render settings: " + JoinProblems(problems));
-
+  CheckRenderSettings(o.render, o.sensor, o.rotate_deg);
   const Scene scene = LoadScene(o.scene);
-  if (o.sensor.bits > 0) {
-    // The PNG must decode with the scene's own input encoding (umbra diff / umbrad read it so).
-    if (scene.input.encoding == Encoding::kGamma)
-      throw std::invalid_argument("scene '" + o.scene +
-                                  "' reads frames with a power gamma, which the sensor model does not write: "
-                                  "set input.encoding to srgb or linear, or write an .exr");
-    o.sensor.srgb = scene.input.encoding == Encoding::kSrgb;
-  }
+  UseSceneEncoding(scene, o.scene, &o.sensor);
   const CameraModel& camera = scene.camera;
 
   HdriClampCounts clamp;

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <filesystem>
+#include <stdexcept>
 
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -132,6 +133,22 @@ void WriteRenderedFrame(const std::string& path, const Eigen::MatrixXf& frame, c
     yaml += key + ": " + (number ? value : JsonString(value)) + "\n";
   }
   WriteFileAtomically(path + ".yaml", yaml.data(), yaml.size());
+}
+
+void CheckRenderSettings(const RenderOptions& render, const SensorOptions& sensor, double rotate_deg) {
+  std::vector<std::string> problems = render.Check();
+  for (const std::string& p : sensor.Check()) problems.push_back(p);
+  if (!std::isfinite(rotate_deg)) problems.push_back("--rotate must be finite");
+  if (!problems.empty()) throw std::invalid_argument("bad render settings: " + JoinProblems(problems));
+}
+
+void UseSceneEncoding(const Scene& scene, const std::string& scene_path, SensorOptions* sensor) {
+  if (sensor->bits == 0) return;
+  if (scene.input.encoding == Encoding::kGamma)
+    throw std::invalid_argument("scene '" + scene_path +
+                                "' reads frames with a power gamma, which the sensor model does not write: "
+                                "set input.encoding to srgb or linear, or write linear EXR frames");
+  sensor->srgb = scene.input.encoding == Encoding::kSrgb;
 }
 
 }  // namespace umbra

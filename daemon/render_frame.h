@@ -64,6 +64,16 @@ void WriteRenderedFrame(const std::string& path, const Eigen::MatrixXf& frame, c
 // "a; b; c".
 std::string JoinProblems(const std::vector<std::string>& problems);
 
+// Every bad render, sensor or rotation setting at once, before any file is
+// read: throws std::invalid_argument listing them.
+void CheckRenderSettings(const RenderOptions& render, const SensorOptions& sensor, double rotate_deg);
+
+// Encoded (PNG) frames are written in the scene's own input encoding, so
+// that umbra diff reads them back correctly: sets sensor->srgb from it, and
+// throws std::invalid_argument naming the scene if it reads a power gamma
+// (which the sensor model does not write). Float frames (bits 0) need nothing.
+void UseSceneEncoding(const Scene& scene, const std::string& scene_path, SensorOptions* sensor);
+
 template <typename Inside>
 long DarkenHdri(EnvImage* hdri, double rotation_deg, double transmission, Inside inside) {
   long covered = 0;

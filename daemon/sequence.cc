@@ -219,19 +219,10 @@ int RunSequence(const SequenceRunSettings& in) {
     if (o.bits_given) throw std::invalid_argument("--bits applies to PNG frames; --linear frames are float EXR");
     o.sensor.bits = 0;
   }
-  std::vector<std::string> problems = o.render.Check();
-  for (const std::string& p : o.sensor.Check()) problems.push_back(p);
-  if (!std::isfinite(o.rotate_deg)) problems.push_back("--rotate must be finite");
-  if (!problems.empty()) throw std::invalid_argument("bad render settings: " + JoinProblems(problems));
+  CheckRenderSettings(o.render, o.sensor, o.rotate_deg);
   const SequenceSpec spec = LoadSequenceSpec(o.spec);
   const Scene scene = LoadScene(o.scene);
-  if (o.sensor.bits > 0) {
-    if (scene.input.encoding == Encoding::kGamma)
-      throw std::invalid_argument("scene '" + o.scene +
-                                  "' reads frames with a power gamma, which the sensor model does not write: "
-                                  "set input.encoding to srgb or linear, or use --linear");
-    o.sensor.srgb = scene.input.encoding == Encoding::kSrgb;
-  }
+  UseSceneEncoding(scene, o.scene, &o.sensor);
   HdriClampCounts clamp;
   const EnvImage base = ReadHdriClamped(o.env, &clamp);
   const int env_h = scene.model.env_height, env_w = scene.model.env_width;

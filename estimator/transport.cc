@@ -23,13 +23,9 @@ std::shared_ptr<spdlog::logger> Logger() {
   return logger ? logger : spdlog::default_logger();
 }
 
-// Each pixel draws from its own stream seeded by (seed, pixel), so results
-// do not depend on how pixels are spread over threads.
-using Rng = Random;
-
 // Stratified 2D points in [0,1)^2: a jittered grid when n is a perfect
 // square, else Latin hypercube (n-rooks) with a random permutation.
-void Stratified2D(int n, Rng& rng, std::vector<std::array<double, 2>>* out) {
+void Stratified2D(int n, Random& rng, std::vector<std::array<double, 2>>* out) {
   out->resize(n);
   const int g = static_cast<int>(std::lround(std::sqrt(static_cast<double>(n))));
   if (g * g == n) {
@@ -159,7 +155,9 @@ class Builder {
     const ModelOptions& opt = scene_.model;
     if (!opt.mask.empty() && opt.mask[pixel] == 0) return PixelFate::kMasked;
     const int u = pixel % opt.width, v = pixel / opt.width;
-    Rng rng(opt.seed, static_cast<std::uint64_t>(pixel));
+    // Each pixel draws from its own stream seeded by (seed, pixel), so results
+    // do not depend on how pixels are spread over threads.
+    Random rng(opt.seed, static_cast<std::uint64_t>(pixel));
     std::vector<std::array<double, 2>> strata;
 
     // Sub-pixel surface points: the pixel footprint.

@@ -119,6 +119,9 @@ TEST_F(BunnyPipeline, BuildDropsTheLowerHemisphereAndIsReused) {
   EXPECT_EQ(code2, 0);
   EXPECT_THAT(json, HasSubstr("\"condition_estimate\""));
   EXPECT_THAT(json, HasSubstr("\"kept_per_row\""));
+  // 17 kept rows of 64 (the upper hemisphere plus the horizon row): 17 x 64
+  // east pairs and 16 x 64 south pairs.
+  EXPECT_THAT(json, HasSubstr("\"smoothness_pairs\": " + std::to_string(17 * 64 + 16 * 64)));
 }
 
 // Sanity only (the frames are made with A itself): the absolute estimate of

@@ -157,6 +157,22 @@ TEST_F(RenderCli, BadSettingsAreRefusedWithAReason) {
   auto [c5, t5] = run({"--bits", "10"}, png);
   EXPECT_NE(c5, 0);
   EXPECT_FALSE(fs::exists(png));
+  // A scene that reads frames with a power gamma cannot get encoded PNGs
+  // (the sensor writes sRGB or linear): refused naming the scene; EXR is fine.
+  const fs::path gamma_scene = dir_ / "gamma.yaml";
+  {
+    std::string text = ReadText(scene_.string());
+    text.replace(text.find("input: {encoding: srgb}"), 23, "input: {encoding: gamma, gamma: 2.2}");
+    std::ofstream(gamma_scene) << text;
+  }
+  auto [c6, t6] = UmbraCaptured({"render", gamma_scene.string(), "--env", env_.string(), "-o", png, "-q"});
+  EXPECT_EQ(c6, 1);
+  EXPECT_THAT(t6, HasSubstr("gamma.yaml"));
+  EXPECT_THAT(t6, HasSubstr("power gamma"));
+  EXPECT_FALSE(fs::exists(png));
+  auto [c7, t7] = UmbraCaptured({"render", gamma_scene.string(), "--env", env_.string(), "-o", exr, "--spp", "4",
+                                 "-q"});
+  EXPECT_EQ(c7, 0) << t7;
 }
 
 }  // namespace

@@ -196,13 +196,19 @@ TEST(ConvertAllHdris, ConvertsEveryFileAndSkipsUpToDateOutputs) {
   fs::remove_all(dir);
 }
 
-// The real files: set UMBRA_PMNDRS_HDRI_DIR to node_modules/@pmndrs/assets/hdri.
-TEST(ConvertHdriJs, RealPmndrsParkIfAvailable) {
-  const char* dir = std::getenv("UMBRA_PMNDRS_HDRI_DIR");
-  if (!dir || !*dir)
-    GTEST_SKIP() << "skipped: set UMBRA_PMNDRS_HDRI_DIR to @pmndrs/assets/hdri to test real files";
-  const fs::path js = fs::path(dir) / "park.exr.js";
-  ASSERT_TRUE(fs::exists(js)) << js;
+// The real npm file, where scripts/setup.sh put it (.cache/npm; or
+// UMBRA_PMNDRS_HDRI_DIR): missing fails under CI, skips otherwise.
+TEST(ConvertHdriJs, RealPmndrsPark) {
+  const char* override_dir = std::getenv("UMBRA_PMNDRS_HDRI_DIR");
+  const fs::path dir = override_dir && *override_dir
+                           ? fs::path(override_dir)
+                           : testing::SourceDir() / ".cache" / "npm" / "node_modules" / "@pmndrs" / "assets" / "hdri";
+  const fs::path js = dir / "park.exr.js";
+  if (!fs::exists(js)) {
+    const char* ci = std::getenv("CI");
+    if (ci && *ci) FAIL() << js << " is missing and CI is set: run scripts/setup.sh first";
+    GTEST_SKIP() << "skipped: " << js << " missing (run scripts/setup.sh)";
+  }
   const fs::path scratch = testing::ScratchDir("hdri_park");
   const HdriConversion result = ConvertHdriJs(js.string(), (scratch / "park.exr").string());
   EXPECT_EQ(result.width, 512);
