@@ -79,3 +79,16 @@ if(UMBRA_BUILD_BENCHMARKS)
   find_package(benchmark REQUIRED)
   add_subdirectory(benchmarks)
 endif()
+
+# cmake --install: the binaries, the systemd unit template and an example
+# configuration (systemd/README.md).
+include(GNUInstallDirs)
+set(UMBRAD_BIN ${CMAKE_INSTALL_FULL_BINDIR}/umbrad)
+set(UMBRAD_CONFIG_DIR ${CMAKE_INSTALL_FULL_SYSCONFDIR}/umbrad)
+set(UMBRAD_DOC_DIR ${CMAKE_INSTALL_FULL_DOCDIR})
+configure_file(systemd/umbrad@.service.in ${PROJECT_BINARY_DIR}/systemd/umbrad@.service @ONLY)
+install(TARGETS umbra umbrad RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(FILES ${PROJECT_BINARY_DIR}/systemd/umbrad@.service DESTINATION ${CMAKE_INSTALL_PREFIX}/lib/systemd/system)
+install(FILES systemd/umbrad.example.yaml DESTINATION ${CMAKE_INSTALL_SYSCONFDIR}/umbrad)
+install(FILES README.md DESTINATION ${CMAKE_INSTALL_DOCDIR})
+install(FILES systemd/README.md DESTINATION ${CMAKE_INSTALL_DOCDIR} RENAME systemd.md)

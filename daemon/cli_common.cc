@@ -9,6 +9,7 @@
 #include <spdlog/cfg/env.h>
 #include <spdlog/fmt/fmt.h>
 #include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/sinks/systemd_sink.h>
 #include <spdlog/sinks/stdout_sinks.h>
 #include <spdlog/spdlog.h>
 
@@ -16,17 +17,18 @@
 
 namespace umbra {
 
-void SetupLogging(const std::string& level) {
+void SetupLogging(const std::string& level, const std::string& ident) {
   std::shared_ptr<spdlog::sinks::sink> sink;
   if (std::getenv("JOURNAL_STREAM")) {
-    // journald adds its own timestamps and colours nothing.
-    sink = std::make_shared<spdlog::sinks::stderr_sink_mt>();
-    sink->set_pattern("<%l> %n: %v");
+    // Under systemd: straight to the journal, with each line's priority and
+    // the logger's name as the syslog identifier's suffix.
+    sink = std::make_shared<spdlog::sinks::systemd_sink_mt>(ident, /*enable_formatting=*/true);
+    sink->set_pattern("%n: %v");
   } else {
     sink = std::make_shared<spdlog::sinks::stderr_color_sink_mt>();
     sink->set_pattern("%^[%H:%M:%S.%e] %n %l:%$ %v");
   }
-  for (const char* name : {"cli", "transport", "solver", "io"}) {
+  for (const char* name : {"cli", "transport", "solver", "io", "estimator", "umbrad", "v4l2"}) {
     if (spdlog::get(name)) spdlog::drop(name);
     auto logger = std::make_shared<spdlog::logger>(name, sink);
     spdlog::register_logger(logger);
@@ -117,20 +119,5 @@ ModelFrame LoadFrameForModel(const Model& model, const std::string& path) {
   return LoadModelFrame(path, model.camera, model.input, model.transport.image_width, model.transport.image_height);
 }
 
-std::string JsonString(const std::string& s) {
-  std::string out = "\"";
-  for (char ch : s) {
-    switch (ch) {
-      case '"': out += "\\\""; break;
-      case '\\': out += "\\\\"; break;
-      case '\n': out += "\\n"; break;
-      case '\t': out += "\\t"; break;
-      default:
-        if (static_cast<unsigned char>(ch) < 0x20) out += fmt::format("\\u{:04x}", ch);
-        else out += ch;
-    }
-  }
-  return out + "\"";
-}
 
 }  // namespace umbra

@@ -9,6 +9,7 @@
 
 #include <Eigen/Core>
 
+#include "daemon/outputs.h"  // JsonString
 #include "estimator/model.h"
 #include "estimator/progress.h"
 #include "io/exr_io.h"
@@ -17,9 +18,11 @@
 namespace umbra {
 
 // Creates the named loggers (cli, transport, solver, io) on one sink:
-// journald-friendly plain lines when JOURNAL_STREAM is set, coloured stderr
-// otherwise. Level from `level` ("" = SPDLOG_LEVEL or info).
-void SetupLogging(const std::string& level);
+// the journal (with priorities, syslog identifier `ident`) when
+// JOURNAL_STREAM is set (a systemd service), coloured stderr otherwise.
+// Also creates the daemon's loggers (estimator, umbrad, v4l2). Level from
+// `level` ("" = SPDLOG_LEVEL or info).
+void SetupLogging(const std::string& level, const std::string& ident = "umbra");
 
 // A progress printer: a redrawn bar on a terminal, a log line every 10%
 // otherwise; nothing when quiet.
@@ -41,7 +44,5 @@ std::map<std::string, std::string> MapAttributes(const Model& model, const std::
 // Loads a frame for a model, checking it against the model's camera.
 ModelFrame LoadFrameForModel(const Model& model, const std::string& path);
 
-// Minimal JSON text helpers.
-std::string JsonString(const std::string& s);
 
 }  // namespace umbra

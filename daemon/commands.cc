@@ -16,6 +16,7 @@
 
 #include "daemon/cli_common.h"
 #include "daemon/render_frame.h"
+#include "daemon/replay.h"
 #include "daemon/sequence.h"
 #include "estimator/conventions.h"
 #include "estimator/environment.h"
@@ -340,6 +341,7 @@ struct RenderCliOptions {
   bool bits_given = false;  // --bits was on the command line
   bool linear = false, quiet = false;
   std::string sequence;  // --sequence SPEC.yaml: -o is then a recording directory (daemon/sequence.h)
+  int width = 0;         // --width: render at this many pixels across (intrinsics rescaled); 0 = the scene's
 };
 
 // A frame rendered by the independent path tracer (estimator/path_tracer.h)
@@ -360,6 +362,7 @@ int RunRender(RenderCliOptions o) {
     s.linear = o.linear;
     s.bits_given = o.bits_given;
     s.quiet = o.quiet;
+    s.width = o.width;
     return RunSequence(s);
   }
   std::string ext = fs::path(o.output).extension().string();
@@ -375,7 +378,8 @@ int RunRender(RenderCliOptions o) {
   o.sensor.seed = o.render.seed;  // one seed; the sensor's streams are separate from the renderer's
   // Every bad setting at once, before any file is read.
   CheckRenderSettings(o.render, o.sensor, o.rotate_deg);
-  const Scene scene = LoadScene(o.scene);
+  Scene scene = LoadScene(o.scene);
+  UseScaledCamera(o.width, o.scene, &scene);
   UseSceneEncoding(scene, o.scene, &o.sensor);
   const CameraModel& camera = scene.camera;
 
@@ -586,6 +590,9 @@ int RunUmbra(const std::vector<std::string>& args) {
   r->add_option("--spp", render.render.samples_per_pixel, "samples per native pixel");
   r->add_option("--max-bounces", render.render.max_bounces, "interreflections after the first hit (0 = direct only)");
   r->add_option("--rotate", render.rotate_deg, "rotate the HDRI about +Z, degrees");
+  r->add_option("--width", render.width,
+                "render W pixels across instead of the scene camera's width (same optics: intrinsics and height "
+                "rescaled; frames of the camera's aspect ratio are accepted by the model)");
   r->add_option("--occluder", render.occluder, "AZ,EL,RADIUS,TRANSMISSION: darken a disc of the HDRI (degrees)")
       ->delimiter(',');
   r->add_option("--seed", render.render.seed, "seed of the renderer and the sensor noise");
@@ -620,6 +627,34 @@ int RunUmbra(const std::vector<std::string>& args) {
   c->add_flag("--fit-scale", cmp.fit_scale, "scale the estimate by the least-squares factor first (unknown exposure)");
   c->add_flag("--json", cmp.json, "emit JSON");
   c->callback([&] { run = [&] { return RunCompare(cmp); }; });
+
+  ReplayOptions replay;
+  auto* rp = app.add_subcommand("replay", "run umbrad's pipeline over a recording: events, maps and a summary in --out");
+  rp->add_option("model", replay.model_or_config, "scene (.yaml), model file, or umbrad configuration (with cameras:)")
+      ->required()
+      ->check(CLI::ExistingFile);
+  rp->add_option("recording", replay.recording, "recording directory, recording.yaml, numbered-image folder or video")
+      ->required();
+  rp->add_option("--out", replay.output_dir, "output directory")->required();
+  rp->add_option("--camera", replay.camera, "with a configuration: the camera to use (default: the first)");
+  rp->add_option("--filter", replay.filter, "override the temporal filter: none, mean or kalman");
+  rp->add_option("--tolerance", replay.tolerance_deg, "azimuth tolerance for the ground-truth score, degrees");
+  rp->add_flag("--realtime", replay.realtime, "pace the frames at the recorded rate");
+  rp->add_option("--fps", replay.fps, "frame rate (needed for a plain folder of images; overrides a recording's)");
+  rp->callback([&] {
+    run = [&] {
+      const ReplaySummary summary = RunReplay(replay);
+      std::printf("replayed %ld frames in %.2f s (%.1f frames/s): %ld events; summary in %s/summary.md\n",
+                  summary.frames, summary.seconds, summary.fps, summary.events, replay.output_dir.c_str());
+      if (summary.truth_frames > 0)
+        std::printf("  ground truth: tracked %ld of %ld detectable frames within %.1f deg (%.1f%%), median error "
+                    "%.2f deg; single frames alone %.1f%%; %ld false-alarm frames of %ld without occluder\n",
+                    summary.tracked_frames, summary.detectable_frames, replay.tolerance_deg,
+                    100 * summary.tracked_fraction, summary.median_error_deg, 100 * summary.single_localised_fraction,
+                    summary.false_alarm_frames, summary.absent_frames);
+      return 0;
+    };
+  });
 
   std::vector<std::string> reversed(args.rbegin(), args.rend() - 1);
   try {

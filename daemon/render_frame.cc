@@ -24,13 +24,15 @@ namespace {
 std::shared_ptr<spdlog::logger> Log() { return spdlog::get("cli"); }
 
 // Encoded values in [0, 1] on the 2^8 - 1 grid -> 8-bit RGB PNG (OpenCV BGR), atomically.
+// encoded: [width*height x C], C = 1 (grey PNG) or 3 (RGB, stored BGR).
 void WriteEncodedPng8(const std::string& path, const Eigen::MatrixXf& encoded, int width, int height) {
-  cv::Mat png(height, width, CV_8UC3);
+  const int channels = static_cast<int>(encoded.cols());
+  cv::Mat png(height, width, channels == 1 ? CV_8UC1 : CV_8UC3);
   for (int v = 0; v < height; ++v) {
     std::uint8_t* row = png.ptr<std::uint8_t>(v);
     for (int u = 0; u < width; ++u)
-      for (int c = 0; c < 3; ++c)
-        row[u * 3 + 2 - c] = static_cast<std::uint8_t>(
+      for (int c = 0; c < channels; ++c)
+        row[u * channels + (channels == 1 ? 0 : 2 - c)] = static_cast<std::uint8_t>(
             std::lround(255.0 * std::clamp(encoded(static_cast<Eigen::Index>(v) * width + u, c), 0.0f, 1.0f)));
   }
   std::vector<std::uint8_t> bytes;
@@ -72,7 +74,14 @@ RenderedFrame RenderSensorFrame(const Scene& scene, const EnvironmentLight& env,
   out.linear = RenderImage(scene, env, render, progress, &out.stats);
   if (out.stats.invalid_samples > 0)
     Log()->warn("{} of {} samples were not finite and were dropped", out.stats.invalid_samples, out.stats.samples);
-  out.frame = ApplySensor(out.linear, scene.camera.width, scene.camera.height, scene.camera, sensor);
+  if (scene.input.mono) {
+    // A monochrome camera: one channel of Rec.709 luminance goes through the sensor (DESIGN.md: no
+    // colour when the camera is mono).
+    const Eigen::MatrixXf grey = out.linear * Eigen::Vector3f(0.2126f, 0.7152f, 0.0722f);
+    out.frame = ApplySensor(grey, scene.camera.width, scene.camera.height, scene.camera, sensor);
+  } else {
+    out.frame = ApplySensor(out.linear, scene.camera.width, scene.camera.height, scene.camera, sensor);
+  }
   return out;
 }
 
@@ -118,13 +127,13 @@ void WriteRenderedFrame(const std::string& path, const Eigen::MatrixXf& frame, c
   if (ext == ".exr") {
     std::map<std::string, std::string> attributes(settings.begin(), settings.end());
     attributes["kind"] = "rendered frame";
-    WriteFrameExr(path, frame, camera.width, camera.height, 3, {}, attributes);
+    WriteFrameExr(path, frame, camera.width, camera.height, static_cast<int>(frame.cols()), {}, attributes);
     return;
   }
   if (bits == 8)
     WriteEncodedPng8(path, frame, camera.width, camera.height);
   else  // 12 or 16 bits: values on the 2^bits - 1 grid, stored scaled to the full 16-bit range
-    WriteFramePng16(path, frame, camera.width, camera.height, 3, Encoding::kLinear);
+    WriteFramePng16(path, frame, camera.width, camera.height, static_cast<int>(frame.cols()), Encoding::kLinear);
   if (!sidecar) return;
   std::string yaml = "# Settings of " + fs::path(path).filename().string() + ", written by `umbra render`.\n";
   for (const auto& [key, value] : settings) {
@@ -133,6 +142,18 @@ void WriteRenderedFrame(const std::string& path, const Eigen::MatrixXf& frame, c
     yaml += key + ": " + (number ? value : JsonString(value)) + "\n";
   }
   WriteFileAtomically(path + ".yaml", yaml.data(), yaml.size());
+}
+
+void UseScaledCamera(int width, const std::string& scene_path, Scene* scene) {
+  if (width == 0) return;
+  const CameraModel& c = scene->camera;
+  const int height = static_cast<int>(std::lround(static_cast<double>(width) * c.height / c.width));
+  if (width < 0 || height < 1 || width > 65536)
+    throw std::invalid_argument(fmt::format("--width {}: must be a positive pixel count for the {}x{} camera of '{}'",
+                                            width, c.width, c.height, scene_path));
+  Log()->info("rendering at {}x{} instead of the scene camera's {}x{} (intrinsics rescaled)", width, height, c.width,
+              c.height);
+  scene->camera = c.Rescaled(width, height);
 }
 
 void CheckRenderSettings(const RenderOptions& render, const SensorOptions& sensor, double rotate_deg) {

@@ -41,7 +41,8 @@ long DarkenHdri(EnvImage* hdri, double rotation_deg, double transmission, Inside
 
 struct RenderedFrame {
   Eigen::MatrixXf linear;  // [w*h x 3] renderer output, radiance units
-  Eigen::MatrixXf frame;   // [w*h x 3] after the sensor: encoded on the 2^bits - 1 grid, or linear (bits 0)
+  Eigen::MatrixXf frame;   // [w*h x C] after the sensor: encoded on the 2^bits - 1 grid, or linear (bits 0);
+                           // C = 1 (Rec.709 luminance) for a scene with input.mono, else 3
   RenderStats stats;
 };
 
@@ -72,6 +73,11 @@ void CheckRenderSettings(const RenderOptions& render, const SensorOptions& senso
 // that umbra diff reads them back correctly: sets sensor->srgb from it, and
 // throws std::invalid_argument naming the scene if it reads a power gamma
 // (which the sensor model does not write). Float frames (bits 0) need nothing.
+// --width W: replaces scene->camera by the same camera sampled W pixels
+// across (height, focal lengths and centre rescaled, distortion kept). 0
+// leaves it unchanged; throws std::invalid_argument naming the scene if W is
+// negative or the height would round to less than one pixel.
+void UseScaledCamera(int width, const std::string& scene_path, Scene* scene);
 void UseSceneEncoding(const Scene& scene, const std::string& scene_path, SensorOptions* sensor);
 
 template <typename Inside>

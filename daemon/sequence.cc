@@ -1,11 +1,10 @@
 #include "daemon/sequence.h"
 
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <filesystem>
-#include <fstream>
-#include <set>
-#include <sstream>
+#include <optional>
 
 #include <spdlog/fmt/fmt.h>
 #include <spdlog/spdlog.h>
@@ -18,6 +17,7 @@
 #include "io/image_io.h"
 #include "io/recording.h"
 #include "io/scene_file.h"
+#include "io/strict_yaml.h"
 
 namespace umbra {
 
@@ -26,27 +26,6 @@ namespace fs = std::filesystem;
 namespace {
 
 std::shared_ptr<spdlog::logger> Log() { return spdlog::get("cli"); }
-
-int LineOf(const YAML::Node& node) {
-  const YAML::Mark mark = node.Mark();
-  return mark.line >= 0 ? mark.line + 1 : 0;
-}
-
-double ToNumber(const std::string& file, const YAML::Node& n, const std::string& key) {
-  if (!n.IsScalar() || n.Tag() == "!") throw ConfigError(file, LineOf(n), key, "must be a number");
-  try {
-    std::size_t used = 0;
-    const double v = std::stod(n.Scalar(), &used);
-    if (used == n.Scalar().size() && std::isfinite(v)) return v;
-  } catch (const std::logic_error&) {
-  }
-  throw ConfigError(file, LineOf(n), key, "must be a finite number, not '" + n.Scalar() + "'");
-}
-
-std::array<double, 2> ToPair(const std::string& file, const YAML::Node& n, const std::string& key) {
-  if (!n.IsSequence() || n.size() != 2) throw ConfigError(file, LineOf(n), key, "must be a list of two numbers");
-  return {ToNumber(file, n[0], key + "[0]"), ToNumber(file, n[1], key + "[1]")};
-}
 
 double WrapDeg(double a) {
   a = std::fmod(a + 180.0, 360.0);
@@ -65,92 +44,76 @@ double SequenceSpec::GlobalScale(int i) const {
 SequenceSpec LoadSequenceSpec(const std::string& path) {
   SequenceSpec spec;
   spec.file = path;
-  {
-    std::ifstream in(path);
-    if (!in) throw ConfigError(path, 0, "", "cannot open the file");
-    std::stringstream s;
-    s << in.rdbuf();
-    spec.text = s.str();
-  }
-  YAML::Node root;
-  try {
-    root = YAML::Load(spec.text);
-  } catch (const YAML::ParserException& e) {
-    throw ConfigError(path, e.mark.line >= 0 ? e.mark.line + 1 : 0, "", "YAML syntax error: " + e.msg);
-  }
-  if (!root.IsMap()) throw ConfigError(path, LineOf(root), "", "must be a mapping (frames, fps, kind, ...)");
-  if (!root["kind"]) throw ConfigError(path, LineOf(root), "kind", "required key is missing");
-  const std::string kind = root["kind"].as<std::string>();
-  std::vector<std::string> allowed = {"frames", "fps", "start_time", "kind"};
+  const YamlDocument doc = LoadYamlDocument(path);
+  spec.text = doc.text;
+  const YamlValue root = doc.Root();
+  if (!root.node.IsMap()) root.Fail("must be a mapping (frames, fps, kind, ...)");
+  // The kind decides which other keys are allowed, so it is read first.
+  const std::optional<YamlValue> kind_value = root.Peek("kind");
+  if (!kind_value) throw ConfigError(path, root.line, "kind", "required key is missing");
+  const std::string kind = kind_value->Enum({"distant_occluder", "walking_occluder", "drift", "jump", "static"});
+  std::vector<std::string> allowed = {"frames", "fps", "start_time", "kind", "render_seed"};
   std::vector<std::string> required;
   if (kind == "distant_occluder") {
     spec.kind = SequenceKind::kDistantOccluder;
     required = {"azimuth_start_deg", "azimuth_end_deg", "elevation_deg", "width_deg"};
     allowed.push_back("transmission");
+    allowed.push_back("present_frames");
   } else if (kind == "walking_occluder") {
     spec.kind = SequenceKind::kWalkingOccluder;
     required = {"path_start", "path_end"};
-    for (const char* k : {"height_m", "radius_m", "albedo", "ground_z"}) allowed.push_back(k);
+    for (const char* k : {"height_m", "radius_m", "albedo", "ground_z", "present_frames"}) allowed.push_back(k);
   } else if (kind == "drift") {
     spec.kind = SequenceKind::kDrift;
     required = {"amplitude", "period_s"};
   } else if (kind == "jump") {
     spec.kind = SequenceKind::kJump;
     required = {"frame_index", "factor"};
-  } else if (kind == "static") {
-    spec.kind = SequenceKind::kStatic;
   } else {
-    throw ConfigError(path, LineOf(root["kind"]), "kind",
-                      "must be distant_occluder, walking_occluder, drift, jump or static, not '" + kind + "'");
+    spec.kind = SequenceKind::kStatic;
   }
   for (const std::string& r : required) allowed.push_back(r);
   required.push_back("frames");
   required.push_back("fps");
-  std::set<std::string> seen;
-  for (const auto& entry : root) {
-    const std::string key = entry.first.as<std::string>();
-    if (std::find(allowed.begin(), allowed.end(), key) == allowed.end()) {
-      std::string list;
-      for (const std::string& a : allowed) list += (list.empty() ? "" : ", ") + a;
-      throw ConfigError(path, LineOf(entry.first), key, "unknown key for kind " + kind + " (allowed: " + list + ")");
-    }
-    seen.insert(key);
-  }
-  for (const std::string& r : required)
-    if (!seen.count(r)) throw ConfigError(path, LineOf(root), r, "required key is missing (kind " + kind + ")");
-  auto number = [&](const std::string& key) { return ToNumber(path, root[key], key); };
-  auto fail = [&](const std::string& key, const std::string& detail) {
-    throw ConfigError(path, LineOf(root[key]), key, detail);
-  };
-  const double frames = number("frames");
-  if (frames != std::floor(frames) || frames < 1 || frames > 1e7) fail("frames", "must be an integer >= 1");
-  spec.frames = static_cast<int>(frames);
+  const YamlMap top(root, allowed, " for kind " + kind);
+  top.RequireKeys(required, " (kind " + kind + ")");
+  auto number = [&](const std::string& key) { return top.Require(key).Number(); };
+  auto fail = [&](const std::string& key, const std::string& detail) { top.Fail(key, detail); };
+  spec.frames = top.Require("frames").Int(1, 10000000);
   spec.fps = number("fps");
   if (!(spec.fps > 0)) fail("fps", "must be > 0");
-  if (seen.count("start_time")) {
-    if (!root["start_time"].IsScalar()) fail("start_time", "must be an ISO 8601 string");
-    spec.start_time = root["start_time"].Scalar();
+  if (const auto e = top.Get("start_time")) {
+    if (!e->node.IsScalar()) e->Fail("must be an ISO 8601 string");
+    spec.start_time = e->node.Scalar();
+  }
+  if (const auto e = top.Get("render_seed")) spec.common_render_seed = e->Enum({"per_frame", "common"}) == "common";
+  if (const auto e = top.Get("present_frames")) {
+    const std::array<double, 2> p = e->Pair();
+    if (p[0] != std::floor(p[0]) || p[1] != std::floor(p[1]) || p[0] < 0 || p[1] < p[0] || p[1] >= spec.frames)
+      e->Fail("must be [first, last], integers with 0 <= first <= last < frames");
+    spec.present_first = static_cast<int>(p[0]);
+    spec.present_last = static_cast<int>(p[1]);
   }
   switch (spec.kind) {
     case SequenceKind::kDistantOccluder:
       spec.azimuth_start_deg = number("azimuth_start_deg");
       spec.azimuth_end_deg = number("azimuth_end_deg");
-      spec.elevation_deg = ToPair(path, root["elevation_deg"], "elevation_deg");
+      spec.elevation_deg = top.Require("elevation_deg").Pair();
       if (!(spec.elevation_deg[0] >= -90 && spec.elevation_deg[0] < spec.elevation_deg[1] &&
             spec.elevation_deg[1] <= 90))
         fail("elevation_deg", "must be [lo, hi] with -90 <= lo < hi <= 90");
       spec.width_deg = number("width_deg");
       if (!(spec.width_deg > 0 && spec.width_deg <= 360)) fail("width_deg", "must be in (0, 360]");
-      if (seen.count("transmission")) spec.transmission = number("transmission");
+      if (top.Has("transmission")) spec.transmission = number("transmission");
       if (!(spec.transmission >= 0 && spec.transmission <= 1)) fail("transmission", "must be in [0, 1]");
       break;
     case SequenceKind::kWalkingOccluder:
-      spec.path_start = ToPair(path, root["path_start"], "path_start");
-      spec.path_end = ToPair(path, root["path_end"], "path_end");
-      if (seen.count("height_m")) spec.height_m = number("height_m");
-      if (seen.count("radius_m")) spec.radius_m = number("radius_m");
-      if (seen.count("albedo")) spec.albedo = number("albedo");
-      if (seen.count("ground_z")) spec.ground_z = number("ground_z");
+      spec.path_start = top.Require("path_start").Pair();
+      spec.path_end = top.Require("path_end").Pair();
+      if (top.Has("height_m")) spec.height_m = number("height_m");
+      if (top.Has("radius_m")) spec.radius_m = number("radius_m");
+      if (top.Has("albedo")) spec.albedo = number("albedo");
+      if (top.Has("ground_z")) spec.ground_z = number("ground_z");
       if (!(spec.radius_m > 0)) fail("radius_m", "must be > 0");
       if (!(spec.height_m > 2 * spec.radius_m)) fail("height_m", "must exceed twice radius_m");
       if (!(spec.albedo >= 0 && spec.albedo <= 1)) fail("albedo", "must be in [0, 1]");
@@ -161,14 +124,11 @@ SequenceSpec LoadSequenceSpec(const std::string& path) {
       if (!(std::fabs(spec.amplitude) < 1)) fail("amplitude", "must be in (-1, 1) so the scale stays positive");
       if (!(spec.period_s > 0)) fail("period_s", "must be > 0");
       break;
-    case SequenceKind::kJump: {
-      const double f = number("frame_index");
-      if (f != std::floor(f) || f < 0 || f >= spec.frames) fail("frame_index", "must be an integer in [0, frames)");
-      spec.frame_index = static_cast<int>(f);
+    case SequenceKind::kJump:
+      spec.frame_index = top.Require("frame_index").Int(0, spec.frames - 1);
       spec.factor = number("factor");
       if (!(spec.factor >= 0)) fail("factor", "must be >= 0");
       break;
-    }
     case SequenceKind::kStatic:
       break;
   }
@@ -221,7 +181,9 @@ int RunSequence(const SequenceRunSettings& in) {
   }
   CheckRenderSettings(o.render, o.sensor, o.rotate_deg);
   const SequenceSpec spec = LoadSequenceSpec(o.spec);
-  const Scene scene = LoadScene(o.scene);
+  Scene loaded = LoadScene(o.scene);
+  UseScaledCamera(o.width, o.scene, &loaded);
+  const Scene scene = std::move(loaded);
   UseSceneEncoding(scene, o.scene, &o.sensor);
   HdriClampCounts clamp;
   const EnvImage base = ReadHdriClamped(o.env, &clamp);
@@ -251,7 +213,7 @@ int RunSequence(const SequenceRunSettings& in) {
     truth << YAML::BeginMap << YAML::Key << "frame" << YAML::Value << i << YAML::Key << "time_s" << YAML::Value << t
           << YAML::Key << "kind" << YAML::Value << kind_name << YAML::Key << "global_scale" << YAML::Value << scale;
     std::string occluder_text = "none";
-    if (spec.kind == SequenceKind::kDistantOccluder) {
+    if (spec.kind == SequenceKind::kDistantOccluder && spec.Present(i)) {
       double az = spec.azimuth_start_deg + (spec.azimuth_end_deg - spec.azimuth_start_deg) * spec.Progress(i);
       az = std::fmod(az, 360.0);
       if (az < 0) az += 360.0;
@@ -270,7 +232,7 @@ int RunSequence(const SequenceRunSettings& in) {
             << spec.transmission << YAML::Key << "hdri_pixels" << YAML::Value << covered << YAML::EndMap;
       occluder_text = fmt::format("distant: azimuth {:.2f} deg, elevation [{}, {}] deg, width {} deg, transmission {}",
                                   az, spec.elevation_deg[0], spec.elevation_deg[1], spec.width_deg, spec.transmission);
-    } else if (spec.kind == SequenceKind::kWalkingOccluder) {
+    } else if (spec.kind == SequenceKind::kWalkingOccluder && spec.Present(i)) {
       const double f = spec.Progress(i);
       const double x = spec.path_start[0] + (spec.path_end[0] - spec.path_start[0]) * f;
       const double y = spec.path_start[1] + (spec.path_end[1] - spec.path_start[1]) * f;
@@ -313,9 +275,10 @@ int RunSequence(const SequenceRunSettings& in) {
     }
 
     RenderOptions render = o.render;
-    render.seed = o.render.seed + static_cast<std::uint64_t>(i);
+    const std::uint64_t frame_seed = o.render.seed + static_cast<std::uint64_t>(i);
+    render.seed = spec.common_render_seed ? o.render.seed : frame_seed;
     SensorOptions sensor = o.sensor;
-    sensor.seed = render.seed;
+    sensor.seed = frame_seed;  // sensor noise is always independent per frame
     const EnvironmentLight env(hdri.height, hdri.width, hdri.channels, hdri.data, o.rotate_deg);
     const RenderedFrame rendered = RenderSensorFrame(frame_scene, env, render, sensor, {});
     FrameSettings settings = BasicFrameSettings(scene, o.scene, o.env, base, clamp.negatives + clamp.non_finite,
@@ -339,7 +302,8 @@ int RunSequence(const SequenceRunSettings& in) {
                    {"reference", "the unmodified HDRI " + o.env + " (scale 1, no occluder)"}});
       truth << YAML::Key << "diff" << YAML::Value << fs::path(diff_name).filename().string();
     }
-    truth << YAML::Key << "seed" << YAML::Value << render.seed << YAML::EndMap;
+    truth << YAML::Key << "seed" << YAML::Value << render.seed << YAML::Key << "sensor_seed" << YAML::Value
+          << sensor.seed << YAML::EndMap;
     const std::string truth_text = std::string(truth.c_str()) + "\n";
     WriteFileAtomically((dir / FormatFramePattern("truth/frame_%05d.yaml", i)).string(), truth_text.data(),
                         truth_text.size());
@@ -367,10 +331,14 @@ int RunSequence(const SequenceRunSettings& in) {
   if (has_diff) info.ground_truth.diff_pattern = "truth/diff_%05d.exr";
   YAML::Node generator;
   generator["tool"] = "umbra render --sequence";
-  generator["command"] = fmt::format("umbra render {} --env {} --sequence {} -o {}{} --spp {} --max-bounces {} --seed {}",
-                                     o.scene, o.env, o.spec, o.output_dir, o.linear ? " --linear" : "",
-                                     o.render.samples_per_pixel, o.render.max_bounces, o.render.seed);
-  generator["env"] = fs::absolute(o.env).string();
+  generator["command"] = fmt::format(
+      "umbra render {} --env {} --sequence {} -o {}{} --spp {} --max-bounces {} --seed {}{}{} --exposure {} "
+      "--photons-per-unit {} --read-noise {} --vignetting {}{}",
+      o.scene, o.env, o.spec, o.output_dir, o.linear ? " --linear" : "", o.render.samples_per_pixel,
+      o.render.max_bounces, o.render.seed, o.width > 0 ? fmt::format(" --width {}", o.width) : "",
+      o.rotate_deg != 0 ? fmt::format(" --rotate {}", o.rotate_deg) : "", o.sensor.exposure, o.sensor.photons_per_unit,
+      o.sensor.read_noise, o.sensor.vignetting, o.linear ? "" : fmt::format(" --bits {}", o.sensor.bits));
+  generator["env"] = o.env;  // as given (relative to where the command ran), never a machine-specific path
   generator["env_size"] = fmt::format("{}x{}", base.height, base.width);
   generator["rotation_deg"] = o.rotate_deg;
   generator["samples_per_pixel"] = o.render.samples_per_pixel;

@@ -8,7 +8,15 @@
 //   frames: 60                     # required, >= 1
 //   fps: 30                        # required, > 0
 //   start_time: "2026-06-01T12:00:00Z"   # optional ISO 8601 (this is the default)
+//   render_seed: per_frame         # optional: per_frame (seed + i, the default) or common
+//                                  # (every frame renders with the base seed: common random
+//                                  # numbers, so the renderer's Monte Carlo error is the same in
+//                                  # every frame and cancels in differences, as a real scene's
+//                                  # static part does; sensor noise stays independent per frame)
 //   kind: distant_occluder         # required: distant_occluder | walking_occluder | drift | jump | static
+//   # distant_occluder and walking_occluder: optional present_frames: [first, last]
+//   # (inclusive): the occluder exists on those frames only and moves over them
+//   # (default: all frames), so a sequence can start and end empty.
 //   # distant_occluder: a dark silhouette composited into the full-res HDRI;
 //   # pixels with elevation in [lo, hi] and |azimuth - az(t)| <= width / 2
 //   # are multiplied by transmission; az(t) moves linearly from start (frame 0)
@@ -51,6 +59,7 @@ struct SequenceSpec {
   int frames = 0;
   double fps = 0;
   std::string start_time = "2026-06-01T12:00:00Z";
+  bool common_render_seed = false;  // render_seed: common
   SequenceKind kind = SequenceKind::kStatic;
   // distant_occluder
   double azimuth_start_deg = 0, azimuth_end_deg = 0;
@@ -65,8 +74,19 @@ struct SequenceSpec {
   double factor = 1;
   std::string text;  // the file's contents (recorded in recording.yaml's generator)
 
-  // Fraction of the occluder's way (azimuth sweep or walking path) at frame i: i / (frames - 1), 0 for one frame.
-  double Progress(int i) const { return frames > 1 ? static_cast<double>(i) / (frames - 1) : 0.0; }
+  // Occluder kinds: the occluder is present on frames [present_first, present_last] only
+  // (all frames by default); -1 = not set.
+  int present_first = -1, present_last = -1;
+  bool Present(int i) const {
+    return i >= (present_first < 0 ? 0 : present_first) && i <= (present_last < 0 ? frames - 1 : present_last);
+  }
+  // Fraction of the occluder's way (azimuth sweep or walking path) at frame i:
+  // (i - first) / (last - first) over the frames it is present, 0 for one frame.
+  double Progress(int i) const {
+    const int first = present_first < 0 ? 0 : present_first;
+    const int last = present_last < 0 ? frames - 1 : present_last;
+    return last > first ? static_cast<double>(i - first) / (last - first) : 0.0;
+  }
   // Global env scale at frame i (drift, jump; 1 otherwise).
   double GlobalScale(int i) const;
 };
@@ -87,6 +107,7 @@ struct SequenceRunSettings {
   bool linear = false;      // EXR frames
   bool bits_given = false;  // --bits was given
   bool quiet = false;
+  int width = 0;  // render this many pixels across (UseScaledCamera); 0 = the scene camera's
 };
 
 // Renders the sequence into settings.output_dir; returns the exit code (0).

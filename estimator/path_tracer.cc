@@ -21,6 +21,11 @@ constexpr int kMaxSamplesPerPixel = 1 << 16;
 constexpr int kMaxBounces = 64;
 // Separates the renderer's random streams from other users of (seed, pixel).
 constexpr std::uint64_t kRenderDomain = 0x52454E44ull;  // "REND"
+// Each sample's path below the first vertex draws from its own stream, so a
+// path that changes (say it now meets an occluder) leaves every other sample
+// of the pixel unchanged: renders of two scenes with one seed differ only
+// where light really changed (common random numbers).
+constexpr std::uint64_t kPathDomain = 0x50415448ull;  // "PATH"
 
 using Point2 = std::array<double, 2>;
 
@@ -198,6 +203,7 @@ Eigen::MatrixXf RenderImage(const Scene& scene, const EnvironmentLight& env, con
         Stratified2D(spp, rng, &bsdf_first);
         Eigen::Vector3d sum = Eigen::Vector3d::Zero();
         for (int s = 0; s < spp; ++s) {
+          Random path_rng(options.seed, static_cast<std::uint64_t>(pixel) * kMaxSamplesPerPixel + s, kPathDomain);
           // Pixel (u, v) covers [u - 0.5, u + 0.5] x [v - 0.5, v + 0.5].
           const double pu = u - 0.5 + pixel_jitter[s][0], pv = v - 0.5 + pixel_jitter[s][1];
           const Eigen::Vector2d xy = UndistortPixel(camera, pu, pv);
@@ -219,7 +225,7 @@ Eigen::MatrixXf RenderImage(const Scene& scene, const EnvironmentLight& env, con
               // BSDF technique. Contribution f L cos / pdf_env * w_env with
               // f = rho / pi, w_env = pdf_env^2 / (pdf_env^2 + pdf_bsdf^2),
               // pdf_bsdf = cos / pi.
-              const Point2 ul = depth == 0 ? light_first[s] : Point2{rng.Uniform(), rng.Uniform()};
+              const Point2 ul = depth == 0 ? light_first[s] : Point2{path_rng.Uniform(), path_rng.Uniform()};
               const EnvSample light = options.env_sampling ? env.Sample(ul[0], ul[1]) : EnvSample{};
               const double cos_light = normal.dot(light.dir);
               if (options.env_sampling && light.pdf > 0 && cos_light > 0 && light.radiance.maxCoeff() > 0) {
@@ -234,7 +240,7 @@ Eigen::MatrixXf RenderImage(const Scene& scene, const EnvironmentLight& env, con
               // BSDF sample (cosine-weighted): f cos / pdf_bsdf = rho. If it
               // escapes it is the other MIS technique for the env; if it hits
               // a surface it continues the path.
-              const Point2 ub = depth == 0 ? bsdf_first[s] : Point2{rng.Uniform(), rng.Uniform()};
+              const Point2 ub = depth == 0 ? bsdf_first[s] : Point2{path_rng.Uniform(), path_rng.Uniform()};
               const Eigen::Vector3d next_dir = SampleCosine(normal, ub[0], ub[1]);
               const double cos_next = normal.dot(next_dir);
               if (!(cos_next > 0)) break;
@@ -253,7 +259,7 @@ Eigen::MatrixXf RenderImage(const Scene& scene, const EnvironmentLight& env, con
               if (depth + 1 >= options.rr_start) {
                 const double q = std::clamp(throughput.maxCoeff(), 0.05, 1.0);
                 if (q < 1.0) {
-                  if (rng.Uniform() >= q) break;
+                  if (path_rng.Uniform() >= q) break;
                   throughput /= q;
                 }
               }

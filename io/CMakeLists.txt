@@ -5,3 +5,4 @@ umbra_library(umbra_io
        OpenEXR::OpenEXR yaml-cpp)
 target_sources(umbra_io PRIVATE recording.cc)
 target_link_libraries(umbra_io PUBLIC opencv_videoio)
+target_sources(umbra_io PRIVATE strict_yaml.cc)

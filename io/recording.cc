@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cctype>
+#include <climits>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -19,6 +20,7 @@
 #include "io/exr_io.h"
 #include "io/image_io.h"
 #include "io/scene_file.h"
+#include "io/strict_yaml.h"
 
 namespace umbra {
 
@@ -58,74 +60,11 @@ std::string FormatFramePattern(const std::string& pattern, int index) {
 
 namespace {
 
-int LineOf(const YAML::Node& node) {
-  const YAML::Mark mark = node.Mark();
-  return mark.line >= 0 ? mark.line + 1 : 0;
-}
-
-// Strict access to one mapping of recording.yaml.
-class StrictMap {
- public:
-  StrictMap(const std::string& file, const YAML::Node& node, const std::string& key,
-            const std::vector<std::string>& allowed)
-      : file_(file), node_(node), key_(key) {
-    if (!node.IsMap()) throw ConfigError(file_, LineOf(node), key_.empty() ? "" : key_, "must be a mapping");
-    for (const auto& entry : node) {
-      const std::string name = entry.first.as<std::string>();
-      if (std::find(allowed.begin(), allowed.end(), name) == allowed.end()) {
-        std::string list;
-        for (const std::string& a : allowed) list += (list.empty() ? "" : ", ") + a;
-        throw ConfigError(file_, LineOf(entry.first), Child(name), "unknown key (allowed: " + list + ")");
-      }
-      if (!seen_.insert(name).second)
-        throw ConfigError(file_, LineOf(entry.first), Child(name), "given twice");
-    }
-  }
-  bool Has(const std::string& name) const { return seen_.count(name) > 0; }
-  YAML::Node Node(const std::string& name) const { return node_[name]; }
-  std::string Child(const std::string& name) const { return key_.empty() ? name : key_ + "." + name; }
-  [[noreturn]] void Fail(const std::string& name, const std::string& detail) const {
-    throw ConfigError(file_, LineOf(node_[name]), Child(name), detail);
-  }
-  YAML::Node Require(const std::string& name) const {
-    if (!Has(name)) throw ConfigError(file_, LineOf(node_), Child(name), "required key is missing");
-    return node_[name];
-  }
-  std::string String(const std::string& name) const {
-    const YAML::Node n = Require(name);
-    if (!n.IsScalar() || n.Scalar().empty()) Fail(name, "must be a non-empty string");
-    return n.Scalar();
-  }
-  double Number(const std::string& name) const {
-    const YAML::Node n = Require(name);
-    if (!n.IsScalar() || n.Tag() == "!") Fail(name, "must be a number");
-    try {
-      std::size_t used = 0;
-      const double v = std::stod(n.Scalar(), &used);
-      if (used != n.Scalar().size() || !std::isfinite(v)) Fail(name, "must be a finite number");
-      return v;
-    } catch (const std::logic_error&) {
-      Fail(name, "must be a number, not '" + n.Scalar() + "'");
-    }
-  }
-  int Integer(const std::string& name) const {
-    const double v = Number(name);
-    if (v != std::floor(v) || std::fabs(v) > 2e9) Fail(name, "must be an integer");
-    return static_cast<int>(v);
-  }
-
- private:
-  std::string file_;
-  YAML::Node node_;
-  std::string key_;
-  std::set<std::string> seen_;
-};
-
-void CheckPattern(const StrictMap& map, const std::string& name, const std::string& pattern) {
+void CheckPattern(const YamlValue& value, const std::string& pattern) {
   try {
     FormatFramePattern(pattern, 0);
   } catch (const std::invalid_argument& e) {
-    map.Fail(name, e.what());
+    value.Fail(e.what());
   }
 }
 
@@ -163,18 +102,10 @@ std::string SizeText(const cv::Size& s) { return fmt::format("{}x{}", s.width, s
 }  // namespace
 
 RecordingInfo LoadRecordingYaml(const std::string& yaml_path) {
-  YAML::Node root;
-  try {
-    root = YAML::LoadFile(yaml_path);
-  } catch (const YAML::BadFile&) {
-    throw ConfigError(yaml_path, 0, "", "cannot open the file");
-  } catch (const YAML::ParserException& e) {
-    throw ConfigError(yaml_path, e.mark.line >= 0 ? e.mark.line + 1 : 0, "", "YAML syntax error: " + e.msg);
-  }
-  if (!root.IsDefined() || root.IsNull()) throw ConfigError(yaml_path, 0, "", "the file is empty");
-  const StrictMap top(yaml_path, root, "",
-                      {"fps", "start_time", "frames", "video", "encoding", "gamma", "bit_depth", "scene",
-                       "ground_truth", "generator"});
+  const YamlDocument doc = LoadYamlDocument(yaml_path);
+  if (doc.empty()) throw ConfigError(yaml_path, 0, "", "the file is empty");
+  const YamlMap top(doc.Root(), {"fps", "start_time", "frames", "video", "encoding", "gamma", "bit_depth", "scene",
+                                 "ground_truth", "generator"});
   RecordingInfo info;
   info.source = RecordingInfo::Source::kRecording;
   info.path = yaml_path;
@@ -182,60 +113,56 @@ RecordingInfo LoadRecordingYaml(const std::string& yaml_path) {
   if (info.directory.empty()) info.directory = ".";
   const fs::path dir(info.directory);
 
-  info.fps = top.Number("fps");
-  if (!(info.fps > 0)) top.Fail("fps", "must be > 0");
-  if (top.Has("start_time")) {
-    info.start_time = top.String("start_time");
+  const YamlValue fps = top.Require("fps");
+  info.fps = fps.Number();
+  if (!(info.fps > 0)) fps.Fail("must be > 0");
+  if (const auto e = top.Get("start_time")) {
+    info.start_time = e->String();
     if (!IsIso8601(info.start_time))
-      top.Fail("start_time", "must be an ISO 8601 date-time such as 2026-01-31T14:05:00Z, not '" +
-                                 info.start_time + "'");
+      e->Fail("must be an ISO 8601 date-time such as 2026-01-31T14:05:00Z, not '" + info.start_time + "'");
   }
   if (top.Has("frames") == top.Has("video"))
-    throw ConfigError(yaml_path, LineOf(root), top.Has("frames") ? "video" : "frames",
+    throw ConfigError(yaml_path, top.self().line, top.Has("frames") ? "video" : "frames",
                       "give exactly one of `frames: {pattern, count}` and `video: FILE`");
-  if (top.Has("frames")) {
-    const StrictMap frames(yaml_path, top.Node("frames"), "frames", {"pattern", "count"});
-    info.frame_pattern = frames.String("pattern");
-    CheckPattern(frames, "pattern", info.frame_pattern);
-    info.frame_count = frames.Integer("count");
-    if (info.frame_count < 1) frames.Fail("count", "must be >= 1");
+  if (const auto e = top.Get("frames")) {
+    const YamlMap frames(*e, {"pattern", "count"});
+    const YamlValue pattern = frames.Require("pattern");
+    info.frame_pattern = pattern.String();
+    CheckPattern(pattern, info.frame_pattern);
+    info.frame_count = frames.Require("count").Int(1, INT_MAX);
   } else {
-    info.video = top.String("video");
+    info.video = top.Require("video").String();
   }
-  if (top.Has("encoding")) {
-    const std::string e = top.String("encoding");
-    if (e == "srgb") info.encoding = Encoding::kSrgb;
-    else if (e == "linear") info.encoding = Encoding::kLinear;
-    else if (e == "gamma") info.encoding = Encoding::kGamma;
-    else top.Fail("encoding", "must be srgb, linear or gamma, not '" + e + "'");
+  if (const auto e = top.Get("encoding")) {
+    const std::string encoding = e->Enum({"srgb", "linear", "gamma"});
+    info.encoding = encoding == "srgb" ? Encoding::kSrgb : encoding == "linear" ? Encoding::kLinear : Encoding::kGamma;
   }
-  if (top.Has("gamma")) {
-    info.gamma = top.Number("gamma");
-    if (!(info.gamma > 0)) top.Fail("gamma", "must be > 0");
+  if (const auto e = top.Get("gamma")) {
+    info.gamma = e->Number();
+    if (!(info.gamma > 0)) e->Fail("must be > 0");
   }
-  if (top.Has("bit_depth")) {
-    info.bit_depth = top.Integer("bit_depth");
+  if (const auto e = top.Get("bit_depth")) {
+    info.bit_depth = e->Int();
     if (info.bit_depth != 8 && info.bit_depth != 12 && info.bit_depth != 16 && info.bit_depth != 32)
-      top.Fail("bit_depth", "must be 8, 12, 16 or 32 (float)");
+      e->Fail("must be 8, 12, 16 or 32 (float)");
   }
-  if (top.Has("scene")) info.scene = (dir / top.String("scene")).lexically_normal().string();
-  if (top.Has("ground_truth")) {
-    const StrictMap gt(yaml_path, top.Node("ground_truth"), "ground_truth",
-                       {"per_frame", "env_pattern", "diff_pattern"});
+  if (const auto e = top.Get("scene")) info.scene = (dir / e->String()).lexically_normal().string();
+  if (const auto e = top.Get("ground_truth")) {
+    const YamlMap gt(*e, {"per_frame", "env_pattern", "diff_pattern"});
     auto pattern = [&](const std::string& name, std::string* out) {
-      if (!gt.Has(name)) return;
-      *out = gt.String(name);
-      CheckPattern(gt, name, *out);
+      const auto p = gt.Get(name);
+      if (!p) return;
+      *out = p->String();
+      CheckPattern(*p, *out);
     };
     pattern("per_frame", &info.ground_truth.per_frame);
     pattern("env_pattern", &info.ground_truth.env_pattern);
     pattern("diff_pattern", &info.ground_truth.diff_pattern);
   }
-  if (top.Has("generator")) {
-    const YAML::Node g = top.Node("generator");
-    if (!g.IsMap()) top.Fail("generator", "must be a mapping of the generator's settings");
+  if (const auto e = top.Get("generator")) {
+    if (!e->node.IsMap()) e->Fail("must be a mapping of the generator's settings");
     YAML::Emitter out;
-    out << g;
+    out << e->node;
     info.generator_yaml = out.c_str();
   }
   if (!info.frame_pattern.empty())

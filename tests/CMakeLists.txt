@@ -21,3 +21,12 @@ umbra_test(cli_test SRCS daemon/cli_test.cc DEPS umbra_app GTest::gmock LABEL in
 umbra_test(render_cli_test SRCS daemon/render_cli_test.cc DEPS umbra_app GTest::gmock LABEL integration)
 umbra_test(recording_test SRCS io/recording_test.cc DEPS umbra_io)
 umbra_test(sequence_test SRCS daemon/sequence_test.cc DEPS umbra_app GTest::gmock LABEL integration)
+umbra_test(v4l2_capture_test SRCS daemon/v4l2_capture_test.cc daemon/emulated_v4l2.cc DEPS umbra_v4l2)
+umbra_test(v4l2_hardware_test SRCS daemon/v4l2_hardware_test.cc DEPS umbra_v4l2 LABEL hardware)
+# No /dev/video* here: ctest reports the test as skipped, not passed.
+set_tests_properties(v4l2_hardware_test PROPERTIES SKIP_REGULAR_EXPRESSION "\\[  SKIPPED \\]")
+umbra_test(detector_test SRCS estimator/detector_test.cc DEPS umbra_estimator)
+umbra_test(outputs_test SRCS daemon/outputs_test.cc DEPS umbra_outputs)
+umbra_test(config_test SRCS daemon/config_test.cc DEPS umbra_config)
+umbra_test(umbrad_test SRCS daemon/umbrad_test.cc DEPS umbra_app LABEL integration TIMEOUT 900)
+add_dependencies(umbrad_test umbrad)

@@ -30,4 +30,5 @@ surfaces:
     name: ground
     albedo: 0.8
 regularization: {lambda_s: 1.0e-2, lambda_r: 1.0e-4}
-input: {encoding: srgb, saturation: 0.99}
+# A monochrome camera (grey surfaces need no colour): frames are luminance.
+input: {encoding: srgb, saturation: 0.99, mono: true}

@@ -1,0 +1,115 @@
+// umbrad's per-frame latency and replay throughput (issue 6) on the demo
+// model (32 x 64 env, 128 x 128 model image, built from scenes/demo once and
+// cached in the build tree) and the bundled recordings/demo/walk frames
+// (256 x 256 8-bit): preprocess (decode is excluded: frames are decoded
+// once up front) + differential solve + temporal filter + detection, the
+// way CameraPipeline::Process runs them. Replay/Walk measures the whole
+// `umbra replay` path, PNG decoding and output files included.
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include <benchmark/benchmark.h>
+#include <spdlog/spdlog.h>
+
+#include "daemon/config.h"
+#include "daemon/pipeline.h"
+#include "daemon/replay.h"
+#include "io/model_file.h"
+#include "io/recording.h"
+#include "io/scene_file.h"
+
+namespace umbra {
+namespace {
+namespace fs = std::filesystem;
+
+fs::path SourceDir() {
+  const char* s = std::getenv("UMBRA_SOURCE_DIR");
+  return s ? fs::path(s) : fs::path(UMBRA_SOURCE_DIR_DEFAULT);
+}
+
+const std::string& DemoModelPath() {
+  static const std::string path = [] {
+    CameraConfig c;
+    c.name = "bench";
+    c.scene = (SourceDir() / "scenes/demo/scene.yaml").string();
+    c.model = (fs::path(UMBRA_BINARY_DIR_DEFAULT) / "benchmarks" / "demo.model").string();
+    LoadOrBuildModel(c, fs::path(c.model).parent_path().string(), {});
+    return c.model;
+  }();
+  return path;
+}
+
+std::vector<SourceFrame> WalkFrames() {
+  RecordingReader reader = RecordingReader::Open((SourceDir() / "recordings/demo/walk").string());
+  std::vector<SourceFrame> frames;
+  Frame f;
+  while (reader.Next(&f)) {
+    SourceFrame s;
+    s.image = f.image;
+    s.index = f.index;
+    s.timestamp_s = f.timestamp;
+    s.name = f.source;
+    frames.push_back(s);
+  }
+  return frames;
+}
+
+void BM_DaemonFrame(benchmark::State& state) {
+  spdlog::set_level(spdlog::level::warn);
+  CameraConfig camera;
+  camera.name = "bench";
+  camera.filter_kind = state.range(0) == 0 ? "none" : "kalman";
+  const std::vector<SourceFrame> frames = WalkFrames();
+  CameraPipeline pipeline(camera, LoadModel(DemoModelPath()));
+  pipeline.set_fps(25);
+  long index = 0;
+  // The reference first (not timed).
+  for (int i = 0; i < camera.reference_frames; ++i) {
+    SourceFrame f = frames[i];
+    f.index = index;
+    f.timestamp_s = index++ / 25.0;
+    pipeline.Process(f);
+  }
+  size_t next = camera.reference_frames;
+  double solve_ms = 0;
+  long n = 0;
+  for (auto _ : state) {
+    SourceFrame f = frames[next];
+    next = next + 1 < frames.size() ? next + 1 : camera.reference_frames;
+    f.index = index;
+    f.timestamp_s = index++ / 25.0;
+    const FrameResult r = pipeline.Process(f);
+    benchmark::DoNotOptimize(r.map.data());
+    solve_ms += r.solve_ms;
+    ++n;
+  }
+  state.counters["solve_ms"] = solve_ms / std::max(1L, n);
+  state.counters["texels"] = pipeline.model().kept_texels();
+  state.counters["pixels"] = pipeline.model().kept_pixels();
+  state.SetLabel(camera.filter_kind + " filter, 32x64 env, 128x128 model image, 256x256 8-bit frames");
+}
+BENCHMARK(BM_DaemonFrame)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+void BM_ReplayWalk(benchmark::State& state) {
+  spdlog::set_level(spdlog::level::warn);
+  const fs::path out = fs::temp_directory_path() / "umbra_bench_replay";
+  ReplaySummary s;
+  for (auto _ : state) {
+    fs::remove_all(out);
+    ReplayOptions o;
+    o.model_or_config = DemoModelPath();
+    o.recording = (SourceDir() / "recordings/demo/walk").string();
+    o.output_dir = out.string();
+    s = RunReplay(o);
+  }
+  state.counters["frames"] = s.frames;
+  state.counters["fps"] = s.fps;
+  state.counters["frame_ms_p50"] = s.frame_ms_p50;
+  state.counters["frame_ms_p99"] = s.frame_ms_p99;
+  state.SetLabel("umbra replay of recordings/demo/walk: decode + pipeline + event log + maps");
+}
+BENCHMARK(BM_ReplayWalk)->Unit(benchmark::kSecond)->Iterations(1)->UseRealTime();
+
+}  // namespace
+}  // namespace umbra

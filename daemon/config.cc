@@ -1,0 +1,427 @@
+#include "daemon/config.h"
+
+#include <algorithm>
+#include <cctype>
+#include <charconv>
+#include <climits>
+#include <cstdint>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <stdexcept>
+#include <system_error>
+
+#include <yaml-cpp/yaml.h>
+
+#include "io/strict_yaml.h"
+
+namespace umbra {
+
+namespace fs = std::filesystem;
+
+const char* ReferencePolicyName(ReferencePolicy policy) {
+  switch (policy) {
+    case ReferencePolicy::kFixed: return "fixed";
+    case ReferencePolicy::kFile: return "file";
+    case ReferencePolicy::kEma: return "ema";
+    case ReferencePolicy::kLag: return "lag";
+  }
+  return "fixed";
+}
+
+bool CameraConfig::is_v4l2() const { return source.rfind("v4l2:", 0) == 0; }
+
+std::string CameraConfig::v4l2_path() const { return is_v4l2() ? source.substr(5) : std::string(); }
+
+namespace {
+
+constexpr const char* kV4l2Prefix = "v4l2:";
+
+// The keys of `defaults:`; a camera entry takes these and `name`.
+const std::vector<std::string> kCameraKeys = {"scene",     "model",  "source",  "fps",       "realtime",
+                                              "loop",      "v4l2",   "reconnect", "reference", "gain",
+                                              "filter",    "detection", "events", "maps",      "hooks",
+                                              "status",    "queue",  "camera_moved"};
+
+// --- value checks (the type checks are strict_yaml's; these add the ranges) ---
+
+double Positive(const YamlValue& v) {
+  const double x = v.Number();
+  if (!(x > 0)) v.Fail("must be > 0, got " + DescribeYaml(v.node));
+  return x;
+}
+
+double NonNegative(const YamlValue& v) {
+  const double x = v.Number();
+  if (!(x >= 0)) v.Fail("must be >= 0, got " + DescribeYaml(v.node));
+  return x;
+}
+
+long long IntegerAtLeast(const YamlValue& v, long long lo, long long hi) {
+  const long long x = v.Integer(LLONG_MIN, LLONG_MAX);
+  if (x < lo) v.Fail("must be >= " + std::to_string(lo) + ", got " + DescribeYaml(v.node));
+  if (x > hi) v.Fail("must be <= " + std::to_string(hi) + ", got " + DescribeYaml(v.node));
+  return x;
+}
+
+int IntAtLeast(const YamlValue& v, int lo) { return static_cast<int>(IntegerAtLeast(v, lo, INT_MAX)); }
+
+std::string Resolve(const fs::path& dir, const std::string& path) {
+  const fs::path p(path);
+  return (p.is_absolute() ? p : dir / p).lexically_normal().string();
+}
+
+std::string Source(const YamlValue& v, const fs::path& dir) {
+  const std::string s = v.String();
+  if (s.rfind(kV4l2Prefix, 0) != 0) return Resolve(dir, s);
+  if (s.size() <= 5 || s[5] != '/')
+    v.Fail("a V4L2 source is v4l2:DEVICE with an absolute device path (v4l2:/dev/video0), got '" + s + "'");
+  return s;
+}
+
+// A control key: a lower-case name as v4l2-ctl spells it, or a numeric id
+// 0x... (normalised to 0x + 8 lower-case hex digits so that two spellings of
+// one id merge).
+std::string ControlKey(const YamlValue& v, const std::string& name) {
+  if (name.size() > 2 && name[0] == '0' && (name[1] == 'x' || name[1] == 'X')) {
+    std::uint32_t id = 0;
+    const char* first = name.data() + 2;
+    const char* last = name.data() + name.size();
+    const auto [end, ec] = std::from_chars(first, last, id, 16);
+    if (ec != std::errc() || end != last || id == 0)
+      v.FailAtKey("a numeric control id is 0x followed by at most 8 hex digits (not 0), got '" + name + "'");
+    char text[11];
+    std::snprintf(text, sizeof(text), "0x%08x", id);
+    return text;
+  }
+  const bool valid = !name.empty() && std::islower(static_cast<unsigned char>(name[0])) &&
+                     std::all_of(name.begin(), name.end(), [](char c) {
+                       return std::islower(static_cast<unsigned char>(c)) || std::isdigit(static_cast<unsigned char>(c)) ||
+                              c == '_';
+                     });
+  if (!valid)
+    v.FailAtKey("a control is a lower-case name as v4l2-ctl --list-ctrls prints it (exposure_time_absolute) or a "
+                "numeric id (0x009a0902), got '" + name + "'");
+  return name;
+}
+
+// Applies the keys present in `m` (the defaults or one camera entry) on top of
+// *c: the deep merge, one key at a time.
+void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
+  if (const auto e = m.Get("scene")) c->scene = Resolve(dir, e->String());
+  if (const auto e = m.Get("model")) c->model = Resolve(dir, e->String());
+  if (const auto e = m.Get("source")) c->source = Source(*e, dir);
+  if (const auto e = m.Get("fps")) c->fps = NonNegative(*e);
+  if (const auto e = m.Get("realtime")) c->realtime = e->Boolean();
+  if (const auto e = m.Get("loop")) c->loop = e->Boolean();
+  if (const auto e = m.Get("v4l2")) {
+    const YamlMap v(*e, {"width", "height", "format", "buffers", "timeout_s", "manual_exposure", "controls"});
+    if (const auto x = v.Get("width")) c->v4l2.width = x->Int(1, 65536);
+    if (const auto x = v.Get("height")) c->v4l2.height = x->Int(1, 65536);
+    if (const auto x = v.Get("format")) {
+      const std::string format = x->String();
+      const bool fourcc = format.size() <= 4 && std::all_of(format.begin(), format.end(), [](char ch) {
+                            return std::isalnum(static_cast<unsigned char>(ch)) || ch == ' ';
+                          });
+      if (format != "auto" && !fourcc)
+        x->Fail("expected auto or a FourCC of 1-4 letters and digits (YUYV, MJPG, GREY, Y16), got '" + format + "'");
+      c->v4l2.format = format;
+    }
+    if (const auto x = v.Get("buffers")) c->v4l2.buffers = x->Int(1, 32);
+    if (const auto x = v.Get("timeout_s")) c->v4l2.timeout_s = Positive(*x);
+    if (const auto x = v.Get("manual_exposure")) c->v4l2.manual_exposure = x->Boolean();
+    if (const auto x = v.Get("controls")) {
+      for (const auto& [name, value] : x->Entries()) {
+        const std::string key = ControlKey(value, name);
+        const long long number = value.Integer(LLONG_MIN, LLONG_MAX);
+        auto it = std::find_if(c->v4l2.controls.begin(), c->v4l2.controls.end(),
+                               [&](const auto& control) { return control.first == key; });
+        if (it != c->v4l2.controls.end()) {
+          it->second = number;
+        } else {
+          c->v4l2.controls.emplace_back(key, number);
+        }
+      }
+    }
+  }
+  if (const auto e = m.Get("reconnect")) {
+    const YamlMap r(*e, {"initial_s", "max_s"});
+    if (const auto x = r.Get("initial_s")) c->reconnect_initial_s = Positive(*x);
+    if (const auto x = r.Get("max_s")) c->reconnect_max_s = Positive(*x);
+  }
+  if (const auto e = m.Get("reference")) {
+    const YamlMap r(*e, {"policy", "frames", "file", "time_constant_s", "lag_frames"});
+    if (const auto x = r.Get("policy")) {
+      const std::string policy = x->Enum({"fixed", "file", "ema", "lag"});
+      c->reference = policy == "fixed"  ? ReferencePolicy::kFixed
+                     : policy == "file" ? ReferencePolicy::kFile
+                     : policy == "ema"  ? ReferencePolicy::kEma
+                                        : ReferencePolicy::kLag;
+    }
+    if (const auto x = r.Get("frames")) c->reference_frames = IntAtLeast(*x, 1);
+    if (const auto x = r.Get("file")) c->reference_file = Resolve(dir, x->String());
+    if (const auto x = r.Get("time_constant_s")) c->reference_time_constant_s = Positive(*x);
+    if (const auto x = r.Get("lag_frames")) c->reference_lag_frames = IntAtLeast(*x, 1);
+  }
+  if (const auto e = m.Get("gain")) {
+    const YamlMap g(*e, {"compensate", "rebaseline_fraction"});
+    if (const auto x = g.Get("compensate")) c->gain_compensate = x->Boolean();
+    if (const auto x = g.Get("rebaseline_fraction")) c->rebaseline_fraction = Positive(*x);
+  }
+  if (const auto e = m.Get("filter")) {
+    const YamlMap f(*e, {"kind", "window", "process_noise"});
+    if (const auto x = f.Get("kind")) c->filter_kind = x->Enum({"none", "mean", "kalman"});
+    if (const auto x = f.Get("window")) c->filter_window = IntAtLeast(*x, 1);
+    if (const auto x = f.Get("process_noise")) c->filter_process_noise = Positive(*x);
+  }
+  if (const auto e = m.Get("detection")) {
+    const YamlMap d(*e, {"false_alarm", "min_texels"});
+    if (const auto x = d.Get("false_alarm")) {
+      c->false_alarm = x->Number();
+      if (!(c->false_alarm > 0 && c->false_alarm < 1)) x->Fail("must be in (0, 1), got " + DescribeYaml(x->node));
+    }
+    if (const auto x = d.Get("min_texels")) c->min_texels = IntAtLeast(*x, 1);
+  }
+  if (const auto e = m.Get("events")) {
+    const YamlMap ev(*e, {"min_frames", "event_gap", "gate_deg"});
+    if (const auto x = ev.Get("min_frames")) c->min_frames = IntAtLeast(*x, 1);
+    if (const auto x = ev.Get("event_gap")) c->event_gap = IntAtLeast(*x, 0);
+    if (const auto x = ev.Get("gate_deg")) {
+      c->gate_deg = x->Number();
+      if (!(c->gate_deg > 0 && c->gate_deg <= 180)) x->Fail("must be in (0, 180] degrees, got " + DescribeYaml(x->node));
+    }
+  }
+  if (const auto e = m.Get("maps")) {
+    const YamlMap mp(*e, {"write", "every", "max_files", "max_bytes"});
+    if (const auto x = mp.Get("write")) c->maps_write = x->Enum({"none", "all", "every", "events"});
+    if (const auto x = mp.Get("every")) c->maps_every = IntAtLeast(*x, 1);
+    if (const auto x = mp.Get("max_files")) c->maps_max_files = static_cast<long>(IntegerAtLeast(*x, 1, LONG_MAX));
+    if (const auto x = mp.Get("max_bytes")) c->maps_max_bytes = IntegerAtLeast(*x, 1, LLONG_MAX);
+  }
+  if (const auto e = m.Get("hooks")) {
+    const YamlMap h(*e, {"on_start", "on_end", "on_camera_lost", "on_camera_found", "timeout_s"});
+    if (const auto x = h.Get("on_start")) c->hook_on_start = x->Strings();
+    if (const auto x = h.Get("on_end")) c->hook_on_end = x->Strings();
+    if (const auto x = h.Get("on_camera_lost")) c->hook_on_camera_lost = x->Strings();
+    if (const auto x = h.Get("on_camera_found")) c->hook_on_camera_found = x->Strings();
+    if (const auto x = h.Get("timeout_s")) c->hook_timeout_s = Positive(*x);
+  }
+  if (const auto e = m.Get("status")) {
+    const YamlMap s(*e, {"interval_s"});
+    if (const auto x = s.Get("interval_s")) c->status_interval_s = Positive(*x);
+  }
+  if (const auto e = m.Get("queue")) {
+    const YamlMap q(*e, {"max_frames"});
+    if (const auto x = q.Get("max_frames")) c->queue_max_frames = IntAtLeast(*x, 1);
+  }
+  if (const auto e = m.Get("camera_moved")) {
+    const YamlMap cm(*e, {"check_every", "threshold_px"});
+    if (const auto x = cm.Get("check_every")) c->moved_check_every = IntAtLeast(*x, 1);
+    if (const auto x = cm.Get("threshold_px")) c->moved_threshold_px = Positive(*x);
+  }
+}
+
+// Checks that need the merged camera; problems are reported at the camera's entry.
+void CheckMerged(const YamlValue& item, const CameraConfig& c) {
+  auto fail = [&](const std::string& key, const std::string& detail) {
+    throw ConfigError(item.file, item.line, item.Child(key), detail);
+  };
+  if (c.source.empty()) fail("source", "required key is missing (give it here or in defaults)");
+  if (c.scene.empty() && c.model.empty())
+    fail("scene", "give scene (a scene file) or model (a model file), or both, here or in defaults");
+  if (c.reference == ReferencePolicy::kFile && c.reference_file.empty())
+    fail("reference.file", "required by reference.policy 'file' (give it here or in defaults)");
+  if (c.reconnect_max_s < c.reconnect_initial_s)
+    fail("reconnect.max_s", "must be >= reconnect.initial_s (" + std::to_string(c.reconnect_initial_s) + "), got " +
+                                std::to_string(c.reconnect_max_s));
+}
+
+bool ValidCameraName(const std::string& name) {
+  return !name.empty() && std::all_of(name.begin(), name.end(), [](char ch) {
+    return std::isalnum(static_cast<unsigned char>(ch)) || ch == '_' || ch == '-';
+  });
+}
+
+std::string DefaultStateDir() {
+  // systemd's StateDirectory= sets $STATE_DIRECTORY (colon-separated when it lists several).
+  if (const char* env = std::getenv("STATE_DIRECTORY"); env && *env) {
+    const std::string first = std::string(env).substr(0, std::string(env).find(':'));
+    if (!first.empty()) return fs::absolute(first).lexically_normal().string();
+  }
+  return fs::absolute("umbrad-state").lexically_normal().string();
+}
+
+// The shortest text that reads back as the same double.
+std::string NumberText(double x) {
+  char text[64];
+  const auto [end, ec] = std::to_chars(text, text + sizeof(text), x);
+  return ec == std::errc() ? std::string(text, end) : std::to_string(x);
+}
+
+}  // namespace
+
+DaemonConfig LoadDaemonConfig(const std::string& path) {
+  const YamlDocument doc = LoadYamlDocument(path, "configuration file");
+  if (doc.empty()) throw ConfigError(path, 1, "", "the configuration file is empty (it needs at least cameras:)");
+  const fs::path dir = fs::absolute(path).parent_path();
+  const YamlMap top(doc.Root(), {"state_dir", "log_level", "defaults", "cameras"});
+
+  DaemonConfig config;
+  config.file = path;
+  config.state_dir = top.Has("state_dir") ? Resolve(dir, top.Require("state_dir").String()) : DefaultStateDir();
+  if (const auto e = top.Get("log_level")) config.log_level = e->Enum({"trace", "debug", "info", "warn", "error"});
+
+  CameraConfig defaults;
+  if (const auto e = top.Get("defaults")) Apply(YamlMap(*e, kCameraKeys), dir, &defaults);
+
+  std::vector<std::string> camera_keys = {"name"};
+  camera_keys.insert(camera_keys.end(), kCameraKeys.begin(), kCameraKeys.end());
+  const YamlValue cameras = top.Require("cameras");
+  const std::vector<YamlValue> items = cameras.Elements();
+  if (items.empty()) cameras.Fail("at least one camera is needed");
+  std::vector<int> name_lines;
+  for (const YamlValue& item : items) {
+    const YamlMap m(item, camera_keys);
+    const YamlValue name_value = m.Require("name");
+    CameraConfig camera = defaults;
+    camera.name = name_value.String();
+    if (!ValidCameraName(camera.name))
+      name_value.Fail("a camera name is letters, digits, '_' and '-' (it names a directory), got '" + camera.name +
+                      "'");
+    for (std::size_t i = 0; i < config.cameras.size(); ++i)
+      if (config.cameras[i].name == camera.name)
+        name_value.Fail("duplicate camera name '" + camera.name + "' (also cameras[" + std::to_string(i) + "], line " +
+                        std::to_string(name_lines[i]) + ")");
+    Apply(m, dir, &camera);
+    CheckMerged(item, camera);
+    if (camera.is_v4l2())
+      for (std::size_t i = 0; i < config.cameras.size(); ++i)
+        if (config.cameras[i].source == camera.source)
+          throw ConfigError(path, item.line, item.Child("source"),
+                            "the device " + camera.v4l2_path() + " is already cameras[" + std::to_string(i) +
+                                "] ('" + config.cameras[i].name + "'); a device can serve one camera only");
+    camera.state_dir = (fs::path(config.state_dir) / camera.name).string();
+    config.cameras.push_back(std::move(camera));
+    name_lines.push_back(name_value.line);
+  }
+  return config;
+}
+
+std::string DescribeConfig(const DaemonConfig& config) {
+  YAML::Emitter out;
+  auto key = [&](const char* name) -> YAML::Emitter& { return out << YAML::Key << name << YAML::Value; };
+  auto number = [&](const char* name, double x) { key(name) << NumberText(x); };
+  auto integer = [&](const char* name, long long x) { key(name) << std::to_string(x); };
+  auto boolean = [&](const char* name, bool x) { key(name) << (x ? "true" : "false"); };
+  auto argv = [&](const char* name, const std::vector<std::string>& args) {
+    key(name) << YAML::Flow << YAML::BeginSeq;
+    for (const std::string& a : args) out << YAML::DoubleQuoted << a;
+    out << YAML::EndSeq;
+  };
+
+  out << YAML::Comment("umbrad effective configuration" +
+                       (config.file.empty() ? std::string() : " (from " + config.file + ")"))
+      << YAML::Newline;
+  out << YAML::BeginMap;
+  key("state_dir") << config.state_dir;
+  key("log_level") << config.log_level;
+  key("cameras") << YAML::BeginSeq;
+  for (const CameraConfig& c : config.cameras) {
+    out << YAML::BeginMap;
+    key("name") << c.name;
+    if (!c.scene.empty()) key("scene") << c.scene;
+    if (!c.model.empty()) key("model") << c.model;
+    key("source") << c.source;
+    number("fps", c.fps);
+    boolean("realtime", c.realtime);
+    boolean("loop", c.loop);
+    key("v4l2") << YAML::BeginMap;
+    integer("width", c.v4l2.width);
+    integer("height", c.v4l2.height);
+    key("format") << YAML::DoubleQuoted << c.v4l2.format;  // quoted: a FourCC such as "Y16 " keeps its space
+    integer("buffers", c.v4l2.buffers);
+    number("timeout_s", c.v4l2.timeout_s);
+    boolean("manual_exposure", c.v4l2.manual_exposure);
+    key("controls") << YAML::Flow << YAML::BeginMap;
+    for (const auto& [name, value] : c.v4l2.controls) out << YAML::Key << name << YAML::Value << std::to_string(value);
+    out << YAML::EndMap << YAML::EndMap;
+    key("reconnect") << YAML::Flow << YAML::BeginMap;
+    number("initial_s", c.reconnect_initial_s);
+    number("max_s", c.reconnect_max_s);
+    out << YAML::EndMap;
+    key("reference") << YAML::BeginMap;
+    key("policy") << ReferencePolicyName(c.reference);
+    integer("frames", c.reference_frames);
+    if (!c.reference_file.empty()) key("file") << c.reference_file;
+    number("time_constant_s", c.reference_time_constant_s);
+    integer("lag_frames", c.reference_lag_frames);
+    out << YAML::EndMap;
+    key("gain") << YAML::Flow << YAML::BeginMap;
+    boolean("compensate", c.gain_compensate);
+    number("rebaseline_fraction", c.rebaseline_fraction);
+    out << YAML::EndMap;
+    key("filter") << YAML::Flow << YAML::BeginMap;
+    key("kind") << c.filter_kind;
+    integer("window", c.filter_window);
+    number("process_noise", c.filter_process_noise);
+    out << YAML::EndMap;
+    key("detection") << YAML::Flow << YAML::BeginMap;
+    number("false_alarm", c.false_alarm);
+    integer("min_texels", c.min_texels);
+    out << YAML::EndMap;
+    key("events") << YAML::Flow << YAML::BeginMap;
+    integer("min_frames", c.min_frames);
+    integer("event_gap", c.event_gap);
+    number("gate_deg", c.gate_deg);
+    out << YAML::EndMap;
+    key("maps") << YAML::Flow << YAML::BeginMap;
+    key("write") << c.maps_write;
+    integer("every", c.maps_every);
+    integer("max_files", c.maps_max_files);
+    integer("max_bytes", c.maps_max_bytes);
+    out << YAML::EndMap;
+    key("hooks") << YAML::BeginMap;
+    argv("on_start", c.hook_on_start);
+    argv("on_end", c.hook_on_end);
+    argv("on_camera_lost", c.hook_on_camera_lost);
+    argv("on_camera_found", c.hook_on_camera_found);
+    number("timeout_s", c.hook_timeout_s);
+    out << YAML::EndMap;
+    key("status") << YAML::Flow << YAML::BeginMap;
+    number("interval_s", c.status_interval_s);
+    out << YAML::EndMap;
+    key("queue") << YAML::Flow << YAML::BeginMap;
+    integer("max_frames", c.queue_max_frames);
+    out << YAML::EndMap;
+    key("camera_moved") << YAML::Flow << YAML::BeginMap;
+    integer("check_every", c.moved_check_every);
+    number("threshold_px", c.moved_threshold_px);
+    out << YAML::EndMap;
+    out << YAML::EndMap;
+  }
+  out << YAML::EndSeq << YAML::EndMap;
+  return std::string(out.c_str()) + "\n";
+}
+
+DaemonConfig ConfigForReplay(const std::string& scene_or_model, const std::string& source) {
+  if (scene_or_model.empty()) throw std::invalid_argument("ConfigForReplay: no scene or model given");
+  if (source.empty()) throw std::invalid_argument("ConfigForReplay: no source given");
+  DaemonConfig config;
+  config.state_dir = DefaultStateDir();
+  CameraConfig camera;
+  camera.name = "replay";
+  std::string ext = fs::path(scene_or_model).extension().string();
+  std::transform(ext.begin(), ext.end(), ext.begin(), [](unsigned char ch) { return std::tolower(ch); });
+  const std::string path = fs::absolute(scene_or_model).lexically_normal().string();
+  if (ext == ".yaml" || ext == ".yml") {
+    camera.scene = path;
+  } else {
+    camera.model = path;
+  }
+  camera.source = source.rfind(kV4l2Prefix, 0) == 0 ? source : fs::absolute(source).lexically_normal().string();
+  camera.state_dir = (fs::path(config.state_dir) / camera.name).string();
+  config.cameras.push_back(std::move(camera));
+  return config;
+}
+
+}  // namespace umbra

@@ -1,0 +1,150 @@
+// The daemon configuration: one YAML file for every camera umbrad watches,
+// strictly checked (io/strict_yaml.h). `defaults:` holds shared settings and
+// each entry of `cameras:` may override any of them, key by key: a camera's
+// `detection: {false_alarm: 1e-4}` replaces that one key and keeps the other
+// detection defaults (lists such as hook commands are replaced whole;
+// v4l2.controls merge by control name). Relative paths (state_dir, scene,
+// model, reference.file, a source that is not v4l2:) resolve against the
+// config file's directory; the loaded config holds absolute paths. Files are
+// not opened here: a missing scene is reported when the pipeline loads it.
+//
+// Every error is a ConfigError "FILE:LINE: KEY: what is wrong" with dotted
+// keys such as `cameras[0].reference.policy` or `defaults.detection.false_alarm`;
+// the first error is thrown. The schema (every key optional unless marked):
+//
+//   state_dir: /var/lib/umbrad    # top level only; default $STATE_DIRECTORY (systemd; its first entry)
+//                                 # else ./umbrad-state (of the working directory); per camera NAME/
+//   log_level: info               # trace|debug|info|warn|error
+//   defaults:
+//     scene: scene.yaml           # scene and/or model; at least one after merging. With both,
+//     model: demo.model           #   model is the cache to load, or to build from the scene into
+//     source: v4l2:/dev/video0    # v4l2:DEVICE | recording dir | recording.yaml | image dir | video file
+//     fps: 0                      # >= 0; recordings: override the recorded rate (0 = as recorded);
+//                                 #   v4l2: requested rate (0 = the driver's)
+//     realtime: false             # recordings: pace at fps (true) or run as fast as possible
+//     loop: false                 # recordings: start over at the end
+//     v4l2:
+//       width: 640                # [1, 65536] pixels
+//       height: 480
+//       format: auto              # auto or a FourCC of 1-4 characters (YUYV, MJPG, GREY, Y16)
+//       buffers: 4                # [1, 32] mmap buffers
+//       timeout_s: 2              # > 0: no frame for this long = camera lost
+//       manual_exposure: true     # turn auto exposure/gain/white balance off before `controls`
+//       controls: {exposure_absolute: 200, gain: 0, "0x009a0902": 1}   # name ([a-z0-9_]+) or
+//                                 #   numeric id (0x hex) -> integer; applied in file order
+//     reconnect: {initial_s: 0.5, max_s: 30}   # back-off between reopen attempts, 0 < initial_s <= max_s
+//     reference:
+//       policy: fixed             # fixed (mean of the first `frames`) | file | ema | lag
+//       frames: 10                # >= 1
+//       file: ref.png             # required by policy file
+//       time_constant_s: 60       # > 0 (ema)
+//       lag_frames: 30            # >= 1 (lag: compare with the frame this many frames back)
+//     gain: {compensate: true, rebaseline_fraction: 0.25}   # > 0: |gain - 1| above it = global
+//                                 #   light jump (lights switched): re-baseline the reference
+//     filter: {kind: kalman, window: 8, process_noise: 0.05}   # none|mean|kalman; window >= 1; noise > 0
+//     detection: {false_alarm: 1.0e-3, min_texels: 1}   # false_alarm in (0, 1) per map; min_texels >= 1
+//     events: {min_frames: 3, event_gap: 5, gate_deg: 25}   # min_frames >= 1, event_gap >= 0,
+//                                 #   gate_deg in (0, 180]
+//     maps: {write: events, every: 10, max_files: 2000, max_bytes: 1073741824}
+//                                 # none|all|every|events; every, max_files, max_bytes >= 1
+//     hooks: {on_start: [/usr/bin/notify, --x], on_end: [], on_camera_lost: [], on_camera_found: [],
+//             timeout_s: 10}      # argv lists ([] = none); timeout_s > 0
+//     status: {interval_s: 5}     # > 0
+//     queue: {max_frames: 4}      # >= 1; when full, frames are skipped (counted)
+//     camera_moved: {check_every: 10, threshold_px: 1.0}   # check_every >= 1 frames; threshold_px > 0
+//   cameras:                      # required, non-empty
+//     - name: front               # required, unique, [A-Za-z0-9_-]+
+//       source: v4l2:/dev/video0  # after merging every camera needs a source; two cameras may
+//                                 #   not share one V4L2 device
+//       reference: {policy: ema}  # any defaults key
+//
+// Thread-compatible; LoadDaemonConfig reads $STATE_DIRECTORY.
+#pragma once
+
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "io/scene_file.h"  // ConfigError
+
+namespace umbra {
+
+struct V4l2Settings {
+  int width = 640, height = 480;  // requested size, pixels
+  std::string format = "auto";    // "auto" or a FourCC
+  int buffers = 4;                // mmap buffers
+  double timeout_s = 2;           // no frame for this long = camera lost, seconds
+  bool manual_exposure = true;    // auto exposure, auto gain, auto white balance off before `controls`
+  // Control name (lower case, as v4l2-ctl spells it) or numeric id ("0x009a0902", normalised to 8
+  // lower-case hex digits) and its value, in file order (defaults first, then a camera's additions).
+  std::vector<std::pair<std::string, long long>> controls;
+};
+
+enum class ReferencePolicy { kFixed, kFile, kEma, kLag };
+
+// "fixed", "file", "ema", "lag".
+const char* ReferencePolicyName(ReferencePolicy policy);
+
+// One camera's settings after merging defaults; units in the names. See the schema above.
+struct CameraConfig {
+  std::string name;
+  std::string scene;   // absolute path or empty
+  std::string model;   // absolute path or empty (at least one of scene / model is set)
+  std::string source;  // "v4l2:DEVICE" or an absolute path
+  std::string state_dir;  // DaemonConfig::state_dir / name
+  double fps = 0;
+  bool realtime = false, loop = false;
+  V4l2Settings v4l2;
+  double reconnect_initial_s = 0.5, reconnect_max_s = 30;
+  ReferencePolicy reference = ReferencePolicy::kFixed;
+  int reference_frames = 10;
+  std::string reference_file;  // absolute path; set when reference == kFile
+  double reference_time_constant_s = 60;
+  int reference_lag_frames = 30;
+  bool gain_compensate = true;
+  double rebaseline_fraction = 0.25;
+  std::string filter_kind = "kalman";  // none | mean | kalman
+  int filter_window = 8;
+  double filter_process_noise = 0.05;
+  double false_alarm = 1e-3;  // per map, in (0, 1)
+  int min_texels = 1;
+  int min_frames = 3;
+  int event_gap = 5;
+  double gate_deg = 25;
+  std::string maps_write = "events";  // none | all | every | events
+  int maps_every = 10;
+  long maps_max_files = 2000;
+  long long maps_max_bytes = 1LL << 30;
+  std::vector<std::string> hook_on_start, hook_on_end, hook_on_camera_lost, hook_on_camera_found;  // argv; empty = none
+  double hook_timeout_s = 10;
+  double status_interval_s = 5;
+  int queue_max_frames = 4;
+  int moved_check_every = 10;
+  double moved_threshold_px = 1.0;
+
+  bool is_v4l2() const;            // source starts with "v4l2:"
+  std::string v4l2_path() const;   // "v4l2:/dev/video0" -> "/dev/video0"; "" when not is_v4l2()
+};
+
+struct DaemonConfig {
+  std::string file;       // the config file as given; empty for ConfigForReplay
+  std::string state_dir;  // absolute
+  std::string log_level = "info";  // trace | debug | info | warn | error
+  std::vector<CameraConfig> cameras;  // non-empty, names unique, in file order
+};
+
+// Reads and validates the configuration. Throws ConfigError.
+DaemonConfig LoadDaemonConfig(const std::string& path);
+
+// The effective configuration as YAML text: every key of every camera after
+// merging and defaults (no `defaults:` section), absolute paths, for the
+// start-up log and --check-config. Loading the text again gives the same values.
+std::string DescribeConfig(const DaemonConfig& config);
+
+// A one-camera configuration (name "replay") from a scene or model file and a
+// source, all else default, for `umbra replay SCENE RECORDING`. A path ending
+// in .yaml or .yml (any case) is a scene, anything else a model. Relative paths
+// resolve against the working directory; the state directory is the default.
+DaemonConfig ConfigForReplay(const std::string& scene_or_model, const std::string& source);
+
+}  // namespace umbra

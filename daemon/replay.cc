@@ -1,0 +1,338 @@
+#include "daemon/replay.h"
+
+#include <spdlog/spdlog.h>
+#include <yaml-cpp/yaml.h>
+
+#include <algorithm>
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <optional>
+#include <sstream>
+
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "daemon/pipeline.h"
+#include "daemon/source.h"
+#include "io/atomic_file.h"
+#include "io/recording.h"
+
+namespace umbra {
+namespace fs = std::filesystem;
+namespace {
+
+std::shared_ptr<spdlog::logger> Log() {
+  auto log = spdlog::get("umbrad");
+  return log ? log : spdlog::default_logger();
+}
+
+double WrapDeg(double a) {
+  a = std::fmod(a + 180.0, 360.0);
+  if (a < 0) a += 360.0;
+  return a - 180.0;
+}
+
+struct Truth {
+  bool known = false;    // a truth file exists for the frame
+  bool present = false;  // an occluder is there
+  double azimuth_deg = 0, elevation_deg = 0;
+};
+
+std::vector<Truth> LoadTruth(const std::string& recording_dir, const RecordingInfo& info, long frames) {
+  std::vector<Truth> truth(static_cast<size_t>(std::max(0L, frames)));
+  if (recording_dir.empty() || info.ground_truth.per_frame.empty()) return truth;
+  for (long i = 0; i < frames; ++i) {
+    const fs::path p = fs::path(recording_dir) / FormatFramePattern(info.ground_truth.per_frame, static_cast<int>(i));
+    if (!fs::exists(p)) continue;
+    try {
+      const YAML::Node n = YAML::LoadFile(p.string());
+      Truth& t = truth[i];
+      t.known = true;
+      const YAML::Node o = n["occluder"];
+      if (o && o.IsMap() && o["azimuth_deg"]) {
+        t.present = true;
+        t.azimuth_deg = o["azimuth_deg"].as<double>();
+        t.elevation_deg = o["elevation_centre_deg"] ? o["elevation_centre_deg"].as<double>()
+                                                    : o["elevation_deg"].IsSequence() ? 0.0
+                                                                                      : o["elevation_deg"].as<double>();
+      }
+    } catch (const std::exception& e) {
+      throw std::runtime_error("ground truth '" + p.string() + "': " + e.what());
+    }
+  }
+  return truth;
+}
+
+CameraConfig ResolveCamera(const ReplayOptions& o) {
+  DaemonConfig config;
+  bool is_config = false;
+  const std::string ext = fs::path(o.model_or_config).extension().string();
+  if (ext == ".yaml" || ext == ".yml") {
+    YAML::Node root;
+    try {
+      root = YAML::LoadFile(o.model_or_config);
+    } catch (const std::exception& e) {
+      throw std::runtime_error("'" + o.model_or_config + "': " + e.what());
+    }
+    is_config = root.IsMap() && root["cameras"];
+  }
+  if (is_config) {
+    config = LoadDaemonConfig(o.model_or_config);
+  } else {
+    config = ConfigForReplay(o.model_or_config, o.recording);
+  }
+  const CameraConfig* chosen = &config.cameras.front();
+  if (!o.camera.empty()) {
+    auto it = std::find_if(config.cameras.begin(), config.cameras.end(),
+                           [&](const CameraConfig& c) { return c.name == o.camera; });
+    if (it == config.cameras.end())
+      throw std::runtime_error("'" + o.model_or_config + "' has no camera named '" + o.camera + "'");
+    chosen = &*it;
+  }
+  CameraConfig c = *chosen;
+  c.source = o.recording;
+  c.realtime = o.realtime;
+  c.loop = false;
+  if (o.fps > 0) c.fps = o.fps;
+  if (!o.filter.empty()) {
+    if (o.filter != "none" && o.filter != "mean" && o.filter != "kalman")
+      throw std::invalid_argument("--filter must be none, mean or kalman, not '" + o.filter + "'");
+    c.filter_kind = o.filter;
+  }
+  return c;
+}
+
+std::string Num(double v, int precision = 3) {
+  if (!std::isfinite(v)) return "";
+  std::ostringstream s;
+  s.setf(std::ios::fixed);
+  s.precision(precision);
+  s << v;
+  return s.str();
+}
+
+void DrawTracking(const std::string& path, const std::vector<FrameResult>& results, const std::vector<Truth>& truth,
+                  const std::vector<std::optional<double>>& event_az, double tolerance) {
+  const int w = 900, h = 420, left = 60, right = 20, top = 30, bottom = 50;
+  cv::Mat img(h, w, CV_8UC3, cv::Scalar(255, 255, 255));
+  const long n = static_cast<long>(results.size());
+  auto X = [&](long i) { return left + static_cast<int>((w - left - right) * (n > 1 ? double(i) / (n - 1) : 0.5)); };
+  auto Y = [&](double az) { return top + static_cast<int>((h - top - bottom) * (180.0 - WrapDeg(az)) / 360.0); };
+  for (int a = -180; a <= 180; a += 45) {
+    cv::line(img, {left, Y(a)}, {w - right, Y(a)}, cv::Scalar(225, 225, 225), 1);
+    cv::putText(img, std::to_string(a), {5, Y(a) + 4}, cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(80, 80, 80), 1);
+  }
+  for (long i = 0; i < n; ++i) {
+    if (results[i].single_peak && results[i].single_peak->sign < 0)
+      cv::circle(img, {X(i), Y(results[i].single_peak->azimuth_deg)}, 2, cv::Scalar(170, 170, 170), -1);
+    if (i < static_cast<long>(truth.size()) && truth[i].present) {
+      cv::line(img, {X(i), Y(truth[i].azimuth_deg - tolerance)}, {X(i), Y(truth[i].azimuth_deg + tolerance)},
+               cv::Scalar(160, 220, 160), 3);
+      cv::circle(img, {X(i), Y(truth[i].azimuth_deg)}, 2, cv::Scalar(0, 140, 0), -1);
+    }
+    if (event_az[i]) cv::circle(img, {X(i), Y(*event_az[i])}, 3, cv::Scalar(0, 0, 220), -1);
+  }
+  cv::putText(img, "azimuth (deg) vs frame: green = truth +/- tolerance, red = event, grey = single-frame peak",
+              {left, 18}, cv::FONT_HERSHEY_SIMPLEX, 0.45, cv::Scalar(0, 0, 0), 1);
+  cv::putText(img, "frame 0", {left, h - 20}, cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(0, 0, 0), 1);
+  cv::putText(img, "frame " + std::to_string(std::max(0L, n - 1)), {w - right - 70, h - 20}, cv::FONT_HERSHEY_SIMPLEX,
+              0.4, cv::Scalar(0, 0, 0), 1);
+  std::vector<std::uint8_t> bytes;
+  cv::imencode(".png", img, bytes);
+  WriteFileAtomically(path, bytes.data(), bytes.size());
+}
+
+double Percentile(std::vector<double> v, double p) {
+  if (v.empty()) return 0;
+  std::sort(v.begin(), v.end());
+  const double pos = p / 100 * (v.size() - 1);
+  const size_t i = static_cast<size_t>(pos);
+  const double f = pos - i;
+  return i + 1 < v.size() ? v[i] * (1 - f) + v[i + 1] * f : v[i];
+}
+
+}  // namespace
+
+ReplaySummary RunReplay(const ReplayOptions& o) {
+  const CameraConfig camera = ResolveCamera(o);
+  fs::create_directories(o.output_dir);
+  const std::string out = o.output_dir;
+  // A fresh event log per replay: an old one in DIR is kept under a new name, never overwritten.
+  const fs::path log_path = fs::path(out) / "events.jsonl";
+  if (fs::exists(log_path)) {
+    int k = 1;
+    while (fs::exists(fs::path(out) / ("events." + std::to_string(k) + ".jsonl"))) ++k;
+    fs::rename(log_path, fs::path(out) / ("events." + std::to_string(k) + ".jsonl"));
+  }
+  Model model = LoadOrBuildModel(camera, out, {});
+  std::unique_ptr<FrameSource> source = OpenSource(camera);
+  const std::string recording_dir = source->recording_directory();
+  RecordingInfo info;
+  if (!recording_dir.empty()) info = RecordingReader::Open(o.recording).info();
+  StandardSink sink(camera, out, /*keep_results=*/true);
+  std::atomic<bool> stop{false};
+  const auto start = std::chrono::steady_clock::now();
+  double latency_s = 0;
+  {
+    RunOptions options;
+    RunCamera(camera, std::move(model), source.get(), &sink, stop, options);
+  }
+  ReplaySummary s;
+  s.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  const std::vector<FrameResult>& results = sink.results();
+  s.frames = static_cast<long>(results.size());
+  s.fps = s.seconds > 0 ? s.frames / s.seconds : 0;
+  const long last_index = results.empty() ? 0 : results.back().index + 1;
+  const std::vector<Truth> truth = LoadTruth(recording_dir, info, last_index);
+
+  latency_s = sink.filter_latency_s;
+  s.filter_latency_s = latency_s;
+  const double fps = source->fps() > 0 ? source->fps() : 10;
+  const long settle = camera.min_frames + static_cast<long>(std::ceil(latency_s * fps));
+
+  std::vector<std::optional<double>> event_az(results.size());
+  std::vector<double> errors, solve, total;
+  long first_present = -1;
+  std::ofstream csv(fs::path(out) / "frames.csv");
+  csv << "frame,time_s,kind,gain,solve_ms,total_ms,blobs,peak_azimuth_deg,peak_elevation_deg,peak_score,"
+         "single_azimuth_deg,single_elevation_deg,single_score,event_id,event_azimuth_deg,event_elevation_deg,"
+         "truth_azimuth_deg,truth_elevation_deg,error_deg\n";
+  for (size_t k = 0; k < results.size(); ++k) {
+    const FrameResult& r = results[k];
+    const long i = r.index;
+    if (r.kind == FrameResult::Kind::kSolved) {
+      ++s.solved;
+      solve.push_back(r.solve_ms);
+      total.push_back(r.total_ms);
+    } else if (r.kind == FrameResult::Kind::kReference) {
+      ++s.reference;
+    } else {
+      ++s.invalid;
+    }
+    const Truth t = i < static_cast<long>(truth.size()) ? truth[i] : Truth{};
+    // The event at this frame closest to the truth (or the strongest, without truth).
+    const TrackEvent* best = nullptr;
+    double best_err = 1e9;
+    for (const TrackEvent& e : r.events) {
+      if (e.type == TrackEvent::Type::kStart) {
+        ++s.events;
+        if (t.known && !t.present) ++s.false_alarm_events;
+      }
+      if (e.type == TrackEvent::Type::kEnd) continue;
+      const double err = t.present ? std::fabs(WrapDeg(e.blob.azimuth_deg - t.azimuth_deg)) : -e.blob.score;
+      if (!best || err < best_err) {
+        best = &e;
+        best_err = err;
+      }
+    }
+    if (best) {
+      ++s.event_frames;
+      event_az[k] = best->blob.azimuth_deg;
+    }
+    if (t.known) ++s.truth_frames;
+    if (t.present) {
+      ++s.present_frames;
+      if (first_present < 0) first_present = i;
+    } else {
+      first_present = -1;
+      if (t.known) {
+        ++s.absent_frames;
+        if (best) ++s.false_alarm_frames;
+      }
+    }
+    const bool detectable = t.present && first_present >= 0 && i - first_present >= settle &&
+                            r.kind == FrameResult::Kind::kSolved;
+    double err = std::numeric_limits<double>::quiet_NaN();
+    if (detectable) {
+      ++s.detectable_frames;
+      if (best) {
+        err = best_err;
+        errors.push_back(err);
+        if (err <= o.tolerance_deg) ++s.tracked_frames;
+      }
+      if (r.single_peak && r.single_peak->sign < 0 &&
+          std::fabs(WrapDeg(r.single_peak->azimuth_deg - t.azimuth_deg)) <= o.tolerance_deg)
+        ++s.single_localised_frames;
+    }
+    static const char* kKinds[] = {"invalid", "reference", "solved", "failed"};
+    csv << i << ',' << Num(r.timestamp_s, 4) << ',' << kKinds[static_cast<int>(r.kind)] << ',' << Num(r.gain, 5)
+        << ',' << Num(r.solve_ms) << ',' << Num(r.total_ms) << ',' << r.blobs << ','
+        << (r.filtered_peak ? Num(r.filtered_peak->azimuth_deg, 2) : "") << ','
+        << (r.filtered_peak ? Num(r.filtered_peak->elevation_deg, 2) : "") << ','
+        << (r.filtered_peak ? Num(r.filtered_peak->score, 2) : "") << ','
+        << (r.single_peak ? Num(r.single_peak->azimuth_deg, 2) : "") << ','
+        << (r.single_peak ? Num(r.single_peak->elevation_deg, 2) : "") << ','
+        << (r.single_peak ? Num(r.single_peak->score, 2) : "") << ',' << (best ? std::to_string(best->id) : "") << ','
+        << (best ? Num(best->blob.azimuth_deg, 2) : "") << ',' << (best ? Num(best->blob.elevation_deg, 2) : "")
+        << ',' << (t.present ? Num(t.azimuth_deg, 2) : "") << ',' << (t.present ? Num(t.elevation_deg, 2) : "")
+        << ',' << Num(err, 2) << '\n';
+  }
+  csv.close();
+  s.tracked_fraction = s.detectable_frames ? double(s.tracked_frames) / s.detectable_frames : 0;
+  s.single_localised_fraction = s.detectable_frames ? double(s.single_localised_frames) / s.detectable_frames : 0;
+  s.median_error_deg = Percentile(errors, 50);
+  s.solve_ms_p50 = Percentile(solve, 50);
+  s.solve_ms_p99 = Percentile(solve, 99);
+  s.frame_ms_p50 = Percentile(total, 50);
+  s.frame_ms_p99 = Percentile(total, 99);
+  DrawTracking((fs::path(out) / "tracking.png").string(), results, truth, event_az, o.tolerance_deg);
+
+  std::ostringstream json;
+  json << "{\"recording\": \"" << o.recording << "\", \"camera\": \"" << camera.name << "\", \"filter\": \""
+       << camera.filter_kind << "\", \"frames\": " << s.frames << ", \"solved\": " << s.solved
+       << ", \"reference\": " << s.reference << ", \"invalid\": " << s.invalid << ", \"events\": " << s.events
+       << ", \"event_frames\": " << s.event_frames << ", \"truth_frames\": " << s.truth_frames
+       << ", \"present_frames\": " << s.present_frames << ", \"detectable_frames\": " << s.detectable_frames
+       << ", \"tracked_frames\": " << s.tracked_frames << ", \"tracked_fraction\": " << Num(s.tracked_fraction, 4)
+       << ", \"tolerance_deg\": " << o.tolerance_deg << ", \"median_error_deg\": " << Num(s.median_error_deg, 3)
+       << ", \"single_frame_localised_fraction\": " << Num(s.single_localised_fraction, 4)
+       << ", \"absent_frames\": " << s.absent_frames << ", \"false_alarm_frames\": " << s.false_alarm_frames << ", \"false_alarm_events\": " << s.false_alarm_events
+       << ", \"filter_latency_s\": " << Num(s.filter_latency_s, 3) << ", \"solve_ms_p50\": " << Num(s.solve_ms_p50)
+       << ", \"solve_ms_p99\": " << Num(s.solve_ms_p99) << ", \"frame_ms_p50\": " << Num(s.frame_ms_p50)
+       << ", \"frame_ms_p99\": " << Num(s.frame_ms_p99) << ", \"seconds\": " << Num(s.seconds)
+       << ", \"fps\": " << Num(s.fps, 1) << "}\n";
+  const std::string js = json.str();
+  WriteFileAtomically((fs::path(out) / "summary.json").string(), js.data(), js.size());
+
+  std::ostringstream md;
+  md << "# Replay of `" << o.recording << "`\n\n"
+     << "Camera `" << camera.name << "`, filter `" << camera.filter_kind << "`, false-alarm setting "
+     << camera.false_alarm << " per frame, events after " << camera.min_frames << " frames, ended after "
+     << camera.event_gap << " without.\n\n"
+     << "| what | value |\n|---|---|\n"
+     << "| frames (solved / reference / invalid) | " << s.frames << " (" << s.solved << " / " << s.reference << " / "
+     << s.invalid << ") |\n"
+     << "| events started | " << s.events << " |\n";
+  if (s.truth_frames > 0) {
+    md << "| frames with the occluder present / detectable | " << s.present_frames << " / " << s.detectable_frames
+       << " |\n"
+       << "| tracked within " << o.tolerance_deg << " deg (filtered) | " << s.tracked_frames << " of "
+       << s.detectable_frames << " (" << Num(100 * s.tracked_fraction, 1) << "%) |\n"
+       << "| median azimuth error | " << Num(s.median_error_deg, 2) << " deg |\n"
+       << "| single-frame map alone within " << o.tolerance_deg << " deg | " << s.single_localised_frames << " of "
+       << s.detectable_frames << " (" << Num(100 * s.single_localised_fraction, 1) << "%) |\n"
+       << "| frames without occluder / with an event open | " << s.absent_frames << " / " << s.false_alarm_frames
+       << " |\n"
+       << "| events started without an occluder (false alarms) | " << s.false_alarm_events << " |\n";
+  }
+  md << "| filter latency | " << Num(s.filter_latency_s, 2) << " s |\n"
+     << "| solve per frame p50 / p99 | " << Num(s.solve_ms_p50, 2) << " / " << Num(s.solve_ms_p99, 2) << " ms |\n"
+     << "| whole frame (preprocess + solve + detect) p50 / p99 | " << Num(s.frame_ms_p50, 2) << " / "
+     << Num(s.frame_ms_p99, 2) << " ms |\n"
+     << "| replay throughput | " << Num(s.fps, 1) << " frames/s (" << Num(s.seconds, 2) << " s) |\n\n"
+     << "![tracking](tracking.png)\n\nFiles: `events.jsonl` (the event log), `frames.csv` (per frame), "
+        "`maps/` (differential maps), `status.json`.\n";
+  const std::string mds = md.str();
+  WriteFileAtomically((fs::path(out) / "summary.md").string(), mds.data(), mds.size());
+  Log()->info("replay of '{}': {} frames in {:.2f} s ({:.1f} frames/s), {} events{}", o.recording, s.frames,
+              s.seconds, s.fps, s.events,
+              s.truth_frames ? fmt::format("; tracked {} of {} detectable frames within {} deg, {} false-alarm frames",
+                                           s.tracked_frames, s.detectable_frames, o.tolerance_deg, s.false_alarm_frames)
+                             : "");
+  return s;
+}
+
+}  // namespace umbra

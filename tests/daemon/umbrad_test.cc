@@ -1,0 +1,317 @@
+// End-to-end tests of umbrad's pipeline on the bundled demo recordings
+// (rendered by the independent path tracer, 8-bit sRGB with shot and read
+// noise: recordings/README.md), through `umbra replay` (in-process) and the
+// `umbrad` binary (a subprocess, for signals).
+#include <signal.h>
+#include <spawn.h>
+#include <sys/wait.h>
+#include <unistd.h>
+#include <yaml-cpp/yaml.h>
+
+#include <fcntl.h>
+
+#include <chrono>
+#include <functional>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <set>
+#include <sstream>
+#include <thread>
+
+#include <gtest/gtest.h>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <spdlog/fmt/fmt.h>
+
+#include "daemon/commands.h"
+#include "daemon/replay.h"
+#include "io/image_io.h"
+#include "tests/support/test_support.h"
+
+extern char** environ;
+
+namespace umbra {
+namespace {
+
+namespace fs = std::filesystem;
+
+fs::path Demo(const std::string& rel) { return testing::SourceDir() / "recordings" / "demo" / rel; }
+
+std::vector<YAML::Node> ReadJsonLines(const fs::path& path) {
+  std::vector<YAML::Node> lines;
+  std::ifstream in(path);
+  std::string line;
+  while (std::getline(in, line)) {
+    if (line.empty()) continue;
+    lines.push_back(YAML::Load(line));  // JSON is YAML
+  }
+  return lines;
+}
+
+// Every `start` has an `end` with the same id, and nothing else is malformed.
+void ExpectBalancedEvents(const std::vector<YAML::Node>& events) {
+  std::map<long, int> open;
+  for (const YAML::Node& e : events) {
+    ASSERT_TRUE(e["type"]) << "an event line without a type";
+    const std::string type = e["type"].as<std::string>();
+    if (type == "start") ++open[e["id"].as<long>()];
+    if (type == "end") --open[e["id"].as<long>()];
+  }
+  for (const auto& [id, n] : open) EXPECT_EQ(n, 0) << "event " << id << " has a start without an end";
+}
+
+class DemoReplay : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    std::string reason;
+    const fs::path bunny = testing::AssetPath("bunny.ply", &reason);
+    if (bunny.empty()) return;
+    shared_ = testing::ScratchDir("umbrad_model");
+    model_ = shared_ / "demo.model";
+    built_ = RunUmbra({"umbra", "build", (testing::SourceDir() / "scenes/demo/scene.yaml").string(), "-o",
+                       model_.string(), "-q"}) == 0;
+  }
+  void SetUp() override {
+    UMBRA_REQUIRE_ASSET(bunny, "bunny.ply");
+    ASSERT_TRUE(built_) << "building the demo model failed";
+    ASSERT_TRUE(fs::exists(Demo("walk/recording.yaml"))) << "recordings/demo/walk is missing";
+  }
+  static ReplaySummary Replay(const std::string& recording, const fs::path& out, const std::string& filter = "") {
+    ReplayOptions o;
+    o.model_or_config = model_.string();
+    o.recording = recording;
+    o.output_dir = out.string();
+    o.filter = filter;
+    return RunReplay(o);
+  }
+  static inline fs::path shared_, model_;
+  static inline bool built_ = false;
+};
+
+// Acceptance (issue 6): with temporal integration the walking occluder is
+// tracked within 6 degrees on at least 90% of the frames where it is
+// detectable; single-frame maps of the same 8-bit frames mostly are not.
+TEST_F(DemoReplay, WalkingOccluderIsTrackedWithTemporalIntegration) {
+  const fs::path out = testing::ScratchDir("umbrad_walk");
+  const ReplaySummary s = Replay(Demo("walk").string(), out);
+  EXPECT_EQ(s.frames, 90);
+  EXPECT_EQ(s.invalid, 0);
+  EXPECT_GE(s.detectable_frames, 40);
+  EXPECT_GE(s.tracked_fraction, 0.9) << "tracked " << s.tracked_frames << " of " << s.detectable_frames;
+  EXPECT_LT(s.single_localised_fraction, 0.5)
+      << "single frames alone localised " << s.single_localised_frames << " of " << s.detectable_frames
+      << ": then temporal integration would not be needed on this recording";
+  EXPECT_GE(s.events, 1);
+  EXPECT_EQ(s.false_alarm_events, 0);
+  const auto events = ReadJsonLines(out / "events.jsonl");
+  ExpectBalancedEvents(events);
+  for (const YAML::Node& e : events) {
+    if (e["type"].as<std::string>() == "start") EXPECT_EQ(e["sign"].as<std::string>(), "blocked");
+    EXPECT_NE(e["type"].as<std::string>(), "camera_moved") << "the camera did not move in this recording";
+  }
+  EXPECT_TRUE(fs::exists(out / "summary.md"));
+  EXPECT_TRUE(fs::exists(out / "tracking.png"));
+  EXPECT_TRUE(fs::exists(out / "frames.csv"));
+}
+
+// The same frames without temporal integration: events, if any, do not track.
+TEST_F(DemoReplay, SingleFrameDetectionDoesNotTrack) {
+  const ReplaySummary s = Replay(Demo("walk").string(), testing::ScratchDir("umbrad_walk_none"), "none");
+  EXPECT_LT(s.tracked_fraction, 0.5) << "tracked " << s.tracked_frames << " of " << s.detectable_frames;
+}
+
+TEST_F(DemoReplay, StaticCompanionRaisesNoEvent) {
+  const fs::path out = testing::ScratchDir("umbrad_static");
+  const ReplaySummary s = Replay(Demo("static").string(), out);
+  EXPECT_EQ(s.frames, 60);
+  EXPECT_EQ(s.events, 0);
+  EXPECT_EQ(ReadJsonLines(out / "events.jsonl").size(), 0u);
+}
+
+// Bad frames in the middle of a stream are dropped and counted; the rest is solved.
+TEST_F(DemoReplay, BadFramesAreDroppedNotFatal) {
+  const fs::path rec = testing::ScratchDir("umbrad_bad_frames");
+  for (int i = 0; i < 16; ++i) {
+    char name[32];
+    std::snprintf(name, sizeof name, "frame_%05d.png", i);
+    fs::copy_file(Demo("walk") / name, rec / fmt::format("img{:03d}.png", i));
+  }
+  const cv::Mat first = cv::imread((rec / "img000.png").string(), cv::IMREAD_UNCHANGED);
+  cv::imwrite((rec / "img012.png").string(), cv::Mat::zeros(first.size(), first.type()));  // all black
+  std::ofstream(rec / "img013.png") << "not a png";                                        // corrupt
+  cv::Mat small;
+  cv::resize(first, small, cv::Size(first.cols / 2, first.rows));  // wrong aspect
+  cv::imwrite((rec / "img014.png").string(), small);
+  ReplayOptions o;
+  o.model_or_config = model_.string();
+  o.recording = rec.string();
+  o.output_dir = (rec / "out").string();
+  o.fps = 10;  // a plain folder of images has no frame rate of its own
+  const ReplaySummary s = RunReplay(o);
+  EXPECT_EQ(s.frames, 15) << "the corrupt file is reported by the reader, the others by the pipeline";
+  EXPECT_EQ(s.invalid, 2) << "the black and the wrong-size frame";
+  EXPECT_EQ(s.reference + s.solved, 13);
+}
+
+// Acceptance (issue 7): the camera pose shifts by 2 pixels at frame 45:
+// camera_moved within a check interval, and no occluder event after it.
+TEST_F(DemoReplay, ShiftedCameraRaisesCameraMovedAndStopsEvents) {
+  const fs::path rec = testing::ScratchDir("umbrad_moved");
+  constexpr int kShiftAt = 45;
+  for (int i = 0; i < 80; ++i) {
+    char name[32];
+    std::snprintf(name, sizeof name, "frame_%05d.png", i);
+    cv::Mat image = cv::imread((Demo("walk") / name).string(), cv::IMREAD_UNCHANGED);
+    ASSERT_FALSE(image.empty()) << name;
+    if (i >= kShiftAt) {
+      const cv::Mat shift = (cv::Mat_<double>(2, 3) << 1, 0, 2, 0, 1, 0);  // 2 px to the right
+      cv::Mat moved;
+      cv::warpAffine(image, moved, shift, image.size(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+      image = moved;
+    }
+    cv::imwrite((rec / name).string(), image);
+  }
+  ReplayOptions o;
+  o.model_or_config = model_.string();
+  o.recording = rec.string();
+  o.output_dir = (rec / "out").string();
+  o.fps = 25;
+  RunReplay(o);
+  const auto events = ReadJsonLines(rec / "out" / "events.jsonl");
+  long moved_at = -1;
+  for (const YAML::Node& e : events)
+    if (e["type"].as<std::string>() == "camera_moved" && moved_at < 0) moved_at = e["frame"].as<long>();
+  ASSERT_GE(moved_at, 0) << "no camera_moved event";
+  EXPECT_GE(moved_at, kShiftAt);
+  EXPECT_LE(moved_at, kShiftAt + 10) << "the default check runs every 10 frames";
+  for (const YAML::Node& e : events)
+    if (e["type"].as<std::string>() == "start" || e["type"].as<std::string>() == "update")
+      EXPECT_LT(e["frame"].as<long>(), moved_at) << "an occluder event after the camera moved";
+  ExpectBalancedEvents(events);
+}
+
+// ---- the umbrad binary, as a subprocess
+
+fs::path UmbradBinary() {
+  const char* dir = std::getenv("UMBRA_BINARY_DIR");
+  return fs::path(dir ? dir : ".") / "daemon" / "umbrad";
+}
+
+// Starts umbrad with `args`, stdout+stderr into `log`.
+pid_t Spawn(const std::vector<std::string>& args, const fs::path& log) {
+  std::vector<std::string> all = {UmbradBinary().string()};
+  all.insert(all.end(), args.begin(), args.end());
+  std::vector<char*> argv;
+  for (std::string& a : all) argv.push_back(a.data());
+  argv.push_back(nullptr);
+  posix_spawn_file_actions_t actions;
+  posix_spawn_file_actions_init(&actions);
+  posix_spawn_file_actions_addopen(&actions, 1, log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  posix_spawn_file_actions_adddup2(&actions, 1, 2);
+  pid_t pid = -1;
+  const int rc = posix_spawn(&pid, argv[0], &actions, nullptr, argv.data(), environ);
+  posix_spawn_file_actions_destroy(&actions);
+  return rc == 0 ? pid : -1;
+}
+
+// Waits for the process; returns its exit status, or -1 if it is still running after `seconds`.
+int WaitExit(pid_t pid, double seconds) {
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);
+  while (std::chrono::steady_clock::now() < deadline) {
+    int status = 0;
+    if (waitpid(pid, &status, WNOHANG) == pid) return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+    std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  return -1;
+}
+
+std::string ReadAll(const fs::path& p) {
+  std::ifstream in(p);
+  std::stringstream s;
+  s << in.rdbuf();
+  return s.str();
+}
+
+bool WaitFor(const std::function<bool()>& condition, double seconds) {
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);
+  while (std::chrono::steady_clock::now() < deadline) {
+    if (condition()) return true;
+    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+  }
+  return condition();
+}
+
+class UmbradProcess : public DemoReplay {
+ protected:
+  // A configuration replaying the walk in real time (9 s), looping if asked.
+  fs::path WriteConfig(const fs::path& dir, bool loop) {
+    const fs::path config = dir / "umbrad.yaml";
+    std::ofstream(config) << "state_dir: " << (dir / "state").string() << "\n"
+                          << "defaults:\n  model: " << model_.string() << "\n  realtime: true\n"
+                          << "  loop: " << (loop ? "true" : "false") << "\n  status: {interval_s: 0.5}\n"
+                          << "cameras:\n  - name: demo\n    source: " << Demo("walk").string() << "\n";
+    return config;
+  }
+};
+
+// Acceptance (issue 6): SIGTERM in the middle of a replay leaves a valid
+// event log whose every start has an end, and exits 0.
+TEST_F(UmbradProcess, SigtermMidEventClosesEveryEvent) {
+  const fs::path dir = testing::ScratchDir("umbrad_sigterm");
+  const fs::path config = WriteConfig(dir, false);
+  const fs::path events = dir / "state" / "demo" / "events.jsonl";
+  const pid_t pid = Spawn({"--config", config.string()}, dir / "log.txt");
+  ASSERT_GT(pid, 0);
+  const bool started = WaitFor([&] { return ReadAll(events).find("\"start\"") != std::string::npos; }, 60);
+  kill(pid, SIGTERM);
+  const int rc = WaitExit(pid, 30);
+  ASSERT_TRUE(started) << "no event started within 60 s; log:\n" << ReadAll(dir / "log.txt");
+  EXPECT_EQ(rc, 0) << ReadAll(dir / "log.txt");
+  const std::string text = ReadAll(events);
+  EXPECT_EQ(text.back(), '\n') << "the log ends in a partial line";
+  const auto lines = ReadJsonLines(events);
+  ExpectBalancedEvents(lines);
+  EXPECT_EQ(lines.back()["type"].as<std::string>(), "end");
+}
+
+// Acceptance (issue 6): SIGHUP with a broken configuration keeps the daemon
+// running on the old one; a valid one is taken up.
+TEST_F(UmbradProcess, SighupWithBrokenConfigKeepsRunning) {
+  const fs::path dir = testing::ScratchDir("umbrad_sighup");
+  const fs::path config = WriteConfig(dir, true);
+  const fs::path status = dir / "state" / "demo" / "status.json";
+  const pid_t pid = Spawn({"--config", config.string()}, dir / "log.txt");
+  ASSERT_GT(pid, 0);
+  ASSERT_TRUE(WaitFor([&] { return fs::exists(status); }, 60)) << ReadAll(dir / "log.txt");
+  const std::string good = ReadAll(config);
+  std::ofstream(config) << good << "    detection: {false_alarm: 7}\n";  // out of range
+  kill(pid, SIGHUP);
+  std::this_thread::sleep_for(std::chrono::seconds(2));
+  EXPECT_EQ(WaitExit(pid, 0.1), -1) << "umbrad exited after SIGHUP with a broken configuration";
+  const std::string log = ReadAll(dir / "log.txt");
+  EXPECT_NE(log.find("refused"), std::string::npos) << log;
+  EXPECT_NE(log.find("false_alarm"), std::string::npos) << "the message names the bad key:\n" << log;
+  // Frames keep flowing: the status file keeps being rewritten.
+  const auto before = fs::last_write_time(status);
+  EXPECT_TRUE(WaitFor([&] { return fs::last_write_time(status) != before; }, 5));
+  kill(pid, SIGTERM);
+  EXPECT_EQ(WaitExit(pid, 30), 0);
+  ExpectBalancedEvents(ReadJsonLines(dir / "state" / "demo" / "events.jsonl"));
+}
+
+TEST_F(UmbradProcess, CheckConfigNamesTheBadKeyAndExits2) {
+  const fs::path dir = testing::ScratchDir("umbrad_check");
+  const fs::path config = dir / "bad.yaml";
+  std::ofstream(config) << "cameras:\n  - name: demo\n    source: x\n    model: m\n    refrence: {policy: ema}\n";
+  const pid_t pid = Spawn({"--check-config", config.string()}, dir / "log.txt");
+  ASSERT_GT(pid, 0);
+  EXPECT_EQ(WaitExit(pid, 30), 2);
+  const std::string log = ReadAll(dir / "log.txt");
+  EXPECT_NE(log.find("bad.yaml:5"), std::string::npos) << log;
+  EXPECT_NE(log.find("refrence"), std::string::npos) << log;
+}
+
+}  // namespace
+}  // namespace umbra
