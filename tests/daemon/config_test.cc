@@ -487,10 +487,10 @@ TEST_F(Config, DescribeConfigRoundTrips) {
 }
 
 TEST_F(Config, ConfigForReplayPicksSceneOrModelByExtension) {
-  const DaemonConfig scene = ConfigForReplay("/etc/umbrad/scene.yaml", "/data/rec");
+  const DaemonConfig scene = ConfigForReplay("/usr/local/etc/umbrad/scene.yaml", "/data/rec");
   ASSERT_EQ(scene.cameras.size(), 1u);
   EXPECT_EQ(scene.cameras[0].name, "replay");
-  EXPECT_EQ(scene.cameras[0].scene, "/etc/umbrad/scene.yaml");
+  EXPECT_EQ(scene.cameras[0].scene, "/usr/local/etc/umbrad/scene.yaml");
   EXPECT_EQ(scene.cameras[0].model, "");
   EXPECT_EQ(scene.cameras[0].source, "/data/rec");
   EXPECT_FALSE(scene.cameras[0].is_v4l2());
@@ -518,7 +518,7 @@ TEST(ConfigExample, ShippedExampleParses) {
   ASSERT_EQ(config.cameras.size(), 1u);
   const CameraConfig& c = config.cameras[0];
   EXPECT_TRUE(c.is_v4l2());
-  EXPECT_EQ(c.scene, "/etc/umbrad/scene.yaml");
+  EXPECT_EQ(c.scene, "/usr/local/etc/umbrad/scene.yaml");
   EXPECT_EQ(c.v4l2_path(), "/dev/video0");
   EXPECT_TRUE(c.v4l2.manual_exposure);
   ASSERT_FALSE(c.v4l2.controls.empty());
