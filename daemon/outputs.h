@@ -20,7 +20,7 @@
 //                                                          (counter-clockwise seen from above)
 // elevation_deg       number   start, update, end         blob centre, degrees above the horizon
 //                                                          (90 = zenith, +Z)
-// extent_deg          number   start, update, end         blob angular radius, degrees
+// extent_deg          number   start, update, end         blob angular diameter, degrees
 // sign                string   start, update, end         "blocked" (light removed since the
 //                                                          reference) | "revealed" (light added);
 //                                                          null if undetermined

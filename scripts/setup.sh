@@ -10,7 +10,8 @@ say() { printf '\033[1m[setup]\033[0m %s\n' "$*" >&2; }
 
 PACKAGES=(cmake ninja-build g++ pkg-config
   libembree-dev libeigen3-dev libopencv-dev libopenexr-dev libspdlog-dev libyaml-cpp-dev libcli11-dev
-  libgtest-dev libgmock-dev libbenchmark-dev libtbb-dev libsystemd-dev python3-numpy python3-scipy)
+  libgtest-dev libgmock-dev libbenchmark-dev libtbb-dev libsystemd-dev python3-numpy python3-scipy
+  systemd)  # systemd-analyze verifies the installed unit (tests/daemon/systemd_unit_test.cc)
 missing=()
 for p in "${PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
@@ -40,6 +41,15 @@ fi
 say "building (Release) in build/"
 cmake -S "$ROOT" -B "$ROOT/build" -G Ninja -DCMAKE_BUILD_TYPE=Release >/dev/null
 cmake --build "$ROOT/build" -j"$(nproc)"
+
+# umbra, umbrad, the systemd unit template and the example configuration
+# into /usr/local (systemd/README.md). Needs root; a user build skips it.
+if [[ $(id -u) -eq 0 ]]; then
+  say "installing umbra and umbrad into /usr/local (cmake --install build)"
+  cmake --install "$ROOT/build" >/dev/null
+else
+  say "not root: skipping cmake --install (the systemd unit test will skip)"
+fi
 
 say "converting assets into assets/ (bunny.ply, hdri/*.exr)"
 "$ROOT/build/daemon/umbra" assets --npm-dir "$NPM_DIR" --out "$ROOT/assets" --bunny-height 0.2 >&2

@@ -88,6 +88,73 @@ TEST(PathTracer, WhiteFurnaceConvergesToTheEnvRadianceWithEnoughBounces) {
   EXPECT_LE(direct.maxCoeff(), 1.02f);
 }
 
+// A spherical cavity with a small opening at the top (a nearly closed
+// scene). From any point on a sphere's inner wall the form factor to a patch
+// of the wall is the patch's share of the sphere's area, so every wall point
+// sees the opening (area fraction h) alike and the wall radiance under a
+// uniform env of radiance 1 is the geometric series
+//   L = rho h (1 + rho (1 - h) + (rho (1 - h))^2 + ...) = rho h / (1 - rho (1 - h)).
+// With rho = 1 it is 1 (the white furnace, however small the opening).
+Scene Cavity(double rho, double cap_polar_deg, double* open_fraction) {
+  const int rings = 180, segments = 360;
+  const double radius = 1.0, cos_cap = std::cos(cap_polar_deg * kPi / 180);
+  Mesh m;
+  m.name = "cavity";
+  m.albedo.constant = Eigen::Vector3f::Constant(static_cast<float>(rho));
+  for (int r = 0; r <= rings; ++r)
+    for (int c = 0; c < segments; ++c) {
+      const double th = kPi * r / rings, ph = 2 * kPi * c / segments;
+      m.positions.emplace_back(static_cast<float>(radius * std::sin(th) * std::cos(ph)),
+                               static_cast<float>(radius * std::sin(th) * std::sin(ph)),
+                               static_cast<float>(radius * std::cos(th)));
+    }
+  double total = 0, open = 0;
+  auto area = [&](int a, int b, int c) {
+    return 0.5 * (m.positions[b] - m.positions[a]).cast<double>().cross((m.positions[c] - m.positions[a]).cast<double>()).norm();
+  };
+  for (int r = 0; r < rings; ++r)
+    for (int c = 0; c < segments; ++c) {
+      const int a = r * segments + c, b = r * segments + (c + 1) % segments;
+      const int d = (r + 1) * segments + c, e = (r + 1) * segments + (c + 1) % segments;
+      const double quad = area(a, d, e) + area(a, e, b);
+      total += quad;
+      // Rows whose top edge lies inside the cap are left open.
+      if (std::cos(kPi * (r + 1) / rings) > cos_cap) {
+        open += quad;
+        continue;
+      }
+      m.triangles.emplace_back(a, d, e);
+      m.triangles.emplace_back(a, e, b);
+    }
+  *open_fraction = open / total;
+  Scene scene;
+  scene.surfaces.push_back(std::move(m));
+  // Inside, at the centre, looking at the floor (away from the opening).
+  scene.camera = MakeLookAtCamera({0, 0, 0}, {0, 0, -1}, 16, 16, 12);
+  return scene;
+}
+
+TEST(PathTracer, NearlyClosedCavityConvergesToTheGeometricSeries) {
+  const EnvironmentLight env = EnvironmentLight::Constant(Eigen::Vector3f::Ones());
+  RenderOptions options;
+  options.samples_per_pixel = 256;
+  options.max_bounces = 64;
+  for (const auto& [rho, cap_deg] : std::vector<std::pair<double, double>>{{0.5, 37.0}, {1.0, 66.0}}) {
+    double h = 0;
+    const Scene scene = Cavity(rho, cap_deg, &h);
+    const double expected = rho * h / (1 - rho * (1 - h));
+    const Eigen::MatrixXf image = RenderImage(scene, env, options);
+    std::printf("cavity rho %.1f, opening %.4f of the sphere: mean %.5f, series %.5f\n", rho, h, image.mean(),
+                expected);
+    EXPECT_NEAR(image.mean(), expected, 0.01 * expected) << "rho " << rho;
+    // With one bounce only, the series is cut after two terms.
+    RenderOptions few = options;
+    few.max_bounces = 1;
+    const double two_terms = rho * h * (1 + rho * (1 - h));
+    EXPECT_NEAR(RenderImage(scene, env, few).mean(), two_terms, 0.02 * two_terms) << "rho " << rho;
+  }
+}
+
 TEST(PathTracer, DeterministicForAnyThreadCount) {
   const Scene scene = PlaneAndSphere(0.8, 0.6, 24);
   const int h = 16, w = 32;
