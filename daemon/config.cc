@@ -175,12 +175,16 @@ void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
     if (const auto x = f.Get("process_noise")) c->filter_process_noise = Positive(*x);
   }
   if (const auto e = m.Get("detection")) {
-    const YamlMap d(*e, {"false_alarm", "min_texels"});
+    const YamlMap d(*e, {"false_alarm", "min_texels", "smoothing_deg"});
     if (const auto x = d.Get("false_alarm")) {
       c->false_alarm = x->Number();
       if (!(c->false_alarm > 0 && c->false_alarm < 1)) x->Fail("must be in (0, 1), got " + DescribeYaml(x->node));
     }
     if (const auto x = d.Get("min_texels")) c->min_texels = IntAtLeast(*x, 1);
+    if (const auto x = d.Get("smoothing_deg")) {
+      c->smoothing_deg = NonNegative(*x);
+      if (c->smoothing_deg > 45) x->Fail("must be in [0, 45] degrees, got " + DescribeYaml(x->node));
+    }
   }
   if (const auto e = m.Get("events")) {
     const YamlMap ev(*e, {"min_frames", "event_gap", "gate_deg"});
@@ -368,6 +372,7 @@ std::string DescribeConfig(const DaemonConfig& config) {
     key("detection") << YAML::Flow << YAML::BeginMap;
     number("false_alarm", c.false_alarm);
     integer("min_texels", c.min_texels);
+    number("smoothing_deg", c.smoothing_deg);
     out << YAML::EndMap;
     key("events") << YAML::Flow << YAML::BeginMap;
     integer("min_frames", c.min_frames);

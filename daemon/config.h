@@ -42,7 +42,9 @@
 //     gain: {compensate: true, rebaseline_fraction: 0.25}   # > 0: |gain - 1| above it = global
 //                                 #   light jump (lights switched): re-baseline the reference
 //     filter: {kind: kalman, window: 8, process_noise: 0.05}   # none|mean|kalman; window >= 1; noise > 0
-//     detection: {false_alarm: 1.0e-3, min_texels: 1}   # false_alarm in (0, 1) per map; min_texels >= 1
+//     detection: {false_alarm: 1.0e-3, min_texels: 1, smoothing_deg: 5}   # false_alarm in (0, 1) per map;
+//                                   # min_texels >= 1; smoothing_deg in [0, 45]: Gaussian sigma of the
+//                                   # matched filter over the sphere before thresholding (0 = none)
 //     events: {min_frames: 3, event_gap: 5, gate_deg: 25}   # min_frames >= 1, event_gap >= 0,
 //                                 #   gate_deg in (0, 180]
 //     maps: {write: events, every: 10, max_files: 2000, max_bytes: 1073741824}
@@ -108,6 +110,7 @@ struct CameraConfig {
   double filter_process_noise = 0.05;
   double false_alarm = 1e-3;  // per map, in (0, 1)
   int min_texels = 1;
+  double smoothing_deg = 5;
   int min_frames = 3;
   int event_gap = 5;
   double gate_deg = 25;

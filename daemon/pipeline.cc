@@ -84,7 +84,8 @@ Model LoadOrBuildModel(const CameraConfig& camera, const std::string& state_dir,
 // ------------------------------------------------------------------ state
 struct CameraPipeline::State {
   explicit State(const CameraConfig& c, const Model& m)
-      : noise(m),
+      : smoothing(SphereSmoothing(m.transport.grid, m.transport.kept_texels, c.smoothing_deg)),
+        noise(m, smoothing),
         pixel_noise(m.kept_pixels()),
         filter(MakeFilterOptions(c)),
         tracker(TrackerOptions{c.min_frames, c.event_gap, c.gate_deg}) {
@@ -101,7 +102,8 @@ struct CameraPipeline::State {
     return f;
   }
 
-  TexelNoise noise;
+  Eigen::SparseMatrix<double> smoothing;  // the matched filter S (identity at smoothing_deg 0)
+  TexelNoise noise;                       // of S dx
   PixelNoiseModel pixel_noise;
   TemporalFilter filter;
   EventTracker tracker;
@@ -396,7 +398,12 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
     r.total_ms = Ms(start);
     return r;
   }
-  Eigen::VectorXd d = dx.cols() == 3 ? Eigen::VectorXd(dx * kRec709.cast<double>()) : Eigen::VectorXd(dx.col(0));
+  const Eigen::VectorXd raw =
+      dx.cols() == 3 ? Eigen::VectorXd(dx * kRec709.cast<double>()) : Eigen::VectorXd(dx.col(0));
+  // The matched filter: detection (and the noise it is normalised by) works
+  // on S dx. S is linear and the temporal filter's gain is the same for every
+  // texel, so smoothing before or after the filter is the same.
+  const Eigen::VectorXd d = s.smoothing * raw;
 
   // ---- integrate and detect
   s.filter.Update(d, s.var_frame, s.var_common);

@@ -197,7 +197,7 @@ ReplaySummary RunReplay(const ReplayOptions& o) {
   std::vector<double> errors, solve, total;
   long first_present = -1;
   std::ofstream csv(fs::path(out) / "frames.csv");
-  csv << "frame,time_s,kind,gain,solve_ms,total_ms,blobs,peak_azimuth_deg,peak_elevation_deg,peak_score,"
+  csv << "frame,time_s,kind,gain,excluded_pixels,solve_ms,total_ms,blobs,peak_azimuth_deg,peak_elevation_deg,peak_score,"
          "single_azimuth_deg,single_elevation_deg,single_score,event_id,event_azimuth_deg,event_elevation_deg,"
          "truth_azimuth_deg,truth_elevation_deg,error_deg\n";
   for (size_t k = 0; k < results.size(); ++k) {
@@ -259,7 +259,7 @@ ReplaySummary RunReplay(const ReplayOptions& o) {
     }
     static const char* kKinds[] = {"invalid", "reference", "solved", "failed"};
     csv << i << ',' << Num(r.timestamp_s, 4) << ',' << kKinds[static_cast<int>(r.kind)] << ',' << Num(r.gain, 5)
-        << ',' << Num(r.solve_ms) << ',' << Num(r.total_ms) << ',' << r.blobs << ','
+        << ',' << r.excluded_pixels << ',' << Num(r.solve_ms) << ',' << Num(r.total_ms) << ',' << r.blobs << ','
         << (r.filtered_peak ? Num(r.filtered_peak->azimuth_deg, 2) : "") << ','
         << (r.filtered_peak ? Num(r.filtered_peak->elevation_deg, 2) : "") << ','
         << (r.filtered_peak ? Num(r.filtered_peak->score, 2) : "") << ','

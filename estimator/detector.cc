@@ -242,7 +242,10 @@ Eigen::VectorXd PixelNoiseModel::Variance() const {
 // ----------------------------------------------------------------------------
 // TexelNoise
 
-TexelNoise::TexelNoise(const Model& model, int channel) {
+TexelNoise::TexelNoise(const Model& model, int channel)
+    : TexelNoise(model, Eigen::SparseMatrix<double>(), channel) {}
+
+TexelNoise::TexelNoise(const Model& model, const Eigen::SparseMatrix<double>& smoothing, int channel) {
   const Transport& t = model.transport;
   if (channel < 0 || channel >= static_cast<int>(t.A.size()) || channel >= static_cast<int>(model.systems.size()))
     throw std::invalid_argument(fmt::format("TexelNoise: the model has no channel {} ({} transport matrices, {} systems)",
@@ -268,13 +271,56 @@ TexelNoise::TexelNoise(const Model& model, int channel) {
       const Eigen::Index cols = std::min(kBlock, m - p0);
       rhs = A.middleRows(p0, cols).transpose().cast<double>();
       factor.SolveInPlace(&rhs);
-      gain_squared_.middleCols(p0, cols) = rhs.array().square().cast<float>().matrix();
+      if (smoothing.rows() == n && smoothing.cols() == n) {
+        const Eigen::MatrixXd smoothed = smoothing * rhs;
+        gain_squared_.middleCols(p0, cols) = smoothed.array().square().cast<float>().matrix();
+      } else {
+        gain_squared_.middleCols(p0, cols) = rhs.array().square().cast<float>().matrix();
+      }
     }
   });
   seconds_ = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   if (auto logger = spdlog::get("estimator"))
     logger->info("texel noise: G∘G [{} texels x {} pixels] formed in {:.2f} s, {:.1f} MB", n, m, seconds_,
                  bytes() / 1048576.0);
+}
+
+Eigen::SparseMatrix<double> SphereSmoothing(const EnvGrid& grid, const std::vector<int>& kept_texels,
+                                            double sigma_deg) {
+  const int n = static_cast<int>(kept_texels.size());
+  Eigen::SparseMatrix<double> s(n, n);
+  std::vector<Eigen::Triplet<double>> entries;
+  if (!(sigma_deg > 0)) {
+    for (int i = 0; i < n; ++i) entries.emplace_back(i, i, 1.0);
+    s.setFromTriplets(entries.begin(), entries.end());
+    return s;
+  }
+  const double sigma = sigma_deg * kPi / 180, cos_cut = std::cos(std::min(kPi, 3 * sigma));
+  std::vector<Eigen::Vector3d> dir(n);
+  std::vector<double> area(n);
+  for (int i = 0; i < n; ++i) {
+    const int row = kept_texels[i] / grid.width, col = kept_texels[i] % grid.width;
+    const double th = 0.5 * (grid.ThetaEdge(row) + grid.ThetaEdge(row + 1));
+    const double ph = 0.5 * (grid.PhiEdge(col) + grid.PhiEdge(col + 1));
+    dir[i] = Eigen::Vector3d(std::sin(th) * std::cos(ph), std::sin(th) * std::sin(ph), std::cos(th));
+    area[i] = grid.SolidAngle(row);
+  }
+  for (int i = 0; i < n; ++i) {
+    double total = 0;
+    const size_t first = entries.size();
+    for (int j = 0; j < n; ++j) {
+      const double c = dir[i].dot(dir[j]);
+      if (c < cos_cut) continue;
+      const double a = std::acos(std::clamp(c, -1.0, 1.0));
+      const double w = std::exp(-a * a / (2 * sigma * sigma)) * area[j];
+      entries.emplace_back(i, j, w);
+      total += w;
+    }
+    for (size_t k = first; k < entries.size(); ++k)
+      entries[k] = Eigen::Triplet<double>(i, entries[k].col(), entries[k].value() / total);
+  }
+  s.setFromTriplets(entries.begin(), entries.end());
+  return s;
 }
 
 std::size_t TexelNoise::bytes() const { return static_cast<std::size_t>(gain_squared_.size()) * sizeof(float); }

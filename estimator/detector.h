@@ -26,6 +26,7 @@
 #include <vector>
 
 #include <Eigen/Core>
+#include <Eigen/SparseCore>
 
 #include "estimator/equirect.h"
 #include "estimator/model.h"
@@ -102,6 +103,10 @@ class TexelNoise {
   // std::invalid_argument if the model has no such channel or its sizes
   // disagree.
   explicit TexelNoise(const Model& model, int channel = 0);
+  // The same for the map S dx (S: [kept_texels x kept_texels], e.g.
+  // SphereSmoothing): (S G)∘(S G), so Variance() is exactly the diagonal of
+  // S Cov(dx) S^T, correlations between texels included.
+  TexelNoise(const Model& model, const Eigen::SparseMatrix<double>& smoothing, int channel = 0);
   // pixel_variance: [kept_pixels]. Returns [kept_texels]. Texels that a
   // non-finite or negative pixel variance reaches (or any texel, if the size
   // is wrong) get +infinity.
@@ -117,6 +122,16 @@ class TexelNoise {
   Eigen::MatrixXf gain_squared_;
   double seconds_ = 0;
 };
+
+// A Gaussian smoothing operator over the kept texels of an env grid: row n
+// holds exp(-a^2 / (2 sigma^2)) times the solid angle of texel m for every
+// kept texel m within 3 sigma (a the angle between texel centres),
+// normalised to sum 1. Applied to a differential map before thresholding it
+// is a matched filter for lobes a few sigma wide (a person at a few metres
+// spans about 10 x 35 degrees): noise averages out across the lobe while
+// the lobe stays. sigma_deg <= 0 gives the identity.
+Eigen::SparseMatrix<double> SphereSmoothing(const EnvGrid& grid, const std::vector<int>& kept_texels,
+                                            double sigma_deg);
 
 struct FilterOptions {
   enum class Kind { kNone, kMean, kKalman } kind = Kind::kKalman;

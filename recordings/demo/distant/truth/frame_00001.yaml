@@ -1,0 +1,16 @@
+frame: 1
+time_s: 1
+kind: distant_occluder
+global_scale: 1
+occluder:
+  kind: distant
+  azimuth_deg: 60
+  elevation_deg: [0, 30]
+  elevation_centre_deg: 15
+  width_deg: 15
+  height_deg: 30
+  transmission: 0.05
+  hdri_pixels: 903
+diff: diff_00001.exr
+seed: 7
+sensor_seed: 8

@@ -1,0 +1,17 @@
+frame: 115
+time_s: 4.6
+kind: walking_occluder
+global_scale: 1
+occluder:
+  kind: capsule
+  position_m: [2.5, 0.677419354839, 0]
+  height_m: 1.75
+  radius_m: 0.225
+  distance_m: 2.73395720199
+  azimuth_deg: 15.1612425781
+  elevation_deg: 18.665882282
+  width_deg: 9.96683563337
+  height_deg: 34.0443585543
+  in_view: false
+seed: 7
+sensor_seed: 122

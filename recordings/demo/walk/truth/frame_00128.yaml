@@ -1,0 +1,17 @@
+frame: 128
+time_s: 5.12
+kind: walking_occluder
+global_scale: 1
+occluder:
+  kind: capsule
+  position_m: [2.5, 0.991935483871, 0]
+  height_m: 1.75
+  radius_m: 0.225
+  distance_m: 2.82834951945
+  azimuth_deg: 21.64190049
+  elevation_deg: 18.0211296042
+  width_deg: 9.59744586531
+  height_deg: 33.050238642
+  in_view: false
+seed: 7
+sensor_seed: 135
