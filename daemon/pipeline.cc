@@ -131,6 +131,14 @@ struct CameraPipeline::State {
   // Camera-moved check: the reference's native grey image (mean of the
   // collected frames), a Hanning window, and whether a move was seen.
   cv::Mat native_sum, native_ref, window;
+
+  // Pixels the reference cannot use (saturated or invalid in any reference
+  // frame) are removed from the model once, by refactoring B - A_bad^T A_bad
+  // (about 0.1 s), instead of by a Woodbury update in every frame (which
+  // costs about 2 N^2 k per frame). original_systems holds the unmodified
+  // systems while a reduced one is in use.
+  std::vector<std::uint8_t> folded;  // per kept pixel: 1 = removed from the model
+  std::vector<ChannelSystem> original_systems;
   bool moved = false;
   long solved_since_reference = 0;
 };
@@ -195,6 +203,47 @@ void CameraPipeline::ResetReference() {
   s_->native_ref.release();
   s_->moved = false;
   s_->solved_since_reference = 0;
+  RestoreSystems();
+}
+
+void CameraPipeline::RestoreSystems() {
+  if (!s_->original_systems.empty()) model_.systems = std::move(s_->original_systems);
+  s_->original_systems.clear();
+  s_->folded.clear();
+}
+
+void CameraPipeline::FoldReferenceExclusions(const std::vector<std::uint8_t>& ref_valid) {
+  RestoreSystems();
+  std::vector<int> bad;
+  for (size_t i = 0; i < ref_valid.size(); ++i)
+    if (!ref_valid[i]) bad.push_back(static_cast<int>(i));
+  if (bad.empty()) return;
+  const auto start = std::chrono::steady_clock::now();
+  std::vector<ChannelSystem> reduced = model_.systems;
+  try {
+    for (size_t c = 0; c < reduced.size(); ++c) {
+      const Eigen::MatrixXf& A = model_.transport.A[c];
+      Eigen::MatrixXd rows(static_cast<Eigen::Index>(bad.size()), A.cols());
+      for (size_t k = 0; k < bad.size(); ++k) rows.row(static_cast<Eigen::Index>(k)) = A.row(bad[k]).cast<double>();
+      reduced[c].B.noalias() -= rows.transpose() * rows;
+      reduced[c].b_norm = reduced[c].B.norm();
+      reduced[c].factor = FactorSpd(reduced[c].B, fmt::format("camera '{}' without {} reference-excluded pixels",
+                                                              camera_.name, bad.size()));
+    }
+  } catch (const std::exception& e) {
+    // Keep the full model: those pixels then go through the per-frame update.
+    Log()->warn("camera '{}': cannot remove the reference's {} unusable pixels from the model ({}); they are "
+                "excluded frame by frame instead",
+                camera_.name, bad.size(), e.what());
+    return;
+  }
+  s_->original_systems = std::move(model_.systems);
+  model_.systems = std::move(reduced);
+  s_->folded.assign(ref_valid.size(), 0);
+  for (int i : bad) s_->folded[i] = 1;
+  Log()->info("camera '{}': {} model pixels unusable in the reference (saturated or invalid) removed from the model "
+              "in {:.0f} ms",
+              camera_.name, bad.size(), Ms(start));
 }
 
 EnvImage CameraPipeline::MapImage(const Eigen::VectorXd& kept) const {
@@ -284,7 +333,11 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
         s.y_ref = (s.sum / s.collected).cast<float>();
         s.ref_valid = s.collect_valid;
       }
-      const Eigen::VectorXd pixel_var = s.pixel_noise.Variance();
+      // (lag compares with ever-changing frames: its exclusions stay per frame)
+      if (camera_.reference != ReferencePolicy::kLag) FoldReferenceExclusions(s.ref_valid);
+      Eigen::VectorXd pixel_var = s.pixel_noise.Variance();
+      for (size_t i = 0; i < s.folded.size(); ++i)
+        if (s.folded[i]) pixel_var[static_cast<Eigen::Index>(i)] = 0;  // zeroed in every dy
       s.var_frame = s.noise.Variance(pixel_var);
       const double fps = fps_;
       switch (camera_.reference) {
@@ -385,7 +438,13 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
   const float g = camera_.gain_compensate ? static_cast<float>(r.gain) : 1.0f;
 
   // ---- solve
-  const Eigen::MatrixXf dy = y - g * (*ref);
+  Eigen::MatrixXf dy = y - g * (*ref);
+  if (!s.folded.empty())
+    for (size_t i = 0; i < s.folded.size(); ++i)
+      if (s.folded[i]) {  // out of the model: contributes nothing, needs no per-frame exclusion
+        dy.row(static_cast<Eigen::Index>(i)).setZero();
+        valid[i] = 1;
+      }
   Eigen::MatrixXd dx;
   const auto solve_start = std::chrono::steady_clock::now();
   const SolveStatus status = SolveDifferential(model_, dy, valid, &dx);

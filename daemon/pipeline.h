@@ -107,6 +107,8 @@ class CameraPipeline {
   EnvImage MapImage(const Eigen::VectorXd& kept) const;
 
  private:
+  void FoldReferenceExclusions(const std::vector<std::uint8_t>& ref_valid);
+  void RestoreSystems();
   struct State;
   CameraConfig camera_;
   Model model_;
