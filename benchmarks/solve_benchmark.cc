@@ -5,6 +5,7 @@
 // float32) once per frame, so its floor is A's bytes at the machine's
 // streaming bandwidth (DESIGN.md: ~55 GB/s, ~1.2 ms); "fraction_of_55GBps"
 // says how close a solve comes to it.
+#include <chrono>
 #include <cmath>
 #include <cstdint>
 #include <numeric>
@@ -30,21 +31,21 @@ constexpr double kStreamBytesPerSecond = 55e9;
 // A: [16384 x 1024] float, in [0, 1e-3]: a Lambertian term max(0, n_p . d_t)
 // for a random upper-hemisphere normal per pixel (smooth, ill-conditioned,
 // like a real transport) plus uniform noise (so that B is not too singular).
-Transport SynthesiseTransport() {
+Transport SynthesiseTransport(int env_height = kEnvHeight, int env_width = kEnvWidth, int image_size = kImageSize) {
   Transport t;
-  t.grid = EnvGrid{kEnvHeight, kEnvWidth};
-  t.image_width = t.image_height = kImageSize;
+  t.grid = EnvGrid{env_height, env_width};
+  t.image_width = t.image_height = image_size;
   t.channels = 1;
-  t.kept_pixels.resize(kImageSize * kImageSize);
+  t.kept_pixels.resize(static_cast<size_t>(image_size) * image_size);
   std::iota(t.kept_pixels.begin(), t.kept_pixels.end(), 0);
-  t.kept_texels.resize(kKeptRows * kEnvWidth);
-  std::iota(t.kept_texels.begin(), t.kept_texels.end(), 0);  // rows 0..15: indices 0..1023
+  t.kept_texels.resize(static_cast<size_t>(env_height / 2) * env_width);
+  std::iota(t.kept_texels.begin(), t.kept_texels.end(), 0);  // the upper hemisphere: rows 0 .. H/2-1
   const auto m = static_cast<Eigen::Index>(t.kept_pixels.size());
   const auto n = static_cast<Eigen::Index>(t.kept_texels.size());
   Eigen::Matrix3Xf dirs(3, n);
   for (Eigen::Index k = 0; k < n; ++k) {
     const int texel = t.kept_texels[k];
-    dirs.col(k) = t.grid.CenterDirection(texel / kEnvWidth, texel % kEnvWidth).cast<float>();
+    dirs.col(k) = t.grid.CenterDirection(texel / env_width, texel % env_width).cast<float>();
   }
   std::mt19937_64 rng(42);
   std::uniform_real_distribution<float> uniform(0.0f, 1.0f);
@@ -102,6 +103,57 @@ void ReportFrameCounters(benchmark::State& state, const Model& model) {
   state.counters["fraction_of_55GBps"] =
       benchmark::Counter(bytes / kStreamBytesPerSecond, benchmark::Counter::kIsIterationInvariantRate);
 }
+
+// The stiff-and-large case of docs/STABILITY.md: a 64 x 128 env map (its
+// upper hemisphere: 4096 texels) with a 256 x 256 model image (65536
+// pixels): A is 1 GiB of float32, B and its factor 128 MiB each. Built once
+// when first used (about a minute here: A^T A dominates); the memory and the
+// set-up times are reported as counters.
+struct LargeCase {
+  Model model;
+  double build_s = 0, factor_s = 0;
+};
+const LargeCase& Large() {
+  static const LargeCase large = [] {
+    spdlog::set_level(spdlog::level::warn);
+    LargeCase c;
+    const auto t0 = std::chrono::steady_clock::now();
+    c.model.transport = SynthesiseTransport(64, 128, 256);
+    c.model.regularization = Regularization{1e-2, 1e-4};
+    const auto t1 = std::chrono::steady_clock::now();
+    c.model.systems.push_back(BuildChannelSystem(c.model.transport.A[0], c.model.transport.grid,
+                                                 c.model.transport.kept_texels, c.model.regularization,
+                                                 "large benchmark model"));
+    const auto t2 = std::chrono::steady_clock::now();
+    c.build_s = std::chrono::duration<double>(t1 - t0).count();
+    c.factor_s = std::chrono::duration<double>(t2 - t1).count();
+    return c;
+  }();
+  return large;
+}
+
+void BM_LargeModelSolve(benchmark::State& state) {
+  const LargeCase& c = Large();
+  const Model& model = c.model;
+  const Eigen::MatrixXf dy = RandomFrame(model.kept_pixels(), 1, 5);
+  Eigen::MatrixXd dx;
+  SolveStatus status;
+  for (auto _ : state) {
+    status = SolveDifferential(model, dy, {}, &dx);
+    benchmark::DoNotOptimize(dx.data());
+  }
+  if (!status.ok()) state.SkipWithError(status.message.c_str());
+  ReportFrameCounters(state, model);
+  state.counters["texels"] = model.kept_texels();
+  state.counters["pixels"] = model.kept_pixels();
+  state.counters["A_MiB"] = TransportBytes(model) / 1048576.0;
+  state.counters["B_and_L_MiB"] = 2.0 * model.kept_texels() * model.kept_texels() * sizeof(double) / 1048576.0;
+  state.counters["system_and_factor_s"] = c.factor_s;
+  state.counters["condition"] = model.ConditionEstimate();
+  state.counters["backward_error"] = status.backward_error;
+  state.SetLabel("64x128 env (4096 kept texels), 256x256 model image");
+}
+BENCHMARK(BM_LargeModelSolve)->UseRealTime()->Unit(benchmark::kMillisecond)->Iterations(20);
 
 // Arg: frame channels (1 = grey, 3 = RGB sharing the grey transport's factor).
 void BM_SolveDifferential(benchmark::State& state) {
