@@ -559,8 +559,15 @@ void StandardSink::OnEvent(const DaemonEvent& e) {
   if (e.type == "camera_lost") hook = &camera_.hook_on_camera_lost;
   if (e.type == "camera_found") hook = &camera_.hook_on_camera_found;
   if (hook && !hook->empty()) hooks_->Run(*hook, e);
-  if (e.type != "update")
-    Log()->info("camera '{}': event {}", camera_.name, last_event_);
+  if (e.type == "start" || e.type == "end")
+    Log()->info("camera '{}': event {} #{} {} at azimuth {:.1f} deg, elevation {:.1f} deg, extent {:.1f} deg, score "
+                "{:.1f}{} (frame {})",
+                camera_.name, e.type, e.id, e.sign < 0 ? "blocked" : "revealed", e.azimuth_deg, e.elevation_deg,
+                e.extent_deg, e.score,
+                e.type == "end" ? fmt::format(", lasted {:.2f} s, peak score {:.1f}", e.duration_s, e.peak_score) : "",
+                e.frame);
+  else if (e.type != "update")
+    Log()->warn("camera '{}': event {} (frame {}): {}", camera_.name, e.type, e.frame, e.message);
 }
 
 void StandardSink::OnFrame(const FrameResult& r, const CameraPipeline& pipeline) {
