@@ -31,15 +31,8 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::shared_ptr<spdlog::logger> Log() {
-  if (std::shared_ptr<spdlog::logger> logger = spdlog::get("umbrad")) return logger;
-  try {
-    return spdlog::stderr_color_mt("umbrad");
-  } catch (const spdlog::spdlog_ex&) {
-    // Another thread registered it between get() and here.
-    return spdlog::get("umbrad");
-  }
-}
+std::shared_ptr<spdlog::logger> Log();
+
 
 std::string SuppressedSuffix(long suppressed) {
   return suppressed > 0 ? " (" + std::to_string(suppressed) + " similar suppressed)" : std::string();
@@ -126,6 +119,17 @@ long long FloorDiv(long long a, long long b) { return a / b - ((a % b != 0) && (
 std::string ShortNumberOrEmpty(double v) { return std::isfinite(v) ? JsonNumber(v) : std::string(); }
 
 }  // namespace
+
+std::shared_ptr<spdlog::logger> DaemonLogger() {
+  if (std::shared_ptr<spdlog::logger> logger = spdlog::get("umbrad")) return logger;
+  try {
+    return spdlog::stderr_color_mt("umbrad");
+  } catch (const spdlog::spdlog_ex&) {
+    // Another thread registered it between get() and here.
+    return spdlog::get("umbrad");
+  }
+}
+
 
 // ---------------------------------------------------------------------------
 // JSON
@@ -961,4 +965,10 @@ long LatencyWindow::count() const { return static_cast<long>(samples_.size()); }
 
 long LatencyWindow::total() const { return total_; }
 
+}  // namespace umbra
+
+namespace umbra {
+namespace {
+std::shared_ptr<spdlog::logger> Log() { return DaemonLogger(); }
+}  // namespace
 }  // namespace umbra

@@ -41,6 +41,7 @@
 #include <cstddef>
 #include <deque>
 #include <map>
+#include <memory>
 #include <mutex>
 #include <string>
 #include <thread>
@@ -48,7 +49,15 @@
 
 #include <sys/types.h>
 
+namespace spdlog {
+class logger;
+}
+
 namespace umbra {
+
+// The daemon's logger "umbrad" (created on stderr if the executable has not
+// registered one), shared by every daemon/ file.
+std::shared_ptr<spdlog::logger> DaemonLogger();
 
 // One event as the daemon reports it (log line, hook environment, status).
 struct DaemonEvent {

@@ -24,10 +24,7 @@ namespace umbra {
 namespace fs = std::filesystem;
 namespace {
 
-std::shared_ptr<spdlog::logger> Log() {
-  auto log = spdlog::get("umbrad");
-  return log ? log : spdlog::default_logger();
-}
+std::shared_ptr<spdlog::logger> Log() { return DaemonLogger(); }
 
 double Ms(std::chrono::steady_clock::time_point since) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - since).count();
@@ -804,30 +801,26 @@ int RunCamera(const CameraConfig& camera, Model model, FrameSource* source, Even
         if (options.on_ready) options.on_ready();
       }
     }
-    if (r.rebaselined) {
-      emit_all(r.events, r.wall_time);
+    // A non-occluder event about this frame.
+    auto frame_event = [&](const char* type, std::string message) {
       DaemonEvent e;
-      e.type = "rebaseline";
+      e.type = type;
       e.camera = camera.name;
       e.frame = r.index;
       e.wall_time = r.wall_time;
       e.monotonic_s = r.timestamp_s;
-      e.message = fmt::format("global brightness changed by a factor {:.3f}; the reference is rebuilt", r.gain);
+      e.message = std::move(message);
       sink->OnEvent(e);
-    } else {
-      emit_all(r.events, r.wall_time);
-    }
+    };
+    emit_all(r.events, r.wall_time);
+    if (r.rebaselined)
+      frame_event("rebaseline",
+                  fmt::format("global brightness changed by a factor {:.3f}; the reference is rebuilt", r.gain));
     if (r.camera_moved) {
-      DaemonEvent e;
-      e.type = "camera_moved";
-      e.camera = camera.name;
-      e.frame = r.index;
-      e.wall_time = r.wall_time;
-      e.monotonic_s = r.timestamp_s;
-      e.message = fmt::format("the image moved by ({:.2f}, {:.2f}) px against the reference (threshold {} px); "
+      frame_event("camera_moved",
+                  fmt::format("the image moved by ({:.2f}, {:.2f}) px against the reference (threshold {} px); "
                               "occluder events stop until the camera is re-aligned and umbrad restarted",
-                              r.shift_x, r.shift_y, camera.moved_threshold_px);
-      sink->OnEvent(e);
+                              r.shift_x, r.shift_y, camera.moved_threshold_px));
       if (standard) standard->WriteStatus(&pipeline, "camera_moved", true);
       if (options.on_status) options.on_status("camera moved: re-align and restart");
     }

@@ -24,10 +24,7 @@ namespace umbra {
 namespace fs = std::filesystem;
 namespace {
 
-std::shared_ptr<spdlog::logger> Log() {
-  auto log = spdlog::get("umbrad");
-  return log ? log : spdlog::default_logger();
-}
+std::shared_ptr<spdlog::logger> Log() { return DaemonLogger(); }
 
 double WrapDeg(double a) {
   a = std::fmod(a + 180.0, 360.0);

@@ -10,6 +10,7 @@
 #include <thread>
 
 #include "daemon/config.h"
+#include "daemon/outputs.h"
 #include "daemon/v4l2_capture.h"
 #include "daemon/v4l2_device.h"
 #include "io/recording.h"
@@ -17,10 +18,7 @@
 namespace umbra {
 namespace {
 
-std::shared_ptr<spdlog::logger> Log() {
-  auto log = spdlog::get("umbrad");
-  return log ? log : spdlog::default_logger();
-}
+std::shared_ptr<spdlog::logger> Log() { return DaemonLogger(); }
 
 double NowUnix() {
   return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
