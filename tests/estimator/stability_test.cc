@@ -59,7 +59,20 @@ struct Report {
            "and no case produced NaN or Inf.\n"
            "- An 8-bit camera cannot see a change well below one quantisation step: with the largest shadow "
            "change at 0.7% of the mean pixel, 8-bit frames recover a differential map correlated only 0.24 with "
-           "the truth, 12-bit 0.996. Long-lived monitoring should use 12 or 16 bit (or average frames).\n";
+           "the truth, 12-bit 0.996. Long-lived monitoring should use 12 or 16 bit (or average frames); umbrad "
+           "integrates over time, and on the path-traced 8-bit demo recording it tracks a walking person that "
+           "single frames cannot localise (README, umbrad).\n"
+           "- The condition estimate is shown by `umbra inspect` and logged by umbrad at start-up for every "
+           "camera, with a warning above 1e10.\n"
+           "\n## The large case (a benchmark, not a test)\n\n"
+           "A 64 x 128 env map (its upper hemisphere: 4096 kept texels) with a 256 x 256 model image (65536 "
+           "pixels), synthesised like the other solve benchmarks (benchmarks/solve_benchmark.cc, "
+           "`BM_LargeModelSolve`): A is 1 GiB of float32, B and its factor 256 MiB together. Measured with "
+           "`build/benchmarks/umbra_benchmarks --benchmark_filter=Large` on the project's 2-core VM (AVX-512) "
+           "while other jobs shared it (load average about 3): forming B = A^T A + regulariser and its LLT took "
+           "75 s; a differential solve took 109 ms per frame (77 ms of CPU; A streamed at 9.9 GB/s), condition "
+           "estimate 8.6e5, backward error 1.8e-17. Memory and time grow as expected: A's bytes are 16 times the "
+           "demo size (per-frame cost follows them), the factor 64 times (N^3).\n";
   }
 } g_report;
 
