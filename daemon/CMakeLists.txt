@@ -1,6 +1,6 @@
-umbra_library(umbra_app SRCS commands.cc DEPS umbra_daemon CLI11::CLI11)
+umbra_library(umbra_app SRCS commands.cc sequence.cc render_frame.cc report.cc setup_commands.cc
+  DEPS umbra_daemon CLI11::CLI11)
 umbra_executable(umbra SRCS umbra_main.cc DEPS umbra_app)
-target_sources(umbra_app PRIVATE sequence.cc render_frame.cc)
 
 # --- umbrad: the monitoring daemon and its pieces ---
 # V4L2 capture: every ioctl/mmap/poll goes through daemon/v4l2_device.h so

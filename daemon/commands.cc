@@ -17,7 +17,9 @@
 #include "daemon/cli_common.h"
 #include "daemon/render_frame.h"
 #include "daemon/replay.h"
+#include "daemon/report.h"
 #include "daemon/sequence.h"
+#include "daemon/setup_commands.h"
 #include "estimator/conventions.h"
 #include "estimator/environment.h"
 #include "estimator/metrics.h"
@@ -627,6 +629,21 @@ int RunUmbra(const std::vector<std::string>& args) {
   c->add_flag("--fit-scale", cmp.fit_scale, "scale the estimate by the least-squares factor first (unknown exposure)");
   c->add_flag("--json", cmp.json, "emit JSON");
   c->callback([&] { run = [&] { return RunCompare(cmp); }; });
+
+  ReportOptions report;
+  auto* rep = app.add_subcommand("report", "error against run time for every solver, on path-traced frames with truth");
+  rep->add_option("spec", report.spec, "report spec YAML (e.g. scenes/report/report.yaml)")
+      ->required()
+      ->check(CLI::ExistingFile);
+  rep->add_option("-o,--output", report.output_dir, "output directory (results.csv, summary.md, plots)")->required();
+  rep->add_flag("--skip-peer", report.skip_peer, "do not run the NumPy/SciPy peer");
+  rep->add_option("--docs", report.docs_dir, "also write DOCS/BENCHMARKS.md and copy the plots to DOCS/benchmarks/");
+  rep->add_flag("-q,--quiet", report.quiet, "no progress bar");
+  rep->callback([&] { run = [&] { return RunReport(report); }; });
+
+  // calibrate, align: setting up a real camera (daemon/setup_commands.h, docs/SETUP.md).
+  AddCalibrateCommand(app, run);
+  AddAlignCommand(app, run);
 
   ReplayOptions replay;
   auto* rp = app.add_subcommand("replay", "run umbrad's pipeline over a recording: events, maps and a summary in --out");

@@ -32,3 +32,6 @@ umbra_test(umbrad_test SRCS daemon/umbrad_test.cc DEPS umbra_app LABEL integrati
 add_dependencies(umbrad_test umbrad)
 umbra_test(systemd_unit_test SRCS daemon/systemd_unit_test.cc DEPS umbra_test_support)
 target_compile_definitions(systemd_unit_test PRIVATE UMBRA_INSTALL_PREFIX="${CMAKE_INSTALL_PREFIX}")
+umbra_test(solvers_test SRCS estimator/solvers_test.cc DEPS umbra_estimator)
+umbra_test(calibration_test SRCS io/calibration_test.cc DEPS umbra_io)
+umbra_test(setup_cli_test SRCS daemon/setup_cli_test.cc DEPS umbra_app GTest::gmock LABEL integration)

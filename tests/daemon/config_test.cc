@@ -228,7 +228,7 @@ TEST_F(Config, UnknownKeysNameFileLineKeyAndTheAllowedOnes) {
                                   "    detection:\n      false_alarms: 0.01\n");
     EXPECT_EQ(e.line(), 6) << e.what();
     EXPECT_EQ(e.key(), "cameras[0].detection.false_alarms") << e.what();
-    EXPECT_TRUE(Contains(e.what(), "(allowed: false_alarm, min_texels)")) << e.what();
+    EXPECT_TRUE(Contains(e.what(), "(allowed: false_alarm, min_texels, smoothing_deg)")) << e.what();
   }
 }
 
