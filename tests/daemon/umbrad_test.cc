@@ -204,6 +204,41 @@ TEST_F(DemoReplay, ShiftedCameraRaisesCameraMovedAndStopsEvents) {
   ExpectBalancedEvents(events);
 }
 
+// A light switched on (every frame 1.5 times brighter from frame 40, in
+// linear light): a `rebaseline` event, not an occluder event; the reference
+// is rebuilt and the rest of the static scene stays quiet.
+TEST_F(DemoReplay, GlobalLightJumpRebaselinesInsteadOfAlarming) {
+  const fs::path rec = testing::ScratchDir("umbrad_jump");
+  auto to_linear = [](double e) { return e <= 0.04045 ? e / 12.92 : std::pow((e + 0.055) / 1.055, 2.4); };
+  auto to_srgb = [](double l) { return l <= 0.0031308 ? 12.92 * l : 1.055 * std::pow(l, 1 / 2.4) - 0.055; };
+  for (int i = 0; i < 80; ++i) {
+    char name[32];
+    std::snprintf(name, sizeof name, "frame_%05d.png", i);
+    cv::Mat image = cv::imread((Demo("static") / name).string(), cv::IMREAD_UNCHANGED);
+    ASSERT_EQ(image.type(), CV_8UC1) << name;
+    if (i >= 40)
+      for (int v = 0; v < image.rows; ++v)
+        for (int u = 0; u < image.cols; ++u) {
+          const double l = std::min(1.0, 1.5 * to_linear(image.at<std::uint8_t>(v, u) / 255.0));
+          image.at<std::uint8_t>(v, u) = static_cast<std::uint8_t>(std::lround(255 * to_srgb(l)));
+        }
+    cv::imwrite((rec / name).string(), image);
+  }
+  ReplayOptions o;
+  o.model_or_config = model_.string();
+  o.recording = rec.string();
+  o.output_dir = (rec / "out").string();
+  o.fps = 25;
+  const ReplaySummary s = RunReplay(o);
+  EXPECT_EQ(s.events, 0) << "the light jump raised occluder events";
+  const auto events = ReadJsonLines(rec / "out" / "events.jsonl");
+  ASSERT_EQ(events.size(), 1u);
+  EXPECT_EQ(events[0]["type"].as<std::string>(), "rebaseline");
+  EXPECT_EQ(events[0]["frame"].as<long>(), 40);
+  // 10 reference frames at the start, the jump frame (neither solved nor kept), 10 after it.
+  EXPECT_EQ(s.reference, 21);
+}
+
 // ---- the umbrad binary, as a subprocess
 
 fs::path UmbradBinary() {
