@@ -27,6 +27,7 @@
 
 #include "daemon/commands.h"
 #include "daemon/replay.h"
+#include "io/exr_io.h"
 #include "io/image_io.h"
 #include "tests/support/test_support.h"
 
@@ -237,6 +238,42 @@ TEST_F(DemoReplay, GlobalLightJumpRebaselinesInsteadOfAlarming) {
   EXPECT_EQ(events[0]["frame"].as<long>(), 40);
   // 10 reference frames at the start, the jump frame (neither solved nor kept), 10 after it.
   EXPECT_EQ(s.reference, 21);
+}
+
+// Acceptance (issue 3): on the 16-bit distant-occluder recording, `umbra
+// diff` of frame 0 against each later frame puts its most negative texel
+// within two texels of the occluder's true direction (from the recording's
+// per-frame truth).
+TEST_F(DemoReplay, DiffOfTheDistantRecordingFindsTheOccluder) {
+  const fs::path out = testing::ScratchDir("umbrad_distant");
+  for (int i = 1; i <= 4; ++i) {
+    char name[32], truth_name[48];
+    std::snprintf(name, sizeof name, "frame_%05d.png", i);
+    std::snprintf(truth_name, sizeof truth_name, "truth/frame_%05d.yaml", i);
+    const fs::path diff = out / fmt::format("diff_{}.exr", i);
+    ASSERT_EQ(RunUmbra({"umbra", "diff", model_.string(), (Demo("distant") / "frame_00000.png").string(),
+                        (Demo("distant") / name).string(), "-o", diff.string()}),
+              0);
+    const EnvImage map = ReadExr(diff.string());
+    int best = -1;
+    for (int t = 0; t < map.height * map.width; ++t)
+      if (map.Kept(t / map.width, t % map.width) &&
+          (best < 0 || map.data[static_cast<size_t>(t) * map.channels] <
+                           map.data[static_cast<size_t>(best) * map.channels]))
+        best = t;
+    ASSERT_GE(best, 0);
+    const double az = 360.0 * (best % map.width + 0.5) / map.width;
+    const double el = 90.0 - 180.0 * (best / map.width + 0.5) / map.height;
+    const YAML::Node truth = YAML::LoadFile((Demo("distant") / truth_name).string())["occluder"];
+    const double true_az = truth["azimuth_deg"].as<double>();
+    const double true_el = truth["elevation_centre_deg"].as<double>();
+    const double texel_deg = 360.0 / map.width;
+    double daz = std::fmod(std::fabs(az - true_az), 360.0);
+    daz = std::min(daz, 360.0 - daz);
+    EXPECT_LE(daz, 2 * texel_deg) << "frame " << i << ": azimuth " << az << " vs " << true_az;
+    EXPECT_LE(std::fabs(el - true_el), 2 * texel_deg + truth["height_deg"].as<double>() / 2)
+        << "frame " << i << ": elevation " << el << " vs the occluder's " << true_el;
+  }
 }
 
 // ---- the umbrad binary, as a subprocess
