@@ -176,18 +176,7 @@ Eigen::MatrixXd Correlate(const Eigen::MatrixXf& A, const Eigen::Ref<const Eigen
                           const std::vector<int>& excluded, bool in_double = false) {
   Eigen::MatrixXf masked = y;
   for (int i : excluded) masked.row(i).setZero();
-  if (in_double) {
-    const Eigen::MatrixXd yd = masked.cast<double>();
-    Eigen::MatrixXd z(A.cols(), masked.cols());
-    constexpr Eigen::Index kBlock = 64;
-    Eigen::MatrixXd block;
-    for (Eigen::Index j = 0; j < A.cols(); j += kBlock) {
-      const Eigen::Index w = std::min(kBlock, A.cols() - j);
-      block = A.middleCols(j, w).cast<double>();
-      z.middleRows(j, w).noalias() = block.transpose() * yd;
-    }
-    return z;
-  }
+  if (in_double) return CorrelateInDouble(A, masked);
   // One matrix-vector product per channel: Eigen's gemm path for a
   // [N x M] x [M x 3] product is about 2x slower than three gemv here.
   Eigen::MatrixXf z(A.cols(), masked.cols());
@@ -453,6 +442,23 @@ SolveStatus EstimateNonNegative(const Model& model, const Eigen::Ref<const Eigen
   if (report) *report = total;
   if (!status.ok()) x_out->setZero();
   return status;
+}
+
+}  // namespace umbra
+
+namespace umbra {
+
+Eigen::MatrixXd CorrelateInDouble(const Eigen::MatrixXf& A, const Eigen::Ref<const Eigen::MatrixXf>& dy) {
+  const Eigen::MatrixXd yd = dy.cast<double>();
+  Eigen::MatrixXd z(A.cols(), dy.cols());
+  constexpr Eigen::Index kBlock = 64;  // columns of A converted at a time
+  Eigen::MatrixXd block;
+  for (Eigen::Index j = 0; j < A.cols(); j += kBlock) {
+    const Eigen::Index w = std::min(kBlock, A.cols() - j);
+    block = A.middleCols(j, w).cast<double>();
+    z.middleRows(j, w).noalias() = block.transpose() * yd;
+  }
+  return z;
 }
 
 }  // namespace umbra

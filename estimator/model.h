@@ -124,6 +124,10 @@ SolveStatus SolveDifferential(const Model& model, const Eigen::Ref<const Eigen::
                               const std::vector<std::uint8_t>& valid, Eigen::MatrixXd* dx,
                               const SolveOptions& options = {});
 
+// A^T dy with A converted to double a block of columns at a time (the
+// accumulation ill-conditioned systems need; docs/STABILITY.md).
+Eigen::MatrixXd CorrelateInDouble(const Eigen::MatrixXf& A, const Eigen::Ref<const Eigen::MatrixXf>& dy);
+
 struct NonNegativeOptions {
   int max_iterations = 5000;
   // Stop when both the split residual ||x - z|| and the KKT residual

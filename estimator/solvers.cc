@@ -577,18 +577,6 @@ SolveStatus EstimateClippedUnconstrained(const Model& model, const Eigen::Ref<co
   return status;
 }
 
-Eigen::MatrixXd CorrelateInDouble(const Eigen::MatrixXf& A, const Eigen::Ref<const Eigen::MatrixXf>& dy) {
-  const Eigen::MatrixXd yd = dy.cast<double>();
-  Eigen::MatrixXd z(A.cols(), dy.cols());
-  constexpr Eigen::Index kBlock = 64;
-  Eigen::MatrixXd block;
-  for (Eigen::Index j = 0; j < A.cols(); j += kBlock) {
-    const Eigen::Index w = std::min(kBlock, A.cols() - j);
-    block = A.middleCols(j, w).cast<double>();
-    z.middleRows(j, w).noalias() = block.transpose() * yd;
-  }
-  return z;
-}
 
 Eigen::MatrixXd NormalMatrix(const Model& model, int system) {
   const ChannelSystem& sys = model.systems.at(static_cast<std::size_t>(system));

@@ -184,7 +184,6 @@ struct LambdaPoint {
 };
 
 // dz = A^T dy accumulated in double (column blocks of A; no double copy of A).
-Eigen::MatrixXd CorrelateInDouble(const Eigen::MatrixXf& A, const Eigen::Ref<const Eigen::MatrixXf>& dy);
 
 // Solves every frame (dy: [kept_pixels x F], one channel, system 0; A^T dy
 // in double) at the given lambdas with a fresh factor of B(lambda) built from `ata` (from
