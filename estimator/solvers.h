@@ -183,8 +183,6 @@ struct LambdaPoint {
   Eigen::MatrixXd dx;           // [N x F] solutions (for errors against truth)
 };
 
-// dz = A^T dy accumulated in double (column blocks of A; no double copy of A).
-
 // Solves every frame (dy: [kept_pixels x F], one channel, system 0; A^T dy
 // in double) at the given lambdas with a fresh factor of B(lambda) built from `ata` (from
 // NormalMatrix) and `dtd` (SmoothnessGram of the kept texels). Never
