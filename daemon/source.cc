@@ -103,7 +103,7 @@ class RecordingSource final : public FrameSource {
 
 class V4l2Source final : public FrameSource {
  public:
-  explicit V4l2Source(const CameraConfig& c) : path_(c.v4l2_path()), fps_(c.fps) {
+  V4l2Source(const CameraConfig& c, std::unique_ptr<V4l2Device> device) : path_(c.v4l2_path()), fps_(c.fps) {
     V4l2Options o;
     o.device = path_;
     o.width = c.v4l2.width;
@@ -125,7 +125,7 @@ class V4l2Source final : public FrameSource {
       control.value = value;
       o.controls.push_back(control);
     }
-    capture_ = std::make_unique<V4l2Capture>(o, MakeSystemV4l2Device());
+    capture_ = std::make_unique<V4l2Capture>(o, std::move(device));
     capture_->Open();
     Log()->info("source '{}': {}", path_, capture_->Describe());
   }
@@ -174,6 +174,10 @@ class V4l2Source final : public FrameSource {
 
 }  // namespace
 
+std::unique_ptr<FrameSource> OpenV4l2Source(const CameraConfig& camera, std::unique_ptr<V4l2Device> device) {
+  return std::make_unique<V4l2Source>(camera, std::move(device));
+}
+
 bool ParseIsoTime(const std::string& text, double* unix_seconds) {
   int y = 0, mo = 0, d = 0, h = 0, mi = 0, consumed = 0;
   double s = 0;
@@ -213,7 +217,7 @@ bool ParseIsoTime(const std::string& text, double* unix_seconds) {
 }
 
 std::unique_ptr<FrameSource> OpenSource(const CameraConfig& camera) {
-  if (camera.is_v4l2()) return std::make_unique<V4l2Source>(camera);
+  if (camera.is_v4l2()) return std::make_unique<V4l2Source>(camera, MakeSystemV4l2Device());
   return std::make_unique<RecordingSource>(camera.source, camera.fps, camera.realtime, camera.loop);
 }
 

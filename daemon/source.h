@@ -14,6 +14,7 @@
 namespace umbra {
 
 struct CameraConfig;
+class V4l2Device;
 
 struct SourceFrame {
   cv::Mat image;                 // 8U / 16U grey or BGR, or 32F linear (EXR)
@@ -57,6 +58,10 @@ class FrameSource {
 // opened; a V4L2 device that is absent at start-up is an error too (the
 // daemon retries under systemd's Restart=).
 std::unique_ptr<FrameSource> OpenSource(const CameraConfig& camera);
+
+// The V4L2 source on a given device implementation (tests pass an emulated
+// device; OpenSource uses the real system calls). camera.source must be v4l2:PATH.
+std::unique_ptr<FrameSource> OpenV4l2Source(const CameraConfig& camera, std::unique_ptr<V4l2Device> device);
 
 // "2026-06-01T12:00:00Z", "2026-06-01T12:00:00.25+02:00", "2026-06-01" ->
 // seconds since the Unix epoch; false if it is not ISO 8601.

@@ -35,3 +35,4 @@ target_compile_definitions(systemd_unit_test PRIVATE UMBRA_INSTALL_PREFIX="${CMA
 umbra_test(solvers_test SRCS estimator/solvers_test.cc DEPS umbra_estimator)
 umbra_test(calibration_test SRCS io/calibration_test.cc DEPS umbra_io)
 umbra_test(setup_cli_test SRCS daemon/setup_cli_test.cc DEPS umbra_app GTest::gmock LABEL integration)
+umbra_test(umbrad_v4l2_test SRCS daemon/umbrad_v4l2_test.cc daemon/emulated_v4l2.cc DEPS umbra_app LABEL integration)
