@@ -713,7 +713,6 @@ int RunCamera(const CameraConfig& camera, Model model, FrameSource* source, Even
   FrameQueue queue(static_cast<size_t>(std::max(1, camera.queue_max_frames)));
   StandardSink* standard = dynamic_cast<StandardSink*>(sink);
   const bool live = source->live();
-  std::atomic<bool> capture_done{false};
 
   std::thread capture([&] {
     long skipped_logged = 0;
@@ -751,7 +750,6 @@ int RunCamera(const CameraConfig& camera, Model model, FrameSource* source, Even
     SourceFrame end;
     end.name = kMarkEnd;
     queue.PushControl(std::move(end));
-    capture_done = true;
   });
 
   bool ready_sent = false;

@@ -166,9 +166,8 @@ ReplaySummary RunReplay(const ReplayOptions& o) {
   }
   Model model = LoadOrBuildModel(camera, out, {});
   std::unique_ptr<FrameSource> source = OpenSource(camera);
-  const std::string recording_dir = source->recording_directory();
-  RecordingInfo info;
-  if (!recording_dir.empty()) info = RecordingReader::Open(o.recording).info();
+  const RecordingInfo info = source->recording() ? *source->recording() : RecordingInfo{};
+  const std::string recording_dir = source->recording() ? info.directory : std::string();
   StandardSink sink(camera, out, /*keep_results=*/true);
   std::atomic<bool> stop{false};
   const auto start = std::chrono::steady_clock::now();

@@ -86,8 +86,8 @@ class RecordingSource final : public FrameSource {
   bool live() const override { return realtime_; }
   double fps() const override { return reader_.fps(); }
   long bad_frames() const override { return bad_; }
-  std::string recording_directory() const override {
-    return reader_.info().source == RecordingInfo::Source::kRecording ? reader_.info().directory : "";
+  const RecordingInfo* recording() const override {
+    return reader_.info().source == RecordingInfo::Source::kRecording ? &reader_.info() : nullptr;
   }
 
  private:

@@ -14,6 +14,7 @@
 namespace umbra {
 
 struct CameraConfig;
+struct RecordingInfo;
 class V4l2Device;
 
 struct SourceFrame {
@@ -48,8 +49,9 @@ class FrameSource {
   virtual long reconnects() const { return 0; }
   virtual long dropped() const { return 0; }  // frames lost by the source (sequence gaps)
   virtual long bad_frames() const { return 0; }  // frames the source could not decode
-  // The recording's directory when the source is one (ground truth lives there), else "".
-  virtual std::string recording_directory() const { return ""; }
+  // The recording's description when the source is a recording directory
+  // (its ground truth lives there), else nullptr.
+  virtual const RecordingInfo* recording() const { return nullptr; }
 };
 
 // Opens camera.source: "v4l2:PATH" for a V4L2 device, anything else a

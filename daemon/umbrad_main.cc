@@ -86,17 +86,8 @@ void StartCamera(CameraRun* run, const std::string& state_root) {
       options.on_frame = [run] { run->last_frame = Clock::now().time_since_epoch().count(); };
       options.on_status = [run](const std::string& s) { SetStatus(run, s); };
       SetStatus(run, "running on " + source->Describe());
-      // A stop of this camera comes from its own flag (reload) or the process's (SIGTERM).
-      std::atomic<bool> stop_any{false};
-      std::thread relay([&] {
-        while (!stop_any.load()) {
-          if (run->stop.load() || g_stop.load()) stop_any = true;
-          std::this_thread::sleep_for(std::chrono::milliseconds(50));
-        }
-      });
-      const int rc = RunCamera(c, std::move(model), source.get(), &sink, stop_any, options);
-      stop_any = true;
-      relay.join();
+      // SIGTERM and reloads both reach the camera through run->stop (StopAll).
+      const int rc = RunCamera(c, std::move(model), source.get(), &sink, run->stop, options);
       run->exit_code = rc;
       Log()->info("camera '{}': stopped ({} events written to '{}')", c.name, sink.events_written(),
                   sink.event_log().path());

@@ -14,9 +14,12 @@
 #include "io/exr_io.h"
 #include "io/model_file.h"
 #include "tests/support/test_support.h"
+#include "tests/support/umbra_cli.h"
 
 namespace umbra {
 namespace {
+
+using testing::UmbraCaptured;
 
 namespace fs = std::filesystem;
 using ::testing::HasSubstr;
@@ -24,16 +27,6 @@ using ::testing::HasSubstr;
 int Umbra(std::vector<std::string> args) {
   args.insert(args.begin(), "umbra");
   return RunUmbra(args);
-}
-
-// Runs umbra and returns (exit code, stderr + stdout).
-std::pair<int, std::string> UmbraCaptured(std::vector<std::string> args) {
-  ::testing::internal::CaptureStderr();
-  ::testing::internal::CaptureStdout();
-  const int code = Umbra(std::move(args));
-  std::string out = ::testing::internal::GetCapturedStderr();
-  out += ::testing::internal::GetCapturedStdout();
-  return {code, out};
 }
 
 std::string BunnyScene(const fs::path& bunny, const std::string& extra_regularization = "") {

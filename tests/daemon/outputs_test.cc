@@ -29,6 +29,8 @@
 namespace umbra {
 namespace {
 
+using testing::ReadText;
+
 namespace fs = std::filesystem;
 using Clock = std::chrono::steady_clock;
 
@@ -258,13 +260,6 @@ std::vector<std::string> ReadLines(const fs::path& path) {
   return lines;
 }
 
-std::string ReadFile(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  std::stringstream ss;
-  ss << in.rdbuf();
-  return ss.str();
-}
-
 void WriteBytes(const fs::path& path, std::size_t n) {
   std::ofstream out(path, std::ios::binary);
   out << std::string(n, 'x');
@@ -456,7 +451,7 @@ TEST_F(EventLogTest, AppendsAcrossReopenNeverTruncates) {
   EXPECT_EQ(ParseOrFail(lines[1])["type"].text, "update");
   EXPECT_EQ(ParseOrFail(lines[2])["type"].text, "end");
   EXPECT_EQ(ParseOrFail(lines[3])["type"].text, "camera_lost");
-  const std::string text = ReadFile(path);
+  const std::string text = ReadText(path);
   EXPECT_EQ(text.back(), '\n');
   struct stat st;
   ASSERT_EQ(::stat(path.c_str(), &st), 0);
@@ -642,7 +637,7 @@ TEST_F(MapStoreTest, NeverDeletesWhatItDoesNotKnow) {
   EXPECT_TRUE(fs::exists(maps / "changed.exr"));
   EXPECT_TRUE(fs::is_symlink(maps / "link.exr"));
   // The manifest was rewritten with only what is managed now.
-  const std::string manifest = ReadFile(maps / MapStore::kManifestName);
+  const std::string manifest = ReadText(maps / MapStore::kManifestName);
   EXPECT_NE(manifest.find("10 new.exr\n"), std::string::npos) << manifest;
   EXPECT_EQ(manifest.find("precious"), std::string::npos) << manifest;
   EXPECT_EQ(manifest.find("changed"), std::string::npos) << manifest;
@@ -678,8 +673,8 @@ TEST_F(HookTest, PassesEventFieldsInEnvironment) {
              "'42|porch|1234|blocked|7.5|2026-06-01T12:00:00.100Z|' ] || exit 9"},
             e);
   hooks.WaitIdle(10);
-  EXPECT_EQ(ReadFile(out), "start 12.5\n");
-  EXPECT_EQ(ParseOrFail(ReadFile(json))["id"].number, 42);
+  EXPECT_EQ(ReadText(out), "start 12.5\n");
+  EXPECT_EQ(ParseOrFail(ReadText(json))["id"].number, 42);
   const HookRunner::Stats stats = hooks.stats();
   EXPECT_EQ(stats.started, 2);
   EXPECT_EQ(stats.nonzero_exit, 0) << "environment differs from the event";
@@ -693,7 +688,7 @@ TEST_F(HookTest, ArgumentsAreNotShellParsed) {
   hooks.Run({"/bin/sh", "-c", "printf '%s\\n' \"$1\" > '" + out.string() + "'", "sh", "a b; $(echo no) `x` *"},
             CameraEvent("camera_found", "back"));
   hooks.WaitIdle(10);
-  EXPECT_EQ(ReadFile(out), "a b; $(echo no) `x` *\n");
+  EXPECT_EQ(ReadText(out), "a b; $(echo no) `x` *\n");
 }
 
 TEST_F(HookTest, NonOccluderEventLeavesOccluderVariablesEmpty) {
@@ -706,7 +701,7 @@ TEST_F(HookTest, NonOccluderEventLeavesOccluderVariablesEmpty) {
             CameraEvent("camera_lost", "ENODEV"));
   hooks.WaitIdle(10);
   ::unsetenv("UMBRA_AZIMUTH_DEG");
-  EXPECT_EQ(ReadFile(out), "[camera_lost][][][ENODEV]\n");
+  EXPECT_EQ(ReadText(out), "[camera_lost][][][ENODEV]\n");
 }
 
 TEST_F(HookTest, StdinIsDevNull) {
@@ -715,7 +710,7 @@ TEST_F(HookTest, StdinIsDevNull) {
   hooks.Run({"/bin/sh", "-c", "cat > '" + out.string() + "'; echo done >> '" + out.string() + "'"},
             Occluder("end", 1));
   hooks.WaitIdle(5);
-  EXPECT_EQ(ReadFile(out), "done\n");
+  EXPECT_EQ(ReadText(out), "done\n");
   EXPECT_EQ(hooks.stats().timed_out, 0);
 }
 
@@ -846,7 +841,7 @@ TEST(Status, WrittenAtomicallyAndParses) {
   s.last_event = EventToJson(Occluder("start", 7));
   s.updated_wall_time = kJune1Noon;
   WriteStatusJson(path.string(), s);
-  const std::string text = ReadFile(path);
+  const std::string text = ReadText(path);
   ASSERT_FALSE(text.empty());
   EXPECT_EQ(text.back(), '\n');
   const Json j = ParseOrFail(text);
@@ -870,7 +865,7 @@ TEST(Status, WrittenAtomicallyAndParses) {
   s.state = "camera_lost";
   s.last_event.clear();
   WriteStatusJson(path.string(), s);
-  const Json again = ParseOrFail(ReadFile(path));
+  const Json again = ParseOrFail(ReadText(path));
   EXPECT_EQ(again["state"].text, "camera_lost");
   EXPECT_EQ(again["last_event"].kind, Json::kNull);
   // An unwritable path is logged, not thrown.

@@ -15,29 +15,16 @@
 #include "io/exr_io.h"
 #include "io/image_io.h"
 #include "tests/support/test_support.h"
+#include "tests/support/umbra_cli.h"
 
 namespace umbra {
 namespace {
 
+using testing::ReadText;
+using testing::UmbraCaptured;
+
 namespace fs = std::filesystem;
 using ::testing::HasSubstr;
-
-std::pair<int, std::string> UmbraCaptured(std::vector<std::string> args) {
-  args.insert(args.begin(), "umbra");
-  ::testing::internal::CaptureStderr();
-  ::testing::internal::CaptureStdout();
-  const int code = RunUmbra(args);
-  std::string out = ::testing::internal::GetCapturedStderr();
-  out += ::testing::internal::GetCapturedStdout();
-  return {code, out};
-}
-
-std::string ReadText(const fs::path& path) {
-  std::ifstream in(path);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
 
 class RenderCli : public ::testing::Test {
  protected:

@@ -17,22 +17,15 @@
 #include "io/recording.h"
 #include "io/scene_file.h"
 #include "tests/support/test_support.h"
+#include "tests/support/umbra_cli.h"
 
 namespace umbra {
 namespace {
 
+using testing::UmbraCaptured;
+
 namespace fs = std::filesystem;
 using ::testing::HasSubstr;
-
-std::pair<int, std::string> UmbraCaptured(std::vector<std::string> args) {
-  args.insert(args.begin(), "umbra");
-  ::testing::internal::CaptureStderr();
-  ::testing::internal::CaptureStdout();
-  const int code = RunUmbra(args);
-  std::string out = ::testing::internal::GetCapturedStderr();
-  out += ::testing::internal::GetCapturedStdout();
-  return {code, out};
-}
 
 class Sequence : public ::testing::Test {
  protected:

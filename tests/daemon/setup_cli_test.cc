@@ -23,29 +23,16 @@
 #include "io/exr_io.h"
 #include "io/scene_file.h"
 #include "tests/support/test_support.h"
+#include "tests/support/umbra_cli.h"
 
 namespace umbra {
 namespace {
 
+using testing::ReadText;
+using testing::UmbraCaptured;
+
 namespace fs = std::filesystem;
 using ::testing::HasSubstr;
-
-std::pair<int, std::string> Umbra(std::vector<std::string> args) {
-  args.insert(args.begin(), "umbra");
-  ::testing::internal::CaptureStderr();
-  ::testing::internal::CaptureStdout();
-  const int code = RunUmbra(args);
-  std::string out = ::testing::internal::GetCapturedStderr();
-  out += ::testing::internal::GetCapturedStdout();
-  return {code, out};
-}
-
-std::string ReadText(const fs::path& path) {
-  std::ifstream in(path);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
 
 double AngleDeg(const Eigen::Matrix3d& a, const Eigen::Matrix3d& b) {
   return Eigen::AngleAxisd(a * b.transpose()).angle() * 180.0 / kPi;
@@ -87,7 +74,7 @@ class SetupCli : public ::testing::Test {
     dir_ = new fs::path(testing::ScratchDir("setup_cli"));
     const fs::path& d = *dir_;
     // The pattern, 40 px per 25 mm square, as the user would print it.
-    auto [code, out] = Umbra({"calibrate", "--make-pattern", (d / "pattern.png").string(), "--dpi", "40.64"});
+    auto [code, out] = UmbraCaptured({"calibrate", "--make-pattern", (d / "pattern.png").string(), "--dpi", "40.64"});
     ASSERT_EQ(code, 0) << out;
     ChessboardSpec spec;
     const PatternImage p = MakeChessboardImage(spec, 40.64, 0.0125);  // what the command wrote
@@ -146,7 +133,7 @@ class SetupCli : public ::testing::Test {
       const fs::path scene = d / fmt::format("view{}.yaml", k);
       std::ofstream(scene) << CameraBlock(camera) << *surfaces_;
       const fs::path image = d / (k < kViews ? fmt::format("view{}.png", k) : std::string("ground.png"));
-      auto [rc, text] = Umbra({"render", scene.string(), "--env", (d / "sky.exr").string(), "-o", image.string(),
+      auto [rc, text] = UmbraCaptured({"render", scene.string(), "--env", (d / "sky.exr").string(), "-o", image.string(),
                                "--spp", "4", "--max-bounces", "0", "--exposure", "0.9", "--photons-per-unit", "4000",
                                "--read-noise", "0.002", "--bits", "8", "--seed", std::to_string(k + 1), "-q"});
       ASSERT_EQ(rc, 0) << text;
@@ -183,20 +170,20 @@ std::string* SetupCli::ground_ = nullptr;
 
 TEST_F(SetupCli, MakePatternStatesItsSizeAndRefusesAmbiguousBoards) {
   const fs::path& d = *dir_;
-  auto [code, out] = Umbra({"calibrate", "--make-pattern", (d / "board.pdf").string(), "--squares", "10x7",
+  auto [code, out] = UmbraCaptured({"calibrate", "--make-pattern", (d / "board.pdf").string(), "--squares", "10x7",
                             "--square-mm", "30"});
   ASSERT_EQ(code, 0) << out;
   EXPECT_THAT(out, HasSubstr("9x6 inner corners (10x7 squares of 30 mm)"));
   EXPECT_THAT(out, HasSubstr("330.0 x 240.0 mm"));
   EXPECT_THAT(out, HasSubstr("--pattern 9x6"));
   EXPECT_EQ(ReadText(d / "board.pdf").rfind("%PDF", 0), 0u);
-  std::tie(code, out) = Umbra({"calibrate", "--make-pattern", (d / "pattern300.png").string()});
+  std::tie(code, out) = UmbraCaptured({"calibrate", "--make-pattern", (d / "pattern300.png").string()});
   ASSERT_EQ(code, 0) << out;
   EXPECT_THAT(out, HasSubstr("3246x2361 px at 299.72 dpi"));
-  std::tie(code, out) = Umbra({"calibrate", "--make-pattern", (d / "bad.png").string(), "--pattern", "8x6"});
+  std::tie(code, out) = UmbraCaptured({"calibrate", "--make-pattern", (d / "bad.png").string(), "--pattern", "8x6"});
   EXPECT_EQ(code, 1);
   EXPECT_THAT(out, HasSubstr("ambiguous"));
-  std::tie(code, out) = Umbra({"calibrate", "--make-pattern", (d / "bad.jpg").string()});
+  std::tie(code, out) = UmbraCaptured({"calibrate", "--make-pattern", (d / "bad.jpg").string()});
   EXPECT_EQ(code, 1);
   EXPECT_THAT(out, HasSubstr("must end in .png or .pdf"));
 }
@@ -210,7 +197,7 @@ TEST_F(SetupCli, CalibrateRecoversTheCameraAndWritesSceneFiles) {
   for (const char* a : {"--pattern", "9x6", "--square-mm", "25", "--placement", "0.05,-0.02,30"}) args.push_back(a);
   args.insert(args.end(), {"--ground", *ground_, "-o", camera_yaml.string(), "--scene", template_yaml.string(),
                            "--scene-out", site.string()});
-  auto [code, out] = Umbra(Calibrate(args));
+  auto [code, out] = UmbraCaptured(Calibrate(args));
   ASSERT_EQ(code, 0) << out;
   std::printf("%s", out.c_str());
   EXPECT_THAT(out, HasSubstr("RMS reprojection error"));
@@ -241,11 +228,11 @@ TEST_F(SetupCli, CalibrateRecoversTheCameraAndWritesSceneFiles) {
   EXPECT_DOUBLE_EQ(k.fx, c.fx);
 
   // Known intrinsics: from that file, or given as numbers; only the ground image.
-  std::tie(code, out) = Umbra(Calibrate({"--intrinsics-from", camera_yaml.string(), "--ground", *ground_,
+  std::tie(code, out) = UmbraCaptured(Calibrate({"--intrinsics-from", camera_yaml.string(), "--ground", *ground_,
                                          "--placement", "0.05,-0.02,30", "-o", (d / "camera2.yaml").string()}));
   ASSERT_EQ(code, 0) << out;
   EXPECT_THAT(out, HasSubstr("known intrinsics"));
-  std::tie(code, out) = Umbra(Calibrate({"--fx", "600", "--fy", "603", "--cx", "322.5", "--cy", "236", "--ground",
+  std::tie(code, out) = UmbraCaptured(Calibrate({"--fx", "600", "--fy", "603", "--cx", "322.5", "--cy", "236", "--ground",
                                          *ground_, "--placement", "0.05,-0.02,30", "-o", (d / "camera3.yaml").string(),
                                          "--scene", template_yaml.string(), "--scene-out", (d / "site3.yaml").string()}));
   ASSERT_EQ(code, 0) << out;
@@ -265,7 +252,7 @@ TEST_F(SetupCli, CalibrateRefusesBadInputsNamingTheImage) {
   const std::vector<std::string> common = {"--ground", *ground_, "-o", out_yaml};
   auto run = [&](std::vector<std::string> args) {
     args.insert(args.end(), common.begin(), common.end());
-    return Umbra(Calibrate(args));
+    return UmbraCaptured(Calibrate(args));
   };
   auto [code, out] = run({(*images_)[0], blank.string(), (*images_)[2]});
   EXPECT_EQ(code, 1);
@@ -284,7 +271,7 @@ TEST_F(SetupCli, CalibrateRefusesBadInputsNamingTheImage) {
   std::tie(code, out) = run({(*images_)[0], "--fx", "600", "--fy", "600", "--cx", "320", "--cy", "240"});
   EXPECT_EQ(code, 1);
   EXPECT_THAT(out, HasSubstr("leave them out"));
-  std::tie(code, out) = Umbra(Calibrate({(*images_)[0], (*images_)[2], "-o", out_yaml}));
+  std::tie(code, out) = UmbraCaptured(Calibrate({(*images_)[0], (*images_)[2], "-o", out_yaml}));
   EXPECT_EQ(code, 1);
   EXPECT_THAT(out, HasSubstr("--ground IMAGE is required"));
   EXPECT_FALSE(fs::exists(out_yaml));
@@ -310,13 +297,13 @@ TEST(SetupCliAlign, AlignPutsTheBunnyBackAndWritesTheSceneCopy) {
   std::ofstream(d / "truth.yaml") << scene_yaml(-0.01, 0.01, -15);
   std::ofstream(d / "guess.yaml") << scene_yaml(-0.01 - 0.022, 0.01 + 0.012, -15 - 10);
   const fs::path frame = d / "frame.png";
-  auto [code, out] = Umbra({"render", (d / "truth.yaml").string(), "--env", park.string(), "-o", frame.string(),
+  auto [code, out] = UmbraCaptured({"render", (d / "truth.yaml").string(), "--env", park.string(), "-o", frame.string(),
                             "--spp", "16", "--max-bounces", "1", "--exposure", "0.6", "--photons-per-unit", "2000",
                             "--read-noise", "0.003", "--bits", "8", "-q"});
   ASSERT_EQ(code, 0) << out;
   const fs::path aligned = d / "aligned" / "scene.yaml";
   std::tie(code, out) =
-      Umbra({"align", (d / "guess.yaml").string(), frame.string(), "--object", "bunny", "-o", aligned.string()});
+      UmbraCaptured({"align", (d / "guess.yaml").string(), frame.string(), "--object", "bunny", "-o", aligned.string()});
   ASSERT_EQ(code, 0) << out;
   std::printf("%s", out.c_str());
   EXPECT_THAT(out, HasSubstr("aligned 'bunny' to"));
@@ -339,7 +326,7 @@ TEST(SetupCliAlign, AlignPutsTheBunnyBackAndWritesTheSceneCopy) {
   EXPECT_NO_THROW(LoadScene(aligned.string()));
 
   // An unknown object is refused, naming the surfaces.
-  std::tie(code, out) = Umbra({"align", (d / "guess.yaml").string(), frame.string(), "--object", "teapot", "-o",
+  std::tie(code, out) = UmbraCaptured({"align", (d / "guess.yaml").string(), frame.string(), "--object", "teapot", "-o",
                                (d / "x.yaml").string()});
   EXPECT_EQ(code, 1);
   EXPECT_THAT(out, HasSubstr("no surface named 'teapot' (surfaces: 'bunny', 'ground')"));

@@ -36,6 +36,8 @@ extern char** environ;
 namespace umbra {
 namespace {
 
+using testing::ReadText;
+
 namespace fs = std::filesystem;
 
 fs::path Demo(const std::string& rel) { return testing::SourceDir() / "recordings" / "demo" / rel; }
@@ -311,13 +313,6 @@ int WaitExit(pid_t pid, double seconds) {
   return -1;
 }
 
-std::string ReadAll(const fs::path& p) {
-  std::ifstream in(p);
-  std::stringstream s;
-  s << in.rdbuf();
-  return s.str();
-}
-
 bool WaitFor(const std::function<bool()>& condition, double seconds) {
   const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);
   while (std::chrono::steady_clock::now() < deadline) {
@@ -348,12 +343,12 @@ TEST_F(UmbradProcess, SigtermMidEventClosesEveryEvent) {
   const fs::path events = dir / "state" / "demo" / "events.jsonl";
   const pid_t pid = Spawn({"--config", config.string()}, dir / "log.txt");
   ASSERT_GT(pid, 0);
-  const bool started = WaitFor([&] { return ReadAll(events).find("\"start\"") != std::string::npos; }, 60);
+  const bool started = WaitFor([&] { return ReadText(events).find("\"start\"") != std::string::npos; }, 60);
   kill(pid, SIGTERM);
   const int rc = WaitExit(pid, 30);
-  ASSERT_TRUE(started) << "no event started within 60 s; log:\n" << ReadAll(dir / "log.txt");
-  EXPECT_EQ(rc, 0) << ReadAll(dir / "log.txt");
-  const std::string text = ReadAll(events);
+  ASSERT_TRUE(started) << "no event started within 60 s; log:\n" << ReadText(dir / "log.txt");
+  EXPECT_EQ(rc, 0) << ReadText(dir / "log.txt");
+  const std::string text = ReadText(events);
   EXPECT_EQ(text.back(), '\n') << "the log ends in a partial line";
   const auto lines = ReadJsonLines(events);
   ExpectBalancedEvents(lines);
@@ -368,13 +363,13 @@ TEST_F(UmbradProcess, SighupWithBrokenConfigKeepsRunning) {
   const fs::path status = dir / "state" / "demo" / "status.json";
   const pid_t pid = Spawn({"--config", config.string()}, dir / "log.txt");
   ASSERT_GT(pid, 0);
-  ASSERT_TRUE(WaitFor([&] { return fs::exists(status); }, 60)) << ReadAll(dir / "log.txt");
-  const std::string good = ReadAll(config);
+  ASSERT_TRUE(WaitFor([&] { return fs::exists(status); }, 60)) << ReadText(dir / "log.txt");
+  const std::string good = ReadText(config);
   std::ofstream(config) << good << "    detection: {false_alarm: 7}\n";  // out of range
   kill(pid, SIGHUP);
   std::this_thread::sleep_for(std::chrono::seconds(2));
   EXPECT_EQ(WaitExit(pid, 0.1), -1) << "umbrad exited after SIGHUP with a broken configuration";
-  const std::string log = ReadAll(dir / "log.txt");
+  const std::string log = ReadText(dir / "log.txt");
   EXPECT_NE(log.find("refused"), std::string::npos) << log;
   EXPECT_NE(log.find("false_alarm"), std::string::npos) << "the message names the bad key:\n" << log;
   // Frames keep flowing: the status file keeps being rewritten.
@@ -392,7 +387,7 @@ TEST_F(UmbradProcess, CheckConfigNamesTheBadKeyAndExits2) {
   const pid_t pid = Spawn({"--check-config", config.string()}, dir / "log.txt");
   ASSERT_GT(pid, 0);
   EXPECT_EQ(WaitExit(pid, 30), 2);
-  const std::string log = ReadAll(dir / "log.txt");
+  const std::string log = ReadText(dir / "log.txt");
   EXPECT_NE(log.find("bad.yaml:5"), std::string::npos) << log;
   EXPECT_NE(log.find("refrence"), std::string::npos) << log;
 }

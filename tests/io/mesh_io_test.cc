@@ -16,17 +16,14 @@
 namespace umbra {
 namespace {
 
+using testing::ReadText;
+
 namespace fs = std::filesystem;
 
 void WriteFile(const fs::path& path, const std::string& bytes) {
   std::ofstream out(path, std::ios::binary | std::ios::trunc);
   out.write(bytes.data(), static_cast<std::streamsize>(bytes.size()));
   ASSERT_TRUE(out.good()) << path;
-}
-
-std::string ReadFile(const fs::path& path) {
-  std::ifstream in(path, std::ios::binary);
-  return std::string((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
 }
 
 // The message of the std::runtime_error `f` throws ("" if it does not throw).
@@ -270,7 +267,7 @@ TEST_F(MeshIoTest, WritePlyBinaryRoundTrips) {
     SCOPED_TRACE(with_uvs ? "with uvs" : "without uvs");
     if (with_uvs) mesh.uvs = {{0, 0}, {1, 0}, {0.3f, 0.7f}, {1, 1}};
     WritePlyBinary(Path("round.ply"), mesh);
-    const std::string bytes = ReadFile(Path("round.ply"));
+    const std::string bytes = ReadText(Path("round.ply"));
     EXPECT_EQ(bytes.rfind("ply\nformat binary_little_endian 1.0\n", 0), 0u);
     EXPECT_EQ(bytes.find("property list uchar int vertex_indices") != std::string::npos, true);
     const MeshData back = ReadMesh(Path("round.ply"));

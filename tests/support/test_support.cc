@@ -1,6 +1,8 @@
 #include "tests/support/test_support.h"
 
 #include <cstdlib>
+#include <fstream>
+#include <iterator>
 #include <random>
 
 #include <gtest/gtest.h>
@@ -23,6 +25,11 @@ std::filesystem::path AssetPath(const std::string& relative, std::string* skip_r
     *skip_reason = "skipped: asset " + path.string() + " missing (run scripts/setup.sh)";
   }
   return {};
+}
+
+std::string ReadText(const std::filesystem::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  return std::string(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
 }
 
 std::filesystem::path ScratchDir(const std::string& name) {

@@ -14,6 +14,8 @@ std::filesystem::path SourceDir();
 // (ADD_FAILURE naming the file and the set-up command); otherwise it returns
 // an empty path and the caller should GTEST_SKIP() with the returned reason.
 std::filesystem::path AssetPath(const std::string& relative, std::string* skip_reason);
+// A file's whole contents (binary-safe); "" if it cannot be read.
+std::string ReadText(const std::filesystem::path& path);
 // A fresh empty directory under the system temp dir, removed by the caller if wanted.
 std::filesystem::path ScratchDir(const std::string& name);
 
