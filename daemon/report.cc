@@ -334,7 +334,8 @@ ReportSpec LoadReportSpec(const std::string& path) {
   const YamlValue solvers = top.Require("solvers");
   std::vector<std::string> kinds;
   for (SolverKind k : {SolverKind::kCholesky, SolverKind::kCholeskyNoCheck, SolverKind::kCholeskyDouble,
-                       SolverKind::kDenseOperator, SolverKind::kLowRank, SolverKind::kConjugateGradient,
+                       SolverKind::kCholeskyFloat, SolverKind::kDenseOperator, SolverKind::kDenseFloat,
+                       SolverKind::kLowRank, SolverKind::kConjugateGradient,
                        SolverKind::kGradientDescent, SolverKind::kRefactor})
     kinds.push_back(SolverKindName(k));
   for (const YamlValue& item : solvers.Elements()) {
@@ -1057,7 +1058,9 @@ void RunBatches(Report* r, SolverFactory* factory) {
   const Eigen::MatrixXf& dy = r->set.dy;
   std::vector<SolverOptions> solvers;
   SolverOptions o;
-  o.kind = SolverKind::kDenseOperator;
+  // The batches are float GEMMs whatever the per-frame product: dense_f32
+  // is the per-frame solver they must equal.
+  o.kind = SolverKind::kDenseFloat;
   solvers.push_back(o);
   o.kind = SolverKind::kCholeskyNoCheck;
   solvers.push_back(o);
@@ -1066,7 +1069,9 @@ void RunBatches(Report* r, SolverFactory* factory) {
   solvers.push_back(o);
   for (const SolverOptions& options : solvers) {
     auto solver = factory->Make(options);
-    const std::string name = options.kind == SolverKind::kCholeskyNoCheck ? "cholesky" : options.Label();
+    const std::string name = options.kind == SolverKind::kCholeskyNoCheck ? "cholesky"
+                             : options.kind == SolverKind::kDenseFloat    ? "dense"
+                                                                          : options.Label();
     for (int k : r->spec.batch_sizes) {
       Eigen::MatrixXf batch(dy.rows(), k), dx;
       for (int j = 0; j < k; ++j) batch.col(j) = dy.col(j % dy.cols());
@@ -1089,7 +1094,7 @@ void RunBatches(Report* r, SolverFactory* factory) {
       b.gflops = solver->cost().flops_per_frame * k / (b.ms_per_batch / 1e3) / 1e9;
       b.gemm_fraction = b.gflops * 1e9 / r->machine.gemm_flops;
       r->batches.push_back(b);
-      if (options.kind == SolverKind::kDenseOperator && k == std::min<int>(8, static_cast<int>(dy.cols()))) {
+      if (options.kind == SolverKind::kDenseFloat && k == std::min<int>(8, static_cast<int>(dy.cols()))) {
         Eigen::MatrixXd one, per_frame(model.kept_texels(), k);
         for (int j = 0; j < k; ++j) {
           solver->Solve(batch.col(j), &one);

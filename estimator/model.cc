@@ -30,6 +30,17 @@ constexpr double kWarnRcond = 1e-10;
 
 void Factor::SolveInPlace(Eigen::MatrixXd* rhs) const {
   if (kind == FactorKind::kLlt) {
+    if (rhs->cols() <= 3) {
+      // Column by column: Eigen takes its triangular matrix-vector path only
+      // for compile-time vectors; its blocked matrix path is about 3x slower
+      // for one right-hand side (0.36 vs 0.12 ms at N = 1088).
+      for (Eigen::Index c = 0; c < rhs->cols(); ++c) {
+        Eigen::Map<Eigen::VectorXd> column(rhs->col(c).data(), rhs->rows());
+        L.triangularView<Eigen::Lower>().solveInPlace(column);
+        L.triangularView<Eigen::Lower>().transpose().solveInPlace(column);
+      }
+      return;
+    }
     L.triangularView<Eigen::Lower>().solveInPlace(*rhs);
     L.triangularView<Eigen::Lower>().transpose().solveInPlace(*rhs);
     return;
@@ -81,6 +92,33 @@ Factor FactorSpd(const Eigen::MatrixXd& B, const std::string& what, std::string*
   return f;
 }
 
+void Model::DeriveCompactTransport() {
+  compact_a.clear();
+  for (const Eigen::MatrixXf& a : transport.A) compact_a.emplace_back(a);
+}
+
+const char* ProductPrecisionName(ProductPrecision p) {
+  switch (p) {
+    case ProductPrecision::kAuto: return "auto";
+    case ProductPrecision::kFixed16: return "fixed16";
+    case ProductPrecision::kFloat32: return "float32";
+    case ProductPrecision::kFloat64: return "float64";
+  }
+  return "?";
+}
+
+ProductPrecision ResolvePrecision(const Model& model, int system, ProductPrecision requested) {
+  const bool has_compact = static_cast<int>(model.compact_a.size()) > system &&
+                           model.compact_a[system].rows() == model.transport.A[system].rows() &&
+                           model.compact_a[system].cols() == model.transport.A[system].cols();
+  if (requested == ProductPrecision::kFixed16) return has_compact ? requested : ProductPrecision::kFloat32;
+  if (requested != ProductPrecision::kAuto) return requested;
+  const double rcond = model.systems[system].factor.rcond;
+  if (rcond < kDoubleAccumulationRcond) return ProductPrecision::kFloat64;
+  if (rcond >= kFixed16Rcond && has_compact) return ProductPrecision::kFixed16;
+  return ProductPrecision::kFloat32;
+}
+
 double Model::ConditionEstimate() const {
   double worst = 0;
   for (const ChannelSystem& s : systems) worst = std::max(worst, s.factor.rcond > 0 ? 1.0 / s.factor.rcond : INFINITY);
@@ -129,6 +167,7 @@ Model BuildModel(Transport transport, const Scene& scene) {
     model.factor_note += fmt::format(" rcond {:.3g}", model.systems.back().factor.rcond);
   }
   model.transport = std::move(transport);
+  model.DeriveCompactTransport();
   return model;
 }
 
@@ -163,25 +202,27 @@ bool PrepareRhs(const Model& model, const Eigen::Ref<const Eigen::MatrixXf>& y, 
   return true;
 }
 
-// Below this reciprocal condition number the float32 rounding of A^T y
-// (~1e-7 relative) would dominate the solution error (it is amplified by the
-// condition number: docs/STABILITY.md), so A^T y is accumulated in double.
-constexpr double kDoubleAccumulationRcond = 1e-6;
-
-// z = A^T y over valid pixels, columns = frame channels of the group.
-// Float32 products by default (half the bytes streamed per frame); double
-// accumulation, in column blocks so that no full double copy of A is made,
-// when `in_double`.
-Eigen::MatrixXd Correlate(const Eigen::MatrixXf& A, const Eigen::Ref<const Eigen::MatrixXf>& y,
-                          const std::vector<int>& excluded, bool in_double = false) {
+// z = A^T y over valid pixels, columns = frame channels of system g, at the
+// precision ResolvePrecision picks: the fixed-point copy (a quarter of the
+// bytes of double), float32 products, or double accumulation in column
+// blocks so that no full double copy of A is made.
+Eigen::MatrixXd Correlate(const Model& model, int g, const Eigen::Ref<const Eigen::MatrixXf>& y,
+                          const std::vector<int>& excluded, ProductPrecision requested) {
+  const Eigen::MatrixXf& A = model.transport.A[g];
   Eigen::MatrixXf masked = y;
   for (int i : excluded) masked.row(i).setZero();
-  if (in_double) return CorrelateInDouble(A, masked);
-  // One matrix-vector product per channel: Eigen's gemm path for a
-  // [N x M] x [M x 3] product is about 2x slower than three gemv here.
   Eigen::MatrixXf z(A.cols(), masked.cols());
-  for (Eigen::Index c = 0; c < masked.cols(); ++c) z.col(c).noalias() = A.transpose() * masked.col(c);
-  return z.cast<double>();
+  switch (ResolvePrecision(model, g, requested)) {
+    case ProductPrecision::kFloat64: return CorrelateInDouble(A, masked);
+    case ProductPrecision::kFixed16:
+      model.compact_a[g].TransposeTimes(masked, &z);
+      return z.cast<double>();
+    default:
+      // One matrix-vector product per channel: Eigen's gemm path for a
+      // [N x M] x [M x 3] product is about 2x slower than three gemv here.
+      for (Eigen::Index c = 0; c < masked.cols(); ++c) z.col(c).noalias() = A.transpose() * masked.col(c);
+      return z.cast<double>();
+  }
 }
 
 // B without the excluded pixels' rows of A: exact removal from A^T A.
@@ -277,7 +318,7 @@ SolveStatus SolveDifferential(const Model& model, const Eigen::Ref<const Eigen::
     const Eigen::MatrixXf& A = model.transport.A[g];
     Eigen::MatrixXf y(dy.rows(), static_cast<Eigen::Index>(cols.size()));
     for (size_t k = 0; k < cols.size(); ++k) y.col(static_cast<Eigen::Index>(k)) = dy.col(cols[k]);
-    const Eigen::MatrixXd rhs = Correlate(A, y, excluded, sys.factor.rcond < kDoubleAccumulationRcond);
+    const Eigen::MatrixXd rhs = Correlate(model, g, y, excluded, options.product);
     const int k = static_cast<int>(excluded.size());
     // Picks the path once; `solve` then applies it to any right-hand side
     // (the refinement step reuses it).
@@ -317,7 +358,8 @@ SolveStatus SolveDifferential(const Model& model, const Eigen::Ref<const Eigen::
       // unless their right-hand side was only zeroed.
       auto residual = [&](const Eigen::MatrixXd& x) {
         Eigen::MatrixXd r = rhs;
-        r.noalias() -= sys.B * x;
+        // B is symmetric: reading one triangle halves the bytes of the check.
+        for (Eigen::Index c = 0; c < x.cols(); ++c) r.col(c).noalias() -= sys.B.selfadjointView<Eigen::Lower>() * x.col(c);
         if (path == Exclusion::kWoodbury || path == Exclusion::kRefactor)
           for (int i : excluded) {
             const Eigen::VectorXd a = A.row(i).transpose().cast<double>();
@@ -367,7 +409,10 @@ SolveStatus EstimateNonNegative(const Model& model, const Eigen::Ref<const Eigen
     const Eigen::MatrixXf& A = model.transport.A[g];
     Eigen::MatrixXf yg(y.rows(), static_cast<Eigen::Index>(cols.size()));
     for (size_t k = 0; k < cols.size(); ++k) yg.col(static_cast<Eigen::Index>(k)) = y.col(cols[k]);
-    const Eigen::MatrixXd b = Correlate(A, yg, excluded, sys.factor.rcond < kDoubleAccumulationRcond);
+    // The ADMM iterations re-use b many times: its accuracy matters more than one product's cost.
+    const Eigen::MatrixXd b = Correlate(model, g, yg, excluded,
+                                        sys.factor.rcond < kDoubleAccumulationRcond ? ProductPrecision::kFloat64
+                                                                                   : ProductPrecision::kFloat32);
     Eigen::MatrixXd B = excluded.empty() ? sys.B : Downdated(sys, A, excluded);
     // rho = sqrt(lambda_min lambda_max) of B balances ADMM's convergence over
     // the spectrum (Ghadimi et al., "Optimal parameter selection for ADMM",

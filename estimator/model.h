@@ -15,6 +15,7 @@
 
 #include <Eigen/Core>
 
+#include "estimator/fixed16.h"
 #include "estimator/scene.h"
 #include "estimator/transport.h"
 
@@ -63,11 +64,17 @@ struct Model {
   std::vector<ChannelSystem> systems;  // one per transport channel
   std::string factor_note;             // e.g. "LLT, rcond 3.1e-07"
   int transport_version = kTransportVersion;  // the builder that made A
+  // transport.A per channel in 16-bit fixed point (estimator/fixed16.h),
+  // derived on build and load, not stored in files: the per-frame product
+  // A^T dy of well-conditioned models. Empty = the float32 path is used.
+  std::vector<Fixed16Matrix> compact_a;
 
   int kept_pixels() const { return static_cast<int>(transport.kept_pixels.size()); }
   int kept_texels() const { return static_cast<int>(transport.kept_texels.size()); }
   // Largest estimated condition number over channels (1 / rcond).
   double ConditionEstimate() const;
+  // (Re)makes compact_a from transport.A.
+  void DeriveCompactTransport();
 };
 
 // Forms and factors B for a transport. Throws NumericalError (singular) or
@@ -88,6 +95,30 @@ enum class Exclusion {
 };
 const char* ExclusionName(Exclusion e);
 
+// How SolveDifferential forms A^T dy. The rounding of this product is
+// amplified by up to the condition number of B (docs/STABILITY.md), so kAuto
+// picks the cheapest that stays accurate for the model:
+//   rcond >= kFixed16Rcond:  kFixed16 (model.compact_a; half the bytes of float)
+//   rcond >= kDoubleAccumulationRcond: kFloat32
+//   below: kFloat64 (A converted to double a block at a time).
+enum class ProductPrecision { kAuto, kFixed16, kFloat32, kFloat64 };
+const char* ProductPrecisionName(ProductPrecision p);
+// With error diffusion (fixed16.h) the fixed-point A^T dy is about as
+// accurate as float32 products on frames with a change: on the demo model at
+// condition 1.4e4 the solve deviates from the exact one by 3e-5 (float32:
+// 2e-5). On frames of pure noise, whose exact solution is itself only noise,
+// the relative deviation grows with the condition number: 7e-5 there and
+// 5e-4 on a random Lambertian transport at condition 2.5e4 (float32: 2e-6).
+// The limit (condition 2e4) keeps every frame within the 1e-3 the report
+// asks of an exact solver (docs/BENCHMARKS.md).
+constexpr double kFixed16Rcond = 5e-5;
+// Below this reciprocal condition number the float32 rounding of A^T y
+// (~1e-7 relative) would dominate the solution error, so A^T y is
+// accumulated in double.
+constexpr double kDoubleAccumulationRcond = 1e-6;
+// The precision kAuto resolves to for a model's channel system.
+ProductPrecision ResolvePrecision(const Model& model, int system, ProductPrecision requested);
+
 struct SolveOptions {
   // Up to this many excluded pixels are removed exactly by the Woodbury
   // identity on the prefactored B (cost about 2 N^2 k + k^3/3 for k pixels,
@@ -101,6 +132,7 @@ struct SolveOptions {
   // refine_above, apply one step of iterative refinement.
   bool check_backward_error = true;
   double refine_above = 1e-12;
+  ProductPrecision product = ProductPrecision::kAuto;
 };
 
 struct SolveStatus {

@@ -20,12 +20,32 @@ double SecondsSince(std::chrono::steady_clock::time_point start) {
 
 double Bytes(const Eigen::MatrixXf& m) { return static_cast<double>(m.size()) * sizeof(float); }
 
-// z = A^T y for one channel, float products like SolveDifferential's
-// default path (estimator/model.cc Correlate), returned in double.
-Eigen::VectorXd CorrelateColumn(const Eigen::MatrixXf& A, const Eigen::Ref<const Eigen::VectorXf>& y) {
-  Eigen::VectorXf z(A.cols());
-  z.noalias() = A.transpose() * y;
-  return z.cast<double>();
+// z = A^T y for one channel of system g at the precision SolveDifferential
+// would pick for it (model.h ResolvePrecision), returned in double, so that
+// the iterative solvers start from the same right-hand side as the direct one.
+Eigen::VectorXd CorrelateColumn(const Model& model, int g, const Eigen::Ref<const Eigen::VectorXf>& y) {
+  const Eigen::MatrixXf& A = model.transport.A[g];
+  switch (ResolvePrecision(model, g, ProductPrecision::kAuto)) {
+    case ProductPrecision::kFloat64: return CorrelateInDouble(A, y);
+    case ProductPrecision::kFixed16: {
+      const Eigen::VectorXf column = y;
+      Eigen::VectorXf z(A.cols());
+      model.compact_a[g].TransposeTimes(column.data(), z.data());
+      return z.cast<double>();
+    }
+    default: {
+      Eigen::VectorXf z(A.cols());
+      z.noalias() = A.transpose() * y;
+      return z.cast<double>();
+    }
+  }
+}
+
+// The bytes of A that one CorrelateColumn streams.
+double CorrelateBytes(const Model& model) {
+  if (ResolvePrecision(model, 0, ProductPrecision::kAuto) == ProductPrecision::kFixed16)
+    return static_cast<double>(model.compact_a[0].bytes());
+  return static_cast<double>(model.kept_pixels()) * model.kept_texels() * sizeof(float);
 }
 
 }  // namespace
@@ -35,7 +55,9 @@ const char* SolverKindName(SolverKind kind) {
     case SolverKind::kCholesky: return "cholesky";
     case SolverKind::kCholeskyNoCheck: return "cholesky_nocheck";
     case SolverKind::kCholeskyDouble: return "cholesky_double";
+    case SolverKind::kCholeskyFloat: return "cholesky_f32";
     case SolverKind::kDenseOperator: return "dense";
+    case SolverKind::kDenseFloat: return "dense_f32";
     case SolverKind::kLowRank: return "lowrank";
     case SolverKind::kConjugateGradient: return "cg";
     case SolverKind::kGradientDescent: return "gd";
@@ -46,7 +68,7 @@ const char* SolverKindName(SolverKind kind) {
 
 bool ParseSolverKind(const std::string& name, SolverKind* kind) {
   for (SolverKind k : {SolverKind::kCholesky, SolverKind::kCholeskyNoCheck, SolverKind::kCholeskyDouble,
-                       SolverKind::kDenseOperator,
+                       SolverKind::kCholeskyFloat, SolverKind::kDenseOperator, SolverKind::kDenseFloat,
                        SolverKind::kLowRank, SolverKind::kConjugateGradient, SolverKind::kGradientDescent,
                        SolverKind::kRefactor})
     if (name == SolverKindName(k)) {
@@ -122,6 +144,7 @@ SolveStatus DifferentialSolver::SolveBatch(const Eigen::Ref<const Eigen::MatrixX
 struct SolverSystemShared {
   Eigen::MatrixXd inverse;   // B^-1, [N x N] double, symmetrised
   Eigen::MatrixXf pt;        // P^T = A B^-1, [M x N] column-major float (same layout as A)
+  Fixed16Matrix compact_pt;  // P^T in 16-bit fixed point, one scale per texel
   Eigen::MatrixXd basis;     // left singular vectors of P, [N x N], by decreasing singular value
   Eigen::VectorXd sigma2;    // squared singular values of P, decreasing
   double lambda_max = 0;     // of B (power iteration)
@@ -157,6 +180,11 @@ struct SolverFactory::Shared {
       }
     }
     return s.pt;
+  }
+  const Fixed16Matrix& CompactOperatorTransposed(const Model& model, int g) {
+    SolverSystemShared& s = systems[g];
+    if (s.compact_pt.empty()) s.compact_pt = Fixed16Matrix(OperatorTransposed(model, g));
+    return s.compact_pt;
   }
   const SolverSystemShared& Basis(const Model& model, int g) {
     SolverSystemShared& s = systems[g];
@@ -205,16 +233,24 @@ namespace {
 class CholeskySolver final : public DifferentialSolver {
  public:
   CholeskySolver(const Model& model, SolverOptions options) : DifferentialSolver(model, std::move(options)) {
-    solve_options_.check_backward_error = options_.kind == SolverKind::kCholesky;
+    solve_options_.check_backward_error = options_.kind != SolverKind::kCholeskyNoCheck;
+    solve_options_.product =
+        options_.kind == SolverKind::kCholeskyFloat ? ProductPrecision::kFloat32 : ProductPrecision::kAuto;
     const double m = model.kept_pixels(), n = model.kept_texels();
-    // A once; each triangular solve reads half of L; the check reads B once.
-    cost_.bytes_per_frame = m * n * sizeof(float) + n * n * sizeof(double);
+    double a_bytes = m * n * sizeof(float);
+    switch (ResolvePrecision(model, 0, solve_options_.product)) {
+      case ProductPrecision::kFixed16: a_bytes = static_cast<double>(model.compact_a[0].bytes()); break;
+      case ProductPrecision::kFloat64: a_bytes = m * n * sizeof(float); break;  // converted on the fly
+      default: break;
+    }
+    // A once; each triangular solve reads half of L; the check reads half of B.
+    cost_.bytes_per_frame = a_bytes + n * n * sizeof(double);
     cost_.flops_per_frame = 2 * m * n + 2 * n * n;
-    cost_.operator_bytes = static_cast<std::size_t>(m * n * sizeof(float) + n * n / 2 * sizeof(double));
+    cost_.operator_bytes = static_cast<std::size_t>(a_bytes + n * n / 2 * sizeof(double));
     if (solve_options_.check_backward_error) {
-      cost_.bytes_per_frame += n * n * sizeof(double);
+      cost_.bytes_per_frame += n * n / 2 * sizeof(double);
       cost_.flops_per_frame += 2 * n * n;
-      cost_.operator_bytes += static_cast<std::size_t>(n * n * sizeof(double));
+      cost_.operator_bytes += static_cast<std::size_t>(n * n / 2 * sizeof(double));
     }
   }
   SolveStatus Solve(const Eigen::Ref<const Eigen::MatrixXf>& dy, Eigen::MatrixXd* dx) override {
@@ -297,20 +333,30 @@ class DenseOperatorSolver final : public DifferentialSolver {
  public:
   DenseOperatorSolver(const Model& model, SolverOptions options, SolverFactory::Shared* shared)
       : DifferentialSolver(model, std::move(options)) {
-    for (std::size_t g = 0; g < model.systems.size(); ++g)
+    const bool compact = options_.kind == SolverKind::kDenseOperator;
+    for (std::size_t g = 0; g < model.systems.size(); ++g) {
       pt_.push_back(&shared->OperatorTransposed(model, static_cast<int>(g)));
+      if (compact) compact_pt_.push_back(&shared->CompactOperatorTransposed(model, static_cast<int>(g)));
+    }
     const double m = model.kept_pixels(), n = model.kept_texels();
-    cost_.bytes_per_frame = m * n * sizeof(float);
+    const double bytes = compact ? static_cast<double>(compact_pt_[0]->bytes()) : Bytes(*pt_[0]);
+    cost_.bytes_per_frame = bytes;
     cost_.flops_per_frame = 2 * m * n;
-    cost_.operator_bytes = static_cast<std::size_t>(Bytes(*pt_[0]));
+    cost_.operator_bytes = static_cast<std::size_t>(bytes);
   }
   SolveStatus Solve(const Eigen::Ref<const Eigen::MatrixXf>& dy, Eigen::MatrixXd* dx) override {
     SolveStatus status;
     dx->setZero(model_.kept_texels(), std::max<Eigen::Index>(dy.cols(), 1));
     if (!CheckFrame(dy, &status)) return status;
-    Eigen::VectorXf z(model_.kept_texels());
+    Eigen::VectorXf z(model_.kept_texels()), column;
     for (Eigen::Index c = 0; c < dy.cols(); ++c) {
-      z.noalias() = pt_[Group(static_cast<int>(c))]->transpose() * dy.col(c);
+      const int g = Group(static_cast<int>(c));
+      if (!compact_pt_.empty()) {
+        column = dy.col(c);
+        compact_pt_[g]->TransposeTimes(column.data(), z.data());
+      } else {
+        z.noalias() = pt_[g]->transpose() * dy.col(c);
+      }
       dx->col(c) = z.cast<double>();
     }
     return {};
@@ -328,7 +374,8 @@ class DenseOperatorSolver final : public DifferentialSolver {
   }
 
  private:
-  std::vector<const Eigen::MatrixXf*> pt_;
+  std::vector<const Eigen::MatrixXf*> pt_;                // float P^T (batches, dense_f32)
+  std::vector<const Fixed16Matrix*> compact_pt_;  // fixed-point P^T (dense's per-frame product)
 };
 
 // ----------------------------------------------------------------- low-rank operator U_k U_k^T P
@@ -392,9 +439,9 @@ class ConjugateGradientSolver final : public DifferentialSolver {
     for (const ChannelSystem& s : model.systems) inverse_diagonal_.push_back(s.B.diagonal().cwiseInverse());
     const double m = model.kept_pixels(), n = model.kept_texels(), it = options_.max_iterations;
     const double products = it + (options_.warm_start ? 1 : 0);  // + the initial residual
-    cost_.bytes_per_frame = m * n * sizeof(float) + products * n * n * sizeof(double);
+    cost_.bytes_per_frame = CorrelateBytes(model) + products * n * n * sizeof(double);
     cost_.flops_per_frame = 2 * m * n + products * 2 * n * n + it * 12 * n;
-    cost_.operator_bytes = static_cast<std::size_t>(m * n * sizeof(float) + n * n * sizeof(double));
+    cost_.operator_bytes = static_cast<std::size_t>(CorrelateBytes(model) + n * n * sizeof(double));
   }
   SolveStatus Solve(const Eigen::Ref<const Eigen::MatrixXf>& dy, Eigen::MatrixXd* dx) override {
     SolveStatus status;
@@ -410,7 +457,7 @@ class ConjugateGradientSolver final : public DifferentialSolver {
       const int g = Group(static_cast<int>(c));
       const Eigen::MatrixXd& B = model_.systems[g].B;
       const Eigen::VectorXd& inv_diag = inverse_diagonal_[g];
-      const Eigen::VectorXd b = CorrelateColumn(model_.transport.A[g], dy.col(c));
+      const Eigen::VectorXd b = CorrelateColumn(model_, g, dy.col(c));
       Eigen::VectorXd x = previous_.col(c), r = b, q(n);
       if (options_.warm_start) r.noalias() -= B * x;
       Eigen::VectorXd z = inv_diag.cwiseProduct(r), p = z;
@@ -455,9 +502,9 @@ class GradientDescentSolver final : public DifferentialSolver {
       step_.push_back(1.0 / shared->LambdaMax(model, static_cast<int>(g)));
     const double m = model.kept_pixels(), n = model.kept_texels(), it = options_.max_iterations;
     // From x = 0 the first gradient is -b: it - 1 products with B.
-    cost_.bytes_per_frame = m * n * sizeof(float) + (it - 1) * n * n * sizeof(double);
+    cost_.bytes_per_frame = CorrelateBytes(model) + (it - 1) * n * n * sizeof(double);
     cost_.flops_per_frame = 2 * m * n + (it - 1) * 2 * n * n + it * 3 * n;
-    cost_.operator_bytes = static_cast<std::size_t>(m * n * sizeof(float) + n * n * sizeof(double));
+    cost_.operator_bytes = static_cast<std::size_t>(CorrelateBytes(model) + n * n * sizeof(double));
   }
   SolveStatus Solve(const Eigen::Ref<const Eigen::MatrixXf>& dy, Eigen::MatrixXd* dx) override {
     SolveStatus status;
@@ -467,7 +514,7 @@ class GradientDescentSolver final : public DifferentialSolver {
     for (Eigen::Index c = 0; c < dy.cols(); ++c) {
       const int g = Group(static_cast<int>(c));
       const Eigen::MatrixXd& B = model_.systems[g].B;
-      const Eigen::VectorXd b = CorrelateColumn(model_.transport.A[g], dy.col(c));
+      const Eigen::VectorXd b = CorrelateColumn(model_, g, dy.col(c));
       // Minimises 1/2 x'Bx - b'x: x <- x - (B x - b) / L.
       Eigen::VectorXd x = step_[g] * b, gradient(n);
       for (int it = 1; it < options_.max_iterations; ++it) {
@@ -554,9 +601,11 @@ std::unique_ptr<DifferentialSolver> SolverFactory::Make(const SolverOptions& opt
   std::unique_ptr<DifferentialSolver> solver;
   switch (options.kind) {
     case SolverKind::kCholesky:
+    case SolverKind::kCholeskyFloat:
     case SolverKind::kCholeskyNoCheck: solver = std::make_unique<CholeskySolver>(model_, options); break;
     case SolverKind::kCholeskyDouble: solver = std::make_unique<CholeskyDoubleSolver>(model_, options); break;
-    case SolverKind::kDenseOperator: solver = std::make_unique<DenseOperatorSolver>(model_, options, shared_.get()); break;
+    case SolverKind::kDenseOperator:
+    case SolverKind::kDenseFloat: solver = std::make_unique<DenseOperatorSolver>(model_, options, shared_.get()); break;
     case SolverKind::kLowRank: solver = std::make_unique<LowRankSolver>(model_, options, shared_.get()); break;
     case SolverKind::kConjugateGradient: solver = std::make_unique<ConjugateGradientSolver>(model_, options); break;
     case SolverKind::kGradientDescent:

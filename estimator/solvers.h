@@ -7,14 +7,19 @@
 //
 // | kind                 | per frame                                            | exact? |
 // |----------------------|------------------------------------------------------|--------|
-// | kCholesky            | SolveDifferential: A^T dy (float), two triangular     | yes    |
-// |                      | solves (double), backward-error check (the default)  |        |
+// | kCholesky            | SolveDifferential: A^T dy (16-bit fixed-point A,     | yes    |
+// |                      | float accumulation, for rcond >= kFixed16Rcond), two |        |
+// |                      | triangular solves (double), backward-error check     |        |
+// |                      | (the daemon's default)                               |        |
 // | kCholeskyNoCheck     | the same without the backward-error check            | yes    |
+// | kCholeskyFloat       | kCholesky with A^T dy in float32 products            | yes    |
 // | kCholeskyDouble      | A^T dy accumulated in double, two triangular solves:  | yes    |
 // |                      | the accurate reference (SolveDifferential's path for  |        |
 // |                      | models with rcond < 1e-6)                             |        |
-// | kDenseOperator       | dx = P dy, P = B^-1 A^T precomputed in double,       | float  |
-// |                      | stored float [N x M]: one matrix-vector product      |        |
+// | kDenseOperator       | dx = P dy, P = B^-1 A^T precomputed in double,       | 2^-16  |
+// |                      | stored in 16-bit fixed point per texel (fixed16.h):  |        |
+// |                      | one matrix-vector product                            |        |
+// | kDenseFloat          | the same with P stored in float32                    | float  |
 // | kLowRank             | dx = U_k (U_k^T P dy): the rank-k truncated SVD of P | no     |
 // | kConjugateGradient   | Jacobi-preconditioned CG on B dx = A^T dy, warm-     | at cap |
 // |                      | started from the previous frame's dx, fixed cap      |        |
@@ -29,12 +34,13 @@
 // in the 2- and Frobenius norms (Eckart-Young). For any dy,
 // ||P dy - P_k dy|| is non-increasing in k (nested orthogonal projections).
 //
-// Accuracy: SolveDifferential's default forms A^T dy with float products;
-// their rounding (~1e-7 relative to sum |A||dy|) is amplified by up to the
-// condition number of B, so on an ill-conditioned model it differs from the
-// exact solve by far more than 1e-7 (about 1e-4 at condition 3e4). P dy in
-// float has no such amplification. Comparisons against "the exact solution"
-// therefore use kCholeskyDouble.
+// Accuracy: SolveDifferential forms A^T dy in fixed point or float (model.h
+// ProductPrecision); the rounding (~1e-5 or ~1e-7 relative to
+// sum |A||dy|) is amplified by up to the condition number of B, so on an
+// ill-conditioned model it differs from the exact solve by far more than the
+// rounding (float: about 1e-4 at condition 3e4), which is why the fixed-point
+// copy is used only below condition 1e4. P dy has no such amplification.
+// Comparisons against "the exact solution" therefore use kCholeskyDouble.
 //
 // Scope: one channel group at a time like SolveDifferential (frames of a
 // one-channel transport may have any number of channels; an RGB transport
@@ -63,14 +69,17 @@ enum class SolverKind {
   kCholesky,
   kCholeskyNoCheck,
   kCholeskyDouble,
+  kCholeskyFloat,
   kDenseOperator,
+  kDenseFloat,
   kLowRank,
   kConjugateGradient,
   kGradientDescent,
   kRefactor,
 };
 
-// "cholesky", "cholesky_nocheck", "cholesky_double", "dense", "lowrank", "cg", "gd", "refactor".
+// "cholesky", "cholesky_nocheck", "cholesky_double", "cholesky_f32", "dense", "dense_f32", "lowrank",
+// "cg", "gd", "refactor".
 const char* SolverKindName(SolverKind kind);
 // The inverse of SolverKindName; false if `name` is none of them.
 bool ParseSolverKind(const std::string& name, SolverKind* kind);

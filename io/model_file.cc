@@ -270,6 +270,9 @@ Model ReadPayload(Reader& r) {
     m.systems.push_back(std::move(s));
   }
   if (!r.AtEnd()) r.Fail("unexpected bytes after the last field");
+  for (const Eigen::MatrixXf& a : m.transport.A)
+    if (!a.allFinite()) r.Fail("the transport matrix has non-finite entries");
+  m.DeriveCompactTransport();
   return m;
 }
 

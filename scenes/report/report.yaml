@@ -13,7 +13,9 @@ solvers:
   - {kind: cholesky}                    # the daemon's default (with the backward-error check)
   - {kind: cholesky_nocheck}
   - {kind: cholesky_double}             # A^T dy in double: the exact reference
-  - {kind: dense}
+  - {kind: cholesky_f32}                # A^T dy in float32 products (the fixed-point copy of A not used)
+  - {kind: dense}                       # P in 16-bit fixed point
+  - {kind: dense_f32}                   # P in float32
   - {kind: lowrank, ranks: [16, 32, 64, 128, 256, 512]}
   - {kind: cg, iterations: [1, 2, 5, 10, 20, 50, 200], warm_start: true}
   - {kind: cg, iterations: [5, 20, 200], warm_start: false}

@@ -349,13 +349,22 @@ TEST(Factor, LdltSolveMatchesInverse) {
 
 // ------------------------------------------------------------ differential
 
+// The tests with dyadic A and integer dy check the algebra to 1e-9: their
+// float products are exact, while the fixed-point copy of A that the solve
+// uses for well-conditioned models rounds A (tested separately below).
+SolveOptions FloatProducts() {
+  SolveOptions o;
+  o.product = ProductPrecision::kFloat32;
+  return o;
+}
+
 TEST(SolveDifferential, EqualsDirectFormula) {
   const int m = 200;
   const Eigen::MatrixXf A = DyadicMatrix(m, kGrid.size(), 31);
   const Model model = BuildModel(MakeTransport(kGrid, {A}), SceneWith(1e-2, 1e-4));
   const Eigen::MatrixXf dy = IntegerFrame(m, 1, 32);
   Eigen::MatrixXd dx;
-  const SolveStatus st = SolveDifferential(model, dy, {}, &dx);
+  const SolveStatus st = SolveDifferential(model, dy, {}, &dx, FloatProducts());
   ASSERT_TRUE(st.ok()) << st.message;
   EXPECT_EQ(st.excluded_pixels, 0);
   EXPECT_TRUE(st.message.empty());
@@ -369,9 +378,9 @@ TEST(SolveDifferential, EqualsDirectFormula) {
   EXPECT_LE((B * dx - a.transpose() * dy.cast<double>()).norm() / (B.norm() * dx.norm()), 1e-12);
   // Linear: zero in, zero out; 2 dy -> 2 dx.
   Eigen::MatrixXd dx0, dx2;
-  ASSERT_TRUE(SolveDifferential(model, Eigen::MatrixXf::Zero(m, 1), {}, &dx0).ok());
+  ASSERT_TRUE(SolveDifferential(model, Eigen::MatrixXf::Zero(m, 1), {}, &dx0, FloatProducts()).ok());
   EXPECT_EQ(dx0.cwiseAbs().maxCoeff(), 0.0);
-  ASSERT_TRUE(SolveDifferential(model, Eigen::MatrixXf(2.0f * dy), {}, &dx2).ok());
+  ASSERT_TRUE(SolveDifferential(model, Eigen::MatrixXf(2.0f * dy), {}, &dx2, FloatProducts()).ok());
   EXPECT_LE(RelErr(dx2, 2 * dx), 1e-12);
 }
 
@@ -393,13 +402,56 @@ TEST(SolveDifferential, SmoothTransportMatchesDoubleReference) {
   EXPECT_TRUE(dx.allFinite());
 }
 
+TEST(SolveDifferential, PrecisionOfTheFrameProductFollowsTheCondition) {
+  // kAuto: the fixed-point copy of A for well-conditioned models, float32
+  // products in between, double accumulation for ill-conditioned ones.
+  const int m = 300;
+  const Eigen::MatrixXf A = LambertianMatrix(kGrid, m, 35);
+  const Model good = BuildModel(MakeTransport(kGrid, {A}), SceneWith(1.0, 1e-1));
+  const Model middle = BuildModel(MakeTransport(kGrid, {A}), SceneWith(1e-3, 1e-5));
+  const Model bad = BuildModel(MakeTransport(kGrid, {A}), SceneWith(0, 1e-9));
+  ASSERT_GE(good.systems[0].factor.rcond, kFixed16Rcond);
+  ASSERT_LT(middle.systems[0].factor.rcond, kFixed16Rcond);
+  ASSERT_GE(middle.systems[0].factor.rcond, kDoubleAccumulationRcond);
+  ASSERT_LT(bad.systems[0].factor.rcond, kDoubleAccumulationRcond);
+  EXPECT_EQ(ResolvePrecision(good, 0, ProductPrecision::kAuto), ProductPrecision::kFixed16);
+  EXPECT_EQ(ResolvePrecision(middle, 0, ProductPrecision::kAuto), ProductPrecision::kFloat32);
+  EXPECT_EQ(ResolvePrecision(bad, 0, ProductPrecision::kAuto), ProductPrecision::kFloat64);
+  // An explicit request is honoured; fixed point needs the compact copy.
+  EXPECT_EQ(ResolvePrecision(bad, 0, ProductPrecision::kFloat32), ProductPrecision::kFloat32);
+  Model stripped = good;
+  stripped.compact_a.clear();
+  EXPECT_EQ(ResolvePrecision(stripped, 0, ProductPrecision::kAuto), ProductPrecision::kFloat32);
+  EXPECT_EQ(ResolvePrecision(stripped, 0, ProductPrecision::kFixed16), ProductPrecision::kFloat32);
+
+  // The fixed-point solve against the exact one, on a noise-like frame (the
+  // hard case: A^T dy cancels). Its rounding (~1e-5 of sum |A| |dy|) is
+  // amplified by at most the condition number; the report's agreement
+  // target is 1e-3.
+  std::mt19937_64 rng(36);
+  std::normal_distribution<float> n01;
+  Eigen::MatrixXf dy(m, 1);
+  for (int i = 0; i < m; ++i) dy(i) = 0.01f * n01(rng);
+  const Eigen::MatrixXd B = ExpectedB(A, kGrid, good.transport.kept_texels, 1.0, 1e-1);
+  const Eigen::MatrixXd want = B.ldlt().solve(A.cast<double>().transpose() * dy.cast<double>());
+  Eigen::MatrixXd fixed, single;
+  ASSERT_TRUE(SolveDifferential(good, dy, {}, &fixed).ok());
+  ASSERT_TRUE(SolveDifferential(good, dy, {}, &single, FloatProducts()).ok());
+  const double fixed_error = RelErr(fixed, want), float_error = RelErr(single, want);
+  EXPECT_LE(fixed_error, 1e-3);
+  EXPECT_LE(fixed_error, Fixed16Matrix::kRelativeStep * good.ConditionEstimate());
+  EXPECT_LE(float_error, 1e-6);
+  // Rounding A must show (else the fixed-point path was not taken).
+  EXPECT_GT(fixed_error, float_error);
+}
+
 TEST(SolveDifferential, FrameChannelsShareOneTransportChannel) {
   const int m = 150;
   const Eigen::MatrixXf A = DyadicMatrix(m, kGrid.size(), 41);
   const Model model = BuildModel(MakeTransport(kGrid, {A}), SceneWith(0.1, 1e-3));
   const Eigen::MatrixXf dy = IntegerFrame(m, 3, 42);
   Eigen::MatrixXd dx;
-  const SolveStatus st = SolveDifferential(model, dy, {}, &dx);
+  const SolveStatus st = SolveDifferential(model, dy, {}, &dx, FloatProducts());
   ASSERT_TRUE(st.ok()) << st.message;
   ASSERT_EQ(dx.cols(), 3);
   const Eigen::MatrixXd B = ExpectedB(A, kGrid, model.transport.kept_texels, 0.1, 1e-3);
@@ -407,14 +459,14 @@ TEST(SolveDifferential, FrameChannelsShareOneTransportChannel) {
   EXPECT_LE(RelErr(dx, want), 1e-9);
   for (int c = 0; c < 3; ++c) {
     Eigen::MatrixXd one;
-    ASSERT_TRUE(SolveDifferential(model, dy.col(c), {}, &one).ok());
+    ASSERT_TRUE(SolveDifferential(model, dy.col(c), {}, &one, FloatProducts()).ok());
     ASSERT_EQ(one.cols(), 1);
     EXPECT_LE(RelErr(dx.col(c), one), 1e-12) << "channel " << c;
     EXPECT_LE(RelErr(dx.col(c), want.col(c)), 1e-9) << "channel " << c;
   }
   // Two frame channels also work with one transport channel.
   Eigen::MatrixXd two;
-  ASSERT_TRUE(SolveDifferential(model, dy.leftCols(2), {}, &two).ok());
+  ASSERT_TRUE(SolveDifferential(model, dy.leftCols(2), {}, &two, FloatProducts()).ok());
   EXPECT_LE(RelErr(two, want.leftCols(2)), 1e-9);
 }
 
@@ -426,7 +478,7 @@ TEST(SolveDifferential, RgbTransportUsesEachChannelsSystem) {
   const Model model = BuildModel(MakeTransport(kGrid, As), SceneWith(1e-2, 1e-3));
   const Eigen::MatrixXf dy = IntegerFrame(m, 3, 54);
   Eigen::MatrixXd dx;
-  ASSERT_TRUE(SolveDifferential(model, dy, {}, &dx).ok());
+  ASSERT_TRUE(SolveDifferential(model, dy, {}, &dx, FloatProducts()).ok());
   for (int c = 0; c < 3; ++c) {
     const Eigen::MatrixXd B = ExpectedB(As[c], kGrid, model.transport.kept_texels, 1e-2, 1e-3);
     const Eigen::VectorXd want = B.ldlt().solve(As[c].cast<double>().transpose() * dy.col(c).cast<double>());
@@ -457,7 +509,7 @@ TEST(SolveDifferential, ExcludedPixelsAreRemovedExactly) {
   const int n_excluded = static_cast<int>(std::count(excluded.begin(), excluded.end(), true));
 
   Eigen::MatrixXd dx;
-  const SolveStatus st = SolveDifferential(model, dy, valid, &dx);
+  const SolveStatus st = SolveDifferential(model, dy, valid, &dx, FloatProducts());
   ASSERT_TRUE(st.ok()) << st.message;
   EXPECT_EQ(st.excluded_pixels, n_excluded);
   ASSERT_TRUE(dx.allFinite());
@@ -480,7 +532,7 @@ TEST(SolveDifferential, ExcludedPixelsAreRemovedExactly) {
   const Model reduced =
       BuildModel(MakeTransport(kGrid, {A_keep}), SceneWith(ls * s_full / s_keep, lr * s_full / s_keep));
   Eigen::MatrixXd dx_reduced;
-  ASSERT_TRUE(SolveDifferential(reduced, dy_keep, {}, &dx_reduced).ok());
+  ASSERT_TRUE(SolveDifferential(reduced, dy_keep, {}, &dx_reduced, FloatProducts()).ok());
   EXPECT_LE(RelErr(dx, dx_reduced), 1e-8);
   // And the direct formula.
   const Eigen::MatrixXd a = A_keep.cast<double>();
@@ -491,7 +543,7 @@ TEST(SolveDifferential, ExcludedPixelsAreRemovedExactly) {
   Eigen::MatrixXf dy2 = dy;
   dy2.row(0).setConstant(-3.0f);
   Eigen::MatrixXd dx2;
-  ASSERT_TRUE(SolveDifferential(model, dy2, valid, &dx2).ok());
+  ASSERT_TRUE(SolveDifferential(model, dy2, valid, &dx2, FloatProducts()).ok());
   EXPECT_EQ((dx2 - dx).cwiseAbs().maxCoeff(), 0.0);
 }
 

@@ -127,6 +127,11 @@ Eigen::MatrixXd FloatReference(const Model& m, const Eigen::MatrixXf& dy) {
 // condition number: how far any float-accumulated solve may be from exact.
 double FloatTolerance(const Model& m) { return 1e-7 * m.ConditionEstimate(); }
 
+// The dense operator's fixed-point copy keeps each entry to 2^-16 of its
+// texel's largest (fixed16.h); P dy cancels strongly (B^-1 has entries of
+// both signs), so relative to ||P dy|| that is about 1e-4 on these models.
+constexpr double kFixedOperatorTolerance = 5e-4;
+
 SolverOptions Options(SolverKind kind, int rank = 0, int iterations = 0, bool warm = true) {
   SolverOptions o;
   o.kind = kind;
@@ -152,16 +157,20 @@ TEST_F(SolversTest, ExactSolversMatchCholesky) {
   const Eigen::MatrixXf dy = Frame(model_, 3, 2);
   const Eigen::MatrixXd want = Reference(model_, dy);
   for (SolverKind kind : {SolverKind::kCholesky, SolverKind::kCholeskyNoCheck, SolverKind::kCholeskyDouble,
-                          SolverKind::kDenseOperator, SolverKind::kRefactor}) {
+                          SolverKind::kCholeskyFloat, SolverKind::kDenseOperator, SolverKind::kDenseFloat,
+                          SolverKind::kRefactor}) {
     auto solver = factory.Make(Options(kind));
     Eigen::MatrixXd dx;
     ASSERT_TRUE(solver->Solve(dy, &dx).ok()) << solver->options().Label();
-    // Double accumulation is exact to rounding of the solve; the dense
-    // operator is stored and applied in float (1e-5); SolveDifferential's
-    // float A^T dy is within the float tolerance.
+    // Double accumulation is exact to rounding of the solve; dense_f32 is
+    // stored and applied in float (1e-5), dense in fixed point;
+    // SolveDifferential's A^T dy (fixed point with error diffusion, or
+    // float32) is within the float tolerance.
     double tolerance = 1e-9;
-    if (kind == SolverKind::kDenseOperator) tolerance = 1e-5;
-    if (kind == SolverKind::kCholesky || kind == SolverKind::kCholeskyNoCheck) tolerance = FloatTolerance(model_);
+    if (kind == SolverKind::kDenseFloat) tolerance = 1e-5;
+    if (kind == SolverKind::kDenseOperator) tolerance = kFixedOperatorTolerance;
+    if (kind == SolverKind::kCholesky || kind == SolverKind::kCholeskyNoCheck || kind == SolverKind::kCholeskyFloat)
+      tolerance = FloatTolerance(model_);
     EXPECT_LT(RelErr(dx, want), tolerance) << solver->options().Label();
     EXPECT_GT(solver->cost().operator_bytes, 0u);
     EXPECT_GT(solver->cost().bytes_per_frame, 0);
@@ -279,7 +288,10 @@ TEST_F(SolversTest, BatchedEqualsPerFrame) {
       Eigen::MatrixXd dx;
       ASSERT_TRUE(single->Solve(batch.col(k), &dx).ok());
       // A^T dY as one product rounds differently from A^T dy frame by frame.
-      const double tolerance = o.kind == SolverKind::kCholesky ? FloatTolerance(model_) : 1e-5;
+      // The dense batch is one float GEMM, its frames use the fixed-point copy.
+      const double tolerance = o.kind == SolverKind::kCholesky        ? FloatTolerance(model_)
+                               : o.kind == SolverKind::kDenseOperator ? kFixedOperatorTolerance
+                                                                      : 1e-5;
       EXPECT_LT(RelErr(dx_batch.col(k).cast<double>(), dx), tolerance) << o.Label() << " frame " << k;
     }
   }
@@ -297,7 +309,7 @@ TEST(Solvers, RgbTransportUsesOneSystemPerChannel) {
     ASSERT_TRUE(factory.Make(o)->Solve(dy, &dx).ok()) << o.Label();
     const Eigen::MatrixXd want =
         o.kind == SolverKind::kConjugateGradient ? FloatReference(model, dy) : Reference(model, dy);
-    EXPECT_LT(RelErr(dx, want), 1e-5) << o.Label();
+    EXPECT_LT(RelErr(dx, want), o.kind == SolverKind::kDenseOperator ? kFixedOperatorTolerance : 1e-5) << o.Label();
   }
   Eigen::MatrixXf one;
   EXPECT_EQ(factory.Make(Options(SolverKind::kDenseOperator))->SolveBatch(dy, &one).code, SolveCode::kBadInput);
