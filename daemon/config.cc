@@ -41,7 +41,7 @@ constexpr const char* kV4l2Prefix = "v4l2:";
 const std::vector<std::string> kCameraKeys = {"scene",     "model",  "source",  "fps",       "realtime",
                                               "loop",      "v4l2",   "reconnect", "reference", "gain",
                                               "filter",    "detection", "events", "maps",      "hooks",
-                                              "status",    "queue",  "camera_moved"};
+                                              "status",    "queue",  "camera_moved", "regularization"};
 
 // --- value checks (the type checks are strict_yaml's; these add the ranges) ---
 
@@ -185,6 +185,13 @@ void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
       c->smoothing_deg = NonNegative(*x);
       if (c->smoothing_deg > 45) x->Fail("must be in [0, 45] degrees, got " + DescribeYaml(x->node));
     }
+  }
+  if (const auto e = m.Get("regularization")) {
+    const YamlMap r(*e, {"lambda_s", "lambda_r"});
+    if (const auto x = r.Get("lambda_s")) c->lambda_s = NonNegative(*x);
+    if (const auto x = r.Get("lambda_r")) c->lambda_r = NonNegative(*x);
+    if (c->lambda_s == 0 && c->lambda_r == 0)
+      e->FailAtKey("lambda_s and lambda_r are both 0: the system would be singular wherever A is");
   }
   if (const auto e = m.Get("events")) {
     const YamlMap ev(*e, {"min_frames", "event_gap", "gate_deg"});
@@ -373,6 +380,10 @@ std::string DescribeConfig(const DaemonConfig& config) {
     number("false_alarm", c.false_alarm);
     integer("min_texels", c.min_texels);
     number("smoothing_deg", c.smoothing_deg);
+    out << YAML::EndMap;
+    key("regularization") << YAML::Flow << YAML::BeginMap;
+    number("lambda_s", c.lambda_s);
+    number("lambda_r", c.lambda_r);
     out << YAML::EndMap;
     key("events") << YAML::Flow << YAML::BeginMap;
     integer("min_frames", c.min_frames);

@@ -111,6 +111,15 @@ struct CameraConfig {
   double false_alarm = 1e-3;  // per map, in (0, 1)
   int min_texels = 1;
   double smoothing_deg = 5;
+  // The solve's lambdas (`regularization: {lambda_s, lambda_r}`), used
+  // instead of the scene's: B is re-formed and factored at start-up
+  // (WithRegularization, about 0.1 s; the model file stays as built). The
+  // daemon regularises less than a single map needs (the scene's default,
+  // lambda_s 1, lambda_r 1e-2) because its matched filter and temporal
+  // filter do the smoothing: on recordings/demo/walk these lambdas localise
+  // the walker with a median error of 1.3 deg against 2.4 at the scene's,
+  // and the scene's let a revealed side event last 4.9 s (README.md).
+  double lambda_s = 1e-2, lambda_r = 1e-4;
   int min_frames = 3;
   int event_gap = 5;
   double gate_deg = 25;

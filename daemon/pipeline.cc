@@ -44,6 +44,28 @@ Eigen::VectorXf Luminance(const Eigen::MatrixXf& m) {
 
 }  // namespace
 
+namespace {
+
+// The camera's lambdas (config.h `regularization`) where they differ from
+// the model's: B re-formed and factored at them (the model file stays as built).
+Model WithCameraRegularization(Model model, const CameraConfig& camera,
+                               const std::function<void(const std::string&)>& say) {
+  Regularization reg = model.regularization;
+  reg.lambda_s = camera.lambda_s;
+  reg.lambda_r = camera.lambda_r;
+  if (reg.lambda_s == model.regularization.lambda_s && reg.lambda_r == model.regularization.lambda_r) return model;
+  const auto start = std::chrono::steady_clock::now();
+  const Regularization scene = model.regularization;
+  model = WithRegularization(std::move(model), reg);  // the config check keeps the lambdas valid
+  say(fmt::format("solving at lambda_s {:g}, lambda_r {:g} (the config's regularization; the scene's are {:g}, {:g}): "
+                  "refactored in {:.2f} s, {}",
+                  reg.lambda_s, reg.lambda_r, scene.lambda_s, scene.lambda_r,
+                  std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(), model.factor_note));
+  return model;
+}
+
+}  // namespace
+
 Model LoadOrBuildModel(const CameraConfig& camera, const std::string& state_dir,
                        const std::function<void(const std::string&)>& progress) {
   auto say = [&](const std::string& s) {
@@ -54,13 +76,13 @@ Model LoadOrBuildModel(const CameraConfig& camera, const std::string& state_dir,
   if (path.empty()) path = (fs::path(state_dir) / "model.umbramdl").string();
   if (camera.scene.empty()) {
     say("loading model '" + path + "'");
-    return LoadModel(path);
+    return WithCameraRegularization(LoadModel(path), camera, say);
   }
   const Scene scene = LoadScene(camera.scene);
   std::string reason;
   if (ModelIsUpToDate(path, scene.hash, &reason)) {
     say("loading model '" + path + "' (up to date with '" + camera.scene + "')");
-    return LoadModel(path);
+    return WithCameraRegularization(LoadModel(path), camera, say);
   }
   say("building the model of '" + camera.scene + "' into '" + path + "': " + reason);
   int last_decile = -1;
@@ -75,7 +97,7 @@ Model LoadOrBuildModel(const CameraConfig& camera, const std::string& state_dir,
   if (!fs::path(path).parent_path().empty()) fs::create_directories(fs::path(path).parent_path());
   SaveModel(model, path);
   say("model built: " + model.factor_note);
-  return model;
+  return WithCameraRegularization(std::move(model), camera, say);
 }
 
 // ------------------------------------------------------------------ state

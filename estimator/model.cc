@@ -171,6 +171,31 @@ Model BuildModel(Transport transport, const Scene& scene) {
   return model;
 }
 
+Model WithRegularization(Model model, const Regularization& reg) {
+  const std::vector<std::string> errors = reg.Check();
+  if (!errors.empty()) throw std::invalid_argument(errors.front());
+  const Regularization old = model.regularization;
+  const Eigen::MatrixXd dtd = SmoothnessGram(model.transport.grid, model.transport.kept_texels);
+  model.factor_note.clear();
+  for (std::size_t c = 0; c < model.systems.size(); ++c) {
+    ChannelSystem& sys = model.systems[c];
+    const double s = sys.scale;
+    sys.B.noalias() += ((reg.lambda_s - old.lambda_s) * s) * dtd;
+    sys.B.diagonal().array() += (reg.lambda_r - old.lambda_r) * s;
+    const std::string what = model.systems.size() == 1 ? std::string("model")
+                                                       : fmt::format("model channel {}", "RGB"[c]);
+    std::string note;
+    sys.factor = FactorSpd(sys.B, what + fmt::format(" at lambda_s {:g}, lambda_r {:g}", reg.lambda_s, reg.lambda_r),
+                           &note);
+    sys.b_norm = sys.B.norm();
+    if (!model.factor_note.empty()) model.factor_note += "; ";
+    model.factor_note += (sys.factor.kind == FactorKind::kLlt ? "LLT" : "LDLT fallback");
+    model.factor_note += fmt::format(" rcond {:.3g}", sys.factor.rcond);
+  }
+  model.regularization = reg;
+  return model;
+}
+
 namespace {
 
 // Validates the right-hand side and collects the excluded pixels (valid == 0

@@ -80,6 +80,13 @@ struct Model {
 // Forms and factors B for a transport. Throws NumericalError (singular) or
 // std::invalid_argument (bad regularisation).
 Model BuildModel(Transport transport, const Scene& scene);
+// The same model at other lambdas without another pass over A: each stored
+// B moves by (lambda_s' - lambda_s) s D^T D + (lambda_r' - lambda_r) s I
+// (s unchanged; exact to rounding of B's entries) and is factored anew
+// (N^3 / 3 flops: about 0.1 s at N = 1088, against seconds to form A^T A).
+// Throws std::invalid_argument (bad lambdas) or NumericalError like
+// BuildModel.
+Model WithRegularization(Model model, const Regularization& reg);
 // The system for one channel at given lambdas (used by BuildModel and tests).
 ChannelSystem BuildChannelSystem(const Eigen::MatrixXf& A, const EnvGrid& grid, const std::vector<int>& kept_texels,
                                  const Regularization& reg, const std::string& what);

@@ -98,9 +98,12 @@ struct ModelOptions {
 };
 
 struct Regularization {
-  // Dimensionless, relative to mean(diag(A^T W A)) (DESIGN.md).
-  double lambda_s = 1e-2;  // smoothness weight on D^T D
-  double lambda_r = 1e-4;  // ridge weight on I
+  // Dimensionless, relative to mean(diag(A^T W A)) (DESIGN.md). The
+  // defaults are the pair with the lowest error against the truth in the
+  // solver report's lambda sweep on path-traced frames of the demo scene
+  // (docs/BENCHMARKS.md, "Regularisation"); GCV is flat there.
+  double lambda_s = 1.0;   // smoothness weight on D^T D
+  double lambda_r = 1e-2;  // ridge weight on I
   std::vector<std::string> Check() const;
 };
 

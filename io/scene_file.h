@@ -45,7 +45,7 @@
 //       name: ground
 //       albedo: 0.8
 //       observed: true
-//   regularization: {lambda_s: 1.0e-2, lambda_r: 1.0e-4}
+//   regularization: {lambda_s: 1.0, lambda_r: 1.0e-2}
 //   input: {encoding: srgb, gamma: 2.2, saturation: 0.99, mono: false}   # encoding: srgb|gamma|linear
 //
 // Meshes are placed by p_world = translation * rotation * scale * p_file (a

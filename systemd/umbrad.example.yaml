@@ -43,6 +43,10 @@ defaults:
                                                         # re-baseline the reference
   filter: {kind: kalman, window: 8, process_noise: 0.05}   # none | mean | kalman
   detection: {false_alarm: 1.0e-3, min_texels: 1}          # false alarms per map, in (0, 1)
+  # The solve's lambdas, used instead of the scene's (B is refactored at
+  # start-up, about 0.1 s). Weaker than a single map needs, because the
+  # matched filter and the temporal filter smooth; re-tune with `umbra replay`.
+  regularization: {lambda_s: 1.0e-2, lambda_r: 1.0e-4}
   events: {min_frames: 3, event_gap: 5, gate_deg: 25}
   maps: {write: events, every: 10, max_files: 2000, max_bytes: 1073741824}   # none | all | every | events
 

@@ -28,6 +28,6 @@ surfaces:
   - plane: {center: [0, 0, 0], normal: [0, 0, 1], size: 40.0}
     name: ground
     albedo: 0.8
-regularization: {lambda_s: 1.0e-2, lambda_r: 1.0e-4}
+regularization: {lambda_s: 1.0, lambda_r: 1.0e-2}
 # A monochrome camera (grey surfaces need no colour): frames are luminance.
 input: {encoding: srgb, saturation: 0.99, mono: true}

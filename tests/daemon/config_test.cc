@@ -158,6 +158,9 @@ TEST_F(Config, BuiltInDefaultsApplyWhenNothingIsGiven) {
   EXPECT_EQ(c.maps_max_bytes, 1LL << 30);
   EXPECT_TRUE(c.v4l2.controls.empty());
   EXPECT_TRUE(c.hook_on_start.empty());
+  // The daemon's own lambdas (config.h), not the scene's.
+  EXPECT_EQ(c.lambda_s, 1e-2);
+  EXPECT_EQ(c.lambda_r, 1e-4);
 }
 
 TEST_F(Config, CameraOverridesOneNestedKeyAndKeepsTheOtherDefaults) {
@@ -167,10 +170,12 @@ TEST_F(Config, CameraOverridesOneNestedKeyAndKeepsTheOtherDefaults) {
       "  detection: {false_alarm: 1.0e-3, min_texels: 4}\n"
       "  v4l2: {width: 800, controls: {gain: 5, exposure_absolute: 100}}\n"
       "  hooks: {on_start: [/bin/a, x], timeout_s: 4}\n"
+      "  regularization: {lambda_s: 0.5}\n"
       "cameras:\n"
       "  - name: one\n"
       "    source: v4l2:/dev/video0\n"
       "    detection: {false_alarm: 1.0e-4}\n"
+      "    regularization: {lambda_r: 1.0e-3}\n"
       "    v4l2: {height: 600, controls: {exposure_absolute: 300, brightness: 7}}\n"
       "    hooks: {on_start: []}\n"
       "  - name: two\n"
@@ -187,6 +192,8 @@ TEST_F(Config, CameraOverridesOneNestedKeyAndKeepsTheOtherDefaults) {
   EXPECT_EQ(one.v4l2.controls, merged);
   EXPECT_TRUE(one.hook_on_start.empty());  // a list is replaced whole: [] removes the hook
   EXPECT_EQ(one.hook_timeout_s, 4);
+  EXPECT_EQ(one.lambda_s, 0.5);
+  EXPECT_EQ(one.lambda_r, 1e-3);
 
   const CameraConfig& two = config.cameras[1];
   EXPECT_EQ(two.false_alarm, 1e-3);
@@ -195,6 +202,8 @@ TEST_F(Config, CameraOverridesOneNestedKeyAndKeepsTheOtherDefaults) {
   const std::vector<std::pair<std::string, long long>> plain = {{"gain", 5}, {"exposure_absolute", 100}};
   EXPECT_EQ(two.v4l2.controls, plain);
   EXPECT_EQ(two.hook_on_start, (std::vector<std::string>{"/bin/a", "x"}));
+  EXPECT_EQ(two.lambda_s, 0.5);
+  EXPECT_EQ(two.lambda_r, 1e-4);  // the built-in default
 }
 
 TEST_F(Config, UnknownKeysNameFileLineKeyAndTheAllowedOnes) {
@@ -302,6 +311,8 @@ TEST_F(Config, OutOfRangeValuesAreRefused) {
       {"    v4l2: {format: YUYV422}\n", "cameras[0].v4l2.format", "FourCC"},
       {"    v4l2: {controls: {\"0xZZ\": 1}}\n", "cameras[0].v4l2.controls.0xZZ", "hex"},
       {"    fps: -1\n", "cameras[0].fps", ">= 0"},
+      {"    regularization: {lambda_s: -1}\n", "cameras[0].regularization.lambda_s", ">= 0"},
+      {"    regularization: {lambda_s: 0, lambda_r: 0}\n", "cameras[0].regularization", "singular"},
       {"    queue: {max_frames: 0}\n", "cameras[0].queue.max_frames", ">= 1"},
       {"    maps: {max_bytes: 0}\n", "cameras[0].maps.max_bytes", ">= 1"},
       {"    reconnect: {initial_s: 5, max_s: 1}\n", "cameras[0].reconnect.max_s", ">= reconnect.initial_s"},

@@ -226,6 +226,36 @@ TEST(BuildModel, OneSystemPerChannelAndConditionEstimate) {
   EXPECT_LT(m.systems[0].factor.rcond, 10.0 / cond1);
 }
 
+TEST(BuildModel, WithRegularizationEqualsABuildAtTheNewLambdas) {
+  const Eigen::MatrixXf r = LambertianMatrix(kGrid, 150, 7), g = LambertianMatrix(kGrid, 150, 8),
+                        b = LambertianMatrix(kGrid, 150, 9);
+  const Model weak = BuildModel(MakeTransport(kGrid, {r, g, b}), SceneWith(1e-2, 1e-4));
+  const Model strong = BuildModel(MakeTransport(kGrid, {r, g, b}), SceneWith(1.0, 1e-2));
+  const Model moved = WithRegularization(weak, Regularization{1.0, 1e-2});
+  EXPECT_EQ(moved.regularization.lambda_s, 1.0);
+  EXPECT_EQ(moved.regularization.lambda_r, 1e-2);
+  ASSERT_EQ(moved.systems.size(), 3u);
+  for (int c = 0; c < 3; ++c) {
+    const Eigen::MatrixXd& want = strong.systems[c].B;
+    EXPECT_LE((moved.systems[c].B - want).cwiseAbs().maxCoeff(), 1e-12 * want.cwiseAbs().maxCoeff()) << c;
+    EXPECT_NEAR(moved.systems[c].factor.rcond, strong.systems[c].factor.rcond, 1e-6 * strong.systems[c].factor.rcond);
+    EXPECT_DOUBLE_EQ(moved.systems[c].b_norm, moved.systems[c].B.norm());
+  }
+  EXPECT_NE(moved.factor_note, weak.factor_note);
+  // And back again; the transport and its fixed-point copy are untouched.
+  const Model back = WithRegularization(moved, weak.regularization);
+  EXPECT_LE((back.systems[0].B - weak.systems[0].B).cwiseAbs().maxCoeff(), 1e-12 * weak.systems[0].B.cwiseAbs().maxCoeff());
+  EXPECT_EQ(back.compact_a.size(), 3u);
+  Eigen::MatrixXf dy = Eigen::MatrixXf::Ones(150, 3);
+  Eigen::MatrixXd x1, x2;
+  ASSERT_TRUE(SolveDifferential(moved, dy, {}, &x1).ok());
+  ASSERT_TRUE(SolveDifferential(strong, dy, {}, &x2).ok());
+  EXPECT_LE(RelErr(x1, x2), 1e-9);
+  // Bad lambdas are refused like the scene's.
+  EXPECT_THROW(WithRegularization(weak, Regularization{0, 0}), std::invalid_argument);
+  EXPECT_THROW(WithRegularization(weak, Regularization{-1, 1e-2}), std::invalid_argument);
+}
+
 TEST(FactorSpd, LltSolvesToBackwardErrorOfDoublePrecision) {
   for (int n : {5, 64, 200}) {
     const Eigen::MatrixXd B = RandomSpd(n, 10 + n, 0.1 * n);
