@@ -655,6 +655,9 @@ int RunUmbra(const std::vector<std::string>& args) {
   rp->add_option("--out", replay.output_dir, "output directory")->required();
   rp->add_option("--camera", replay.camera, "with a configuration: the camera to use (default: the first)");
   rp->add_option("--filter", replay.filter, "override the temporal filter: none, mean or kalman");
+  rp->add_option("--lambdas", replay.lambdas,
+                 "override the solve's regularization: LAMBDA_S,LAMBDA_R, or 'scene' for the scene's (default: "
+                 "the configuration's, else umbrad's 1e-2,1e-4)");
   rp->add_option("--tolerance", replay.tolerance_deg, "azimuth tolerance for the ground-truth score, degrees");
   rp->add_flag("--realtime", replay.realtime, "pace the frames at the recorded rate");
   rp->add_option("--fps", replay.fps, "frame rate (needed for a plain folder of images; overrides a recording's)");

@@ -119,6 +119,8 @@ struct CameraConfig {
   // filter do the smoothing: on recordings/demo/walk these lambdas localise
   // the walker with a median error of 1.3 deg against 2.4 at the scene's,
   // and the scene's let a revealed side event last 4.9 s (README.md).
+  // A negative value (not accepted in a file; `umbra replay --lambdas
+  // scene`) keeps the model's.
   double lambda_s = 1e-2, lambda_r = 1e-4;
   int min_frames = 3;
   int event_gap = 5;

@@ -51,8 +51,8 @@ namespace {
 Model WithCameraRegularization(Model model, const CameraConfig& camera,
                                const std::function<void(const std::string&)>& say) {
   Regularization reg = model.regularization;
-  reg.lambda_s = camera.lambda_s;
-  reg.lambda_r = camera.lambda_r;
+  if (camera.lambda_s >= 0) reg.lambda_s = camera.lambda_s;  // < 0: the model's (`umbra replay --lambdas scene`)
+  if (camera.lambda_r >= 0) reg.lambda_r = camera.lambda_r;
   if (reg.lambda_s == model.regularization.lambda_s && reg.lambda_r == model.regularization.lambda_r) return model;
   const auto start = std::chrono::steady_clock::now();
   const Regularization scene = model.regularization;

@@ -6,6 +6,7 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <cstdio>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -99,6 +100,18 @@ CameraConfig ResolveCamera(const ReplayOptions& o) {
       throw std::invalid_argument("--filter must be none, mean or kalman, not '" + o.filter + "'");
     c.filter_kind = o.filter;
   }
+  if (o.lambdas == "scene") {
+    c.lambda_s = c.lambda_r = -1;  // LoadOrBuildModel keeps the model's
+  } else if (!o.lambdas.empty()) {
+    double ls = -1, lr = -1;
+    char tail = 0;
+    if (std::sscanf(o.lambdas.c_str(), "%lf,%lf%c", &ls, &lr, &tail) != 2 || !(ls >= 0) || !(lr >= 0) ||
+        !std::isfinite(ls) || !std::isfinite(lr) || (ls == 0 && lr == 0))
+      throw std::invalid_argument("--lambdas must be 'scene' or LAMBDA_S,LAMBDA_R (finite, >= 0, not both 0), not '" +
+                                  o.lambdas + "'");
+    c.lambda_s = ls;
+    c.lambda_r = lr;
+  }
   return c;
 }
 
@@ -165,6 +178,7 @@ ReplaySummary RunReplay(const ReplayOptions& o) {
     fs::rename(log_path, fs::path(out) / ("events." + std::to_string(k) + ".jsonl"));
   }
   Model model = LoadOrBuildModel(camera, out, {});
+  const Regularization solved_at = model.regularization;
   std::unique_ptr<FrameSource> source = OpenSource(camera);
   const RecordingInfo info = source->recording() ? *source->recording() : RecordingInfo{};
   const std::string recording_dir = source->recording() ? info.directory : std::string();
@@ -278,7 +292,8 @@ ReplaySummary RunReplay(const ReplayOptions& o) {
 
   std::ostringstream json;
   json << "{\"recording\": \"" << o.recording << "\", \"camera\": \"" << camera.name << "\", \"filter\": \""
-       << camera.filter_kind << "\", \"frames\": " << s.frames << ", \"solved\": " << s.solved
+       << camera.filter_kind << "\", \"lambda_s\": " << solved_at.lambda_s << ", \"lambda_r\": " << solved_at.lambda_r
+       << ", \"frames\": " << s.frames << ", \"solved\": " << s.solved
        << ", \"reference\": " << s.reference << ", \"invalid\": " << s.invalid << ", \"events\": " << s.events
        << ", \"event_frames\": " << s.event_frames << ", \"truth_frames\": " << s.truth_frames
        << ", \"present_frames\": " << s.present_frames << ", \"detectable_frames\": " << s.detectable_frames
@@ -314,6 +329,7 @@ ReplaySummary RunReplay(const ReplayOptions& o) {
        << " |\n"
        << "| events started without an occluder (false alarms) | " << s.false_alarm_events << " |\n";
   }
+  md << "| regularization | lambda_s " << solved_at.lambda_s << ", lambda_r " << solved_at.lambda_r << " |\n";
   md << "| filter latency | " << Num(s.filter_latency_s, 2) << " s |\n"
      << "| solve per frame p50 / p99 | " << Num(s.solve_ms_p50, 2) << " / " << Num(s.solve_ms_p99, 2) << " ms |\n"
      << "| whole frame (preprocess + solve + detect) p50 / p99 | " << Num(s.frame_ms_p50, 2) << " / "

@@ -26,6 +26,9 @@ struct ReplayOptions {
   std::string output_dir;
   std::string camera;           // with a config: which camera (default: the first)
   std::string filter;           // override filter.kind ("" = as configured)
+  // Override regularization: "scene" = the scene's (model's) lambdas, or
+  // "LS,LR"; "" = as configured (the daemon's default, config.h).
+  std::string lambdas;
   double tolerance_deg = 6;
   double fps = 0;               // override the recording's frame rate (needed for plain image folders)
   bool realtime = false;

@@ -227,27 +227,42 @@ bool PrepareRhs(const Model& model, const Eigen::Ref<const Eigen::MatrixXf>& y, 
   return true;
 }
 
-// z = A^T y over valid pixels, columns = frame channels of system g, at the
-// precision ResolvePrecision picks: the fixed-point copy (a quarter of the
-// bytes of double), float32 products, or double accumulation in column
-// blocks so that no full double copy of A is made.
-Eigen::MatrixXd Correlate(const Model& model, int g, const Eigen::Ref<const Eigen::MatrixXf>& y,
-                          const std::vector<int>& excluded, ProductPrecision requested) {
+// z = A^T y over valid pixels for the frame columns `cols` of system g, at
+// the precision ResolvePrecision picks: the fixed-point copy (a quarter of
+// the bytes of double), float32 products, or double accumulation in column
+// blocks so that no full double copy of A is made. The columns are read in
+// place; a copy is made only to zero excluded pixels (this runs per frame:
+// large temporaries here showed up as page faults in a profile).
+Eigen::MatrixXd Correlate(const Model& model, int g, const Eigen::Ref<const Eigen::MatrixXf>& dy,
+                          const std::vector<int>& cols, const std::vector<int>& excluded, ProductPrecision requested) {
   const Eigen::MatrixXf& A = model.transport.A[g];
-  Eigen::MatrixXf masked = y;
-  for (int i : excluded) masked.row(i).setZero();
-  Eigen::MatrixXf z(A.cols(), masked.cols());
-  switch (ResolvePrecision(model, g, requested)) {
-    case ProductPrecision::kFloat64: return CorrelateInDouble(A, masked);
-    case ProductPrecision::kFixed16:
-      model.compact_a[g].TransposeTimes(masked, &z);
-      return z.cast<double>();
-    default:
-      // One matrix-vector product per channel: Eigen's gemm path for a
-      // [N x M] x [M x 3] product is about 2x slower than three gemv here.
-      for (Eigen::Index c = 0; c < masked.cols(); ++c) z.col(c).noalias() = A.transpose() * masked.col(c);
-      return z.cast<double>();
+  const ProductPrecision precision = ResolvePrecision(model, g, requested);
+  Eigen::MatrixXd z(A.cols(), static_cast<Eigen::Index>(cols.size()));
+  Eigen::VectorXf masked, zf(A.cols());
+  for (std::size_t k = 0; k < cols.size(); ++k) {
+    const float* y = dy.col(cols[k]).data();
+    if (!excluded.empty()) {
+      masked = dy.col(cols[k]);
+      for (int i : excluded) masked[i] = 0;
+      y = masked.data();
+    }
+    const Eigen::Map<const Eigen::VectorXf> column(y, dy.rows());
+    const auto out = static_cast<Eigen::Index>(k);
+    switch (precision) {
+      case ProductPrecision::kFloat64: z.col(out) = CorrelateInDouble(A, column); break;
+      case ProductPrecision::kFixed16:
+        model.compact_a[g].TransposeTimes(y, zf.data());
+        z.col(out) = zf.cast<double>();
+        break;
+      default:
+        // One matrix-vector product per channel: Eigen's gemm path for a
+        // [N x M] x [M x 3] product is about 2x slower than three gemv here.
+        zf.noalias() = A.transpose() * column;
+        z.col(out) = zf.cast<double>();
+        break;
+    }
   }
+  return z;
 }
 
 // B without the excluded pixels' rows of A: exact removal from A^T A.
@@ -341,9 +356,7 @@ SolveStatus SolveDifferential(const Model& model, const Eigen::Ref<const Eigen::
   status = ForEachGroup(model, static_cast<int>(dy.cols()), [&](int g, const std::vector<int>& cols) -> SolveStatus {
     const ChannelSystem& sys = model.systems[g];
     const Eigen::MatrixXf& A = model.transport.A[g];
-    Eigen::MatrixXf y(dy.rows(), static_cast<Eigen::Index>(cols.size()));
-    for (size_t k = 0; k < cols.size(); ++k) y.col(static_cast<Eigen::Index>(k)) = dy.col(cols[k]);
-    const Eigen::MatrixXd rhs = Correlate(model, g, y, excluded, options.product);
+    const Eigen::MatrixXd rhs = Correlate(model, g, dy, cols, excluded, options.product);
     const int k = static_cast<int>(excluded.size());
     // Picks the path once; `solve` then applies it to any right-hand side
     // (the refinement step reuses it).
@@ -432,10 +445,8 @@ SolveStatus EstimateNonNegative(const Model& model, const Eigen::Ref<const Eigen
   status = ForEachGroup(model, static_cast<int>(y.cols()), [&](int g, const std::vector<int>& cols) -> SolveStatus {
     const ChannelSystem& sys = model.systems[g];
     const Eigen::MatrixXf& A = model.transport.A[g];
-    Eigen::MatrixXf yg(y.rows(), static_cast<Eigen::Index>(cols.size()));
-    for (size_t k = 0; k < cols.size(); ++k) yg.col(static_cast<Eigen::Index>(k)) = y.col(cols[k]);
     // The ADMM iterations re-use b many times: its accuracy matters more than one product's cost.
-    const Eigen::MatrixXd b = Correlate(model, g, yg, excluded,
+    const Eigen::MatrixXd b = Correlate(model, g, y, cols, excluded,
                                         sys.factor.rcond < kDoubleAccumulationRcond ? ProductPrecision::kFloat64
                                                                                    : ProductPrecision::kFloat32);
     Eigen::MatrixXd B = excluded.empty() ? sys.B : Downdated(sys, A, excluded);
