@@ -77,6 +77,7 @@ const Model& BenchModel() {
     m.systems.push_back(BuildChannelSystem(m.transport.A[0], m.transport.grid, m.transport.kept_texels,
                                            m.regularization, "benchmark model"));
     m.factor_note = "LLT";
+    m.DeriveCompactTransport();
     return m;
   }();
   return model;
@@ -95,9 +96,10 @@ double TransportBytes(const Model& model) {
   return static_cast<double>(model.transport.A[0].size()) * sizeof(float);
 }
 
-// frames/s, A's bytes streamed per second and that as a fraction of the floor.
-void ReportFrameCounters(benchmark::State& state, const Model& model) {
-  const double bytes = TransportBytes(model);
+// frames/s, A's bytes streamed per second and that as a fraction of the floor
+// (`bytes`: of the copy of A the solve reads; default the float32 one).
+void ReportFrameCounters(benchmark::State& state, const Model& model, double bytes = 0) {
+  if (bytes == 0) bytes = TransportBytes(model);
   state.counters["frames/s"] = benchmark::Counter(1, benchmark::Counter::kIsIterationInvariantRate);
   state.counters["A_bytes/s"] = benchmark::Counter(bytes, benchmark::Counter::kIsIterationInvariantRate);
   state.counters["fraction_of_55GBps"] =
@@ -171,9 +173,13 @@ void BM_SolveDifferential(benchmark::State& state) {
 }
 BENCHMARK(BM_SolveDifferential)->ArgName("channels")->Arg(1)->Arg(3)->UseRealTime()->Unit(benchmark::kMillisecond);
 
-// Arg: 0 = the default solve, 1 = without the backward-error check, 2 = with
-// A^T y accumulated in double (what an ill-conditioned model gets: forced
-// here by lowering the stored rcond below the switch, same factor).
+// Arg: 0 = the default solve (A^T y at the precision the model's condition
+// picks: float32 for this synthetic model), 1 = without the backward-error
+// check, 2 = with A^T y accumulated in double (what an ill-conditioned model
+// gets: forced here by lowering the stored rcond below the switch, same
+// factor), 3 = A^T y from the 16-bit fixed-point copy of A (what a model
+// with condition below 2e4, such as the demo scene, gets), 4 = the same
+// without the check.
 void BM_SolveDifferentialVariants(benchmark::State& state) {
   static const Model stiff = [] {
     Model m = BenchModel();
@@ -183,20 +189,24 @@ void BM_SolveDifferentialVariants(benchmark::State& state) {
   const Model& model = state.range(0) == 2 ? stiff : BenchModel();
   const Eigen::MatrixXf dy = RandomFrame(model.kept_pixels(), 1, 3);
   SolveOptions options;
-  options.check_backward_error = state.range(0) != 1;
+  options.check_backward_error = state.range(0) != 1 && state.range(0) != 4;
+  const bool fixed = state.range(0) >= 3;
+  if (fixed) options.product = ProductPrecision::kFixed16;
   Eigen::MatrixXd dx;
   for (auto _ : state) {
     const SolveStatus status = SolveDifferential(model, dy, {}, &dx, options);
     benchmark::DoNotOptimize(status.code);
     benchmark::DoNotOptimize(dx.data());
   }
-  ReportFrameCounters(state, model);
+  ReportFrameCounters(state, model, fixed ? static_cast<double>(model.compact_a[0].bytes()) : 0);
 }
 BENCHMARK(BM_SolveDifferentialVariants)
     ->ArgName("variant")
     ->Arg(0)
     ->Arg(1)
     ->Arg(2)
+    ->Arg(3)
+    ->Arg(4)
     ->UseRealTime()
     ->Unit(benchmark::kMillisecond);
 
