@@ -81,12 +81,14 @@ class DemoReplay : public ::testing::Test {
     ASSERT_TRUE(built_) << "building the demo model failed";
     ASSERT_TRUE(fs::exists(Demo("walk/recording.yaml"))) << "recordings/demo/walk is missing";
   }
-  static ReplaySummary Replay(const std::string& recording, const fs::path& out, const std::string& filter = "") {
+  static ReplaySummary Replay(const std::string& recording, const fs::path& out, const std::string& filter = "",
+                              const std::string& lambdas = "") {
     ReplayOptions o;
     o.model_or_config = model_.string();
     o.recording = recording;
     o.output_dir = out.string();
     o.filter = filter;
+    o.lambdas = lambdas;
     return RunReplay(o);
   }
   static inline fs::path shared_, model_;
@@ -95,7 +97,8 @@ class DemoReplay : public ::testing::Test {
 
 // Acceptance (issue 6): with temporal integration the walking occluder is
 // tracked within 6 degrees on at least 90% of the frames where it is
-// detectable; single-frame maps of the same 8-bit frames mostly are not.
+// detectable; single-frame maps of the same 8-bit frames, at umbrad's
+// lambdas, mostly are not.
 TEST_F(DemoReplay, WalkingOccluderIsTrackedWithTemporalIntegration) {
   const fs::path out = testing::ScratchDir("umbrad_walk");
   const ReplaySummary s = Replay(Demo("walk").string(), out);
@@ -133,6 +136,22 @@ TEST_F(DemoReplay, WalkingOccluderIsTrackedWithTemporalIntegration) {
 TEST_F(DemoReplay, SingleFrameDetectionDoesNotTrack) {
   const ReplaySummary s = Replay(Demo("walk").string(), testing::ScratchDir("umbrad_walk_none"), "none");
   EXPECT_LT(s.tracked_fraction, 0.5) << "tracked " << s.tracked_frames << " of " << s.detectable_frames;
+}
+
+// The same frames at the scene's stronger lambdas (umbrad solves at weaker
+// ones of its own, daemon/config.h): the spatial regularisation alone then
+// localises most single frames, and the walker is still tracked.
+TEST_F(DemoReplay, SceneLambdasLocaliseSingleFrames) {
+  const fs::path out = testing::ScratchDir("umbrad_walk_scene_lambdas");
+  const ReplaySummary s = Replay(Demo("walk").string(), out, "", "scene");
+  EXPECT_GT(s.single_localised_fraction, 0.5)
+      << "single frames localised " << s.single_localised_frames << " of " << s.detectable_frames;
+  EXPECT_GE(s.tracked_fraction, 0.9) << "tracked " << s.tracked_frames << " of " << s.detectable_frames;
+  EXPECT_EQ(s.false_alarm_events, 0);
+  const std::string summary = ReadText(out / "summary.json");
+  EXPECT_NE(summary.find("\"lambda_s\": 1,"), std::string::npos) << summary;
+  EXPECT_THROW(Replay(Demo("walk").string(), out, "", "1,2,3"), std::invalid_argument);
+  EXPECT_THROW(Replay(Demo("walk").string(), out, "", "0,0"), std::invalid_argument);
 }
 
 TEST_F(DemoReplay, StaticCompanionRaisesNoEvent) {
