@@ -16,7 +16,7 @@
 // | kCholeskyDouble      | A^T dy accumulated in double, two triangular solves:  | yes    |
 // |                      | the accurate reference (SolveDifferential's path for  |        |
 // |                      | models with rcond < 1e-6)                             |        |
-// | kDenseOperator       | dx = P dy, P = B^-1 A^T precomputed in double,       | 2^-16  |
+// | kDenseOperator       | dx = P dy, P = B^-1 A^T precomputed in double,       | 2^-15  |
 // |                      | stored in 16-bit fixed point per texel (fixed16.h):  |        |
 // |                      | one matrix-vector product                            |        |
 // | kDenseFloat          | the same with P stored in float32                    | float  |

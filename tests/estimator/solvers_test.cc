@@ -127,7 +127,7 @@ Eigen::MatrixXd FloatReference(const Model& m, const Eigen::MatrixXf& dy) {
 // condition number: how far any float-accumulated solve may be from exact.
 double FloatTolerance(const Model& m) { return 1e-7 * m.ConditionEstimate(); }
 
-// The dense operator's fixed-point copy keeps each entry to 2^-16 of its
+// The dense operator's fixed-point copy keeps each entry to 2^-15 of its
 // texel's largest (fixed16.h); P dy cancels strongly (B^-1 has entries of
 // both signs), so relative to ||P dy|| that is about 1e-4 on these models.
 constexpr double kFixedOperatorTolerance = 5e-4;
