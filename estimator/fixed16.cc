@@ -20,7 +20,9 @@ Fixed16Matrix::Fixed16Matrix(const Eigen::MatrixXf& a)
   if (!a.allFinite()) throw std::invalid_argument("Fixed16Matrix: the matrix has non-finite entries");
   data_.assign(static_cast<std::size_t>(stride_ * cols_), 0);
   scale_.assign(static_cast<std::size_t>(cols_), 0.0f);
+  double error2 = 0, norm2 = 0;
   for (Eigen::Index j = 0; j < cols_; ++j) {
+    norm2 += a.col(j).cast<double>().squaredNorm();
     const float largest = a.col(j).cwiseAbs().maxCoeff();
     if (!(largest > 0)) continue;  // an all-zero column stays zero
     const float scale = largest / 32767.0f;
@@ -32,9 +34,12 @@ Fixed16Matrix::Fixed16Matrix(const Eigen::MatrixXf& a)
       const double q = std::clamp(std::round(v), -32767.0, 32767.0);
       carry = v - q;
       column[i] = static_cast<std::int16_t>(q);
+      const double error = q * static_cast<double>(scale) - static_cast<double>(a(i, j));
+      error2 += error * error;
     }
     scale_[static_cast<std::size_t>(j)] = scale;
   }
+  relative_error_ = norm2 > 0 ? std::sqrt(error2 / norm2) : 0.0;
 }
 
 namespace {

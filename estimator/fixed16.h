@@ -49,6 +49,11 @@ class Fixed16Matrix {
     return static_cast<double>(scale_[static_cast<std::size_t>(j)]) *
            static_cast<double>(data_[static_cast<std::size_t>(j * stride_ + i)]);
   }
+  // ||A - decoded||_F / ||A||_F, measured when made: small when the entries
+  // of each column are of similar size, large when a few entries dwarf the
+  // rest (their scale leaves the others few bits). SolveDifferential uses
+  // the copy only below kFixed16MaxRelativeError (estimator/model.h).
+  double relative_error() const { return relative_error_; }
   // One step relative to a column's largest magnitude (1 / 32767): the bound
   // of each entry's error; partial sums of the errors stay within half of it.
   static constexpr double kRelativeStep = 1.0 / 32767.0;
@@ -58,6 +63,7 @@ class Fixed16Matrix {
   Eigen::Index stride_ = 0;          // rows rounded up to a multiple of 16 (zero padded)
   std::vector<std::int16_t> data_;   // column-major, stride_ entries per column
   std::vector<float> scale_;         // s_j
+  double relative_error_ = 0;
 };
 
 }  // namespace umbra

@@ -115,7 +115,8 @@ ProductPrecision ResolvePrecision(const Model& model, int system, ProductPrecisi
   if (requested != ProductPrecision::kAuto) return requested;
   const double rcond = model.systems[system].factor.rcond;
   if (rcond < kDoubleAccumulationRcond) return ProductPrecision::kFloat64;
-  if (rcond >= kFixed16Rcond && has_compact) return ProductPrecision::kFixed16;
+  if (rcond >= kFixed16Rcond && has_compact && model.compact_a[system].relative_error() <= kFixed16MaxRelativeError)
+    return ProductPrecision::kFixed16;
   return ProductPrecision::kFloat32;
 }
 

@@ -105,7 +105,7 @@ const char* ExclusionName(Exclusion e);
 // How SolveDifferential forms A^T dy. The rounding of this product is
 // amplified by up to the condition number of B (docs/STABILITY.md), so kAuto
 // picks the cheapest that stays accurate for the model:
-//   rcond >= kFixed16Rcond:  kFixed16 (model.compact_a; half the bytes of float)
+//   rcond >= kFixed16Rcond and a faithful copy: kFixed16 (model.compact_a; half the bytes of float)
 //   rcond >= kDoubleAccumulationRcond: kFloat32
 //   below: kFloat64 (A converted to double a block at a time).
 enum class ProductPrecision { kAuto, kFixed16, kFloat32, kFloat64 };
@@ -119,6 +119,12 @@ const char* ProductPrecisionName(ProductPrecision p);
 // The limit (condition 2e4) keeps every frame within the 1e-3 the report
 // asks of an exact solver (docs/BENCHMARKS.md).
 constexpr double kFixed16Rcond = 5e-5;
+// And only while the copy is faithful as a whole: ||A - decoded||_F below
+// this fraction of ||A||_F (Fixed16Matrix::relative_error; 2e-5 on the demo
+// and the report's scenes, whose columns hold entries of similar size). A
+// transport in which a few pixels dwarf the rest of a column would leave
+// those few bits; it gets float32 products instead.
+constexpr double kFixed16MaxRelativeError = 1e-4;
 // Below this reciprocal condition number the float32 rounding of A^T y
 // (~1e-7 relative) would dominate the solution error, so A^T y is
 // accumulated in double.

@@ -120,6 +120,29 @@ TEST(Fixed16Matrix, ProductIsWithinTheRoundingBoundOfTheFloatMatrix) {
   EXPECT_LT(worst_ratio, 0.1);
 }
 
+TEST(Fixed16Matrix, RelativeErrorMeasuresHowFaithfulTheCopyIs) {
+  // Entries of similar size: about one step / sqrt(3) relative.
+  Eigen::MatrixXf even = Eigen::MatrixXf::Constant(1000, 4, 1.0f) + 0.1f * Eigen::MatrixXf::Random(1000, 4);
+  const Fixed16Matrix q(even);
+  EXPECT_GT(q.relative_error(), 0.1 * Fixed16Matrix::kRelativeStep);
+  EXPECT_LT(q.relative_error(), Fixed16Matrix::kRelativeStep);
+  // One entry 1e4 times the rest of its column: the rest keep ~2 bits, and
+  // the whole-matrix measure shows it although the spike dominates ||A||.
+  Eigen::MatrixXf spiky = even;
+  spiky.row(3) *= 1e4f;
+  const Fixed16Matrix s(spiky);
+  EXPECT_GT(s.relative_error(), 10 * q.relative_error());
+  double error2 = 0, norm2 = 0;
+  for (int j = 0; j < 4; ++j)
+    for (int i = 0; i < 1000; ++i) {
+      if (i == 3) continue;
+      error2 += std::pow(s.Decoded(i, j) - spiky(i, j), 2);
+      norm2 += std::pow(spiky(i, j), 2);
+    }
+  EXPECT_GT(std::sqrt(error2 / norm2), 1e3 * q.relative_error()) << "the ordinary entries lost their precision";
+  EXPECT_EQ(Fixed16Matrix(Eigen::MatrixXf::Zero(5, 2)).relative_error(), 0.0);
+}
+
 TEST(Fixed16Matrix, RepresentableEntriesAreExact) {
   // Integers with a column maximum of 32767 are stored exactly; with integer
   // y the float sums below 2^24 are exact too.

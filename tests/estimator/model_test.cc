@@ -453,6 +453,15 @@ TEST(SolveDifferential, PrecisionOfTheFrameProductFollowsTheCondition) {
   stripped.compact_a.clear();
   EXPECT_EQ(ResolvePrecision(stripped, 0, ProductPrecision::kAuto), ProductPrecision::kFloat32);
   EXPECT_EQ(ResolvePrecision(stripped, 0, ProductPrecision::kFixed16), ProductPrecision::kFloat32);
+  // A transport whose columns are dominated by one bright pixel (1e3 times
+  // the rest) would keep too few bits of the others: float32 instead.
+  Eigen::MatrixXf spiky = A;
+  spiky.row(7) *= 1000.0f;
+  const Model dominated = BuildModel(MakeTransport(kGrid, {spiky}), SceneWith(1.0, 1e-1));
+  ASSERT_GE(dominated.systems[0].factor.rcond, kFixed16Rcond);
+  EXPECT_GT(dominated.compact_a[0].relative_error(), kFixed16MaxRelativeError);
+  EXPECT_LT(good.compact_a[0].relative_error(), kFixed16MaxRelativeError);
+  EXPECT_EQ(ResolvePrecision(dominated, 0, ProductPrecision::kAuto), ProductPrecision::kFloat32);
 
   // The fixed-point solve against the exact one, on a noise-like frame (the
   // hard case: A^T dy cancels). Its rounding (~1e-5 of sum |A| |dy|) is

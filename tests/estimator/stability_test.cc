@@ -270,6 +270,25 @@ TEST(Stability, HugeDynamicRange) {
     AddRow(c.name, model.ConditionEstimate(), st.backward_error, forward,
            "LLT; forward error from float32 A^T y only");
   }
+  // The same at the scene defaults (lambda_s 1, lambda_r 1e-2), where the
+  // condition is low enough for the 16-bit fixed-point copy of A: its
+  // rounding (2^-15 of each column's largest entry, error-diffused) is what
+  // remains.
+  const Model defaults = BuildModel(t, SphereScene(1.0, 1e-2));
+  ASSERT_EQ(ResolvePrecision(defaults, 0, ProductPrecision::kAuto), ProductPrecision::kFixed16)
+      << "condition " << defaults.ConditionEstimate() << ", copy error " << defaults.compact_a[0].relative_error();
+  for (const Case& c : cases) {
+    const Eigen::MatrixXf y = (A * c.x).cast<float>();
+    Eigen::MatrixXd dx;
+    const SolveStatus st = SolveDifferential(defaults, y, {}, &dx);
+    ASSERT_TRUE(st.ok());
+    ASSERT_TRUE(dx.allFinite());
+    EXPECT_LE(st.backward_error, 1e-12);
+    const double forward = RelErr(dx, ReferenceSolve(defaults.systems[0].B, A.transpose() * y.cast<double>()));
+    EXPECT_LE(forward, 1e-3) << c.name;
+    AddRow(c.name + ", lambda_s 1, lambda_r 1e-2", defaults.ConditionEstimate(), st.backward_error, forward,
+           "LLT; forward error from the fixed-point A^T y only");
+  }
 }
 
 // Exposure scaled by 1e-6 and 1e6: dx scales by the same factor up to the
