@@ -124,11 +124,8 @@ void Fixed16Matrix::TransposeTimes(const Eigen::Ref<const Eigen::MatrixXf>& y, E
     throw std::invalid_argument("Fixed16Matrix: the vector has " + std::to_string(y.rows()) + " rows, the matrix " +
                                 std::to_string(rows_));
   z->resize(cols_, y.cols());
-  Eigen::VectorXf column;
-  for (Eigen::Index k = 0; k < y.cols(); ++k) {
-    column = y.col(k);  // contiguous
-    TransposeTimes(column.data(), z->col(k).data());
-  }
+  // A Ref<const MatrixXf> has unit inner stride: each column is contiguous.
+  for (Eigen::Index k = 0; k < y.cols(); ++k) TransposeTimes(y.col(k).data(), z->col(k).data());
 }
 
 }  // namespace umbra

@@ -28,9 +28,8 @@ Eigen::VectorXd CorrelateColumn(const Model& model, int g, const Eigen::Ref<cons
   switch (ResolvePrecision(model, g, ProductPrecision::kAuto)) {
     case ProductPrecision::kFloat64: return CorrelateInDouble(A, y);
     case ProductPrecision::kFixed16: {
-      const Eigen::VectorXf column = y;
       Eigen::VectorXf z(A.cols());
-      model.compact_a[g].TransposeTimes(column.data(), z.data());
+      model.compact_a[g].TransposeTimes(y.data(), z.data());  // a Ref to a vector is contiguous
       return z.cast<double>();
     }
     default: {
@@ -237,12 +236,10 @@ class CholeskySolver final : public DifferentialSolver {
     solve_options_.product =
         options_.kind == SolverKind::kCholeskyFloat ? ProductPrecision::kFloat32 : ProductPrecision::kAuto;
     const double m = model.kept_pixels(), n = model.kept_texels();
-    double a_bytes = m * n * sizeof(float);
-    switch (ResolvePrecision(model, 0, solve_options_.product)) {
-      case ProductPrecision::kFixed16: a_bytes = static_cast<double>(model.compact_a[0].bytes()); break;
-      case ProductPrecision::kFloat64: a_bytes = m * n * sizeof(float); break;  // converted on the fly
-      default: break;
-    }
+    // The float copy of A also for kFloat64 (converted on the fly).
+    const double a_bytes = ResolvePrecision(model, 0, solve_options_.product) == ProductPrecision::kFixed16
+                               ? static_cast<double>(model.compact_a[0].bytes())
+                               : m * n * sizeof(float);
     // A once; each triangular solve reads half of L; the check reads half of B.
     cost_.bytes_per_frame = a_bytes + n * n * sizeof(double);
     cost_.flops_per_frame = 2 * m * n + 2 * n * n;
@@ -348,12 +345,11 @@ class DenseOperatorSolver final : public DifferentialSolver {
     SolveStatus status;
     dx->setZero(model_.kept_texels(), std::max<Eigen::Index>(dy.cols(), 1));
     if (!CheckFrame(dy, &status)) return status;
-    Eigen::VectorXf z(model_.kept_texels()), column;
+    Eigen::VectorXf z(model_.kept_texels());
     for (Eigen::Index c = 0; c < dy.cols(); ++c) {
       const int g = Group(static_cast<int>(c));
       if (!compact_pt_.empty()) {
-        column = dy.col(c);
-        compact_pt_[g]->TransposeTimes(column.data(), z.data());
+        compact_pt_[g]->TransposeTimes(dy.col(c).data(), z.data());  // columns of dy are contiguous
       } else {
         z.noalias() = pt_[g]->transpose() * dy.col(c);
       }
