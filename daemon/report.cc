@@ -1014,11 +1014,11 @@ std::vector<SolverRun> CompareSolvers(const Model& model, const TestSet& set, co
   // measurement (which streams and frees 256 MiB) ran about 1.5x slower
   // than the same solver later in the same run; one second of the default
   // solve first makes the order of the solvers irrelevant.
-  {
-    SolverOptions warm;
-    auto solver = factory->Make(warm);
+  if (set.dy.cols() > 0) {
+    auto solver = factory->Make(SolverOptions{});
     const auto start = Clock::now();
-    for (Eigen::Index j = 0; Seconds(start, Clock::now()) < 1.0; j = (j + 1) % set.dy.cols()) solver->Solve(set.dy.col(j), &one);
+    for (Eigen::Index j = 0; Seconds(start, Clock::now()) < 1.0; j = (j + 1) % set.dy.cols())
+      solver->Solve(set.dy.col(j), &one);
   }
   std::vector<SolverRun> runs;
   for (const SolverOptions& o : settings) {
