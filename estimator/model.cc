@@ -97,16 +97,6 @@ void Model::DeriveCompactTransport() {
   for (const Eigen::MatrixXf& a : transport.A) compact_a.emplace_back(a);
 }
 
-const char* ProductPrecisionName(ProductPrecision p) {
-  switch (p) {
-    case ProductPrecision::kAuto: return "auto";
-    case ProductPrecision::kFixed16: return "fixed16";
-    case ProductPrecision::kFloat32: return "float32";
-    case ProductPrecision::kFloat64: return "float64";
-  }
-  return "?";
-}
-
 ProductPrecision ResolvePrecision(const Model& model, int system, ProductPrecision requested) {
   const bool has_compact = static_cast<int>(model.compact_a.size()) > system &&
                            model.compact_a[system].rows() == model.transport.A[system].rows() &&
@@ -118,6 +108,32 @@ ProductPrecision ResolvePrecision(const Model& model, int system, ProductPrecisi
   if (rcond >= kFixed16Rcond && has_compact && model.compact_a[system].relative_error() <= kFixed16MaxRelativeError)
     return ProductPrecision::kFixed16;
   return ProductPrecision::kFloat32;
+}
+
+Eigen::MatrixXd TransposeProduct(const Model& model, int system, const Eigen::Ref<const Eigen::MatrixXf>& y,
+                                 ProductPrecision requested) {
+  const Eigen::MatrixXf& A = model.transport.A[system];
+  switch (ResolvePrecision(model, system, requested)) {
+    case ProductPrecision::kFloat64: return CorrelateInDouble(A, y);
+    case ProductPrecision::kFixed16: {
+      Eigen::MatrixXf z;
+      model.compact_a[system].TransposeTimes(y, &z);
+      return z.cast<double>();
+    }
+    default: {
+      // One matrix-vector product per column: Eigen's gemm path for a
+      // [N x M] x [M x 3] product is about 2x slower than three gemv here.
+      Eigen::MatrixXf z(A.cols(), y.cols());
+      for (Eigen::Index c = 0; c < y.cols(); ++c) z.col(c).noalias() = A.transpose() * y.col(c);
+      return z.cast<double>();
+    }
+  }
+}
+
+double TransposeProductBytes(const Model& model, int system, ProductPrecision requested) {
+  if (ResolvePrecision(model, system, requested) == ProductPrecision::kFixed16)
+    return static_cast<double>(model.compact_a[system].bytes());
+  return static_cast<double>(model.transport.A[system].size()) * sizeof(float);
 }
 
 double Model::ConditionEstimate() const {
@@ -228,44 +244,23 @@ bool PrepareRhs(const Model& model, const Eigen::Ref<const Eigen::MatrixXf>& y, 
   return true;
 }
 
-// z = A^T y over valid pixels for the frame columns `cols` of system g, at
-// the precision ResolvePrecision picks: the fixed-point copy (a quarter of
-// the bytes of double), float32 products, or double accumulation in column
-// blocks so that no full double copy of A is made. The columns are read in
-// place; a copy is made only to zero excluded pixels (this runs per frame:
-// large temporaries here showed up as page faults in a profile).
+// z = A^T y over valid pixels for the frame columns `cols` of system g
+// (TransposeProduct). The frame is read in place; a copy is made only to
+// pick columns of an RGB frame or to zero excluded pixels (this runs per
+// frame: large temporaries here showed up as page faults in a profile).
 Eigen::MatrixXd Correlate(const Model& model, int g, const Eigen::Ref<const Eigen::MatrixXf>& dy,
                           const std::vector<int>& cols, const std::vector<int>& excluded, ProductPrecision requested) {
-  const Eigen::MatrixXf& A = model.transport.A[g];
-  const ProductPrecision precision = ResolvePrecision(model, g, requested);
-  Eigen::MatrixXd z(A.cols(), static_cast<Eigen::Index>(cols.size()));
-  Eigen::VectorXf masked, zf(A.cols());
-  for (std::size_t k = 0; k < cols.size(); ++k) {
-    const float* y = dy.col(cols[k]).data();
-    if (!excluded.empty()) {
-      masked = dy.col(cols[k]);
-      for (int i : excluded) masked[i] = 0;
-      y = masked.data();
-    }
-    const Eigen::Map<const Eigen::VectorXf> column(y, dy.rows());
-    const auto out = static_cast<Eigen::Index>(k);
-    switch (precision) {
-      case ProductPrecision::kFloat64: z.col(out) = CorrelateInDouble(A, column); break;
-      case ProductPrecision::kFixed16:
-        model.compact_a[g].TransposeTimes(y, zf.data());
-        z.col(out) = zf.cast<double>();
-        break;
-      default:
-        // One matrix-vector product per channel: Eigen's gemm path for a
-        // [N x M] x [M x 3] product is about 2x slower than three gemv here.
-        zf.noalias() = A.transpose() * column;
-        z.col(out) = zf.cast<double>();
-        break;
-    }
+  if (excluded.empty()) {
+    if (cols.size() == 1) return TransposeProduct(model, g, dy.col(cols[0]), requested);
+    bool all = static_cast<Eigen::Index>(cols.size()) == dy.cols();
+    for (std::size_t k = 0; all && k < cols.size(); ++k) all = cols[k] == static_cast<int>(k);
+    if (all) return TransposeProduct(model, g, dy, requested);
   }
-  return z;
+  Eigen::MatrixXf y(dy.rows(), static_cast<Eigen::Index>(cols.size()));
+  for (std::size_t k = 0; k < cols.size(); ++k) y.col(static_cast<Eigen::Index>(k)) = dy.col(cols[k]);
+  for (int i : excluded) y.row(i).setZero();
+  return TransposeProduct(model, g, y, requested);
 }
-
 // B without the excluded pixels' rows of A: exact removal from A^T A.
 Eigen::MatrixXd Downdated(const ChannelSystem& sys, const Eigen::MatrixXf& A, const std::vector<int>& excluded) {
   Eigen::MatrixXd bad(static_cast<Eigen::Index>(excluded.size()), A.cols());

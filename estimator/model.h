@@ -109,7 +109,6 @@ const char* ExclusionName(Exclusion e);
 //   rcond >= kDoubleAccumulationRcond: kFloat32
 //   below: kFloat64 (A converted to double a block at a time).
 enum class ProductPrecision { kAuto, kFixed16, kFloat32, kFloat64 };
-const char* ProductPrecisionName(ProductPrecision p);
 // With error diffusion (fixed16.h) the fixed-point A^T dy is about as
 // accurate as float32 products on frames with a change: on the demo model at
 // condition 1.4e4 the solve deviates from the exact one by 3e-5 (float32:
@@ -131,6 +130,15 @@ constexpr double kFixed16MaxRelativeError = 1e-4;
 constexpr double kDoubleAccumulationRcond = 1e-6;
 // The precision kAuto resolves to for a model's channel system.
 ProductPrecision ResolvePrecision(const Model& model, int system, ProductPrecision requested);
+// A^T y for the columns of y [kept_pixels x C] with system `system`'s
+// transport, at the precision ResolvePrecision picks for `requested`. Every
+// per-frame solver forms its right-hand side with it (after zeroing
+// excluded pixels), so they all start from the same one.
+Eigen::MatrixXd TransposeProduct(const Model& model, int system, const Eigen::Ref<const Eigen::MatrixXf>& y,
+                                 ProductPrecision requested = ProductPrecision::kAuto);
+// The bytes of the copy of A that TransposeProduct streams (the float32 one
+// also for kFloat64, which converts it on the fly).
+double TransposeProductBytes(const Model& model, int system, ProductPrecision requested = ProductPrecision::kAuto);
 
 struct SolveOptions {
   // Up to this many excluded pixels are removed exactly by the Woodbury

@@ -20,33 +20,6 @@ double SecondsSince(std::chrono::steady_clock::time_point start) {
 
 double Bytes(const Eigen::MatrixXf& m) { return static_cast<double>(m.size()) * sizeof(float); }
 
-// z = A^T y for one channel of system g at the precision SolveDifferential
-// would pick for it (model.h ResolvePrecision), returned in double, so that
-// the iterative solvers start from the same right-hand side as the direct one.
-Eigen::VectorXd CorrelateColumn(const Model& model, int g, const Eigen::Ref<const Eigen::VectorXf>& y) {
-  const Eigen::MatrixXf& A = model.transport.A[g];
-  switch (ResolvePrecision(model, g, ProductPrecision::kAuto)) {
-    case ProductPrecision::kFloat64: return CorrelateInDouble(A, y);
-    case ProductPrecision::kFixed16: {
-      Eigen::VectorXf z(A.cols());
-      model.compact_a[g].TransposeTimes(y.data(), z.data());  // a Ref to a vector is contiguous
-      return z.cast<double>();
-    }
-    default: {
-      Eigen::VectorXf z(A.cols());
-      z.noalias() = A.transpose() * y;
-      return z.cast<double>();
-    }
-  }
-}
-
-// The bytes of A that one CorrelateColumn streams.
-double CorrelateBytes(const Model& model) {
-  if (ResolvePrecision(model, 0, ProductPrecision::kAuto) == ProductPrecision::kFixed16)
-    return static_cast<double>(model.compact_a[0].bytes());
-  return static_cast<double>(model.kept_pixels()) * model.kept_texels() * sizeof(float);
-}
-
 }  // namespace
 
 const char* SolverKindName(SolverKind kind) {
@@ -117,6 +90,20 @@ bool DifferentialSolver::CheckFrame(const Eigen::Ref<const Eigen::MatrixXf>& dy,
                fmt::format("{}: the frame has non-finite values; frames with invalid pixels need "
                            "SolveDifferential, which removes them exactly",
                            options_.Label())};
+    return false;
+  }
+  return true;
+}
+
+bool DifferentialSolver::CheckBatch(const Eigen::Ref<const Eigen::MatrixXf>& dy, Eigen::MatrixXf* dx,
+                                    SolveStatus* status) const {
+  if (model_.transport.channels != 1) {
+    *status = {SolveCode::kBadInput, "batched solves need a one-channel transport (frames as columns)"};
+    return false;
+  }
+  if (dy.rows() != model_.kept_pixels() || !dy.allFinite()) {
+    dx->setZero(model_.kept_texels(), dy.cols());
+    *status = {SolveCode::kBadInput, "the batch has the wrong number of rows or non-finite values"};
     return false;
   }
   return true;
@@ -236,10 +223,7 @@ class CholeskySolver final : public DifferentialSolver {
     solve_options_.product =
         options_.kind == SolverKind::kCholeskyFloat ? ProductPrecision::kFloat32 : ProductPrecision::kAuto;
     const double m = model.kept_pixels(), n = model.kept_texels();
-    // The float copy of A also for kFloat64 (converted on the fly).
-    const double a_bytes = ResolvePrecision(model, 0, solve_options_.product) == ProductPrecision::kFixed16
-                               ? static_cast<double>(model.compact_a[0].bytes())
-                               : m * n * sizeof(float);
+    const double a_bytes = TransposeProductBytes(model, 0, solve_options_.product);
     // A once; each triangular solve reads half of L; the check reads half of B.
     cost_.bytes_per_frame = a_bytes + n * n * sizeof(double);
     cost_.flops_per_frame = 2 * m * n + 2 * n * n;
@@ -312,12 +296,8 @@ class CholeskyDoubleSolver final : public DifferentialSolver {
     return {};
   }
   SolveStatus SolveBatch(const Eigen::Ref<const Eigen::MatrixXf>& dy, Eigen::MatrixXf* dx) override {
-    if (model_.transport.channels != 1)
-      return {SolveCode::kBadInput, "batched solves need a one-channel transport (frames as columns)"};
-    if (dy.rows() != model_.kept_pixels() || !dy.allFinite()) {
-      dx->setZero(model_.kept_texels(), dy.cols());
-      return {SolveCode::kBadInput, "the batch has the wrong number of rows or non-finite values"};
-    }
+    SolveStatus status;
+    if (!CheckBatch(dy, dx, &status)) return status;
     Eigen::MatrixXd z = CorrelateInDouble(model_.transport.A[0], dy);
     model_.systems[0].factor.SolveInPlace(&z);
     *dx = z.cast<float>();
@@ -358,12 +338,8 @@ class DenseOperatorSolver final : public DifferentialSolver {
     return {};
   }
   SolveStatus SolveBatch(const Eigen::Ref<const Eigen::MatrixXf>& dy, Eigen::MatrixXf* dx) override {
-    if (model_.transport.channels != 1)
-      return {SolveCode::kBadInput, "batched solves need a one-channel transport (frames as columns)"};
-    if (dy.rows() != model_.kept_pixels() || !dy.allFinite()) {
-      dx->setZero(model_.kept_texels(), dy.cols());
-      return {SolveCode::kBadInput, "the batch has the wrong number of rows or non-finite values"};
-    }
+    SolveStatus status;
+    if (!CheckBatch(dy, dx, &status)) return status;
     dx->resize(model_.kept_texels(), dy.cols());
     dx->noalias() = pt_[0]->transpose() * dy;
     return {};
@@ -408,12 +384,8 @@ class LowRankSolver final : public DifferentialSolver {
     return {};
   }
   SolveStatus SolveBatch(const Eigen::Ref<const Eigen::MatrixXf>& dy, Eigen::MatrixXf* dx) override {
-    if (model_.transport.channels != 1)
-      return {SolveCode::kBadInput, "batched solves need a one-channel transport (frames as columns)"};
-    if (dy.rows() != model_.kept_pixels() || !dy.allFinite()) {
-      dx->setZero(model_.kept_texels(), dy.cols());
-      return {SolveCode::kBadInput, "the batch has the wrong number of rows or non-finite values"};
-    }
+    SolveStatus status;
+    if (!CheckBatch(dy, dx, &status)) return status;
     Eigen::MatrixXf c(options_.rank, dy.cols());
     c.noalias() = gt_[0].transpose() * dy;
     dx->resize(model_.kept_texels(), dy.cols());
@@ -435,9 +407,9 @@ class ConjugateGradientSolver final : public DifferentialSolver {
     for (const ChannelSystem& s : model.systems) inverse_diagonal_.push_back(s.B.diagonal().cwiseInverse());
     const double m = model.kept_pixels(), n = model.kept_texels(), it = options_.max_iterations;
     const double products = it + (options_.warm_start ? 1 : 0);  // + the initial residual
-    cost_.bytes_per_frame = CorrelateBytes(model) + products * n * n * sizeof(double);
+    cost_.bytes_per_frame = TransposeProductBytes(model, 0) + products * n * n * sizeof(double);
     cost_.flops_per_frame = 2 * m * n + products * 2 * n * n + it * 12 * n;
-    cost_.operator_bytes = static_cast<std::size_t>(CorrelateBytes(model) + n * n * sizeof(double));
+    cost_.operator_bytes = static_cast<std::size_t>(TransposeProductBytes(model, 0) + n * n * sizeof(double));
   }
   SolveStatus Solve(const Eigen::Ref<const Eigen::MatrixXf>& dy, Eigen::MatrixXd* dx) override {
     SolveStatus status;
@@ -453,7 +425,7 @@ class ConjugateGradientSolver final : public DifferentialSolver {
       const int g = Group(static_cast<int>(c));
       const Eigen::MatrixXd& B = model_.systems[g].B;
       const Eigen::VectorXd& inv_diag = inverse_diagonal_[g];
-      const Eigen::VectorXd b = CorrelateColumn(model_, g, dy.col(c));
+      const Eigen::VectorXd b = TransposeProduct(model_, g, dy.col(c)).col(0);
       Eigen::VectorXd x = previous_.col(c), r = b, q(n);
       if (options_.warm_start) r.noalias() -= B * x;
       Eigen::VectorXd z = inv_diag.cwiseProduct(r), p = z;
@@ -498,9 +470,9 @@ class GradientDescentSolver final : public DifferentialSolver {
       step_.push_back(1.0 / shared->LambdaMax(model, static_cast<int>(g)));
     const double m = model.kept_pixels(), n = model.kept_texels(), it = options_.max_iterations;
     // From x = 0 the first gradient is -b: it - 1 products with B.
-    cost_.bytes_per_frame = CorrelateBytes(model) + (it - 1) * n * n * sizeof(double);
+    cost_.bytes_per_frame = TransposeProductBytes(model, 0) + (it - 1) * n * n * sizeof(double);
     cost_.flops_per_frame = 2 * m * n + (it - 1) * 2 * n * n + it * 3 * n;
-    cost_.operator_bytes = static_cast<std::size_t>(CorrelateBytes(model) + n * n * sizeof(double));
+    cost_.operator_bytes = static_cast<std::size_t>(TransposeProductBytes(model, 0) + n * n * sizeof(double));
   }
   SolveStatus Solve(const Eigen::Ref<const Eigen::MatrixXf>& dy, Eigen::MatrixXd* dx) override {
     SolveStatus status;
@@ -510,7 +482,7 @@ class GradientDescentSolver final : public DifferentialSolver {
     for (Eigen::Index c = 0; c < dy.cols(); ++c) {
       const int g = Group(static_cast<int>(c));
       const Eigen::MatrixXd& B = model_.systems[g].B;
-      const Eigen::VectorXd b = CorrelateColumn(model_, g, dy.col(c));
+      const Eigen::VectorXd b = TransposeProduct(model_, g, dy.col(c)).col(0);
       // Minimises 1/2 x'Bx - b'x: x <- x - (B x - b) / L.
       Eigen::VectorXd x = step_[g] * b, gradient(n);
       for (int it = 1; it < options_.max_iterations; ++it) {

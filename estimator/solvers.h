@@ -135,6 +135,9 @@ class DifferentialSolver {
   DifferentialSolver(const Model& model, SolverOptions options) : model_(model), options_(std::move(options)) {}
   // Shape and finiteness of a frame; false with `status` set.
   bool CheckFrame(const Eigen::Ref<const Eigen::MatrixXf>& dy, SolveStatus* status) const;
+  // The same for a batch (a one-channel transport, frames as columns); a
+  // bad batch also gets dx zeroed.
+  bool CheckBatch(const Eigen::Ref<const Eigen::MatrixXf>& dy, Eigen::MatrixXf* dx, SolveStatus* status) const;
   // The system index of frame column c.
   int Group(int column) const { return model_.transport.channels == 1 ? 0 : column; }
 
