@@ -10,11 +10,13 @@
 #include <filesystem>
 #include <fstream>
 #include <iterator>
+#include <limits>
 #include <random>
 #include <string>
 #include <vector>
 
 #include <Eigen/Cholesky>
+
 #include <gtest/gtest.h>
 
 #include "estimator/conventions.h"
@@ -461,6 +463,19 @@ TEST_F(ModelFile, RefusesInconsistentContentsWithAValidChecksum) {
   Rehash(&patched);
   WriteBytes(path, patched);
   EXPECT_TRUE(Contains(LoadError(path), "kept texel index is out of range"));
+}
+
+// A NaN in the stored transport (written by a broken build, checksum valid)
+// is refused at load, naming the file: the fixed-point copy of A made on
+// load would otherwise be garbage.
+TEST_F(ModelFile, RefusesANonFiniteTransportEntry) {
+  Model m = RealModel();
+  m.transport.A[0](3, 5) = std::numeric_limits<float>::quiet_NaN();
+  const fs::path path = dir_ / "nan.umbra";
+  SaveModel(m, path.string());
+  const std::string message = LoadError(path);
+  EXPECT_TRUE(Contains(message, "non-finite")) << message;
+  EXPECT_TRUE(Contains(message, path.string())) << message;
 }
 
 TEST_F(ModelFile, IsUpToDateOnlyForTheSameSceneHash) {
