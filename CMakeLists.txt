@@ -17,6 +17,11 @@ if(UMBRA_NATIVE)
 endif()
 # -Wno-(maybe-)uninitialized: GCC 12 false positives (_mm512_undefined_*) inside Eigen's AVX-512 kernels.
 add_compile_options(-Wall -Wextra -Wno-unused-parameter -Wno-maybe-uninitialized -Wno-uninitialized)
+# CI builds with -Werror (scripts/setup.sh sets it when CI is set): a new warning fails the run.
+option(UMBRA_WERROR "Treat warnings as errors" OFF)
+if(UMBRA_WERROR)
+  add_compile_options(-Werror)
+endif()
 
 option(UMBRA_BUILD_TESTS "Build the test suite" ON)
 option(UMBRA_BUILD_BENCHMARKS "Build the Google Benchmark targets" ON)
@@ -30,11 +35,27 @@ find_package(OpenEXR 3 REQUIRED)
 find_package(yaml-cpp REQUIRED)
 find_package(CLI11 REQUIRED)
 
-# One helper per kind of target.
+# The include rule, enforced by the build: a library of layer L sees only
+# the headers of L and of the layers it links (estimator <- io <- daemon <-
+# cli). Each layer's folder is exposed through its own staging directory
+# (build/include/L/L -> the source folder), so `#include "io/..."` inside
+# estimator/ fails to compile: no include path leads there.
+function(umbra_layer_include_dir layer out)
+  set(dir ${PROJECT_BINARY_DIR}/include/${layer})
+  if(NOT EXISTS ${dir}/${layer})
+    file(MAKE_DIRECTORY ${dir})
+    file(CREATE_LINK ${PROJECT_SOURCE_DIR}/${layer} ${dir}/${layer} SYMBOLIC)
+  endif()
+  set(${out} ${dir} PARENT_SCOPE)
+endfunction()
+
+# One helper per kind of target. The layer is the folder the library lives in.
 function(umbra_library name)
   cmake_parse_arguments(ARG "" "" "SRCS;DEPS" ${ARGN})
   add_library(${name} STATIC ${ARG_SRCS})
-  target_include_directories(${name} PUBLIC ${PROJECT_SOURCE_DIR})
+  file(RELATIVE_PATH layer ${PROJECT_SOURCE_DIR} ${CMAKE_CURRENT_SOURCE_DIR})
+  umbra_layer_include_dir(${layer} include_dir)
+  target_include_directories(${name} PUBLIC ${include_dir})
   target_link_libraries(${name} PUBLIC ${ARG_DEPS})
 endfunction()
 
@@ -69,6 +90,7 @@ endfunction()
 add_subdirectory(estimator)
 add_subdirectory(io)
 add_subdirectory(daemon)
+add_subdirectory(cli)
 
 if(UMBRA_BUILD_TESTS)
   enable_testing()
@@ -76,8 +98,13 @@ if(UMBRA_BUILD_TESTS)
   add_subdirectory(tests)
 endif()
 if(UMBRA_BUILD_BENCHMARKS)
-  find_package(benchmark REQUIRED)
-  add_subdirectory(benchmarks)
+  # Benchmarks are never part of the pass/fail run: without Google Benchmark they are left out.
+  find_package(benchmark QUIET)
+  if(benchmark_FOUND)
+    add_subdirectory(benchmarks)
+  else()
+    message(STATUS "Google Benchmark not found (libbenchmark-dev): benchmarks are not built")
+  endif()
 endif()
 
 # cmake --install: the binaries, the systemd unit template and an example

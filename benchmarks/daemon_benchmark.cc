@@ -1,4 +1,4 @@
-// umbrad's per-frame latency and replay throughput (issue 6) on the demo
+// umbrad's per-frame latency and replay throughput on the demo
 // model (32 x 64 env, 128 x 128 model image, built from scenes/demo once and
 // cached in the build tree) and the bundled recordings/demo/walk frames
 // (256 x 256 8-bit): preprocess (decode is excluded: frames are decoded
@@ -14,7 +14,7 @@
 
 #include "daemon/config.h"
 #include "daemon/pipeline.h"
-#include "daemon/replay.h"
+#include "cli/replay.h"
 #include "io/model_file.h"
 #include "io/recording.h"
 #include "io/scene_file.h"

@@ -1,9 +1,9 @@
-// The per-frame solves at the DESIGN.md size: a 32 x 64 env map with its upper
+// The per-frame solves at the default size: a 32 x 64 env map with its upper
 // hemisphere kept (rows 0..15, 1024 texels) and a 128 x 128 model image
 // (16384 pixels). The transport is synthesised, not traced: the solve's cost
 // depends only on the shapes. The differential solve streams A (64 MiB of
 // float32) once per frame, so its floor is A's bytes at the machine's
-// streaming bandwidth (DESIGN.md: ~55 GB/s, ~1.2 ms); "fraction_of_55GBps"
+// streaming bandwidth (measured on the 2-core dev machine: ~55 GB/s, ~1.2 ms); "fraction_of_55GBps"
 // says how close a solve comes to it.
 #include <chrono>
 #include <cmath>
@@ -241,7 +241,7 @@ BENCHMARK(BM_SolveDifferentialExcluded)
     ->MinTime(0.2)
     ->Unit(benchmark::kMillisecond);
 
-// The LLT of the 1024 x 1024 system (DESIGN.md: ~8 ms), with its rcond estimate.
+// The LLT of the 1024 x 1024 system (~8 ms on the 2-core dev machine), with its rcond estimate.
 void BM_FactorSpd(benchmark::State& state) {
   const Model& model = BenchModel();
   const Eigen::MatrixXd& B = model.systems[0].B;

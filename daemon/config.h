@@ -67,7 +67,7 @@
 #include <utility>
 #include <vector>
 
-#include "io/scene_file.h"  // ConfigError
+#include "io/config_error.h"
 
 namespace umbra {
 

@@ -120,15 +120,6 @@ std::string ShortNumberOrEmpty(double v) { return std::isfinite(v) ? JsonNumber(
 
 }  // namespace
 
-std::shared_ptr<spdlog::logger> DaemonLogger() {
-  if (std::shared_ptr<spdlog::logger> logger = spdlog::get("umbrad")) return logger;
-  try {
-    return spdlog::stderr_color_mt("umbrad");
-  } catch (const spdlog::spdlog_ex&) {
-    // Another thread registered it between get() and here.
-    return spdlog::get("umbrad");
-  }
-}
 
 
 // ---------------------------------------------------------------------------

@@ -49,15 +49,13 @@
 
 #include <sys/types.h>
 
+#include "daemon/logging.h"
+
 namespace spdlog {
 class logger;
 }
 
 namespace umbra {
-
-// The daemon's logger "umbrad" (created on stderr if the executable has not
-// registered one), shared by every daemon/ file.
-std::shared_ptr<spdlog::logger> DaemonLogger();
 
 // One event as the daemon reports it (log line, hook environment, status).
 struct DaemonEvent {

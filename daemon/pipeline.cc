@@ -12,7 +12,8 @@
 #include <mutex>
 #include <thread>
 
-#include "daemon/cli_common.h"
+#include "io/model_images.h"
+#include "estimator/conventions.h"
 #include "io/exr_io.h"
 #include "io/image_io.h"
 #include "io/model_file.h"
@@ -34,7 +35,7 @@ double NowUnix() {
   return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
 }
 
-const Eigen::Vector3f kRec709(0.2126f, 0.7152f, 0.0722f);
+const Eigen::Vector3f kRec709 = Eigen::Vector3d(kLuminanceR, kLuminanceG, kLuminanceB).cast<float>();
 
 // [rows x C] -> [rows] luminance (C = 1: the channel itself).
 Eigen::VectorXf Luminance(const Eigen::MatrixXf& m) {

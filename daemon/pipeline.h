@@ -1,5 +1,4 @@
-// umbrad's per-camera pipeline (issue 6; DESIGN.md "The model and its
-// solves"). For each frame:
+// umbrad's per-camera pipeline (docs/ARCHITECTURE.md walks one frame through it). For each frame:
 //   preprocess   linearise, undistort, area-average to the model image, drop
 //                saturated/dead pixels (io/image_io.h PrepareModelFrame);
 //                invalid frames (undecodable, wrong size, non-finite, all
@@ -173,7 +172,8 @@ struct RunOptions {
 // recordings replayed as fast as possible wait), the pipeline on the
 // calling thread. Camera loss ends open events, emits camera_lost, reopens
 // with back-off and emits camera_found. On return every started event has
-// its end in the sink. Returns 0, or 1 if the source failed to open.
+// its end in the sink. A source that fails to open is retried with back-off
+// until `stop`. Returns 0.
 int RunCamera(const CameraConfig& camera, Model model, FrameSource* source, EventSink* sink,
               const std::atomic<bool>& stop, const RunOptions& options = {});
 

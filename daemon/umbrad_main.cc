@@ -1,4 +1,4 @@
-// umbrad: the monitoring daemon (issue 6; daemon/pipeline.h for what each
+// umbrad: the monitoring daemon (daemon/pipeline.h for what each
 // frame goes through). One process runs every camera of one configuration
 // file (daemon/config.h), each in its own threads.
 //
@@ -30,7 +30,7 @@
 
 #include <spdlog/spdlog.h>
 
-#include "daemon/cli_common.h"
+#include "daemon/logging.h"
 #include "daemon/config.h"
 #include "daemon/pipeline.h"
 #include "daemon/source.h"

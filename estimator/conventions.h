@@ -28,6 +28,9 @@
 //               top-right (OBJ convention): row = (1 - v) * rows.
 // Signs         differential maps: negative = light blocked since the
 //               reference (an occluder arrived), positive = light revealed.
+// Colour        a monochrome camera sees the Rec. 709 luminance of linear
+//               RGB (Luminance below); colour maps and frames are reduced to
+//               one grey value the same way.
 #pragma once
 
 namespace umbra {
@@ -37,5 +40,14 @@ namespace umbra {
 inline constexpr int kConventionsVersion = 1;
 
 inline constexpr double kPi = 3.14159265358979323846;
+
+// Rec. 709 luminance weights of linear R, G, B.
+inline constexpr double kLuminanceR = 0.2126, kLuminanceG = 0.7152, kLuminanceB = 0.0722;
+
+// Rec. 709 luminance of linear r, g, b, in their own scalar type.
+template <typename T>
+constexpr T Luminance(T r, T g, T b) {
+  return static_cast<T>(kLuminanceR) * r + static_cast<T>(kLuminanceG) * g + static_cast<T>(kLuminanceB) * b;
+}
 
 }  // namespace umbra

@@ -106,13 +106,6 @@ int PixelNoiseModel::pixels() const { return pixels_; }
 const Eigen::VectorXd& PixelNoiseModel::mean() const { return mean_; }
 const Eigen::VectorXi& PixelNoiseModel::counts() const { return count_; }
 
-Eigen::VectorXd PixelNoiseModel::SampleVariance() const {
-  Eigen::VectorXd v = Eigen::VectorXd::Zero(pixels_);
-  for (int i = 0; i < pixels_; ++i)
-    if (count_[i] >= 2) v[i] = std::max(0.0, m2_[i] / (count_[i] - 1));
-  return v;
-}
-
 void PixelNoiseModel::FitIfNeeded() const {
   if (fit_valid_) return;
   fit_valid_ = true;

@@ -1,4 +1,4 @@
-// From differential maps to events (DESIGN.md "Noise"): per-pixel camera
+// From differential maps to events (docs/MODEL.md "Solves"): per-pixel camera
 // noise, its propagation through the solve to a per-texel variance, temporal
 // integration of consecutive maps, detection of significant blobs on the
 // sphere at a set false-alarm rate, and event tracking with new/update/end
@@ -66,8 +66,6 @@ class PixelNoiseModel {
   double slope() const;   // a (variance per unit mean), 0 without a fit
   double offset() const;  // b (variance at zero mean), 0 without a fit
   const Eigen::VectorXd& mean() const;  // [pixels] temporal mean (0 where no valid sample)
-  // Per-pixel sample variance (unbiased, n - 1), 0 where fewer than 2 samples.
-  Eigen::VectorXd SampleVariance() const;
   const Eigen::VectorXi& counts() const;  // [pixels] valid samples per pixel
 
  private:
@@ -85,7 +83,7 @@ class PixelNoiseModel {
 };
 
 // Propagates pixel variances through the differential solve dx = G dy,
-// G = B^-1 A^T (W = I; DESIGN.md "Noise"): Var(dx_n) = sum_i G_ni^2 var_i for
+// G = B^-1 A^T (W = I): Var(dx_n) = sum_i G_ni^2 var_i for
 // independent pixel noise. G∘G is formed once at construction from the
 // model's factor (triangular solves on blocks of A's rows, in parallel) and
 // kept as float: [kept_texels x kept_pixels], about 4 N M bytes (71 MB at
@@ -115,8 +113,6 @@ class TexelNoise {
   double build_seconds() const { return seconds_; }
   int texels() const { return static_cast<int>(gain_squared_.rows()); }
   int pixels() const { return static_cast<int>(gain_squared_.cols()); }
-  // G∘G: [kept_texels x kept_pixels], column-major float, (texel unit per image unit)^2.
-  const Eigen::MatrixXf& gain_squared() const { return gain_squared_; }
 
  private:
   Eigen::MatrixXf gain_squared_;

@@ -16,7 +16,7 @@ constexpr double kTwoPi = 2.0 * kPi;
 constexpr double kMinSinTheta = 1e-9;
 
 // Rec. 709 luminance of linear RGB: the importance of a pixel.
-double Luminance(const Eigen::Vector3f& c) { return 0.2126 * c.x() + 0.7152 * c.y() + 0.0722 * c.z(); }
+double Luminance(const Eigen::Vector3f& c) { return umbra::Luminance<double>(c.x(), c.y(), c.z()); }
 
 double WrapAngle(double phi) {
   phi = std::fmod(phi, kTwoPi);

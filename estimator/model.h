@@ -1,4 +1,4 @@
-// The regularised model and its solves (DESIGN.md "The model and its solves"):
+// The regularised model and its solves (docs/MODEL.md):
 //   B = A^T W A + lambda_s s D^T D + lambda_r s I,   s = mean(diag(A^T W A)),
 // factored once in double. W is the identity, or 0/1 per pixel when a frame's
 // bad pixels are excluded. Per frame, the differential solve is

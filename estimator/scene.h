@@ -98,7 +98,7 @@ struct ModelOptions {
 };
 
 struct Regularization {
-  // Dimensionless, relative to mean(diag(A^T W A)) (DESIGN.md). The
+  // Dimensionless, relative to mean(diag(A^T W A)) (docs/MODEL.md). The
   // defaults are the pair with the lowest error against the truth in the
   // solver report's lambda sweep on path-traced frames of the demo scene
   // (docs/BENCHMARKS.md, "Regularisation"); GCV is flat there.

@@ -50,7 +50,7 @@ struct SurfacePoint {
 Eigen::Vector3f ChannelAlbedo(const Eigen::Vector3f& rgb, int channels, bool mono) {
   if (channels == 3) return rgb;
   // Rec. 709 luminance: a mono camera sees the luminance of the scene.
-  const float grey = mono ? 0.2126f * rgb.x() + 0.7152f * rgb.y() + 0.0722f * rgb.z() : rgb.x();
+  const float grey = mono ? umbra::Luminance(rgb.x(), rgb.y(), rgb.z()) : rgb.x();
   return Eigen::Vector3f::Constant(grey);
 }
 

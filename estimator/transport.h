@@ -1,5 +1,5 @@
 // The ray transport matrix A: column n is the model image the scene shows when
-// only env texel n emits unit radiance (DESIGN.md). Built once with Embree;
+// only env texel n emits unit radiance (estimator/conventions.h, docs/MODEL.md). Built once with Embree;
 // what the scene does not need is left out and counted in TransportStats.
 #pragma once
 

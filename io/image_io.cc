@@ -159,7 +159,7 @@ void DecodeRows(const cv::Mat& image, const std::array<int, 3>& colour_index, co
         float b = decode(px[ib], &saturated, &invalid);
         if (invalid) r = g = b = 0.0f;
         if constexpr (kMono) {
-          o[0] = 0.2126f * r + 0.7152f * g + 0.0722f * b;  // Rec.709 luminance of linear values
+          o[0] = umbra::Luminance(r, g, b);
         } else {
           o[0] = r;
           o[1] = g;
@@ -400,7 +400,7 @@ void WritePngAtomically(const std::string& path, const cv::Mat& image) {
 
 float Luminance(const EnvImage& image, std::size_t pixel) {
   const float* px = image.data.data() + pixel * image.channels;
-  const float value = image.channels >= 3 ? 0.2126f * px[0] + 0.7152f * px[1] + 0.0722f * px[2] : px[0];
+  const float value = image.channels >= 3 ? umbra::Luminance(px[0], px[1], px[2]) : px[0];
   return std::isfinite(value) ? value : 0.0f;
 }
 

@@ -30,7 +30,7 @@
 
 #include <yaml-cpp/yaml.h>
 
-#include "io/scene_file.h"  // ConfigError
+#include "io/config_error.h"
 
 namespace umbra {
 

@@ -10,7 +10,7 @@ set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$ROOT/scripts/setup.sh"
 cd "$ROOT"
-U=build/daemon/umbra
+U=build/cli/umbra
 OUT=out/demo
 mkdir -p "$OUT"
 say() { printf '\n\033[1m[demo]\033[0m %s\n' "$*" >&2; }

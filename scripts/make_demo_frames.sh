@@ -8,7 +8,7 @@
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
-U=build/daemon/umbra
+U=build/cli/umbra
 M=out/demo/demo.model
 mkdir -p out/demo recordings/demo
 $U build scenes/demo/scene.yaml -o $M -q

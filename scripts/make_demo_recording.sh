@@ -11,7 +11,7 @@
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
-U=build/daemon/umbra
+U=build/cli/umbra
 COMMON=(--env assets/hdri/park.exr --spp 64 --max-bounces 3 --seed 7 --width 256 --bits 8
         --exposure 1.2 --photons-per-unit 2500 --read-noise 0.004 -q)
 for name in walk static; do

@@ -13,7 +13,7 @@
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
-U="${UMBRA:-build/daemon/umbra}"
+U="${UMBRA:-build/cli/umbra}"
 OUT=out/report-frames
 if [[ -f "$OUT/recording.yaml" && "${FORCE:-0}" != 1 ]]; then
   echo "$OUT is up to date (FORCE=1 re-renders)"

@@ -1,5 +1,5 @@
 #!/usr/bin/python3
-"""The NumPy/SciPy peer of umbra's per-frame solve (issue 5, docs/BENCHMARKS.md).
+"""The NumPy/SciPy peer of umbra's per-frame solve (docs/BENCHMARKS.md).
 
 Reads the matrices and frames `umbra report` exports into DIR (manifest.json
 says each array's file, dtype, shape and memory order), solves the same

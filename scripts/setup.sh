@@ -39,7 +39,12 @@ else
 fi
 
 say "building (Release) in build/"
-cmake -S "$ROOT" -B "$ROOT/build" -G Ninja -DCMAKE_BUILD_TYPE=Release >/dev/null
+CMAKE_ARGS=(-G Ninja -DCMAKE_BUILD_TYPE=Release)
+# CI (CI set in the environment) builds with -Werror: a new warning fails the run.
+if [[ -n "${CI:-}" ]]; then CMAKE_ARGS+=(-DUMBRA_WERROR=ON); else CMAKE_ARGS+=(-DUMBRA_WERROR=OFF); fi
+# ccache, when installed, makes rebuilds after a checkout cheap; the build does not need it.
+if command -v ccache >/dev/null 2>&1; then CMAKE_ARGS+=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache); fi
+cmake -S "$ROOT" -B "$ROOT/build" "${CMAKE_ARGS[@]}" >/dev/null
 cmake --build "$ROOT/build" -j"$(nproc)"
 
 # umbra, umbrad, the systemd unit template and the example configuration
@@ -52,4 +57,4 @@ else
 fi
 
 say "converting assets into assets/ (bunny.ply, hdri/*.exr)"
-"$ROOT/build/daemon/umbra" assets --npm-dir "$NPM_DIR" --out "$ROOT/assets" --bunny-height 0.2 >&2
+"$ROOT/build/cli/umbra" assets --npm-dir "$NPM_DIR" --out "$ROOT/assets" --bunny-height 0.2 >&2

@@ -1,4 +1,4 @@
-# The solver report (issue 5): `umbra report scenes/report/report.yaml -o out/report`
+# The solver report: `umbra report scenes/report/report.yaml -o out/report`
 # after `bash scripts/make_report_frames.sh` has rendered the test set.
 # Paths are relative to this file. docs/BENCHMARKS.md shows the latest run.
 recording: ../../out/report-frames      # path-traced frames with truth (scripts/make_report_frames.sh)
@@ -43,7 +43,7 @@ snr_sweep:
 resolution_sweep: [scene_env16x32_img64.yaml, scene_env16x32.yaml, scene_img64.yaml, ../demo/scene.yaml]
 samples_sweep: [scene_spt4.yaml, scene_spt8.yaml, ../demo/scene.yaml]
 # reference_ms: the researcher's per-frame time with single-threaded OpenBLAS
-# quoted in issue 5 (6.9 ms for 16384 x 1088), used when the local numpy is
+# quoted in the report's brief (6.9 ms for 16384 x 1088), used when the local numpy is
 # linked against a slower BLAS.
 peer: {python: /usr/bin/python3, script: ../../scripts/peer_solve.py, lstsq_frames: 1, repeats: 5,
        reference_ms: 6.9}

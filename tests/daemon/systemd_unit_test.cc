@@ -1,4 +1,4 @@
-// The installed systemd unit (issue 6 acceptance): `systemd-analyze verify`
+// The installed systemd unit: `systemd-analyze verify`
 // passes on an instance of umbrad@.service as `cmake --install` put it
 // (scripts/setup.sh installs). Without an installation the test skips
 // locally and fails under CI, like a missing asset.

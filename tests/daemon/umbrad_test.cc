@@ -25,8 +25,8 @@
 #include <opencv2/imgproc.hpp>
 #include <spdlog/fmt/fmt.h>
 
-#include "daemon/commands.h"
-#include "daemon/replay.h"
+#include "cli/commands.h"
+#include "cli/replay.h"
 #include "io/exr_io.h"
 #include "io/image_io.h"
 #include "tests/support/test_support.h"
@@ -95,7 +95,7 @@ class DemoReplay : public ::testing::Test {
   static inline bool built_ = false;
 };
 
-// Acceptance (issue 6): with temporal integration the walking occluder is
+// With temporal integration the walking occluder is
 // tracked within 6 degrees on at least 90% of the frames where it is
 // detectable; single-frame maps of the same 8-bit frames, at umbrad's
 // lambdas, mostly are not.
@@ -189,7 +189,7 @@ TEST_F(DemoReplay, BadFramesAreDroppedNotFatal) {
   EXPECT_EQ(s.reference + s.solved, 13);
 }
 
-// Acceptance (issue 7): the camera pose shifts by 2 pixels at frame 45:
+// The camera pose shifts by 2 pixels at frame 45:
 // camera_moved within a check interval, and no occluder event after it.
 TEST_F(DemoReplay, ShiftedCameraRaisesCameraMovedAndStopsEvents) {
   const fs::path rec = testing::ScratchDir("umbrad_moved");
@@ -220,9 +220,11 @@ TEST_F(DemoReplay, ShiftedCameraRaisesCameraMovedAndStopsEvents) {
   ASSERT_GE(moved_at, 0) << "no camera_moved event";
   EXPECT_GE(moved_at, kShiftAt);
   EXPECT_LE(moved_at, kShiftAt + 10) << "the default check runs every 10 frames";
-  for (const YAML::Node& e : events)
-    if (e["type"].as<std::string>() == "start" || e["type"].as<std::string>() == "update")
+  for (const YAML::Node& e : events) {
+    if (e["type"].as<std::string>() == "start" || e["type"].as<std::string>() == "update") {
       EXPECT_LT(e["frame"].as<long>(), moved_at) << "an occluder event after the camera moved";
+    }
+  }
   ExpectBalancedEvents(events);
 }
 
@@ -261,7 +263,7 @@ TEST_F(DemoReplay, GlobalLightJumpRebaselinesInsteadOfAlarming) {
   EXPECT_EQ(s.reference, 21);
 }
 
-// Acceptance (issue 3): on the 16-bit distant-occluder recording, `umbra
+// On the 16-bit distant-occluder recording, `umbra
 // diff` of frame 0 against each later frame puts its most negative texel
 // within two texels of the occluder's true direction (from the recording's
 // per-frame truth).
@@ -354,7 +356,7 @@ class UmbradProcess : public DemoReplay {
   }
 };
 
-// Acceptance (issue 6): SIGTERM in the middle of a replay leaves a valid
+// SIGTERM in the middle of a replay leaves a valid
 // event log whose every start has an end, and exits 0.
 TEST_F(UmbradProcess, SigtermMidEventClosesEveryEvent) {
   const fs::path dir = testing::ScratchDir("umbrad_sigterm");
@@ -374,7 +376,7 @@ TEST_F(UmbradProcess, SigtermMidEventClosesEveryEvent) {
   EXPECT_EQ(lines.back()["type"].as<std::string>(), "end");
 }
 
-// Acceptance (issue 6): SIGHUP with a broken configuration keeps the daemon
+// SIGHUP with a broken configuration keeps the daemon
 // running on the old one; a valid one is taken up.
 TEST_F(UmbradProcess, SighupWithBrokenConfigKeepsRunning) {
   const fs::path dir = testing::ScratchDir("umbrad_sighup");

@@ -1,5 +1,5 @@
 // The daemon's pipeline on a V4L2 camera that is unplugged mid-stream and
-// comes back (issue 6 acceptance): RunCamera with the capture on the
+// comes back: RunCamera with the capture on the
 // emulated device (tests/daemon/emulated_v4l2.h) fed with frames of the
 // bundled static recording. Expected: camera_lost, then camera_found, then
 // frames solved again against a rebuilt reference; no occluder event.
@@ -11,7 +11,7 @@
 #include <gtest/gtest.h>
 #include <opencv2/imgcodecs.hpp>
 
-#include "daemon/commands.h"
+#include "cli/commands.h"
 #include "daemon/config.h"
 #include "daemon/pipeline.h"
 #include "daemon/source.h"

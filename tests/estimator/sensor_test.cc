@@ -79,7 +79,7 @@ TEST(Sensor, ReadNoiseHasTheConfiguredSigma) {
 }
 
 TEST(Sensor, PoissonPlusGaussianVarianceAddsUp) {
-  // The acceptance check of issue 3: a flat grey frame's measured mean and
+  // A flat grey frame's measured mean and
   // variance match the configured model within 5%, also after 16-bit
   // quantisation (whose variance 1/(12 n^2) is negligible here).
   const int w = 128, h = 128;

@@ -213,7 +213,7 @@ TEST(ConvertHdriJs, RealPmndrsPark) {
   const HdriConversion result = ConvertHdriJs(js.string(), (scratch / "park.exr").string());
   EXPECT_EQ(result.width, 512);
   EXPECT_EQ(result.height, 256);
-  EXPECT_GT(result.negatives_clamped, 0) << "DESIGN.md: every decoded map has negative values";
+  EXPECT_GT(result.negatives_clamped, 0) << "the DWAB-compressed HDRIs all decode with negative values";
   EXPECT_LT(result.min_value, 0.0f);
   const EnvImage back = ReadExr((scratch / "park.exr").string());
   for (const float v : back.data) {

@@ -7,7 +7,7 @@
 
 #include <gtest/gtest.h>
 
-#include "daemon/commands.h"
+#include "cli/commands.h"
 
 namespace umbra::testing {
 

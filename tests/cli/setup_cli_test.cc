@@ -17,7 +17,7 @@
 #include <spdlog/fmt/fmt.h>
 #include <yaml-cpp/yaml.h>
 
-#include "daemon/commands.h"
+#include "cli/commands.h"
 #include "estimator/conventions.h"
 #include "io/calibration.h"
 #include "io/exr_io.h"

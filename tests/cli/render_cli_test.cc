@@ -10,7 +10,7 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
-#include "daemon/commands.h"
+#include "cli/commands.h"
 #include "estimator/sensor.h"
 #include "io/exr_io.h"
 #include "io/image_io.h"

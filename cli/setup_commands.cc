@@ -1,4 +1,4 @@
-#include "daemon/setup_commands.h"
+#include "cli/setup_commands.h"
 
 #include <cmath>
 #include <cstdio>

@@ -1,4 +1,4 @@
-#include "daemon/render_frame.h"
+#include "cli/render_frame.h"
 
 #include <algorithm>
 #include <cmath>
@@ -10,7 +10,10 @@
 #include <spdlog/fmt/fmt.h>
 #include <spdlog/spdlog.h>
 
-#include "daemon/cli_common.h"
+#include "cli/progress_printer.h"
+#include "daemon/logging.h"
+#include "daemon/outputs.h"
+#include "io/model_images.h"
 #include "estimator/conventions.h"
 #include "io/atomic_file.h"
 #include "io/image_io.h"
@@ -75,9 +78,9 @@ RenderedFrame RenderSensorFrame(const Scene& scene, const EnvironmentLight& env,
   if (out.stats.invalid_samples > 0)
     Log()->warn("{} of {} samples were not finite and were dropped", out.stats.invalid_samples, out.stats.samples);
   if (scene.input.mono) {
-    // A monochrome camera: one channel of Rec.709 luminance goes through the sensor (DESIGN.md: no
+    // A monochrome camera: one channel of Rec.709 luminance goes through the sensor (estimator/conventions.h: no
     // colour when the camera is mono).
-    const Eigen::MatrixXf grey = out.linear * Eigen::Vector3f(0.2126f, 0.7152f, 0.0722f);
+    const Eigen::MatrixXf grey = out.linear * Eigen::Vector3d(kLuminanceR, kLuminanceG, kLuminanceB).cast<float>();
     out.frame = ApplySensor(grey, scene.camera.width, scene.camera.height, scene.camera, sensor);
   } else {
     out.frame = ApplySensor(out.linear, scene.camera.width, scene.camera.height, scene.camera, sensor);

@@ -1,4 +1,4 @@
-#include "daemon/commands.h"
+#include "cli/commands.h"
 
 #include <algorithm>
 #include <chrono>
@@ -14,12 +14,15 @@
 #include <spdlog/fmt/fmt.h>
 #include <spdlog/spdlog.h>
 
-#include "daemon/cli_common.h"
-#include "daemon/render_frame.h"
-#include "daemon/replay.h"
-#include "daemon/report.h"
-#include "daemon/sequence.h"
-#include "daemon/setup_commands.h"
+#include "cli/progress_printer.h"
+#include "daemon/logging.h"
+#include "daemon/outputs.h"
+#include "io/model_images.h"
+#include "cli/render_frame.h"
+#include "cli/replay.h"
+#include "cli/report.h"
+#include "cli/sequence.h"
+#include "cli/setup_commands.h"
 #include "estimator/conventions.h"
 #include "estimator/environment.h"
 #include "estimator/metrics.h"
@@ -287,7 +290,7 @@ int RunSynth(const SynthOptions& o) {
   }
   Eigen::MatrixXd x = EnvImageToKept(t, env);
   if (model.input.mono) {
-    Eigen::MatrixXd lum = 0.2126 * x.col(0) + 0.7152 * x.col(1) + 0.0722 * x.col(2);
+    Eigen::MatrixXd lum = kLuminanceR * x.col(0) + kLuminanceG * x.col(1) + kLuminanceB * x.col(2);
     x = lum;
   }
   Eigen::MatrixXf y(static_cast<Eigen::Index>(t.kept_pixels.size()), x.cols());
@@ -321,7 +324,7 @@ int RunSynth(const SynthOptions& o) {
     // The true differential map: with minus without the occluder, same exposure.
     Eigen::MatrixXd before = EnvImageToKept(t, env_without_occluder);
     if (model.input.mono) {
-      Eigen::MatrixXd lum = 0.2126 * before.col(0) + 0.7152 * before.col(1) + 0.0722 * before.col(2);
+      Eigen::MatrixXd lum = kLuminanceR * before.col(0) + kLuminanceG * before.col(1) + kLuminanceB * before.col(2);
       before = lum;
     }
     EnvImage truth = KeptToEnvImage(t, (x - before) * exposure);

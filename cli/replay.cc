@@ -1,4 +1,4 @@
-#include "daemon/replay.h"
+#include "cli/replay.h"
 
 #include <spdlog/spdlog.h>
 #include <yaml-cpp/yaml.h>

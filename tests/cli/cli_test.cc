@@ -1,6 +1,6 @@
 // End-to-end tests of the `umbra` command, run in-process: build, inspect,
 // synth, estimate, diff on the bunny scene, and the errors a user meets.
-#include "daemon/commands.h"
+#include "cli/commands.h"
 
 #include <cmath>
 #include <filesystem>

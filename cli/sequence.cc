@@ -1,4 +1,4 @@
-#include "daemon/sequence.h"
+#include "cli/sequence.h"
 
 #include <array>
 #include <chrono>
@@ -10,7 +10,7 @@
 #include <spdlog/spdlog.h>
 #include <yaml-cpp/yaml.h>
 
-#include "daemon/render_frame.h"
+#include "cli/render_frame.h"
 #include "estimator/conventions.h"
 #include "io/atomic_file.h"
 #include "io/exr_io.h"

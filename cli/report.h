@@ -2,7 +2,7 @@
 // of estimator/solvers.h, on frames rendered by the independent path tracer
 // (never A x), plus the lambda sweep, batched replay, the machine's limits,
 // the NumPy/SciPy peer and the sweeps over env resolution, samples per texel
-// and sensor noise (issue 5; docs/BENCHMARKS.md shows the latest run).
+// and sensor noise (docs/BENCHMARKS.md shows the latest run).
 //
 // SPEC.yaml (strictly checked: an unknown key, a wrong type or a missing
 // required key is a ConfigError "FILE:LINE: KEY: what is wrong"; paths are
@@ -31,7 +31,7 @@
 //          reference_ms: 6.9}          # reference_ms: a quoted peer time (the issue's OpenBLAS figure)
 //
 // DIR receives results.csv (one row per measurement, a `section` column),
-// summary.md (tables, the acceptance list of issue 5 with measured numbers,
+// summary.md (tables, the acceptance list with measured numbers,
 // the lambda recommendation), *.png plots (OpenCV), maps/ (previews of one
 // frame's maps) and peer/ (the exported matrices and the peer's JSON).
 // Timings run single-threaded.

@@ -2,6 +2,6 @@
 #include <string>
 #include <vector>
 
-#include "daemon/commands.h"
+#include "cli/commands.h"
 
 int main(int argc, char** argv) { return umbra::RunUmbra(std::vector<std::string>(argv, argv + argc)); }

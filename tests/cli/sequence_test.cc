@@ -1,7 +1,7 @@
 // `umbra render --sequence` end to end on a tiny scene (a 24x24 camera over
 // a plane and a small sphere, 4 spp, an HDRI made here): the recording opens
 // with RecordingReader, the ground truth lines up with the spec.
-#include "daemon/sequence.h"
+#include "cli/sequence.h"
 
 #include <cmath>
 #include <filesystem>
@@ -11,7 +11,7 @@
 #include <gtest/gtest.h>
 #include <yaml-cpp/yaml.h>
 
-#include "daemon/commands.h"
+#include "cli/commands.h"
 #include "estimator/scene.h"
 #include "io/exr_io.h"
 #include "io/recording.h"

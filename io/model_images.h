@@ -1,32 +1,21 @@
-// Shared plumbing of the executables: logging sinks, a terminal progress
-// bar, conversions between the model's kept-texel/kept-pixel vectors and
-// full images, and map attributes.
+// Between the model's vectors and full images: a solve works on kept texels
+// and kept pixels (estimator/transport.h); files, previews and frames are
+// whole images. Also the header attributes every written map carries, and
+// loading a frame for a model's camera.
 #pragma once
 
+#include <cstdint>
 #include <map>
 #include <string>
 #include <vector>
 
 #include <Eigen/Core>
 
-#include "daemon/outputs.h"  // JsonString
 #include "estimator/model.h"
-#include "estimator/progress.h"
 #include "io/exr_io.h"
 #include "io/image_io.h"
 
 namespace umbra {
-
-// Creates the named loggers (cli, transport, solver, io) on one sink:
-// the journal (with priorities, syslog identifier `ident`) when
-// JOURNAL_STREAM is set (a systemd service), coloured stderr otherwise.
-// Also creates the daemon's loggers (estimator, umbrad, v4l2). Level from
-// `level` ("" = SPDLOG_LEVEL or info).
-void SetupLogging(const std::string& level, const std::string& ident = "umbra");
-
-// A progress printer: a redrawn bar on a terminal, a log line every 10%
-// otherwise; nothing when quiet.
-ProgressCallback MakeProgressPrinter(const std::string& label, const std::string& unit, bool quiet);
 
 // x: [kept_texels x C] -> full H x W x C image, dropped texels 0 and masked.
 EnvImage KeptToEnvImage(const Transport& transport, const Eigen::MatrixXd& x);
@@ -43,6 +32,5 @@ std::map<std::string, std::string> MapAttributes(const Model& model, const std::
 
 // Loads a frame for a model, checking it against the model's camera.
 ModelFrame LoadFrameForModel(const Model& model, const std::string& path);
-
 
 }  // namespace umbra

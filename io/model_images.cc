@@ -1,0 +1,61 @@
+#include "io/model_images.h"
+
+#include <spdlog/fmt/fmt.h>
+
+#include "estimator/conventions.h"
+
+namespace umbra {
+
+EnvImage KeptToEnvImage(const Transport& t, const Eigen::MatrixXd& x) {
+  EnvImage image = EnvImage::Zeros(t.grid.height, t.grid.width, static_cast<int>(x.cols()));
+  image.mask.assign(t.grid.size(), 0);
+  for (size_t k = 0; k < t.kept_texels.size(); ++k) {
+    const int texel = t.kept_texels[k];
+    image.mask[texel] = 1;
+    for (int c = 0; c < image.channels; ++c)
+      image.at(texel / t.grid.width, texel % t.grid.width, c) = static_cast<float>(x(static_cast<Eigen::Index>(k), c));
+  }
+  return image;
+}
+
+Eigen::MatrixXd EnvImageToKept(const Transport& t, const EnvImage& image) {
+  Eigen::MatrixXd x(static_cast<Eigen::Index>(t.kept_texels.size()), image.channels);
+  for (size_t k = 0; k < t.kept_texels.size(); ++k) {
+    const int texel = t.kept_texels[k];
+    for (int c = 0; c < image.channels; ++c)
+      x(static_cast<Eigen::Index>(k), c) = image.at(texel / t.grid.width, texel % t.grid.width, c);
+  }
+  return x;
+}
+
+Eigen::MatrixXf GatherKeptPixels(const Transport& t, const ModelFrame& frame, std::vector<std::uint8_t>* valid) {
+  Eigen::MatrixXf y(static_cast<Eigen::Index>(t.kept_pixels.size()), frame.channels);
+  if (valid) valid->resize(t.kept_pixels.size());
+  for (size_t k = 0; k < t.kept_pixels.size(); ++k) {
+    y.row(static_cast<Eigen::Index>(k)) = frame.values.row(t.kept_pixels[k]);
+    if (valid) (*valid)[k] = frame.valid.empty() ? 1 : frame.valid[t.kept_pixels[k]];
+  }
+  return y;
+}
+
+Eigen::MatrixXf ScatterKeptPixels(const Transport& t, const Eigen::MatrixXf& kept) {
+  Eigen::MatrixXf full = Eigen::MatrixXf::Zero(t.image_width * t.image_height, kept.cols());
+  for (size_t k = 0; k < t.kept_pixels.size(); ++k) full.row(t.kept_pixels[k]) = kept.row(static_cast<Eigen::Index>(k));
+  return full;
+}
+
+std::map<std::string, std::string> MapAttributes(const Model& model, const std::string& kind) {
+  return {{"conventions_version", std::to_string(kConventionsVersion)},
+          {"kind", kind},
+          {"lambda_s", fmt::format("{:.6g}", model.regularization.lambda_s)},
+          {"lambda_r", fmt::format("{:.6g}", model.regularization.lambda_r)},
+          {"scene_hash", model.scene_hash},
+          {"env", fmt::format("{}x{}", model.transport.grid.height, model.transport.grid.width)},
+          {"signs", kind == "differential" ? "negative = light blocked since the reference" : "absolute radiance"}};
+}
+
+ModelFrame LoadFrameForModel(const Model& model, const std::string& path) {
+  return LoadModelFrame(path, model.camera, model.input, model.transport.image_width, model.transport.image_height);
+}
+
+}  // namespace umbra

@@ -1,0 +1,2 @@
+// Must not compile: the daemon may not see the `umbra` CLI.
+#include "cli/commands.h"

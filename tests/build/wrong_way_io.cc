@@ -1,0 +1,2 @@
+// Must not compile: io/ may not see the daemon.
+#include "daemon/logging.h"
