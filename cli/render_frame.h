@@ -2,7 +2,7 @@
 // (estimator/path_tracer.h) followed by the sensor model
 // (estimator/sensor.h), written as a linear EXR or an encoded PNG with its
 // settings. Shared by the single-frame command and sequences
-// (daemon/sequence.h), which call it once per frame.
+// (cli/sequence.h), which call it once per frame.
 #pragma once
 
 #include <cmath>

@@ -1,7 +1,7 @@
 // Recorded sequences with ground truth: `umbra render SCENE --env HDRI
 // --sequence SPEC.yaml -o DIR` renders every frame independently (seed =
 // base seed + frame index) with the single-frame renderer and sensor
-// (daemon/render_frame.h) and writes a recording (io/recording.h,
+// (cli/render_frame.h) and writes a recording (io/recording.h,
 // recordings/README.md) with per-frame ground truth.
 //
 // SPEC.yaml, strictly checked (unknown keys are errors naming FILE:LINE:KEY):

@@ -1,6 +1,6 @@
 // Error measures for env maps on the equirect grid, restricted to kept
 // texels: RMSE, SSIM and angular distance between directions. Used by tests,
-// the CLI's summaries and (later) the solver report.
+// the CLI's summaries and the solver report.
 #pragma once
 
 #include <vector>

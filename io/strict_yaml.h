@@ -1,6 +1,6 @@
 // Strict reading of YAML configuration files: the one implementation behind
 // scene files (io/scene_file.h), recording.yaml (io/recording.h), sequence
-// specs (daemon/sequence.h) and the daemon configuration (daemon/config.h).
+// specs (cli/sequence.h) and the daemon configuration (daemon/config.h).
 //
 // Every problem is a ConfigError (io/scene_file.h) whose message reads
 //   FILE:LINE: KEY: what is wrong
