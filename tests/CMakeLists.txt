@@ -52,3 +52,4 @@ add_test(NAME include_rule_test
          COMMAND ${CMAKE_COMMAND} -DBUILD_DIR=${PROJECT_BINARY_DIR} -P ${CMAKE_CURRENT_SOURCE_DIR}/build/include_rule_test.cmake)
 # It runs the build tool in the build directory: never next to another test doing the same.
 set_tests_properties(include_rule_test PROPERTIES LABELS unit RESOURCE_LOCK build_directory)
+umbra_test(report_test SRCS cli/report/report_test.cc DEPS umbra_cli GTest::gmock LABEL integration)
