@@ -20,7 +20,7 @@
 #include "io/model_images.h"
 #include "cli/render_frame.h"
 #include "cli/replay.h"
-#include "cli/report.h"
+#include "cli/report/report.h"
 #include "cli/sequence.h"
 #include "cli/setup_commands.h"
 #include "estimator/conventions.h"

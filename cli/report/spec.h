@@ -1,8 +1,5 @@
-// `umbra report SPEC.yaml -o DIR`: error against run time for every solver
-// of estimator/solvers.h, on frames rendered by the independent path tracer
-// (never A x), plus the lambda sweep, batched replay, the machine's limits,
-// the NumPy/SciPy peer and the sweeps over env resolution, samples per texel
-// and sensor noise (docs/BENCHMARKS.md shows the latest run).
+// The `umbra report` spec: SPEC.yaml read into ReportSpec (the report's
+// options). Pure data plus one loader; no measurement happens here.
 //
 // SPEC.yaml (strictly checked: an unknown key, a wrong type or a missing
 // required key is a ConfigError "FILE:LINE: KEY: what is wrong"; paths are
@@ -29,19 +26,14 @@
 //   samples_sweep: [scene files]         # optional: error vs samples per texel
 //   peer: {python: /usr/bin/python3, script: ../../scripts/peer_solve.py, lstsq_frames: 1, repeats: 5,
 //          reference_ms: 6.9}          # reference_ms: a quoted peer time (the OpenBLAS figure)
-//
-// DIR receives results.csv (one row per measurement, a `section` column),
-// summary.md (tables, the acceptance list with measured numbers,
-// the lambda recommendation), *.png plots (OpenCV), maps/ (previews of one
-// frame's maps) and peer/ (the exported matrices and the peer's JSON).
-// Timings run single-threaded.
+
 #pragma once
 
+#include <cstdint>
 #include <string>
 #include <vector>
 
 #include "estimator/solvers.h"
-#include "estimator/sensor.h"
 
 namespace umbra {
 
@@ -83,20 +75,5 @@ struct ReportSpec {
 
 // Reads and checks a spec. Throws ConfigError naming FILE:LINE:KEY.
 ReportSpec LoadReportSpec(const std::string& path);
-
-struct ReportOptions {
-  std::string spec;
-  std::string output_dir;
-  bool skip_peer = false;  // do not run the Python peer even if the spec names it
-  // If set: also write DOCS/BENCHMARKS.md (how to regenerate, then the
-  // summary) and copy the plots to DOCS/benchmarks/*.png.
-  std::string docs_dir;
-  bool quiet = false;
-};
-
-// Runs the report and writes DIR; returns the exit code (0). Throws on a bad
-// spec (ConfigError), a missing recording ("run scripts/make_report_frames.sh")
-// or a model that cannot be built.
-int RunReport(const ReportOptions& options);
 
 }  // namespace umbra
