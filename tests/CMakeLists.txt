@@ -53,3 +53,4 @@ add_test(NAME include_rule_test
 # It runs the build tool in the build directory: never next to another test doing the same.
 set_tests_properties(include_rule_test PROPERTIES LABELS unit RESOURCE_LOCK build_directory)
 umbra_test(report_test SRCS cli/report/report_test.cc DEPS umbra_cli GTest::gmock LABEL integration)
+umbra_test(report_spec_test SRCS cli/report/spec_test.cc DEPS umbra_cli GTest::gmock)

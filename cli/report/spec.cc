@@ -35,54 +35,42 @@ std::vector<SolverOptions> ReportSpec::SolverSettings() const {
   return out;
 }
 
-ReportSpec LoadReportSpec(const std::string& path) {
-  const YamlDocument doc = LoadYamlDocument(path, "report spec");
-  if (doc.empty()) throw ConfigError(path, 1, "", "empty report spec: it needs recording, scene, model_cache, solvers");
-  ReportSpec spec;
-  spec.file = path;
-  const YamlMap top(doc.Root(), {"recording", "scene", "model_cache", "hdri", "reference_frame", "sensor", "solvers",
-                                 "timing", "batch_sizes", "lambda_sweep", "absolute", "snr_sweep", "resolution_sweep",
-                                 "samples_sweep", "peer"});
-  const fs::path dir = fs::path(path).parent_path();
-  auto resolve = [&](const std::string& p) {
-    return fs::path(p).is_absolute() ? p : (dir / p).lexically_normal().string();
-  };
-  spec.recording = resolve(top.Require("recording").String());
-  spec.scene = resolve(top.Require("scene").String());
-  spec.model_cache = resolve(top.Require("model_cache").String());
-  if (const auto e = top.Get("hdri")) spec.hdri = resolve(e->String());
-  if (const auto e = top.Get("reference_frame")) spec.reference_frame = e->Int(0, 1000000);
-  auto noise = [](const YamlValue& v, NoiseLevel* level, std::uint64_t* seed) {
-    const YamlMap m(v, seed ? std::vector<std::string>{"photons_per_unit", "read_noise", "seed"}
-                            : std::vector<std::string>{"photons_per_unit", "read_noise"});
-    if (const auto e = m.Get("photons_per_unit")) {
-      level->photons_per_unit = e->Number();
-      if (level->photons_per_unit < 0) e->Fail("must be >= 0 (0 = no shot noise)");
-    }
-    if (const auto e = m.Get("read_noise")) {
-      level->read_noise = e->Number();
-      if (level->read_noise < 0) e->Fail("must be >= 0");
-    }
-    if (seed)
-      if (const auto e = m.Get("seed")) *seed = static_cast<std::uint64_t>(e->Integer(0, LLONG_MAX));
-  };
-  if (const auto e = top.Get("sensor")) noise(*e, &spec.sensor, &spec.sensor_seed);
-  const YamlValue solvers = top.Require("solvers");
+namespace {
+
+// A noise level; `seed` (null = the key is refused) for the sensor entry.
+void ReadNoise(const YamlValue& v, NoiseLevel* level, std::uint64_t* seed) {
+  const YamlMap m(v, seed ? std::vector<std::string>{"photons_per_unit", "read_noise", "seed"}
+                          : std::vector<std::string>{"photons_per_unit", "read_noise"});
+  if (const auto e = m.Get("photons_per_unit")) {
+    level->photons_per_unit = e->Number();
+    if (level->photons_per_unit < 0) e->Fail("must be >= 0 (0 = no shot noise)");
+  }
+  if (const auto e = m.Get("read_noise")) {
+    level->read_noise = e->Number();
+    if (level->read_noise < 0) e->Fail("must be >= 0");
+  }
+  if (seed)
+    if (const auto e = m.Get("seed")) *seed = static_cast<std::uint64_t>(e->Integer(0, LLONG_MAX));
+}
+
+// The solver entries, each checked for the keys its kind takes.
+std::vector<ReportSolverEntry> ReadSolvers(const YamlValue& solvers) {
   std::vector<std::string> kinds;
   for (SolverKind k : {SolverKind::kCholesky, SolverKind::kCholeskyNoCheck, SolverKind::kCholeskyDouble,
                        SolverKind::kCholeskyFloat, SolverKind::kDenseOperator, SolverKind::kDenseFloat,
                        SolverKind::kLowRank, SolverKind::kConjugateGradient,
                        SolverKind::kGradientDescent, SolverKind::kRefactor})
     kinds.push_back(SolverKindName(k));
+  std::vector<ReportSolverEntry> out;
   for (const YamlValue& item : solvers.Elements()) {
     const YamlMap m(item, {"kind", "ranks", "iterations", "warm_start"});
     ReportSolverEntry entry;
     ParseSolverKind(m.Require("kind").Enum(kinds), &entry.kind);
     auto positive_ints = [](const YamlValue& v) {
-      std::vector<int> out;
-      for (const YamlValue& x : v.Elements()) out.push_back(x.Int(1, 1 << 20));
-      if (out.empty()) v.Fail("expected a non-empty list of positive integers");
-      return out;
+      std::vector<int> values;
+      for (const YamlValue& x : v.Elements()) values.push_back(x.Int(1, 1 << 20));
+      if (values.empty()) v.Fail("expected a non-empty list of positive integers");
+      return values;
     };
     const bool needs_ranks = entry.kind == SolverKind::kLowRank;
     const bool needs_caps = entry.kind == SolverKind::kConjugateGradient || entry.kind == SolverKind::kGradientDescent;
@@ -102,8 +90,33 @@ ReportSpec LoadReportSpec(const std::string& path) {
       if (entry.kind != SolverKind::kConjugateGradient) e->FailAtKey("only the cg solver takes warm_start");
       entry.warm_start = e->Boolean();
     }
-    spec.solvers.push_back(std::move(entry));
+    out.push_back(std::move(entry));
   }
+  return out;
+}
+
+}  // namespace
+
+ReportSpec LoadReportSpec(const std::string& path) {
+  const YamlDocument doc = LoadYamlDocument(path, "report spec");
+  if (doc.empty()) throw ConfigError(path, 1, "", "empty report spec: it needs recording, scene, model_cache, solvers");
+  ReportSpec spec;
+  spec.file = path;
+  const YamlMap top(doc.Root(), {"recording", "scene", "model_cache", "hdri", "reference_frame", "sensor", "solvers",
+                                 "timing", "batch_sizes", "lambda_sweep", "absolute", "snr_sweep", "resolution_sweep",
+                                 "samples_sweep", "peer"});
+  const fs::path dir = fs::path(path).parent_path();
+  auto resolve = [&](const std::string& p) {
+    return fs::path(p).is_absolute() ? p : (dir / p).lexically_normal().string();
+  };
+  spec.recording = resolve(top.Require("recording").String());
+  spec.scene = resolve(top.Require("scene").String());
+  spec.model_cache = resolve(top.Require("model_cache").String());
+  if (const auto e = top.Get("hdri")) spec.hdri = resolve(e->String());
+  if (const auto e = top.Get("reference_frame")) spec.reference_frame = e->Int(0, 1000000);
+  if (const auto e = top.Get("sensor")) ReadNoise(*e, &spec.sensor, &spec.sensor_seed);
+  const YamlValue solvers = top.Require("solvers");
+  spec.solvers = ReadSolvers(solvers);
   if (spec.solvers.empty()) solvers.Fail("expected a non-empty list of solvers");
   if (const auto e = top.Get("timing")) {
     const YamlMap m(*e, {"min_samples", "seconds_per_solver"});
@@ -142,7 +155,7 @@ ReportSpec LoadReportSpec(const std::string& path) {
   if (const auto e = top.Get("snr_sweep"))
     for (const YamlValue& v : e->Elements()) {
       NoiseLevel level;
-      noise(v, &level, nullptr);
+      ReadNoise(v, &level, nullptr);
       spec.snr_sweep.push_back(level);
     }
   for (const char* key : {"resolution_sweep", "samples_sweep"})

@@ -25,8 +25,7 @@
 //   resolution_sweep: [scene files]      # optional: error and cost vs env / image size
 //   samples_sweep: [scene files]         # optional: error vs samples per texel
 //   peer: {python: /usr/bin/python3, script: ../../scripts/peer_solve.py, lstsq_frames: 1, repeats: 5,
-//          reference_ms: 6.9}          # reference_ms: a quoted peer time (the OpenBLAS figure)
-
+//          reference_ms: 6.9}            # reference_ms: a quoted peer time (an OpenBLAS figure)
 #pragma once
 
 #include <cstdint>
