@@ -3,6 +3,8 @@
 // and the noise sweep. Not thread-safe (one RunReport fills one Report).
 #pragma once
 
+#include <cmath>
+#include <cstddef>
 #include <memory>
 #include <string>
 #include <vector>

@@ -1,8 +1,10 @@
 // `umbra report` end to end, in-process, on a tiny scene the test writes
 // (a box on a plane, 16x16 pixels, an 8x16 env, a sky HDRI): three frames
 // rendered by `umbra render --sequence`, then a report over a few solvers
-// with the lambda sweep and a noise sweep. It must exit 0 and write
-// summary.md, results.csv and the plots.
+// with the lambda sweep, absolute maps, a model sweep and a noise sweep. It
+// must exit 0 and write summary.md, results.csv, the plots, the example maps
+// and (with --docs) BENCHMARKS.md. Set UMBRA_KEEP_REPORT_TEST to keep the
+// scratch directory for a look at the output.
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
@@ -75,7 +77,8 @@ TEST(ReportCommand, TinySpecRunsEndToEnd) {
   }
   const fs::path out = dir / "out";
   const auto [code, text] =
-      UmbraCaptured({"report", (dir / "report.yaml").string(), "-o", out.string(), "--skip-peer", "-q"});
+      UmbraCaptured({"report", (dir / "report.yaml").string(), "-o", out.string(), "--skip-peer", "-q", "--docs",
+                     (dir / "docs").string()});
   ASSERT_EQ(code, 0) << text;
   const std::string summary = ReadText(out / "summary.md");
   EXPECT_THAT(summary, HasSubstr("# umbra solver report"));
@@ -100,6 +103,14 @@ TEST(ReportCommand, TinySpecRunsEndToEnd) {
   EXPECT_TRUE(fs::exists(out / "maps" / "frame_00002_truth.png"));
   // The middle differential frame (frame 2 of 0..2, reference 0).
   EXPECT_TRUE(fs::exists(out / "maps" / "frame_00002_cholesky.png"));
+  // --docs: BENCHMARKS.md is the summary under its own header, images moved to benchmarks/.
+  const std::string doc = ReadText(dir / "docs" / "BENCHMARKS.md");
+  EXPECT_THAT(doc, HasSubstr("# Benchmarks: error against run time\n"));
+  EXPECT_THAT(doc, HasSubstr("## The latest run"));
+  EXPECT_THAT(doc, HasSubstr("![error vs time](benchmarks/error_vs_time.png)"));
+  EXPECT_THAT(doc, HasSubstr("](benchmarks/maps/frame_00002_truth.png)"));
+  EXPECT_TRUE(fs::exists(dir / "docs" / "benchmarks" / "error_vs_time.png"));
+  EXPECT_TRUE(fs::exists(dir / "docs" / "benchmarks" / "maps" / "frame_00002_truth.png"));
   if (!std::getenv("UMBRA_KEEP_REPORT_TEST")) fs::remove_all(dir);
 }
 
