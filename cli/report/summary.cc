@@ -21,6 +21,7 @@ namespace fs = std::filesystem;
 
 std::string Mib(double bytes) { return fmt::format("{:.1f} MiB", bytes / 1048576.0); }
 
+// results.csv rows: section, name, param, metric, value (8 significant digits).
 struct Csv {
   std::ostringstream out;
   Csv() { out << "section,name,param,metric,value\n"; }
@@ -30,6 +31,7 @@ struct Csv {
   }
 };
 
+// Milliseconds with the digits their size deserves; "-" if not measured (not finite).
 std::string Ms(double ms) {
   if (!std::isfinite(ms)) return "-";
   if (ms < 0.1) return fmt::format("{:.3f}", ms);
@@ -37,6 +39,7 @@ std::string Ms(double ms) {
   return fmt::format("{:.1f}", ms);
 }
 
+// `digits` significant digits; "-" if not measured (not finite).
 std::string Num(double v, int digits = 3) {
   if (!std::isfinite(v)) return "-";
   return fmt::format("{:.{}g}", v, digits);
@@ -57,8 +60,7 @@ double LogSlope(const std::vector<double>& x, const std::vector<double>& y) {
   return d != 0 ? (n * sxy - sx * sy) / d : NAN;
 }
 
-
-// "; strictly dominated: cholesky by cg_it5_cold" for runs with a faster, at all more accurate rival.
+// "; at any margin: cholesky by cg_it5_cold" for runs with a faster, at all more accurate rival.
 std::string StrictNote(std::initializer_list<const SolverRun*> runs) {
   std::vector<std::string> parts;
   for (const SolverRun* run : runs)
