@@ -52,3 +52,7 @@ add_test(NAME include_rule_test
          COMMAND ${CMAKE_COMMAND} -DBUILD_DIR=${PROJECT_BINARY_DIR} -P ${CMAKE_CURRENT_SOURCE_DIR}/build/include_rule_test.cmake)
 # It runs the build tool in the build directory: never next to another test doing the same.
 set_tests_properties(include_rule_test PROPERTIES LABELS unit RESOURCE_LOCK build_directory)
+umbra_test(report_test SRCS cli/report/report_test.cc DEPS umbra_cli GTest::gmock LABEL integration)
+umbra_test(report_spec_test SRCS cli/report/spec_test.cc DEPS umbra_cli GTest::gmock)
+umbra_test(report_plots_test SRCS cli/report/plots_test.cc DEPS umbra_cli)
+umbra_test(report_summary_test SRCS cli/report/summary_test.cc DEPS umbra_cli GTest::gmock)
