@@ -181,5 +181,105 @@ TEST(Sensor, BadOptionsAndShapesAreRejected) {
   EXPECT_THROW(ApplySensor(Flat(4, 4, 0.5f), 5, 4, Camera(5, 4), SensorOptions{}), std::invalid_argument);
 }
 
+
+// PRNU: a fixed gain per pixel with the stated relative sigma, the same in
+// every frame (whatever the noise seed), another for another pattern seed.
+TEST(Sensor, PrnuIsAFixedPerPixelGainWithTheGivenSigma) {
+  const int w = 128, h = 64;
+  SensorOptions options;
+  options.bits = 0;
+  options.prnu = 0.02;
+  const Eigen::MatrixXf flat = Flat(w, h, 0.5f);
+  options.seed = 1;
+  const Eigen::MatrixXf a = ApplySensor(flat, w, h, Camera(w, h), options);
+  options.seed = 2;
+  const Eigen::MatrixXf b = ApplySensor(flat, w, h, Camera(w, h), options);
+  EXPECT_EQ((a - b).cwiseAbs().maxCoeff(), 0.0f) << "no per-frame noise: the pattern alone, identical";
+  const Moments m = MomentsOf(a.col(0) / 0.5f);
+  EXPECT_NEAR(m.mean, 1.0, 0.002);
+  EXPECT_NEAR(std::sqrt(m.variance) / 0.02, 1.0, 0.05);
+  EXPECT_EQ(a.col(0), a.col(2)) << "channels of a pixel share its gain";
+  const Eigen::VectorXf gain = FixedPatternGain(w * h, options);
+  EXPECT_NEAR((a.col(0) - 0.5f * gain).cwiseAbs().maxCoeff(), 0.0f, 1e-7f);
+  options.pattern_seed = 9;
+  const Eigen::MatrixXf c = ApplySensor(flat, w, h, Camera(w, h), options);
+  EXPECT_GT((a - c).cwiseAbs().maxCoeff(), 0.01f);
+  // With shot noise on top, the pattern still shows in the mean of many frames.
+  options.pattern_seed = 1;
+  options.photons_per_unit = 1e4;
+  Eigen::MatrixXf sum = Eigen::MatrixXf::Zero(w * h, 3);
+  for (std::uint64_t s = 1; s <= 16; ++s) {
+    options.seed = s;
+    sum += ApplySensor(flat, w, h, Camera(w, h), options);
+  }
+  const Eigen::VectorXf mean = sum.col(0) / 16.0f;
+  const double corr = ((mean.array() - mean.mean()) * (gain.array() - gain.mean())).sum() /
+                      std::sqrt((mean.array() - mean.mean()).square().sum() * (gain.array() - gain.mean()).square().sum());
+  EXPECT_GT(corr, 0.9);
+}
+
+TEST(Sensor, HotPixelsSitAtFixedPositionsWithAHighDarkLevel) {
+  const int w = 64, h = 32;
+  SensorOptions options;
+  options.bits = 0;
+  options.hot_pixels = 12;
+  options.hot_pixel_level = 0.3;
+  const std::vector<int> hot = HotPixelIndices(w * h, options);
+  ASSERT_EQ(hot.size(), 12u);
+  for (size_t i = 1; i < hot.size(); ++i) EXPECT_LT(hot[i - 1], hot[i]) << "distinct and sorted";
+  const Eigen::MatrixXf dark = Flat(w, h, 0.0f);
+  for (std::uint64_t seed : {1, 2}) {
+    options.seed = seed;
+    const Eigen::MatrixXf out = ApplySensor(dark, w, h, Camera(w, h), options);
+    int lit = 0;
+    for (Eigen::Index p = 0; p < out.rows(); ++p)
+      if (out(p, 1) > 0) ++lit;
+    EXPECT_EQ(lit, 12);
+    for (int p : hot) EXPECT_FLOAT_EQ(out(p, 1), 0.3f) << p;
+  }
+  options.pattern_seed = 5;
+  EXPECT_NE(HotPixelIndices(w * h, options), hot);
+  options.hot_pixels = w * h + 1;
+  EXPECT_THROW(ApplySensor(dark, w, h, Camera(w, h), options), std::invalid_argument);
+  options.hot_pixels = -1;
+  EXPECT_FALSE(options.Check().empty());
+}
+
+TEST(Sensor, FlickerMultipliesTheSceneAndTheExposureAveragesIt) {
+  const int w = 16, h = 8;
+  SensorOptions options;
+  options.bits = 0;
+  options.flicker_depth = 0.2;
+  options.flicker_hz = 100;
+  const Eigen::MatrixXf flat = Flat(w, h, 0.5f);
+  // Instantaneous, a quarter period in: the peak 1 + m.
+  options.time_s = 0.0025;
+  EXPECT_NEAR(FlickerFactor(options), 1.2, 1e-12);
+  EXPECT_NEAR(ApplySensor(flat, w, h, Camera(w, h), options)(3, 0), 0.6f, 1e-6f);
+  // A whole period of exposure averages it out; half a period from t = 0 gives 1 + 2 m / pi.
+  options.exposure_time_s = 0.01;
+  EXPECT_NEAR(FlickerFactor(options), 1.0, 1e-12);
+  options.time_s = 0;
+  options.exposure_time_s = 0.005;
+  EXPECT_NEAR(FlickerFactor(options), 1.0 + 0.4 / 3.141592653589793, 1e-12);
+  EXPECT_NEAR(ApplySensor(flat, w, h, Camera(w, h), options)(0, 2), 0.5f * (1.0f + 0.4f / 3.14159265f), 1e-6f);
+  // Frames at 30 fps with a 1/120 s exposure sample the 100 Hz flicker at aliased phases: the level varies frame to frame.
+  options.exposure_time_s = 1.0 / 120;
+  double lo = 10, hi = 0;
+  for (int k = 0; k < 10; ++k) {
+    options.time_s = k / 30.0;
+    const double f = FlickerFactor(options);
+    lo = std::min(lo, f);
+    hi = std::max(hi, f);
+  }
+  // The exposure averages the sine down to amplitude m sin(pi f T) / (pi f T) = 0.2 * 0.5 / (5 pi / 6) = 0.0382.
+  const double amplitude = 0.2 * std::sin(3.141592653589793 * 100 / 120) / (3.141592653589793 * 100 / 120);
+  EXPECT_GT(hi - lo, 1.3 * amplitude);
+  EXPECT_LE(hi, 1 + amplitude + 1e-12);
+  EXPECT_GE(lo, 1 - amplitude - 1e-12);
+  options.flicker_depth = 1;
+  EXPECT_FALSE(options.Check().empty());
+}
+
 }  // namespace
 }  // namespace umbra
