@@ -69,6 +69,7 @@ NullCalibrator::NullCalibrator(int kept_texels, NullCalibrationOptions options) 
 
 void NullCalibrator::Reset() {
   maxima_.clear();
+  sorted_.clear();
   next_ = 0;
   ignored_ = 0;
   valid_ = false;
@@ -82,9 +83,12 @@ void NullCalibrator::AddMaximum(double max_abs_z) {
   if (maxima_.size() < static_cast<size_t>(options_.capacity)) {
     maxima_.push_back(max_abs_z);
   } else {
+    sorted_.erase(std::lower_bound(sorted_.begin(), sorted_.end(), maxima_[next_]));
     maxima_[next_] = max_abs_z;
     next_ = (next_ + 1) % maxima_.size();
   }
+  // Kept sorted by insertion (a memmove, O(n)) so that a refit needs no sort.
+  sorted_.insert(std::upper_bound(sorted_.begin(), sorted_.end(), max_abs_z), max_abs_z);
   valid_ = false;
 }
 
@@ -104,8 +108,7 @@ void NullCalibrator::Update() const {
   method_ = Method::kBonferroni;
   location_ = scale_ = shape_ = 0;
   if (n >= static_cast<size_t>(options_.min_fit_samples)) {
-    std::vector<double> sorted = maxima_;
-    std::sort(sorted.begin(), sorted.end());
+    const std::vector<double>& sorted = sorted_;
     // L-moments from the unbiased probability-weighted moments b0, b1, b2.
     double b0 = 0, b1 = 0, b2 = 0;
     const double nd = static_cast<double>(n);
@@ -136,7 +139,7 @@ void NullCalibrator::Update() const {
     }
     if (static_cast<double>(n) * alpha >= options_.empirical_exceedances) {
       // Rank from the top: the threshold lies between the j-th and (j+1)-th largest, j = floor(alpha n).
-      const auto j = static_cast<size_t>(std::floor(alpha * static_cast<double>(n)));
+      const auto j = std::max<size_t>(1, static_cast<size_t>(std::floor(alpha * static_cast<double>(n))));
       const double above = sorted[n - j], below = sorted[n - 1 - j];
       t = 0.5 * (above + below);
       method_ = Method::kEmpirical;

@@ -29,6 +29,8 @@
 // live variance) has the live distribution. Later event-free frames are
 // added as they are.
 //
+// Cost: adding a maximum is O(n) (a sorted insertion), the refit on the next
+// Threshold() O(n); a lookup without a new maximum is a cached read.
 // Thread-safety: not safe for concurrent use (Threshold caches its result).
 // Per-frame calls never throw; the constructor throws std::invalid_argument
 // on bad options.
@@ -91,6 +93,7 @@ class NullCalibrator {
   NullCalibrationOptions options_;
   double bonferroni_;
   std::vector<double> maxima_;  // ring buffer once at capacity
+  std::vector<double> sorted_;  // the same values, ascending
   size_t next_ = 0;
   int ignored_ = 0;
   mutable bool valid_ = false;

@@ -113,5 +113,26 @@ TEST(LeaveOneOutDifferences, HaveTheVarianceOfALiveDifference) {
   EXPECT_DOUBLE_EQ(LeaveOneOutScale(2), std::sqrt(3.0) / 2);
 }
 
+
+// At capacity the oldest maxima leave: the fit follows the newest ones.
+TEST(NullCalibrator, KeepsTheNewestMaximaAtCapacity) {
+  NullCalibrationOptions options;
+  options.min_fit_samples = 20;
+  options.capacity = 50;
+  options.false_alarm = 2e-2;
+  options.empirical_exceedances = 1;  // 50 samples give the empirical quantile
+  NullCalibrator calibrator(kTexels, options);
+  for (int i = 0; i < 50; ++i) calibrator.AddMaximum(100 + i);  // far above: would dominate the threshold
+  EXPECT_GT(calibrator.Threshold(), 100);
+  for (int i = 0; i < 50; ++i) calibrator.AddMaximum(4 + 0.01 * i);
+  EXPECT_EQ(calibrator.samples(), 50);
+  EXPECT_EQ(calibrator.method(), NullCalibrator::Method::kEmpirical);
+  EXPECT_NEAR(calibrator.Threshold(), 4.485, 1e-9);  // rank 0.02 * 50 = 1 from the top of 4.00 ... 4.49: between 4.49 and 4.48
+  EXPECT_DOUBLE_EQ(calibrator.MeasuredRate(), 0.02);
+  calibrator.Reset();
+  EXPECT_EQ(calibrator.samples(), 0);
+  EXPECT_EQ(calibrator.Threshold(), calibrator.BonferroniThreshold());
+}
+
 }  // namespace
 }  // namespace umbra
