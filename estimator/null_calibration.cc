@@ -35,14 +35,16 @@ std::vector<std::string> NullCalibrationOptions::Check() const {
 
 double LeaveOneOutScale(int k) { return k >= 2 ? std::sqrt((k - 1.0) * (k + 1.0)) / k : 0.0; }
 
-Eigen::MatrixXf LeaveOneOutDifferences(const Eigen::Ref<const Eigen::MatrixXf>& frames) {
+Eigen::MatrixXf LeaveOneOutDifferences(const Eigen::Ref<const Eigen::MatrixXf>& frames, const std::vector<double>& gains) {
   const Eigen::Index k = frames.cols();
-  if (k < 2) return {};
-  const Eigen::VectorXd sum = frames.cast<double>().rowwise().sum();
+  if (k < 2 || (!gains.empty() && gains.size() != static_cast<size_t>(k))) return {};
+  Eigen::MatrixXd compensated = frames.cast<double>();
+  for (Eigen::Index f = 0; f < k && !gains.empty(); ++f) compensated.col(f) /= gains[static_cast<size_t>(f)];
+  const Eigen::VectorXd sum = compensated.rowwise().sum();
   const double scale = LeaveOneOutScale(static_cast<int>(k));
   Eigen::MatrixXf out(frames.rows(), k);
   for (Eigen::Index f = 0; f < k; ++f) {
-    const Eigen::VectorXd own = frames.col(f).cast<double>();
+    const Eigen::VectorXd own = compensated.col(f);
     const Eigen::VectorXd others = (sum - own) / static_cast<double>(k - 1);
     out.col(f) = ((own - others) * scale).cast<float>();
   }

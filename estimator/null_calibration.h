@@ -54,9 +54,13 @@ struct NullCalibrationOptions {
 
 // frames: [pixels x K], K >= 2. Column k: (y_k - mean_{j != k} y_j)
 // sqrt((K - 1)(K + 1)) / K, a null differential frame with the variance of a
-// live one. K < 2: an empty matrix. Non-finite inputs propagate (the solve
-// excludes those pixels).
-Eigen::MatrixXf LeaveOneOutDifferences(const Eigen::Ref<const Eigen::MatrixXf>& frames);
+// live one, after each frame is divided by gains[k] when gains is given
+// (PixelNoise::reference_gains(): without it a flicker between the
+// reference frames would make every null map an event). K < 2 or gains of
+// another size than K: an empty matrix. Non-finite inputs propagate (the
+// solve excludes those pixels).
+Eigen::MatrixXf LeaveOneOutDifferences(const Eigen::Ref<const Eigen::MatrixXf>& frames,
+                                       const std::vector<double>& gains = {});
 // The scale above for K reference frames: sqrt((K - 1)(K + 1)) / K.
 double LeaveOneOutScale(int reference_frames);
 

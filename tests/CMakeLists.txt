@@ -31,6 +31,7 @@ umbra_test(pixel_noise_test SRCS estimator/pixel_noise_test.cc DEPS umbra_estima
 umbra_test(robust_test SRCS estimator/robust_test.cc DEPS umbra_estimator)
 umbra_test(null_calibration_test SRCS estimator/null_calibration_test.cc DEPS umbra_estimator)
 umbra_test(residual_test_test SRCS estimator/residual_test_test.cc DEPS umbra_estimator)
+umbra_test(noise_robust_detection_test SRCS estimator/noise_robust_detection_test.cc DEPS umbra_estimator)
 umbra_test(outputs_test SRCS daemon/outputs_test.cc DEPS umbra_outputs)
 umbra_test(config_test SRCS daemon/config_test.cc DEPS umbra_config)
 umbra_test(umbrad_test SRCS daemon/umbrad_test.cc DEPS umbra_cli LABEL integration TIMEOUT 900)

@@ -110,6 +110,12 @@ TEST(LeaveOneOutDifferences, HaveTheVarianceOfALiveDifference) {
     EXPECT_NEAR(var / (0.01 * (k + 1.0) / k), 1.0, 0.03) << "K = " << k;
   }
   EXPECT_EQ(LeaveOneOutDifferences(Eigen::MatrixXf::Zero(5, 1)).size(), 0);
+  EXPECT_EQ(LeaveOneOutDifferences(Eigen::MatrixXf::Zero(5, 3), {1.0, 1.0}).size(), 0);
+  // Gains divide each frame first: frames that differ only by gain give zero differences.
+  Eigen::MatrixXf scaled(4, 3);
+  scaled << Eigen::VectorXf::Constant(4, 0.5f), Eigen::VectorXf::Constant(4, 0.55f), Eigen::VectorXf::Constant(4, 0.45f);
+  EXPECT_LT(LeaveOneOutDifferences(scaled, {1.0, 1.1, 0.9}).cwiseAbs().maxCoeff(), 1e-6f);
+  EXPECT_GT(LeaveOneOutDifferences(scaled).cwiseAbs().maxCoeff(), 0.04f);
   EXPECT_DOUBLE_EQ(LeaveOneOutScale(2), std::sqrt(3.0) / 2);
 }
 
