@@ -258,6 +258,11 @@ Eigen::VectorXd PixelNoise::DifferenceVariance() const {
   return Variance() * (1.0 + 1.0 / reference_frames_);
 }
 
+Eigen::VectorXd PixelNoise::ReferenceVariance() const {
+  if (!initialised_) return Eigen::VectorXd::Constant(pixels_, kInf);
+  return Variance() / reference_frames_;
+}
+
 bool PixelNoise::UpdateEventFree(const Eigen::Ref<const Eigen::VectorXf>& y) {
   if (!initialised_ || y.size() != pixels_) return false;
   const double gain = RobustGain(y, reference_);

@@ -79,6 +79,10 @@ class PixelNoise {
   // Var(y_i / g_t - y_ref_i) for y_ref the K-frame mean: Variance() (1 + 1/K),
   // the reference's own noise included. +infinity before Initialise.
   Eigen::VectorXd DifferenceVariance() const;
+  // Variance() / K: the reference's own part of DifferenceVariance(), shared
+  // by every frame (TexelNoise::Variance of it is TemporalFilter's
+  // var_common; of Variance() its var_frame). +infinity before Initialise.
+  Eigen::VectorXd ReferenceVariance() const;
   // The unshrunk per-pixel estimate (raw_i, then its forgetting-factor
   // updates) and the frames behind it (n_i): for diagnostics and tests.
   const Eigen::VectorXd& raw_variance() const { return raw_; }

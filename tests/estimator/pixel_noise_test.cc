@@ -68,6 +68,7 @@ TEST(PixelNoise, PixelsWithThreeTimesTheNoiseGetThreeTimesTheVariance) {
     EXPECT_NEAR(loud / quiet, 3.0, 3.0 * tolerance) << "K = " << k;
     EXPECT_NEAR(quiet / 1e-4, 1.0, tolerance) << "K = " << k << ": the estimate is unbiased";
     EXPECT_NEAR(noise.DifferenceVariance()[0] / var[0], 1.0 + 1.0 / k, 1e-12);
+    EXPECT_NEAR(noise.ReferenceVariance()[0] / var[0], 1.0 / k, 1e-12);
 
     PixelNoiseModel global(pixels);
     for (int f = 0; f < k; ++f) global.Add(data.y.col(f), {});
@@ -161,6 +162,8 @@ TEST(PixelNoise, EventFreeFramesTrackAChangeOfNoiseWithTheForgettingFactor) {
   PixelNoise noise(pixels, options);
   EXPECT_FALSE(noise.UpdateEventFree(data.y.col(0)));
   EXPECT_TRUE(std::isinf(noise.Variance()[0]));
+  EXPECT_TRUE(std::isinf(noise.DifferenceVariance()[0]));
+  EXPECT_TRUE(std::isinf(noise.ReferenceVariance()[0]));
   noise.Initialise(data.y);
   // The noise doubles; after many frames the estimate follows (the clip lets
   // it grow by at most clip_sigma^2 per frame, so it gets there).
