@@ -44,6 +44,8 @@ namespace umbra {
 // least squares on those points weighted by count / variance^2 (the variance
 // of a median of sample variances). When the bins do not spread in mean (a
 // flat scene) the slope is not identifiable: a = 0, b = median variance.
+// For noise that varies across the image beyond a y + b, or frames with a
+// global flicker, estimator/pixel_noise.h estimates a variance per pixel.
 class PixelNoiseModel {
  public:
   explicit PixelNoiseModel(int pixels);

@@ -95,7 +95,7 @@ void NullCalibrator::AddMaximum(double max_abs_z) {
 }
 
 void NullCalibrator::AddScores(const Eigen::VectorXd& z) {
-  double peak = 0;
+  double peak = -1;  // stays negative without a finite entry: AddMaximum ignores it
   for (Eigen::Index i = 0; i < z.size(); ++i)
     if (std::isfinite(z[i])) peak = std::max(peak, std::abs(z[i]));
   AddMaximum(peak);

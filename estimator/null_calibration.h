@@ -74,7 +74,8 @@ class NullCalibrator {
   // One null map's max |z|. Non-finite or negative values are ignored
   // (counted in ignored()). The oldest is dropped past capacity.
   void AddMaximum(double max_abs_z);
-  // The max |z| over the finite entries of a null map's z-scores (0 if none).
+  // The max |z| over the finite entries of a null map's z-scores; a map
+  // without a finite entry is ignored (counted in ignored()).
   void AddScores(const Eigen::VectorXd& z);
   void Reset();
 

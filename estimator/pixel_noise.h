@@ -18,6 +18,11 @@
 // order statistic. Shrinkage: var_i = (n_i raw_i + p prior_i) / (n_i + p),
 // n_i the frames behind raw_i (K at start-up), p = prior_frames and prior_i
 // = a m_i + b the global fit (robust bin medians of raw_i against m_i).
+// n_i counts frames, not the estimator's efficiency: a MAD carries about
+// 37% of the information of a sample variance from the same frames, so the
+// prior's pull is, if anything, understated.
+//
+// One channel: make one PixelNoise per frame channel.
 //
 // Units: pixel values in the model image's linear unit, variances in its
 // square. Thread-safety: an object is not safe for concurrent use; const

@@ -86,8 +86,11 @@ TEST(NullCalibrator, NeverFarBelowBonferroniAndIgnoresBadSamples) {
   for (int m = 0; m < 100; ++m) calibrator.AddMaximum(0.1 + 0.001 * m);  // absurdly quiet maps
   calibrator.AddMaximum(std::numeric_limits<double>::quiet_NaN());
   calibrator.AddMaximum(-1);
-  EXPECT_EQ(calibrator.ignored(), 2);
+  calibrator.AddScores(Eigen::VectorXd::Constant(4, std::numeric_limits<double>::quiet_NaN()));
+  EXPECT_EQ(calibrator.ignored(), 3);
   EXPECT_EQ(calibrator.samples(), 100);
+  calibrator.AddScores(Eigen::Vector3d(0.1, -0.3, std::numeric_limits<double>::infinity()));
+  EXPECT_EQ(calibrator.samples(), 101);  // its maximum |z| over finite entries, 0.3
   EXPECT_DOUBLE_EQ(calibrator.Threshold(), calibrator.BonferroniThreshold() - 0.5);
   EXPECT_EQ(calibrator.MeasuredRate(), 0.0);
   NullCalibrationOptions bad;
