@@ -96,9 +96,8 @@ CameraConfig ResolveCamera(const ReplayOptions& o) {
   c.loop = false;
   if (o.fps > 0) c.fps = o.fps;
   if (!o.filter.empty()) {
-    if (o.filter != "none" && o.filter != "mean" && o.filter != "kalman")
+    if (!ParseFilterKind(o.filter, &c.filter.kind))
       throw std::invalid_argument("--filter must be none, mean or kalman, not '" + o.filter + "'");
-    c.filter_kind = o.filter;
   }
   if (o.lambdas == "scene") {
     c.lambda_s = c.lambda_r = -1;  // LoadOrBuildModel keeps the model's
@@ -201,7 +200,7 @@ ReplaySummary RunReplay(const ReplayOptions& o) {
   latency_s = sink.filter_latency_s;
   s.filter_latency_s = latency_s;
   const double fps = source->fps() > 0 ? source->fps() : 10;
-  const long settle = camera.min_frames + static_cast<long>(std::ceil(latency_s * fps));
+  const long settle = camera.events.min_frames + static_cast<long>(std::ceil(latency_s * fps));
 
   std::vector<std::optional<double>> event_az(results.size());
   std::vector<double> errors, solve, total;
@@ -292,7 +291,7 @@ ReplaySummary RunReplay(const ReplayOptions& o) {
 
   std::ostringstream json;
   json << "{\"recording\": \"" << o.recording << "\", \"camera\": \"" << camera.name << "\", \"filter\": \""
-       << camera.filter_kind << "\", \"lambda_s\": " << solved_at.lambda_s << ", \"lambda_r\": " << solved_at.lambda_r
+       << FilterKindName(camera.filter.kind) << "\", \"lambda_s\": " << solved_at.lambda_s << ", \"lambda_r\": " << solved_at.lambda_r
        << ", \"frames\": " << s.frames << ", \"solved\": " << s.solved
        << ", \"reference\": " << s.reference << ", \"invalid\": " << s.invalid << ", \"events\": " << s.events
        << ", \"event_frames\": " << s.event_frames << ", \"truth_frames\": " << s.truth_frames
@@ -310,9 +309,9 @@ ReplaySummary RunReplay(const ReplayOptions& o) {
 
   std::ostringstream md;
   md << "# Replay of `" << o.recording << "`\n\n"
-     << "Camera `" << camera.name << "`, filter `" << camera.filter_kind << "`, false-alarm setting "
-     << camera.false_alarm << " per frame, events after " << camera.min_frames << " frames, ended after "
-     << camera.event_gap << " without.\n\n"
+     << "Camera `" << camera.name << "`, filter `" << FilterKindName(camera.filter.kind) << "`, false-alarm setting "
+     << camera.detection.false_alarm << " per frame, events after " << camera.events.min_frames << " frames, ended after "
+     << camera.events.event_gap << " without.\n\n"
      << "| what | value |\n|---|---|\n"
      << "| frames (solved / reference / invalid) | " << s.frames << " (" << s.solved << " / " << s.reference << " / "
      << s.invalid << ") |\n"

@@ -8,7 +8,7 @@ find_package(PkgConfig REQUIRED)
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
 umbra_library(umbra_outputs SRCS logging.cc outputs.cc DEPS umbra_io PkgConfig::SYSTEMD)
 # The daemon's configuration file.
-umbra_library(umbra_config SRCS config.cc DEPS umbra_io)
+umbra_library(umbra_config SRCS config.cc DEPS umbra_io umbra_v4l2)
 
 # The per-camera pipeline and the sources, used by `umbrad` and `umbra replay`.
 umbra_library(umbra_daemon SRCS source.cc pipeline.cc

@@ -4,6 +4,7 @@
 #include <cctype>
 #include <charconv>
 #include <climits>
+#include <cmath>
 #include <cstdint>
 #include <cstdio>
 #include <cstdlib>
@@ -19,14 +20,66 @@ namespace umbra {
 
 namespace fs = std::filesystem;
 
-const char* ReferencePolicyName(ReferencePolicy policy) {
-  switch (policy) {
-    case ReferencePolicy::kFixed: return "fixed";
-    case ReferencePolicy::kFile: return "file";
-    case ReferencePolicy::kEma: return "ema";
-    case ReferencePolicy::kLag: return "lag";
-  }
-  return "fixed";
+namespace {
+
+// Each closed set's spellings, in the order the schema lists them.
+template <class E>
+using NameTable = std::vector<std::pair<const char*, E>>;
+
+const NameTable<ReferencePolicy> kReferencePolicies = {{"fixed", ReferencePolicy::kFixed},
+                                                       {"file", ReferencePolicy::kFile},
+                                                       {"ema", ReferencePolicy::kEma},
+                                                       {"lag", ReferencePolicy::kLag}};
+const NameTable<MapsWrite> kMapsWrites = {
+    {"none", MapsWrite::kNone}, {"all", MapsWrite::kAll}, {"every", MapsWrite::kEvery}, {"events", MapsWrite::kEvents}};
+const NameTable<FilterOptions::Kind> kFilterKinds = {
+    {"none", FilterOptions::Kind::kNone}, {"mean", FilterOptions::Kind::kMean}, {"kalman", FilterOptions::Kind::kKalman}};
+const NameTable<LogLevel> kLogLevels = {{"trace", LogLevel::kTrace},
+                                        {"debug", LogLevel::kDebug},
+                                        {"info", LogLevel::kInfo},
+                                        {"warn", LogLevel::kWarn},
+                                        {"error", LogLevel::kError}};
+
+template <class E>
+const char* NameOf(const NameTable<E>& table, E value) {
+  for (const auto& [name, v] : table)
+    if (v == value) return name;
+  std::fprintf(stderr, "umbrad config: an enum value outside its table (%d)\n", static_cast<int>(value));
+  std::abort();  // a programming bug: a table misses an enumerator
+}
+
+// The value spelled at `v`; a ConfigError naming the allowed spellings otherwise (strict_yaml's Enum).
+template <class E>
+E ParseEnum(const YamlValue& v, const NameTable<E>& table) {
+  std::vector<std::string> allowed;
+  for (const auto& entry : table) allowed.push_back(entry.first);
+  const std::string name = v.Enum(allowed);
+  for (const auto& [n, value] : table)
+    if (name == n) return value;
+  return table.front().second;  // not reached: Enum throws for anything outside `allowed`
+}
+
+}  // namespace
+
+const char* ReferencePolicyName(ReferencePolicy policy) { return NameOf(kReferencePolicies, policy); }
+const char* MapsWriteName(MapsWrite write) { return NameOf(kMapsWrites, write); }
+const char* FilterKindName(FilterOptions::Kind kind) { return NameOf(kFilterKinds, kind); }
+const char* LogLevelName(LogLevel level) { return NameOf(kLogLevels, level); }
+
+bool ParseFilterKind(const std::string& name, FilterOptions::Kind* kind) {
+  for (const auto& [n, value] : kFilterKinds)
+    if (name == n) {
+      *kind = value;
+      return true;
+    }
+  return false;
+}
+
+V4l2Options CameraConfig::v4l2_options() const {
+  V4l2Options o = v4l2;
+  o.device = v4l2_path();
+  o.fps = fps;
+  return o;
 }
 
 bool CameraConfig::is_v4l2() const { return source.rfind("v4l2:", 0) == 0; }
@@ -118,46 +171,41 @@ void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
     const YamlMap v(*e, {"width", "height", "format", "buffers", "timeout_s", "manual_exposure", "controls"});
     if (const auto x = v.Get("width")) c->v4l2.width = x->Int(1, 65536);
     if (const auto x = v.Get("height")) c->v4l2.height = x->Int(1, 65536);
-    if (const auto x = v.Get("format")) {
-      const std::string format = x->String();
-      const bool fourcc = format.size() <= 4 && std::all_of(format.begin(), format.end(), [](char ch) {
-                            return std::isalnum(static_cast<unsigned char>(ch)) || ch == ' ';
-                          });
-      if (format != "auto" && !fourcc)
-        x->Fail("expected auto or a FourCC of 1-4 letters and digits (YUYV, MJPG, GREY, Y16), got '" + format + "'");
-      c->v4l2.format = format;
-    }
+    if (const auto x = v.Get("format")) c->v4l2.format = x->Enum({"auto", "GREY", "Y16", "YUYV", "MJPG"});
     if (const auto x = v.Get("buffers")) c->v4l2.buffers = x->Int(1, 32);
-    if (const auto x = v.Get("timeout_s")) c->v4l2.timeout_s = Positive(*x);
+    if (const auto x = v.Get("timeout_s")) {
+      const double timeout_ms = std::round(Positive(*x) * 1000);
+      if (!(timeout_ms >= 1 && timeout_ms <= INT_MAX))
+        x->Fail("must be in [0.001, 2147483] seconds (V4L2 waits whole milliseconds), got " + DescribeYaml(x->node));
+      c->v4l2.timeout_ms = static_cast<int>(timeout_ms);
+    }
     if (const auto x = v.Get("manual_exposure")) c->v4l2.manual_exposure = x->Boolean();
     if (const auto x = v.Get("controls")) {
       for (const auto& [name, value] : x->Entries()) {
         const std::string key = ControlKey(value, name);
         const long long number = value.Integer(LLONG_MIN, LLONG_MAX);
         auto it = std::find_if(c->v4l2.controls.begin(), c->v4l2.controls.end(),
-                               [&](const auto& control) { return control.first == key; });
+                               [&](const V4l2Control& control) { return control.name == key; });
         if (it != c->v4l2.controls.end()) {
-          it->second = number;
+          it->value = number;
         } else {
-          c->v4l2.controls.emplace_back(key, number);
+          V4l2Control control;
+          control.name = key;  // a numeric id keeps its 0x text as the name, for messages and DescribeConfig
+          if (key.rfind("0x", 0) == 0) control.id = static_cast<std::uint32_t>(std::stoul(key, nullptr, 16));
+          control.value = number;
+          c->v4l2.controls.push_back(control);
         }
       }
     }
   }
   if (const auto e = m.Get("reconnect")) {
     const YamlMap r(*e, {"initial_s", "max_s"});
-    if (const auto x = r.Get("initial_s")) c->reconnect_initial_s = Positive(*x);
-    if (const auto x = r.Get("max_s")) c->reconnect_max_s = Positive(*x);
+    if (const auto x = r.Get("initial_s")) c->v4l2.reconnect_initial_s = Positive(*x);
+    if (const auto x = r.Get("max_s")) c->v4l2.reconnect_max_s = Positive(*x);
   }
   if (const auto e = m.Get("reference")) {
     const YamlMap r(*e, {"policy", "frames", "file", "time_constant_s", "lag_frames"});
-    if (const auto x = r.Get("policy")) {
-      const std::string policy = x->Enum({"fixed", "file", "ema", "lag"});
-      c->reference = policy == "fixed"  ? ReferencePolicy::kFixed
-                     : policy == "file" ? ReferencePolicy::kFile
-                     : policy == "ema"  ? ReferencePolicy::kEma
-                                        : ReferencePolicy::kLag;
-    }
+    if (const auto x = r.Get("policy")) c->reference = ParseEnum(*x, kReferencePolicies);
     if (const auto x = r.Get("frames")) c->reference_frames = IntAtLeast(*x, 1);
     if (const auto x = r.Get("file")) c->reference_file = Resolve(dir, x->String());
     if (const auto x = r.Get("time_constant_s")) c->reference_time_constant_s = Positive(*x);
@@ -170,17 +218,18 @@ void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
   }
   if (const auto e = m.Get("filter")) {
     const YamlMap f(*e, {"kind", "window", "process_noise"});
-    if (const auto x = f.Get("kind")) c->filter_kind = x->Enum({"none", "mean", "kalman"});
-    if (const auto x = f.Get("window")) c->filter_window = IntAtLeast(*x, 1);
-    if (const auto x = f.Get("process_noise")) c->filter_process_noise = Positive(*x);
+    if (const auto x = f.Get("kind")) c->filter.kind = ParseEnum(*x, kFilterKinds);
+    if (const auto x = f.Get("window")) c->filter.window = static_cast<int>(IntegerAtLeast(*x, 1, 100000));
+    if (const auto x = f.Get("process_noise")) c->filter.process_noise = Positive(*x);
   }
   if (const auto e = m.Get("detection")) {
     const YamlMap d(*e, {"false_alarm", "min_texels", "smoothing_deg"});
     if (const auto x = d.Get("false_alarm")) {
-      c->false_alarm = x->Number();
-      if (!(c->false_alarm > 0 && c->false_alarm < 1)) x->Fail("must be in (0, 1), got " + DescribeYaml(x->node));
+      c->detection.false_alarm = x->Number();
+      if (!(c->detection.false_alarm > 0 && c->detection.false_alarm < 1))
+        x->Fail("must be in (0, 1), got " + DescribeYaml(x->node));
     }
-    if (const auto x = d.Get("min_texels")) c->min_texels = IntAtLeast(*x, 1);
+    if (const auto x = d.Get("min_texels")) c->detection.min_texels = IntAtLeast(*x, 1);
     if (const auto x = d.Get("smoothing_deg")) {
       c->smoothing_deg = NonNegative(*x);
       if (c->smoothing_deg > 45) x->Fail("must be in [0, 45] degrees, got " + DescribeYaml(x->node));
@@ -195,16 +244,19 @@ void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
   }
   if (const auto e = m.Get("events")) {
     const YamlMap ev(*e, {"min_frames", "event_gap", "gate_deg"});
-    if (const auto x = ev.Get("min_frames")) c->min_frames = IntAtLeast(*x, 1);
-    if (const auto x = ev.Get("event_gap")) c->event_gap = IntAtLeast(*x, 0);
+    if (const auto x = ev.Get("min_frames")) c->events.min_frames = IntAtLeast(*x, 1);
+    // event_gap 0 would end every event on the frame it starts: refused here,
+    // as the tracker refuses it, rather than at run time.
+    if (const auto x = ev.Get("event_gap")) c->events.event_gap = IntAtLeast(*x, 1);
     if (const auto x = ev.Get("gate_deg")) {
-      c->gate_deg = x->Number();
-      if (!(c->gate_deg > 0 && c->gate_deg <= 180)) x->Fail("must be in (0, 180] degrees, got " + DescribeYaml(x->node));
+      c->events.gate_deg = x->Number();
+      if (!(c->events.gate_deg > 0 && c->events.gate_deg <= 180))
+        x->Fail("must be in (0, 180] degrees, got " + DescribeYaml(x->node));
     }
   }
   if (const auto e = m.Get("maps")) {
     const YamlMap mp(*e, {"write", "every", "max_files", "max_bytes"});
-    if (const auto x = mp.Get("write")) c->maps_write = x->Enum({"none", "all", "every", "events"});
+    if (const auto x = mp.Get("write")) c->maps_write = ParseEnum(*x, kMapsWrites);
     if (const auto x = mp.Get("every")) c->maps_every = IntAtLeast(*x, 1);
     if (const auto x = mp.Get("max_files")) c->maps_max_files = static_cast<long>(IntegerAtLeast(*x, 1, LONG_MAX));
     if (const auto x = mp.Get("max_bytes")) c->maps_max_bytes = IntegerAtLeast(*x, 1, LLONG_MAX);
@@ -242,9 +294,29 @@ void CheckMerged(const YamlValue& item, const CameraConfig& c) {
     fail("scene", "give scene (a scene file) or model (a model file), or both, here or in defaults");
   if (c.reference == ReferencePolicy::kFile && c.reference_file.empty())
     fail("reference.file", "required by reference.policy 'file' (give it here or in defaults)");
-  if (c.reconnect_max_s < c.reconnect_initial_s)
-    fail("reconnect.max_s", "must be >= reconnect.initial_s (" + std::to_string(c.reconnect_initial_s) + "), got " +
-                                std::to_string(c.reconnect_max_s));
+  if (c.v4l2.reconnect_max_s < c.v4l2.reconnect_initial_s)
+    fail("reconnect.max_s", "must be >= reconnect.initial_s (" + std::to_string(c.v4l2.reconnect_initial_s) +
+                                "), got " + std::to_string(c.v4l2.reconnect_max_s));
+  // The option structs' own checks, as the estimator and V4L2 capture run
+  // them at start-up. The key is the section plus the first word of the
+  // message (each Check() names its field first).
+  auto check = [&](const char* section, const std::vector<std::string>& errors) {
+    if (errors.empty()) return;
+    const std::string& first = errors.front();
+    const std::string field = first.substr(0, first.find(' '));
+    // V4l2Options fields that the file spells elsewhere.
+    const std::string key = field == "fps"                   ? "fps"
+                            : field == "device"              ? "source"
+                            : field == "timeout_ms"          ? "v4l2.timeout_s"
+                            : field == "reconnect_initial_s" ? "reconnect.initial_s"
+                            : field == "reconnect_max_s"     ? "reconnect.max_s"
+                                                             : std::string(section) + "." + field;
+    fail(key, first);
+  };
+  check("filter", c.filter.Check());
+  check("detection", c.detection.Check());
+  check("events", c.events.Check());
+  if (c.is_v4l2()) check("v4l2", c.v4l2_options().Check());
 }
 
 bool ValidCameraName(const std::string& name) {
@@ -280,7 +352,7 @@ DaemonConfig LoadDaemonConfig(const std::string& path) {
   DaemonConfig config;
   config.file = path;
   config.state_dir = top.Has("state_dir") ? Resolve(dir, top.Require("state_dir").String()) : DefaultStateDir();
-  if (const auto e = top.Get("log_level")) config.log_level = e->Enum({"trace", "debug", "info", "warn", "error"});
+  if (const auto e = top.Get("log_level")) config.log_level = ParseEnum(*e, kLogLevels);
 
   CameraConfig defaults;
   if (const auto e = top.Get("defaults")) Apply(YamlMap(*e, kCameraKeys), dir, &defaults);
@@ -335,7 +407,7 @@ std::string DescribeConfig(const DaemonConfig& config) {
       << YAML::Newline;
   out << YAML::BeginMap;
   key("state_dir") << config.state_dir;
-  key("log_level") << config.log_level;
+  key("log_level") << LogLevelName(config.log_level);
   key("cameras") << YAML::BeginSeq;
   for (const CameraConfig& c : config.cameras) {
     out << YAML::BeginMap;
@@ -351,14 +423,15 @@ std::string DescribeConfig(const DaemonConfig& config) {
     integer("height", c.v4l2.height);
     key("format") << YAML::DoubleQuoted << c.v4l2.format;  // quoted: a FourCC such as "Y16 " keeps its space
     integer("buffers", c.v4l2.buffers);
-    number("timeout_s", c.v4l2.timeout_s);
+    number("timeout_s", c.v4l2.timeout_ms / 1000.0);
     boolean("manual_exposure", c.v4l2.manual_exposure);
     key("controls") << YAML::Flow << YAML::BeginMap;
-    for (const auto& [name, value] : c.v4l2.controls) out << YAML::Key << name << YAML::Value << std::to_string(value);
+    for (const V4l2Control& control : c.v4l2.controls)
+      out << YAML::Key << control.name << YAML::Value << std::to_string(control.value);
     out << YAML::EndMap << YAML::EndMap;
     key("reconnect") << YAML::Flow << YAML::BeginMap;
-    number("initial_s", c.reconnect_initial_s);
-    number("max_s", c.reconnect_max_s);
+    number("initial_s", c.v4l2.reconnect_initial_s);
+    number("max_s", c.v4l2.reconnect_max_s);
     out << YAML::EndMap;
     key("reference") << YAML::BeginMap;
     key("policy") << ReferencePolicyName(c.reference);
@@ -372,13 +445,13 @@ std::string DescribeConfig(const DaemonConfig& config) {
     number("rebaseline_fraction", c.rebaseline_fraction);
     out << YAML::EndMap;
     key("filter") << YAML::Flow << YAML::BeginMap;
-    key("kind") << c.filter_kind;
-    integer("window", c.filter_window);
-    number("process_noise", c.filter_process_noise);
+    key("kind") << FilterKindName(c.filter.kind);
+    integer("window", c.filter.window);
+    number("process_noise", c.filter.process_noise);
     out << YAML::EndMap;
     key("detection") << YAML::Flow << YAML::BeginMap;
-    number("false_alarm", c.false_alarm);
-    integer("min_texels", c.min_texels);
+    number("false_alarm", c.detection.false_alarm);
+    integer("min_texels", c.detection.min_texels);
     number("smoothing_deg", c.smoothing_deg);
     out << YAML::EndMap;
     key("regularization") << YAML::Flow << YAML::BeginMap;
@@ -386,12 +459,12 @@ std::string DescribeConfig(const DaemonConfig& config) {
     number("lambda_r", c.lambda_r);
     out << YAML::EndMap;
     key("events") << YAML::Flow << YAML::BeginMap;
-    integer("min_frames", c.min_frames);
-    integer("event_gap", c.event_gap);
-    number("gate_deg", c.gate_deg);
+    integer("min_frames", c.events.min_frames);
+    integer("event_gap", c.events.event_gap);
+    number("gate_deg", c.events.gate_deg);
     out << YAML::EndMap;
     key("maps") << YAML::Flow << YAML::BeginMap;
-    key("write") << c.maps_write;
+    key("write") << MapsWriteName(c.maps_write);
     integer("every", c.maps_every);
     integer("max_files", c.maps_max_files);
     integer("max_bytes", c.maps_max_bytes);

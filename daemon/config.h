@@ -8,6 +8,12 @@
 // config file's directory; the loaded config holds absolute paths. Files are
 // not opened here: a missing scene is reported when the pipeline loads it.
 //
+// Every closed set (log_level, reference.policy, filter.kind, maps.write) is
+// an enum here, parsed once; the option structs the pipeline hands to the
+// estimator and to V4L2 capture (FilterOptions, DetectionOptions,
+// TrackerOptions, V4l2Options) are embedded as they are, and their Check()
+// runs at load, so `umbrad --check-config` accepts exactly what runs.
+//
 // Every error is a ConfigError "FILE:LINE: KEY: what is wrong" with dotted
 // keys such as `cameras[0].reference.policy` or `defaults.detection.false_alarm`;
 // the first error is thrown. The schema (every key optional unless marked):
@@ -26,7 +32,7 @@
 //     v4l2:
 //       width: 640                # [1, 65536] pixels
 //       height: 480
-//       format: auto              # auto or a FourCC of 1-4 characters (YUYV, MJPG, GREY, Y16)
+//       format: auto              # auto | GREY | Y16 | YUYV | MJPG (the formats umbrad decodes)
 //       buffers: 4                # [1, 32] mmap buffers
 //       timeout_s: 2              # > 0: no frame for this long = camera lost
 //       manual_exposure: true     # turn auto exposure/gain/white balance off before `controls`
@@ -41,12 +47,13 @@
 //       lag_frames: 30            # >= 1 (lag: compare with the frame this many frames back)
 //     gain: {compensate: true, rebaseline_fraction: 0.25}   # > 0: |gain - 1| above it = global
 //                                 #   light jump (lights switched): re-baseline the reference
-//     filter: {kind: kalman, window: 8, process_noise: 0.05}   # none|mean|kalman; window >= 1; noise > 0
+//     filter: {kind: kalman, window: 8, process_noise: 0.05}   # none|mean|kalman; window in [1, 100000];
+//                                 #   process_noise > 0
 //     detection: {false_alarm: 1.0e-3, min_texels: 1, smoothing_deg: 5}   # false_alarm in (0, 1) per map;
 //                                   # min_texels >= 1; smoothing_deg in [0, 45]: Gaussian sigma of the
 //                                   # matched filter over the sphere before thresholding (0 = none)
-//     events: {min_frames: 3, event_gap: 5, gate_deg: 25}   # min_frames >= 1, event_gap >= 0,
-//                                 #   gate_deg in (0, 180]
+//     events: {min_frames: 3, event_gap: 5, gate_deg: 25}   # min_frames >= 1, event_gap >= 1 (frames
+//                                 #   without a match that end an event), gate_deg in (0, 180]
 //     maps: {write: events, every: 10, max_files: 2000, max_bytes: 1073741824}
 //                                 # none|all|every|events; every, max_files, max_bytes >= 1
 //     hooks: {on_start: [/usr/bin/notify, --x], on_end: [], on_camera_lost: [], on_camera_found: [],
@@ -67,25 +74,24 @@
 #include <utility>
 #include <vector>
 
+#include "daemon/v4l2_capture.h"
+#include "estimator/detector.h"
 #include "io/config_error.h"
 
 namespace umbra {
 
-struct V4l2Settings {
-  int width = 640, height = 480;  // requested size, pixels
-  std::string format = "auto";    // "auto" or a FourCC
-  int buffers = 4;                // mmap buffers
-  double timeout_s = 2;           // no frame for this long = camera lost, seconds
-  bool manual_exposure = true;    // auto exposure, auto gain, auto white balance off before `controls`
-  // Control name (lower case, as v4l2-ctl spells it) or numeric id ("0x009a0902", normalised to 8
-  // lower-case hex digits) and its value, in file order (defaults first, then a camera's additions).
-  std::vector<std::pair<std::string, long long>> controls;
-};
-
 enum class ReferencePolicy { kFixed, kFile, kEma, kLag };
+enum class MapsWrite { kNone, kAll, kEvery, kEvents };  // which filtered maps are written (see `maps:`)
+enum class LogLevel { kTrace, kDebug, kInfo, kWarn, kError };
 
-// "fixed", "file", "ema", "lag".
+// The spelling in the file: "fixed", "file", "ema", "lag"; "none", "all",
+// "every", "events"; "none", "mean", "kalman"; "trace" ... "error".
 const char* ReferencePolicyName(ReferencePolicy policy);
+const char* MapsWriteName(MapsWrite write);
+const char* FilterKindName(FilterOptions::Kind kind);
+const char* LogLevelName(LogLevel level);
+// The filter kind spelled `name` ("none", "mean", "kalman"); false for anything else.
+bool ParseFilterKind(const std::string& name, FilterOptions::Kind* kind);
 
 // One camera's settings after merging defaults; units in the names. See the schema above.
 struct CameraConfig {
@@ -96,8 +102,9 @@ struct CameraConfig {
   std::string state_dir;  // DaemonConfig::state_dir / name
   double fps = 0;
   bool realtime = false, loop = false;
-  V4l2Settings v4l2;
-  double reconnect_initial_s = 0.5, reconnect_max_s = 30;
+  // The V4L2 capture settings (`v4l2:` and `reconnect:`). `device` and
+  // `fps` stay empty here: they come from `source` and `fps` (v4l2_options()).
+  V4l2Options v4l2;
   ReferencePolicy reference = ReferencePolicy::kFixed;
   int reference_frames = 10;
   std::string reference_file;  // absolute path; set when reference == kFile
@@ -105,12 +112,9 @@ struct CameraConfig {
   int reference_lag_frames = 30;
   bool gain_compensate = true;
   double rebaseline_fraction = 0.25;
-  std::string filter_kind = "kalman";  // none | mean | kalman
-  int filter_window = 8;
-  double filter_process_noise = 0.05;
-  double false_alarm = 1e-3;  // per map, in (0, 1)
-  int min_texels = 1;
-  double smoothing_deg = 5;
+  FilterOptions filter;        // `filter:` (kalman, window 8, process_noise 0.05)
+  DetectionOptions detection;  // `detection:` false_alarm (per map) and min_texels; eight_connected is not configurable
+  double smoothing_deg = 5;    // `detection.smoothing_deg`: the matched filter's sigma, degrees
   // The solve's lambdas (`regularization: {lambda_s, lambda_r}`), used
   // instead of the scene's: B is re-formed and factored at start-up
   // (WithRegularization, about 0.1 s; the model file stays as built). The
@@ -122,10 +126,8 @@ struct CameraConfig {
   // A negative value (not accepted in a file; `umbra replay --lambdas
   // scene`) keeps the model's.
   double lambda_s = 1e-2, lambda_r = 1e-4;
-  int min_frames = 3;
-  int event_gap = 5;
-  double gate_deg = 25;
-  std::string maps_write = "events";  // none | all | every | events
+  TrackerOptions events;       // `events:` min_frames, event_gap, gate_deg
+  MapsWrite maps_write = MapsWrite::kEvents;
   int maps_every = 10;
   long maps_max_files = 2000;
   long long maps_max_bytes = 1LL << 30;
@@ -138,16 +140,19 @@ struct CameraConfig {
 
   bool is_v4l2() const;            // source starts with "v4l2:"
   std::string v4l2_path() const;   // "v4l2:/dev/video0" -> "/dev/video0"; "" when not is_v4l2()
+  // What V4l2Capture is given: `v4l2` with device = v4l2_path() and fps = fps.
+  V4l2Options v4l2_options() const;
 };
 
 struct DaemonConfig {
   std::string file;       // the config file as given; empty for ConfigForReplay
   std::string state_dir;  // absolute
-  std::string log_level = "info";  // trace | debug | info | warn | error
+  LogLevel log_level = LogLevel::kInfo;
   std::vector<CameraConfig> cameras;  // non-empty, names unique, in file order
 };
 
-// Reads and validates the configuration. Throws ConfigError.
+// Reads and validates the configuration, including every embedded option
+// struct's Check(). Throws ConfigError.
 DaemonConfig LoadDaemonConfig(const std::string& path);
 
 // The effective configuration as YAML text: every key of every camera after

@@ -107,20 +107,9 @@ struct CameraPipeline::State {
       : smoothing(SphereSmoothing(m.transport.grid, m.transport.kept_texels, c.smoothing_deg)),
         noise(m, smoothing),
         pixel_noise(m.kept_pixels()),
-        filter(MakeFilterOptions(c)),
-        tracker(TrackerOptions{c.min_frames, c.event_gap, c.gate_deg}) {
-    detection.false_alarm = c.false_alarm;
-    detection.min_texels = c.min_texels;
-  }
-  static FilterOptions MakeFilterOptions(const CameraConfig& c) {
-    FilterOptions f;
-    f.kind = c.filter_kind == "none" ? FilterOptions::Kind::kNone
-             : c.filter_kind == "mean" ? FilterOptions::Kind::kMean
-                                       : FilterOptions::Kind::kKalman;
-    f.window = c.filter_window;
-    f.process_noise = c.filter_process_noise;
-    return f;
-  }
+        filter(c.filter),
+        tracker(c.events),
+        detection(c.detection) {}
 
   Eigen::SparseMatrix<double> smoothing;  // the matched filter S (identity at smoothing_deg 0)
   TexelNoise noise;                       // of S dx
@@ -550,7 +539,7 @@ StandardSink::StandardSink(const CameraConfig& camera, const std::string& dir, b
     : camera_(camera), dir_(dir), keep_results_(keep_results) {
   fs::create_directories(dir_);
   log_ = std::make_unique<EventLog>((fs::path(dir_) / "events.jsonl").string());
-  if (camera_.maps_write != "none") {
+  if (camera_.maps_write != MapsWrite::kNone) {
     RetentionOptions r;
     r.max_files = camera_.maps_max_files;
     r.max_bytes = camera_.maps_max_bytes;
@@ -598,9 +587,9 @@ void StandardSink::OnFrame(const FrameResult& r, const CameraPipeline& pipeline)
     solve_ms_.Add(r.solve_ms);
     frame_ms_.Add(r.total_ms);
     bool write = false;
-    if (camera_.maps_write == "all") write = true;
-    if (camera_.maps_write == "every") write = camera_.maps_every > 0 && r.index % camera_.maps_every == 0;
-    if (camera_.maps_write == "events") write = pipeline.events_open() || !r.events.empty();
+    if (camera_.maps_write == MapsWrite::kAll) write = true;
+    if (camera_.maps_write == MapsWrite::kEvery) write = camera_.maps_every > 0 && r.index % camera_.maps_every == 0;
+    if (camera_.maps_write == MapsWrite::kEvents) write = pipeline.events_open() || !r.events.empty();
     if (write && maps_) {
       const EnvImage image = pipeline.MapImage(r.map);
       const std::string base = (fs::path(maps_->dir()) / fmt::format("diff_{:07d}", r.index)).string();

@@ -104,27 +104,7 @@ class RecordingSource final : public FrameSource {
 class V4l2Source final : public FrameSource {
  public:
   V4l2Source(const CameraConfig& c, std::unique_ptr<V4l2Device> device) : path_(c.v4l2_path()), fps_(c.fps) {
-    V4l2Options o;
-    o.device = path_;
-    o.width = c.v4l2.width;
-    o.height = c.v4l2.height;
-    o.format = c.v4l2.format;
-    o.fps = c.fps;
-    o.buffers = c.v4l2.buffers;
-    o.timeout_ms = static_cast<int>(std::lround(c.v4l2.timeout_s * 1000));
-    o.manual_exposure = c.v4l2.manual_exposure;
-    o.reconnect_initial_s = c.reconnect_initial_s;
-    o.reconnect_max_s = c.reconnect_max_s;
-    for (const auto& [name, value] : c.v4l2.controls) {
-      V4l2Control control;
-      if (name.rfind("0x", 0) == 0)
-        control.id = static_cast<std::uint32_t>(std::stoul(name, nullptr, 16));
-      else
-        control.name = name;
-      control.name = name;
-      control.value = value;
-      o.controls.push_back(control);
-    }
+    const V4l2Options o = c.v4l2_options();
     capture_ = std::make_unique<V4l2Capture>(o, std::move(device));
     capture_->Open();
     Log()->info("source '{}': {}", path_, capture_->Describe());

@@ -166,7 +166,7 @@ int Main(int argc, char** argv) {
     Log()->error("{}", e.what());
     return 2;
   }
-  if (level.empty() && !config.log_level.empty()) spdlog::set_level(spdlog::level::from_str(config.log_level));
+  if (level.empty()) spdlog::set_level(spdlog::level::from_str(LogLevelName(config.log_level)));
   if (!only.empty() && std::none_of(config.cameras.begin(), config.cameras.end(),
                                     [&](const CameraConfig& c) { return c.name == only; })) {
     Log()->error("{}: no camera named '{}'", config_path, only);

@@ -20,6 +20,13 @@ namespace fs = std::filesystem;
 
 bool Contains(const std::string& text, const std::string& part) { return text.find(part) != std::string::npos; }
 
+// The controls as (name, value) pairs, in order, for comparisons.
+std::vector<std::pair<std::string, long long>> Controls(const CameraConfig& c) {
+  std::vector<std::pair<std::string, long long>> out;
+  for (const V4l2Control& control : c.v4l2.controls) out.emplace_back(control.name, control.value);
+  return out;
+}
+
 class Config : public ::testing::Test {
  protected:
   void SetUp() override { dir_ = testing::ScratchDir("config"); }
@@ -80,7 +87,7 @@ const char* const kFull =
 TEST_F(Config, FullExampleParses) {
   const DaemonConfig config = Load(kFull);
   EXPECT_EQ(config.state_dir, "/var/lib/umbrad-test");
-  EXPECT_EQ(config.log_level, "debug");
+  EXPECT_EQ(config.log_level, LogLevel::kDebug);
   ASSERT_EQ(config.cameras.size(), 2u);
   const CameraConfig& c = config.cameras[0];
   EXPECT_EQ(c.name, "front");
@@ -97,13 +104,15 @@ TEST_F(Config, FullExampleParses) {
   EXPECT_EQ(c.v4l2.height, 720);
   EXPECT_EQ(c.v4l2.format, "YUYV");
   EXPECT_EQ(c.v4l2.buffers, 6);
-  EXPECT_EQ(c.v4l2.timeout_s, 1.5);
+  EXPECT_EQ(c.v4l2.timeout_ms, 1500);
   EXPECT_FALSE(c.v4l2.manual_exposure);
   const std::vector<std::pair<std::string, long long>> controls = {
       {"exposure_absolute", 200}, {"gain", 0}, {"0x009a0902", 3}};
-  EXPECT_EQ(c.v4l2.controls, controls);
-  EXPECT_EQ(c.reconnect_initial_s, 0.25);
-  EXPECT_EQ(c.reconnect_max_s, 60);
+  EXPECT_EQ(Controls(c), controls);
+  EXPECT_EQ(c.v4l2.controls[2].id, 0x009a0902u);  // a numeric id is parsed once, here
+  EXPECT_EQ(c.v4l2.controls[0].id, 0u);
+  EXPECT_EQ(c.v4l2.reconnect_initial_s, 0.25);
+  EXPECT_EQ(c.v4l2.reconnect_max_s, 60);
   EXPECT_EQ(c.reference, ReferencePolicy::kLag);
   EXPECT_EQ(c.reference_frames, 20);
   EXPECT_EQ(c.reference_file, (dir_ / "ref.png").string());
@@ -111,15 +120,15 @@ TEST_F(Config, FullExampleParses) {
   EXPECT_EQ(c.reference_lag_frames, 45);
   EXPECT_FALSE(c.gain_compensate);
   EXPECT_EQ(c.rebaseline_fraction, 0.4);
-  EXPECT_EQ(c.filter_kind, "mean");
-  EXPECT_EQ(c.filter_window, 12);
-  EXPECT_EQ(c.filter_process_noise, 0.01);
-  EXPECT_EQ(c.false_alarm, 1e-4);
-  EXPECT_EQ(c.min_texels, 3);
-  EXPECT_EQ(c.min_frames, 5);
-  EXPECT_EQ(c.event_gap, 7);
-  EXPECT_EQ(c.gate_deg, 30);
-  EXPECT_EQ(c.maps_write, "every");
+  EXPECT_EQ(c.filter.kind, FilterOptions::Kind::kMean);
+  EXPECT_EQ(c.filter.window, 12);
+  EXPECT_EQ(c.filter.process_noise, 0.01);
+  EXPECT_EQ(c.detection.false_alarm, 1e-4);
+  EXPECT_EQ(c.detection.min_texels, 3);
+  EXPECT_EQ(c.events.min_frames, 5);
+  EXPECT_EQ(c.events.event_gap, 7);
+  EXPECT_EQ(c.events.gate_deg, 30);
+  EXPECT_EQ(c.maps_write, MapsWrite::kEvery);
   EXPECT_EQ(c.maps_every, 20);
   EXPECT_EQ(c.maps_max_files, 500);
   EXPECT_EQ(c.maps_max_bytes, 5000000000LL);
@@ -139,7 +148,7 @@ TEST_F(Config, FullExampleParses) {
   EXPECT_EQ(back.reference, ReferencePolicy::kEma);
   EXPECT_EQ(back.reference_frames, 20);  // the rest of reference: from defaults
   EXPECT_EQ(back.reference_file, (dir_ / "ref.png").string());
-  EXPECT_EQ(back.false_alarm, 1e-4);
+  EXPECT_EQ(back.detection.false_alarm, 1e-4);
 }
 
 TEST_F(Config, BuiltInDefaultsApplyWhenNothingIsGiven) {
@@ -147,12 +156,12 @@ TEST_F(Config, BuiltInDefaultsApplyWhenNothingIsGiven) {
   ASSERT_EQ(config.cameras.size(), 1u);
   const CameraConfig& c = config.cameras[0];
   const CameraConfig defaults;
-  EXPECT_EQ(config.log_level, "info");
+  EXPECT_EQ(config.log_level, LogLevel::kInfo);
   EXPECT_FALSE(c.is_v4l2());
   EXPECT_EQ(c.v4l2_path(), "");
   EXPECT_EQ(c.source, (dir_ / "rec").string());
   EXPECT_EQ(c.model, "");
-  EXPECT_EQ(c.false_alarm, defaults.false_alarm);
+  EXPECT_EQ(c.detection.false_alarm, defaults.detection.false_alarm);
   EXPECT_EQ(c.reference, ReferencePolicy::kFixed);
   EXPECT_EQ(c.reference_frames, 10);
   EXPECT_EQ(c.maps_max_bytes, 1LL << 30);
@@ -182,25 +191,25 @@ TEST_F(Config, CameraOverridesOneNestedKeyAndKeepsTheOtherDefaults) {
       "    source: v4l2:/dev/video1\n");
   ASSERT_EQ(config.cameras.size(), 2u);
   const CameraConfig& one = config.cameras[0];
-  EXPECT_EQ(one.false_alarm, 1e-4);
-  EXPECT_EQ(one.min_texels, 4);  // kept from defaults
+  EXPECT_EQ(one.detection.false_alarm, 1e-4);
+  EXPECT_EQ(one.detection.min_texels, 4);  // kept from defaults
   EXPECT_EQ(one.v4l2.width, 800);
   EXPECT_EQ(one.v4l2.height, 600);
   // Controls merge by name: defaults' order, overridden values, additions last.
   const std::vector<std::pair<std::string, long long>> merged = {
       {"gain", 5}, {"exposure_absolute", 300}, {"brightness", 7}};
-  EXPECT_EQ(one.v4l2.controls, merged);
+  EXPECT_EQ(Controls(one), merged);
   EXPECT_TRUE(one.hook_on_start.empty());  // a list is replaced whole: [] removes the hook
   EXPECT_EQ(one.hook_timeout_s, 4);
   EXPECT_EQ(one.lambda_s, 0.5);
   EXPECT_EQ(one.lambda_r, 1e-3);
 
   const CameraConfig& two = config.cameras[1];
-  EXPECT_EQ(two.false_alarm, 1e-3);
-  EXPECT_EQ(two.min_texels, 4);
+  EXPECT_EQ(two.detection.false_alarm, 1e-3);
+  EXPECT_EQ(two.detection.min_texels, 4);
   EXPECT_EQ(two.v4l2.height, 480);
   const std::vector<std::pair<std::string, long long>> plain = {{"gain", 5}, {"exposure_absolute", 100}};
-  EXPECT_EQ(two.v4l2.controls, plain);
+  EXPECT_EQ(Controls(two), plain);
   EXPECT_EQ(two.hook_on_start, (std::vector<std::string>{"/bin/a", "x"}));
   EXPECT_EQ(two.lambda_s, 0.5);
   EXPECT_EQ(two.lambda_r, 1e-4);  // the built-in default
@@ -306,9 +315,12 @@ TEST_F(Config, OutOfRangeValuesAreRefused) {
       {"    filter: {window: 0}\n", "cameras[0].filter.window", ">= 1"},
       {"    filter: {process_noise: -1}\n", "cameras[0].filter.process_noise", "> 0"},
       {"    events: {gate_deg: 200}\n", "cameras[0].events.gate_deg", "(0, 180]"},
-      {"    events: {event_gap: -1}\n", "cameras[0].events.event_gap", ">= 0"},
+      {"    events: {event_gap: -1}\n", "cameras[0].events.event_gap", ">= 1"},
       {"    v4l2: {buffers: 64}\n", "cameras[0].v4l2.buffers", "[1, 32]"},
-      {"    v4l2: {format: YUYV422}\n", "cameras[0].v4l2.format", "FourCC"},
+      {"    v4l2: {format: YUYV422}\n", "cameras[0].v4l2.format", "auto, GREY, Y16, YUYV, MJPG"},
+      {"    v4l2: {format: NV12}\n", "cameras[0].v4l2.format", "auto, GREY, Y16, YUYV, MJPG"},
+      {"    v4l2: {timeout_s: 0.0001}\n", "cameras[0].v4l2.timeout_s", "milliseconds"},
+      {"    filter: {window: 100001}\n", "cameras[0].filter.window", "<= 100000"},
       {"    v4l2: {controls: {\"0xZZ\": 1}}\n", "cameras[0].v4l2.controls.0xZZ", "hex"},
       {"    fps: -1\n", "cameras[0].fps", ">= 0"},
       {"    regularization: {lambda_s: -1}\n", "cameras[0].regularization.lambda_s", ">= 0"},
@@ -323,6 +335,45 @@ TEST_F(Config, OutOfRangeValuesAreRefused) {
     EXPECT_TRUE(Contains(e.detail(), c.detail)) << c.extra << e.what();
     EXPECT_GT(e.line(), 0) << e.what();
   }
+}
+
+// event_gap 0 (end an event on the first frame without a match... which is
+// every frame after its start) is what the tracker refuses at run time; the
+// loader refuses it first, naming the line and the key.
+TEST_F(Config, EventGapZeroIsRefusedAtLoad) {
+  const ConfigError e = ErrorOf("defaults:\n  events: {event_gap: 0}\ncameras:\n  - {name: a, scene: s.yaml, source: r}\n");
+  EXPECT_EQ(e.key(), "defaults.events.event_gap") << e.what();
+  EXPECT_EQ(e.line(), 2) << e.what();
+  EXPECT_TRUE(Contains(e.detail(), ">= 1")) << e.what();
+  EXPECT_TRUE(Contains(e.detail(), "got '0'")) << e.what();
+  // 1 is the smallest gap that runs, and the tracker takes it.
+  const DaemonConfig one = Load("cameras:\n  - {name: a, scene: s.yaml, source: r, events: {event_gap: 1}}\n");
+  EXPECT_EQ(one.cameras[0].events.event_gap, 1);
+  EXPECT_TRUE(one.cameras[0].events.Check().empty());
+}
+
+// Whatever loads passes the embedded option structs' own checks (the ones
+// the pipeline runs at start-up), and every closed set is an enum.
+TEST_F(Config, LoadedOptionsPassTheirOwnChecks) {
+  const DaemonConfig config = Load(kFull);
+  for (const CameraConfig& c : config.cameras) {
+    EXPECT_TRUE(c.filter.Check().empty()) << c.name;
+    EXPECT_TRUE(c.detection.Check().empty()) << c.name;
+    EXPECT_TRUE(c.events.Check().empty()) << c.name;
+    EXPECT_TRUE(c.v4l2_options().Check().empty()) << c.name;
+    EXPECT_EQ(c.v4l2_options().device, c.v4l2_path());
+    EXPECT_EQ(c.v4l2_options().fps, c.fps);
+  }
+  const ConfigError e = ErrorOf("cameras:\n  - {name: a, scene: s.yaml, source: r, maps: {write: some}}\n");
+  EXPECT_EQ(e.key(), "cameras[0].maps.write") << e.what();
+  EXPECT_TRUE(Contains(e.detail(), "none, all, every, events")) << e.what();
+  FilterOptions::Kind kind = FilterOptions::Kind::kNone;
+  EXPECT_TRUE(ParseFilterKind("mean", &kind));
+  EXPECT_EQ(kind, FilterOptions::Kind::kMean);
+  EXPECT_FALSE(ParseFilterKind("Kalman", &kind));
+  EXPECT_STREQ(FilterKindName(FilterOptions::Kind::kKalman), "kalman");
+  EXPECT_STREQ(MapsWriteName(MapsWrite::kEvents), "events");
+  EXPECT_STREQ(LogLevelName(LogLevel::kWarn), "warn");
 }
 
 TEST_F(Config, DuplicateCameraNamesAndDevicesAreRefused) {
@@ -474,12 +525,12 @@ TEST_F(Config, DescribeConfigRoundTrips) {
     EXPECT_EQ(a.model, b.model);
     EXPECT_EQ(a.source, b.source);
     EXPECT_EQ(a.state_dir, b.state_dir);
-    EXPECT_EQ(a.v4l2.controls, b.v4l2.controls);
+    EXPECT_EQ(Controls(a), Controls(b));
     EXPECT_EQ(a.v4l2.format, b.v4l2.format);
     EXPECT_EQ(a.reference, b.reference);
     EXPECT_EQ(a.reference_file, b.reference_file);
-    EXPECT_EQ(a.false_alarm, b.false_alarm);  // exact: the shortest round-trip text
-    EXPECT_EQ(a.filter_process_noise, b.filter_process_noise);
+    EXPECT_EQ(a.detection.false_alarm, b.detection.false_alarm);  // exact: the shortest round-trip text
+    EXPECT_EQ(a.filter.process_noise, b.filter.process_noise);
     EXPECT_EQ(a.maps_max_bytes, b.maps_max_bytes);
     EXPECT_EQ(a.hook_on_camera_found, b.hook_on_camera_found);
     EXPECT_EQ(a.moved_threshold_px, b.moved_threshold_px);
@@ -505,7 +556,7 @@ TEST_F(Config, ConfigForReplayPicksSceneOrModelByExtension) {
   EXPECT_EQ(scene.cameras[0].model, "");
   EXPECT_EQ(scene.cameras[0].source, "/data/rec");
   EXPECT_FALSE(scene.cameras[0].is_v4l2());
-  EXPECT_EQ(scene.cameras[0].false_alarm, CameraConfig().false_alarm);
+  EXPECT_EQ(scene.cameras[0].detection.false_alarm, CameraConfig().detection.false_alarm);
   EXPECT_EQ(scene.cameras[0].state_dir, (fs::path(scene.state_dir) / "replay").string());
 
   EXPECT_EQ(ConfigForReplay("/x/Scene.YML", "/r").cameras[0].scene, "/x/Scene.YML");
@@ -533,14 +584,14 @@ TEST(ConfigExample, ShippedExampleParses) {
   EXPECT_EQ(c.v4l2_path(), "/dev/video0");
   EXPECT_TRUE(c.v4l2.manual_exposure);
   ASSERT_FALSE(c.v4l2.controls.empty());
-  EXPECT_EQ(c.v4l2.controls[0].first, "exposure_time_absolute");
+  EXPECT_EQ(c.v4l2.controls[0].name, "exposure_time_absolute");
   EXPECT_EQ(c.reference, ReferencePolicy::kFixed);
   // No state_dir: under systemd $STATE_DIRECTORY decides.
   EXPECT_TRUE(fs::path(config.state_dir).is_absolute()) << config.state_dir;
   // What --check-config prints for it loads again.
   const fs::path dir = testing::ScratchDir("config_example");
   std::ofstream(dir / "effective.yaml") << DescribeConfig(config);
-  EXPECT_EQ(LoadDaemonConfig((dir / "effective.yaml").string()).cameras[0].v4l2.controls, c.v4l2.controls);
+  EXPECT_EQ(Controls(LoadDaemonConfig((dir / "effective.yaml").string()).cameras[0]), Controls(c));
   fs::remove_all(dir);
 }
 

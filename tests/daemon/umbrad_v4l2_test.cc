@@ -90,10 +90,10 @@ TEST(UmbradV4l2, UnplugAndReplugGiveCameraLostThenFoundAndFramesResume) {
   camera.v4l2.width = 256;
   camera.v4l2.height = 256;
   camera.v4l2.format = "GREY";
-  camera.v4l2.timeout_s = 0.5;
-  camera.v4l2.controls = {{"exposure_time_absolute", 150}, {"gain", 0}};
-  camera.reconnect_initial_s = 0.01;
-  camera.reconnect_max_s = 0.05;
+  camera.v4l2.timeout_ms = 500;
+  camera.v4l2.controls = {{"exposure_time_absolute", 0, 150}, {"gain", 0, 0}};
+  camera.v4l2.reconnect_initial_s = 0.01;
+  camera.v4l2.reconnect_max_s = 0.05;
   std::unique_ptr<FrameSource> source =
       OpenV4l2Source(camera, std::make_unique<EmulatedV4l2Device>(device));
   std::atomic<bool> stop{false};
