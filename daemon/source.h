@@ -8,6 +8,7 @@
 #include <cstdint>
 #include <memory>
 #include <string>
+#include <variant>
 
 #include <opencv2/core.hpp>
 
@@ -26,6 +27,17 @@ struct SourceFrame {
   std::string name;              // file name or "v4l2 seq N", for messages
   std::uint32_t dropped_before = 0;  // frames the source lost just before this one
 };
+
+// What the capture side tells the pipeline, in order with the frames
+// (daemon/pipeline/capture.h): a frame, or a change of the camera's state.
+struct CameraLost {
+  double wall_time = 0;  // seconds since the Unix epoch when the source reported the loss
+};
+struct CameraFound {
+  double wall_time = 0;  // when the source was reopened
+};
+struct SourceEnded {};  // the recording ended or the run was stopped: nothing follows
+using SourceMessage = std::variant<SourceFrame, CameraLost, CameraFound, SourceEnded>;
 
 enum class SourceStatus {
   kFrame,    // *frame holds a new frame

@@ -31,7 +31,7 @@ class CountingSink final : public EventSink {
     events.push_back(e);
     if (e.type == "camera_found") found_at = results.size();
   }
-  void OnFrame(const FrameResult& r, const CameraPipeline&) override {
+  void OnFrame(const FrameResult& r, const PipelineView&) override {
     results.push_back(r.kind);
     if (static_cast<long>(results.size()) >= frames_) *stop_ = true;
   }

@@ -1,0 +1,44 @@
+// Stage 5 of the per-frame walk (daemon/pipeline.h): the matched filter and
+// the temporal filter. A solved map dx is smoothed over the sphere (S dx,
+// estimator/detector.h SphereSmoothing, sigma detection.smoothing_deg) and
+// integrated over consecutive frames (TemporalFilter: none, mean or
+// Kalman); the variance of the result is propagated from the pixel noise
+// through the solve and S (TexelNoise). S is linear and the temporal
+// filter's gain is the same for every texel, so smoothing before or after
+// the filter is the same. Units: texel values in the env map's unit. Not
+// thread-safe.
+#pragma once
+
+#include <Eigen/Core>
+#include <Eigen/SparseCore>
+
+#include "estimator/detector.h"
+#include "estimator/model.h"
+
+namespace umbra {
+
+class FilterStage {
+ public:
+  // Builds S and the noise propagation of S dx (about a second at the demo size).
+  FilterStage(const Model& model, double smoothing_deg, const FilterOptions& options);
+
+  // The noise propagation of S dx, for ReferenceStage::TexelVariances.
+  const TexelNoise& noise() const { return noise_; }
+  // The per-texel variances of one frame's map (ReferenceStage::TexelVariances).
+  void SetVariances(Eigen::VectorXd var_frame, Eigen::VectorXd var_common);
+  // One solved map (luminance at kept texels). Returns the single-frame S dx.
+  Eigen::VectorXd Update(const Eigen::VectorXd& luminance);
+  const Eigen::VectorXd& mean() const { return filter_.mean(); }        // filtered map
+  Eigen::VectorXd variance() const { return filter_.variance(); }       // its per-texel variance
+  Eigen::VectorXd single_frame_variance() const { return var_frame_ + var_common_; }  // of Update's return
+  double latency_frames() const { return filter_.latency_frames(); }
+  void Reset() { filter_.Reset(); }
+
+ private:
+  Eigen::SparseMatrix<double> smoothing_;  // S (identity at smoothing_deg 0)
+  TexelNoise noise_;                       // of S dx
+  TemporalFilter filter_;
+  Eigen::VectorXd var_frame_, var_common_;  // per kept texel
+};
+
+}  // namespace umbra

@@ -1,0 +1,41 @@
+// What the per-frame walk (daemon/pipeline.h) decides about one frame, and
+// the pipeline's running counters: the data the sinks see. Plain values.
+#pragma once
+
+#include <optional>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "estimator/detector.h"
+
+namespace umbra {
+
+struct FrameResult {
+  long index = 0;
+  double timestamp_s = 0, wall_time = 0;
+  enum class Kind { kInvalid, kReference, kSolved, kFailed } kind = Kind::kInvalid;
+  std::string invalid_reason;  // kInvalid / kFailed
+  double gain = 1;             // fitted g
+  int excluded_pixels = 0;
+  double solve_ms = 0, total_ms = 0;
+  // The strongest blob of the filtered map (if any) and of the single-frame map (if any).
+  std::optional<Blob> filtered_peak, single_peak;
+  int blobs = 0;
+  std::vector<TrackEvent> events;     // tracker output for this frame
+  bool rebaselined = false;
+  // Camera-moved check (every camera_moved.check_every frames): the image
+  // shift against the reference by phase correlation, native pixels.
+  bool shift_checked = false;
+  double shift_x = 0, shift_y = 0;
+  bool camera_moved = false;  // this frame found a shift beyond the threshold (occluder events stop)
+  Eigen::VectorXd map;                // filtered dx (luminance) at kept texels (empty unless solved)
+};
+
+struct PipelineCounters {
+  long frames_in = 0, frames_solved = 0, frames_reference = 0, frames_invalid = 0, frames_failed = 0;
+  long rebaselines = 0, events_started = 0;
+};
+
+}  // namespace umbra

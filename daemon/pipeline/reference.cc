@@ -1,0 +1,113 @@
+#include "daemon/pipeline/reference.h"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <utility>
+
+#include "daemon/pipeline/preprocess.h"
+
+namespace umbra {
+
+ReferenceOptions ReferenceOptionsOf(const CameraConfig& camera) {
+  ReferenceOptions o;
+  o.policy = camera.reference;
+  o.frames = camera.reference_frames;
+  o.time_constant_s = camera.reference_time_constant_s;
+  o.lag_frames = camera.reference_lag_frames;
+  return o;
+}
+
+ReferenceStage::ReferenceStage(ReferenceOptions options, int kept_pixels, Eigen::MatrixXf file_reference,
+                               std::vector<std::uint8_t> file_valid)
+    : options_(options),
+      pixel_noise_(kept_pixels),
+      file_ref_(std::move(file_reference)),
+      file_valid_(std::move(file_valid)) {
+  if (options_.policy == ReferencePolicy::kFile &&
+      (file_ref_.rows() != kept_pixels || file_valid_.size() != static_cast<size_t>(kept_pixels))) {
+    std::fprintf(stderr, "ReferenceStage: policy file needs a reference of %d kept pixels, got %ld (%zu valid)\n",
+                 kept_pixels, static_cast<long>(file_ref_.rows()), file_valid_.size());
+    std::abort();  // a programming bug: the pipeline loads the file before building the stage
+  }
+}
+
+bool ReferenceStage::Collect(const Eigen::MatrixXf& y, const std::vector<std::uint8_t>& valid, double fps) {
+  if (ready_) return false;
+  if (collected_ == 0) {
+    sum_ = Eigen::MatrixXd::Zero(y.rows(), y.cols());
+    collect_valid_.assign(valid.size(), 1);
+  }
+  sum_ += y.cast<double>();
+  for (size_t i = 0; i < valid.size(); ++i) collect_valid_[i] = collect_valid_[i] && valid[i];
+  pixel_noise_.Add(Luminance(y), valid);
+  ++collected_;
+  if (collected_ < std::max(2, options_.frames)) return false;
+  ready_ = true;
+  if (options_.policy == ReferencePolicy::kFile) {
+    y_ref_ = file_ref_;
+    ref_valid_ = file_valid_;
+  } else {
+    y_ref_ = (sum_ / collected_).cast<float>();
+    ref_valid_ = collect_valid_;
+  }
+  if (options_.policy == ReferencePolicy::kEma)
+    ema_alpha_ = 1 - std::exp(-1.0 / (fps * std::max(1e-3, options_.time_constant_s)));
+  return true;
+}
+
+const Eigen::MatrixXf& ReferenceStage::reference() const {
+  if (options_.policy == ReferencePolicy::kLag && !lag_.empty()) return lag_.front();
+  return y_ref_;
+}
+
+const std::vector<std::uint8_t>& ReferenceStage::reference_valid() const {
+  if (options_.policy == ReferencePolicy::kLag && !lag_valid_.empty()) return lag_valid_.front();
+  return ref_valid_;
+}
+
+void ReferenceStage::Update(const Eigen::MatrixXf& y, const std::vector<std::uint8_t>& valid, bool detecting) {
+  if (options_.policy == ReferencePolicy::kEma && !detecting) {
+    const float a = static_cast<float>(ema_alpha_);
+    for (Eigen::Index i = 0; i < y.rows(); ++i)
+      if (valid[i]) y_ref_.row(i) = (1 - a) * y_ref_.row(i) + a * y.row(i);
+  } else if (options_.policy == ReferencePolicy::kLag) {
+    lag_.push_back(y);
+    lag_valid_.push_back(valid);
+    while (static_cast<int>(lag_.size()) > std::max(1, options_.lag_frames)) {
+      lag_.pop_front();
+      lag_valid_.pop_front();
+    }
+  }
+}
+
+void ReferenceStage::Reset() {
+  ready_ = false;
+  collected_ = 0;
+  lag_.clear();
+  lag_valid_.clear();
+  pixel_noise_.Reset();
+}
+
+void ReferenceStage::TexelVariances(const TexelNoise& noise, const Eigen::VectorXd& pixel_variance,
+                                    Eigen::VectorXd* var_frame, Eigen::VectorXd* var_common) const {
+  *var_frame = noise.Variance(pixel_variance);
+  switch (options_.policy) {
+    case ReferencePolicy::kFixed:
+      *var_common = noise.Variance(pixel_variance / collected_);
+      break;
+    case ReferencePolicy::kFile:  // a reference from another time: its noise is unknown, assume one frame's
+      *var_common = *var_frame;
+      break;
+    case ReferencePolicy::kEma:
+      *var_common = noise.Variance(pixel_variance * (ema_alpha_ / (2 - ema_alpha_)));
+      break;
+    case ReferencePolicy::kLag:  // the reference is one other frame, independent of this one
+      *var_frame = 2 * *var_frame;
+      *var_common = Eigen::VectorXd::Zero(var_frame->size());
+      break;
+  }
+}
+
+}  // namespace umbra

@@ -1,0 +1,90 @@
+// Stage 2 of the per-frame walk (daemon/pipeline.h): the reference every
+// frame is compared with, and the per-pixel noise model fitted while it is
+// collected. The first `frames` usable frames (at least 2) are collected for
+// every policy: they fit var = a y + b (estimator/detector.h PixelNoiseModel)
+// and, except for `file`, average into the reference. Then, per policy:
+//   fixed  the mean of the collected frames, for ever (until Reset);
+//   file   a frame loaded from a file (only the noise model is collected);
+//   ema    the mean, then y_ref <- (1 - alpha) y_ref + alpha y after each
+//          quiet frame (no event open, no blob), alpha = 1 - exp(-1 / (fps
+//          time_constant_s)); frozen while anything is detected, so that a
+//          person standing still does not fade into the reference;
+//   lag    the frame `lag_frames` frames back (the mean until that many
+//          frames were seen since the reference).
+// The policy also says how the reference's own noise enters the texel
+// variances (TexelVariances). Units: pixel values in the model image's
+// linear unit. Not thread-safe.
+#pragma once
+
+#include <cstdint>
+#include <deque>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "daemon/config.h"
+#include "estimator/detector.h"
+
+namespace umbra {
+
+struct ReferenceOptions {
+  ReferencePolicy policy = ReferencePolicy::kFixed;
+  int frames = 10;             // collected frames (at least 2 are used)
+  double time_constant_s = 60;  // ema
+  int lag_frames = 30;         // lag, >= 1
+};
+ReferenceOptions ReferenceOptionsOf(const CameraConfig& camera);
+
+class ReferenceStage {
+ public:
+  // kept_pixels: the model's. For policy file, file_reference / file_valid are
+  // the file's kept pixels ([kept_pixels x C] and [kept_pixels]); else ignored.
+  ReferenceStage(ReferenceOptions options, int kept_pixels, Eigen::MatrixXf file_reference = {},
+                 std::vector<std::uint8_t> file_valid = {});
+
+  bool ready() const { return ready_; }
+  // Adds a frame while !ready(). Returns true when this frame completed the
+  // reference; fps (> 0) sets the ema's alpha then.
+  bool Collect(const Eigen::MatrixXf& y, const std::vector<std::uint8_t>& valid, double fps);
+  // The reference for the next frame and its valid pixels (ready() only).
+  const Eigen::MatrixXf& reference() const;
+  const std::vector<std::uint8_t>& reference_valid() const;
+  // The combined valid pixels of the finished reference (file's or the collected frames'); what may be folded out.
+  const std::vector<std::uint8_t>& base_valid() const { return ref_valid_; }
+  // After a solved frame: ema blends y in where valid unless `detecting`
+  // (an event open or a blob this frame); lag remembers y. fixed / file: nothing.
+  void Update(const Eigen::MatrixXf& y, const std::vector<std::uint8_t>& valid, bool detecting);
+  // Forgets the reference and the noise model: the next frames collect again.
+  void Reset();
+
+  // Per-texel variances of a frame's map, from the per-pixel variance:
+  // var_frame (independent between frames) and var_common (shared by all
+  // frames: the reference's own noise). fixed: var_common of a mean of K
+  // frames; file: one frame's (its noise is unknown); ema: alpha / (2 -
+  // alpha) of a frame's; lag: none, but var_frame doubles (the reference is
+  // one other, independent frame).
+  void TexelVariances(const TexelNoise& noise, const Eigen::VectorXd& pixel_variance, Eigen::VectorXd* var_frame,
+                      Eigen::VectorXd* var_common) const;
+
+  const PixelNoiseModel& pixel_noise() const { return pixel_noise_; }
+  int collected() const { return collected_; }
+  double ema_alpha() const { return ema_alpha_; }
+  const ReferenceOptions& options() const { return options_; }
+
+ private:
+  ReferenceOptions options_;
+  PixelNoiseModel pixel_noise_;
+  bool ready_ = false;
+  int collected_ = 0;
+  Eigen::MatrixXd sum_;  // [kept_pixels x C]
+  std::vector<std::uint8_t> collect_valid_;
+  Eigen::MatrixXf y_ref_;
+  std::vector<std::uint8_t> ref_valid_;
+  Eigen::MatrixXf file_ref_;
+  std::vector<std::uint8_t> file_valid_;
+  std::deque<Eigen::MatrixXf> lag_;  // lag: the last lag_frames frames
+  std::deque<std::vector<std::uint8_t>> lag_valid_;
+  double ema_alpha_ = 0;
+};
+
+}  // namespace umbra

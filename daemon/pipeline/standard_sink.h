@@ -1,0 +1,53 @@
+// The sink the daemon and `umbra replay` use (daemon/pipeline/sink.h): the
+// JSON Lines event log, hooks, map files with retention and a periodic
+// status snapshot, under `dir` (events.jsonl, maps/, status.json). Called
+// from the pipeline's thread only; not thread-safe.
+#pragma once
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include "daemon/config.h"
+#include "daemon/outputs.h"
+#include "daemon/pipeline/sink.h"
+
+namespace umbra {
+
+class StandardSink final : public EventSink {
+ public:
+  // keep_results: remember every FrameResult (without its map) and event, for `umbra replay`'s summary.
+  StandardSink(const CameraConfig& camera, const std::string& dir, bool keep_results);
+  ~StandardSink() override;
+  void OnEvent(const DaemonEvent& event) override;
+  void OnFrame(const FrameResult& result, const PipelineView& view) override;
+  void OnState(CameraState state, const PipelineView& view) override;
+
+  double filter_latency_s = 0;  // as last reported by the pipeline
+  const std::vector<FrameResult>& results() const { return results_; }  // when keep_results
+  const std::vector<DaemonEvent>& events() const { return events_; }
+  const EventLog& event_log() const { return *log_; }
+  long events_written() const { return events_written_; }
+
+ private:
+  // Writes status.json if status.interval_s passed since the last write, or `force`.
+  void WriteStatus(const PipelineView& view, CameraState state, bool force);
+  void WriteMap(const FrameResult& result, const PipelineView& view);
+
+  CameraConfig camera_;
+  std::string dir_;
+  bool keep_results_;
+  std::unique_ptr<EventLog> log_;
+  std::unique_ptr<MapStore> maps_;
+  std::unique_ptr<HookRunner> hooks_;
+  LatencyWindow solve_ms_, frame_ms_;
+  std::vector<FrameResult> results_;
+  std::vector<DaemonEvent> events_;
+  long events_written_ = 0, open_events_ = 0;
+  std::string last_event_;
+  double last_status_ = 0, fps_window_start_ = 0;
+  long fps_frames_in_ = 0, fps_frames_solved_ = 0;
+  double fps_in_ = 0, fps_solved_ = 0;
+};
+
+}  // namespace umbra
