@@ -159,7 +159,8 @@ std::string ControlKey(const YamlValue& v, const std::string& name) {
 }
 
 // Applies the keys present in `m` (the defaults or one camera entry) on top of
-// *c: the deep merge, one key at a time.
+// *c: the deep merge, one key at a time. (Long: one flat block per schema
+// section, in the schema's order, so that it reads as the schema.)
 void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
   if (const auto e = m.Get("scene")) c->scene = Resolve(dir, e->String());
   if (const auto e = m.Get("model")) c->model = Resolve(dir, e->String());
