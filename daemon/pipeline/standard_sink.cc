@@ -23,17 +23,6 @@ double NowUnix() {
 
 }  // namespace
 
-const char* CameraStateName(CameraState state) {
-  switch (state) {
-    case CameraState::kReferencing: return "referencing";
-    case CameraState::kRunning: return "running";
-    case CameraState::kCameraLost: return "camera_lost";
-    case CameraState::kCameraMoved: return "camera_moved";
-    case CameraState::kStopped: return "stopped";
-  }
-  return "running";
-}
-
 StandardSink::StandardSink(const CameraConfig& camera, const std::string& dir, bool keep_results)
     : camera_(camera), dir_(dir), keep_results_(keep_results) {
   fs::create_directories(dir_);
