@@ -21,7 +21,7 @@ defaults:
   v4l2:
     width: 640
     height: 480
-    format: auto                 # or a FourCC the camera offers: YUYV, MJPG, GREY, Y16
+    format: auto                 # or one of YUYV, MJPG, GREY, Y16 (what the capture decodes; the camera must offer it)
     buffers: 4
     timeout_s: 2                 # no frame for this long = camera lost (reopened with back-off)
     manual_exposure: true        # auto exposure, auto gain and auto white balance off first
