@@ -59,7 +59,7 @@ void BM_DaemonFrame(benchmark::State& state) {
   spdlog::set_level(spdlog::level::warn);
   CameraConfig camera;
   camera.name = "bench";
-  camera.filter_kind = state.range(0) == 0 ? "none" : "kalman";
+  camera.filter.kind = state.range(0) == 0 ? FilterOptions::Kind::kNone : FilterOptions::Kind::kKalman;
   const std::vector<SourceFrame> frames = WalkFrames();
   CameraPipeline pipeline(camera, LoadModel(DemoModelPath()));
   pipeline.set_fps(25);
@@ -87,7 +87,7 @@ void BM_DaemonFrame(benchmark::State& state) {
   state.counters["solve_ms"] = solve_ms / std::max(1L, n);
   state.counters["texels"] = pipeline.model().kept_texels();
   state.counters["pixels"] = pipeline.model().kept_pixels();
-  state.SetLabel(camera.filter_kind + " filter, 32x64 env, 128x128 model image, 256x256 8-bit frames");
+  state.SetLabel(std::string(FilterKindName(camera.filter.kind)) + " filter, 32x64 env, 128x128 model image, 256x256 8-bit frames");
 }
 BENCHMARK(BM_DaemonFrame)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime();
 
