@@ -1,5 +1,5 @@
 # Pure compute: Eigen, Embree, TBB (and spdlog for its named loggers).
 umbra_library(umbra_estimator
   SRCS equirect.cc scene.cc embree_scene.cc transport.cc regularizer.cc model.cc progress.cc metrics.cc
-       environment.cc path_tracer.cc sensor.cc detector.cc solvers.cc fixed16.cc
+       environment.cc path_tracer.cc sensor.cc detector.cc solvers.cc fixed16.cc nelder_mead.cc pose_fit.cc
   DEPS Eigen3::Eigen embree TBB::tbb spdlog::spdlog)

@@ -1,9 +1,11 @@
 // Setting up a real site: the camera's intrinsics and pose from a printed
 // chessboard (OpenCV calib3d), and the object's placement on the ground from
 // its silhouette in a frame (our own ray caster, estimator/embree_scene.h).
-// Used by `umbra calibrate` and `umbra align` (daemon/setup_commands.h);
+// Used by `umbra calibrate` and `umbra align` (cli/setup_commands.h);
 // conventions: estimator/conventions.h (world Z up, metres; world-to-camera
-// extrinsics, OpenCV axes; pixel centres at integers).
+// extrinsics, OpenCV axes; pixel centres at integers). Implemented by
+// io/chessboard.cc (pattern, detection), io/calibration.cc (intrinsics, pose,
+// camera YAML), io/alignment.cc and io/scene_edit.cc (scene-file edits).
 //
 // The pattern frame. A chessboard of `cols` x `rows` inner corners has
 // (cols + 1) x (rows + 1) squares. Its frame has X along the side with `cols`
@@ -31,6 +33,7 @@
 #include <Eigen/Core>
 #include <opencv2/core.hpp>
 
+#include "estimator/pose_fit.h"
 #include "estimator/scene.h"
 
 namespace umbra {
@@ -177,15 +180,8 @@ void WriteCalibrationOverlay(const std::string& path, const std::string& ground_
 
 // ------------------------------------------------------------ alignment
 
-// A change of an object's placement on the ground: every point q of the
-// object moves to  q' = s Rz(theta) (q - pivot) + pivot + (dx, dy, 0),
-// pivot = (centroid x, centroid y, lowest z) of its world vertices, so the
-// object keeps standing on the plane it stands on.
-struct PlanarDelta {
-  double dx = 0, dy = 0;  // metres, world X and Y
-  double theta_deg = 0;   // rotation about +Z (counter-clockwise seen from above), degrees
-  double scale = 1;       // uniform scale about the pivot, > 0
-};
+// PlanarDelta (a change of an object's placement on the ground) and
+// DeltaTransform: estimator/pose_fit.h.
 
 struct AlignOptions {
   std::string object;          // surface name; empty = the scene's only mesh surface
@@ -229,10 +225,6 @@ struct AlignResult {
 // object (listing the surfaces) or a frame of another aspect ratio, and
 // std::runtime_error when the object is not in view.
 AlignResult AlignObject(const Scene& scene, const cv::Mat& frame, const AlignOptions& options);
-
-// world_from_file' = D(delta) * world_from_file: the delta as a 4x4 world
-// transform (pivot as in PlanarDelta).
-Eigen::Matrix4d DeltaTransform(const PlanarDelta& delta, const Eigen::Vector3d& pivot_in_world);
 
 // Writes a copy of the scene file `scene_in` to `scene_out` in which the
 // surface `object` has its placement composed with `delta` (a `transform:`

@@ -35,6 +35,11 @@ umbra_test(systemd_unit_test SRCS daemon/systemd_unit_test.cc DEPS umbra_test_su
 target_compile_definitions(systemd_unit_test PRIVATE UMBRA_INSTALL_PREFIX="${CMAKE_INSTALL_PREFIX}")
 umbra_test(solvers_test SRCS estimator/solvers_test.cc DEPS umbra_estimator)
 umbra_test(calibration_test SRCS io/calibration_test.cc DEPS umbra_io)
+umbra_test(chessboard_test SRCS io/chessboard_test.cc DEPS umbra_io)
+umbra_test(alignment_test SRCS io/alignment_test.cc DEPS umbra_io)
+umbra_test(scene_edit_test SRCS io/scene_edit_test.cc DEPS umbra_io)
+umbra_test(nelder_mead_test SRCS estimator/nelder_mead_test.cc DEPS umbra_estimator)
+umbra_test(pose_fit_test SRCS estimator/pose_fit_test.cc DEPS umbra_estimator)
 umbra_test(setup_cli_test SRCS cli/setup_cli_test.cc DEPS umbra_cli GTest::gmock LABEL integration)
 umbra_test(umbrad_v4l2_test SRCS daemon/umbrad_v4l2_test.cc daemon/emulated_v4l2.cc DEPS umbra_cli LABEL integration)
 
