@@ -6,7 +6,7 @@ umbra_library(umbra_v4l2 SRCS v4l2_device.cc v4l2_capture.cc
 # Logging sinks (journald through libsystemd), event log, map retention, hooks, status snapshot.
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
-umbra_library(umbra_outputs SRCS logging.cc outputs.cc DEPS umbra_io PkgConfig::SYSTEMD)
+umbra_library(umbra_outputs SRCS logging.cc outputs_internal.cc event_json.cc event_log.cc map_store.cc hooks.cc status.cc DEPS umbra_io PkgConfig::SYSTEMD)
 # The daemon's configuration file.
 umbra_library(umbra_config SRCS config.cc DEPS umbra_io)
 

@@ -27,7 +27,11 @@ umbra_test(v4l2_hardware_test SRCS daemon/v4l2_hardware_test.cc DEPS umbra_v4l2 
 # No /dev/video* here: ctest reports the test as skipped, not passed.
 set_tests_properties(v4l2_hardware_test PROPERTIES SKIP_REGULAR_EXPRESSION "\\[  SKIPPED \\]")
 umbra_test(detector_test SRCS estimator/detector_test.cc DEPS umbra_estimator)
-umbra_test(outputs_test SRCS daemon/outputs_test.cc DEPS umbra_outputs)
+umbra_test(event_json_test SRCS daemon/event_json_test.cc DEPS umbra_outputs)
+umbra_test(event_log_test SRCS daemon/event_log_test.cc DEPS umbra_outputs)
+umbra_test(map_store_test SRCS daemon/map_store_test.cc DEPS umbra_outputs)
+umbra_test(hooks_test SRCS daemon/hooks_test.cc DEPS umbra_outputs)
+umbra_test(status_test SRCS daemon/status_test.cc DEPS umbra_outputs)
 umbra_test(config_test SRCS daemon/config_test.cc DEPS umbra_config)
 umbra_test(umbrad_test SRCS daemon/umbrad_test.cc DEPS umbra_cli LABEL integration TIMEOUT 900)
 add_dependencies(umbrad_test umbrad)

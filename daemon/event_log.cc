@@ -1,0 +1,200 @@
+// The append-only event log that survives a full disk and rotation, and rate-limited warnings.
+#include "daemon/outputs.h"
+
+#include <fcntl.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <charconv>
+#include <cmath>
+#include <cstdint>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <stdexcept>
+#include <system_error>
+
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+
+#include "io/atomic_file.h"
+#include "daemon/outputs_internal.h"
+
+namespace umbra {
+
+using outputs_internal::HasEndFields;
+using outputs_internal::HasMessage;
+using outputs_internal::JsonObject;
+using outputs_internal::Log;
+using outputs_internal::ShortNumberOrEmpty;
+using outputs_internal::SignName;
+using outputs_internal::SuppressedSuffix;
+namespace fs = std::filesystem;
+
+// ---------------------------------------------------------------------------
+// RateLimitedLog
+// ---------------------------------------------------------------------------
+
+RateLimitedLog::RateLimitedLog(double interval_s) : interval_s_(interval_s) {}
+
+bool RateLimitedLog::ShouldLog(const std::string& key, long* suppressed) {
+  const std::chrono::steady_clock::time_point now = std::chrono::steady_clock::now();
+  std::lock_guard<std::mutex> lock(mutex_);
+  auto [it, inserted] = entries_.try_emplace(key);
+  Entry& entry = it->second;
+  const bool due = inserted || !(interval_s_ > 0) ||
+                   std::chrono::duration<double>(now - entry.last).count() >= interval_s_;
+  if (!due) {
+    ++entry.suppressed;
+    return false;
+  }
+  if (suppressed) *suppressed = entry.suppressed;
+  entry.suppressed = 0;
+  entry.last = now;
+  return true;
+}
+
+// ---------------------------------------------------------------------------
+// EventLog
+// ---------------------------------------------------------------------------
+
+EventLog::EventLog(std::string path, bool sync, std::size_t max_pending)
+    : path_(std::move(path)), sync_(sync), max_pending_(std::max<std::size_t>(max_pending, 1)), rate_(10) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  // Open now so that a bad path shows at start-up; a failure is not fatal
+  // (the disk may be full for a while), the first Append retries.
+  EnsureOpenLocked();
+}
+
+EventLog::~EventLog() {
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (!queue_.empty()) FlushLocked();
+  if (!queue_.empty())
+    Log()->error("event log '{}': {} event line(s) could not be written and are lost", path_, queue_.size());
+  CloseLocked();
+}
+
+bool EventLog::Append(const DaemonEvent& e) { return AppendLine(EventToJson(e)); }
+
+bool EventLog::AppendLine(const std::string& line) {
+  std::string text = line;
+  // One event, one line: a stray newline would split it into two invalid ones.
+  std::replace(text.begin(), text.end(), '\n', ' ');
+  text += '\n';
+  std::lock_guard<std::mutex> lock(mutex_);
+  queue_.push_back(std::move(text));
+  const bool written = FlushLocked();
+  while (queue_.size() > max_pending_) {
+    // Keep a half-written front line: its rest must follow what is in the file.
+    const std::size_t victim = (front_written_ > 0 && queue_.size() > 1) ? 1 : 0;
+    if (victim == 0) front_written_ = 0;
+    queue_.erase(queue_.begin() + static_cast<std::ptrdiff_t>(victim));
+    ++dropped_;
+    long suppressed = 0;
+    if (rate_.ShouldLog("dropped", &suppressed))
+      Log()->error("event log '{}': queue full ({} lines), dropped the oldest unwritten event line ({} dropped so far){}",
+                   path_, max_pending_, dropped_, SuppressedSuffix(suppressed));
+  }
+  return written;
+}
+
+bool EventLog::Flush() {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return FlushLocked();
+}
+
+std::size_t EventLog::pending() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return queue_.size();
+}
+
+long EventLog::dropped() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return dropped_;
+}
+
+long EventLog::written() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return written_;
+}
+
+bool EventLog::EnsureOpenLocked() {
+  if (fd_ >= 0) {
+    struct stat st;
+    if (::stat(path_.c_str(), &st) == 0 && st.st_dev == dev_ && st.st_ino == ino_) return true;
+    // Rotated, removed or replaced: continue in the file now at the path.
+    CloseLocked();
+  }
+  const fs::path parent = fs::path(path_).parent_path();
+  if (!parent.empty()) {
+    std::error_code ignored;  // open() below reports the real problem
+    fs::create_directories(parent, ignored);
+  }
+  const int fd = ::open(path_.c_str(), O_WRONLY | O_APPEND | O_CREAT | O_CLOEXEC, 0644);
+  if (fd < 0) {
+    ReportErrorLocked("open", errno);
+    return false;
+  }
+  struct stat st;
+  if (::fstat(fd, &st) == 0) {
+    // A line half-written into another file is written whole into this one.
+    if ((st.st_dev != dev_ || st.st_ino != ino_) && front_written_ > 0) front_written_ = 0;
+    dev_ = st.st_dev;
+    ino_ = st.st_ino;
+  }
+  fd_ = fd;
+  return true;
+}
+
+void EventLog::CloseLocked() {
+  if (fd_ >= 0) ::close(fd_);
+  fd_ = -1;
+}
+
+void EventLog::ReportErrorLocked(const char* what, int err) {
+  failing_ = true;
+  long suppressed = 0;
+  if (rate_.ShouldLog(what, &suppressed))
+    Log()->error("event log '{}': {} failed: {}; {} event line(s) queued in memory, retried on every append{}", path_, what,
+                 std::strerror(err), queue_.size(), SuppressedSuffix(suppressed));
+}
+
+bool EventLog::FlushLocked() {
+  long flushed = 0;
+  while (!queue_.empty()) {
+    if (!EnsureOpenLocked()) return false;
+    const std::string& line = queue_.front();
+    const ssize_t n = ::write(fd_, line.data() + front_written_, line.size() - front_written_);
+    if (n < 0 && errno == EINTR) continue;
+    if (n <= 0) {
+      ReportErrorLocked("write", n < 0 ? errno : EIO);
+      // Closed so that the next attempt reopens the path (space freed,
+      // filesystem remounted, file replaced).
+      CloseLocked();
+      return false;
+    }
+    front_written_ += static_cast<std::size_t>(n);
+    if (front_written_ < line.size()) continue;  // partial write: the rest, or the error, comes next
+    if (sync_ && ::fdatasync(fd_) != 0) {
+      // The bytes are in the file already; writing them again would duplicate.
+      ReportErrorLocked("fdatasync", errno);
+    }
+    queue_.pop_front();
+    front_written_ = 0;
+    ++written_;
+    ++flushed;
+  }
+  if (failing_) {
+    failing_ = false;
+    Log()->info("event log '{}': writable again, {} queued event line(s) written", path_, flushed);
+  }
+  return true;
+}
+
+}  // namespace umbra

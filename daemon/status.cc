@@ -1,0 +1,140 @@
+// The status snapshot (status.json) and the latency percentiles it reports.
+#include "daemon/outputs.h"
+
+#include <fcntl.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <charconv>
+#include <cmath>
+#include <cstdint>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <stdexcept>
+#include <system_error>
+
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
+
+#include "io/atomic_file.h"
+#include "daemon/outputs_internal.h"
+
+namespace umbra {
+
+using outputs_internal::HasEndFields;
+using outputs_internal::HasMessage;
+using outputs_internal::JsonObject;
+using outputs_internal::Log;
+using outputs_internal::ShortNumberOrEmpty;
+using outputs_internal::SignName;
+using outputs_internal::SuppressedSuffix;
+namespace fs = std::filesystem;
+
+// ---------------------------------------------------------------------------
+// Status
+// ---------------------------------------------------------------------------
+
+std::string StatusToJson(const StatusSnapshot& s) {
+  JsonObject json;
+  json.Str("camera", s.camera)
+      .Str("state", s.state)
+      .Num("fps_in", s.fps_in)
+      .Num("fps_solved", s.fps_solved)
+      .Int("frames_in", s.frames_in)
+      .Int("frames_solved", s.frames_solved)
+      .Int("frames_skipped", s.frames_skipped)
+      .Int("frames_invalid", s.frames_invalid)
+      .Int("frames_dropped", s.frames_dropped)
+      .Int("reconnects", s.reconnects)
+      .Int("events", s.events)
+      .Int("open_events", s.open_events)
+      .Num("solve_ms_p50", s.solve_ms_p50)
+      .Num("solve_ms_p99", s.solve_ms_p99)
+      .Num("frame_ms_p50", s.frame_ms_p50)
+      .Num("frame_ms_p99", s.frame_ms_p99)
+      .Num("noise_sigma", s.noise_sigma)
+      .Num("condition_estimate", s.condition_estimate)
+      .Num("filter_latency_s", s.filter_latency_s);
+  // last_event is a line EventToJson made: embed it as an object, not a string to decode twice.
+  const bool object = s.last_event.size() >= 2 && s.last_event.front() == '{' && s.last_event.back() == '}' &&
+                      s.last_event.find('\n') == std::string::npos;
+  if (object) {
+    json.Raw("last_event", s.last_event);
+  } else {
+    json.Null("last_event");
+  }
+  const std::string updated = IsoTimeUtc(s.updated_wall_time);
+  if (updated.empty()) {
+    json.Null("updated");
+  } else {
+    json.Str("updated", updated);
+  }
+  json.Num("updated_wall_time", s.updated_wall_time);
+  return json.Done();
+}
+
+void WriteStatusJson(const std::string& path, const StatusSnapshot& s) {
+  // One limiter per process for this function: status writes are periodic and
+  // a full disk would otherwise log on every one.
+  static RateLimitedLog rate(60);
+  try {
+    const std::string text = StatusToJson(s) + "\n";
+    const fs::path parent = fs::path(path).parent_path();
+    if (!parent.empty()) {
+      std::error_code ignored;  // the write below reports the real problem
+      fs::create_directories(parent, ignored);
+    }
+    WriteFileAtomically(path, text.data(), text.size());
+  } catch (const std::exception& error) {
+    long suppressed = 0;
+    if (rate.ShouldLog(path, &suppressed))
+      Log()->error("status file: {}{}", error.what(), SuppressedSuffix(suppressed));
+  }
+}
+
+// ---------------------------------------------------------------------------
+// LatencyWindow
+// ---------------------------------------------------------------------------
+
+LatencyWindow::LatencyWindow(int n) {
+  if (n < 1) throw std::invalid_argument("LatencyWindow: n must be >= 1, got " + std::to_string(n));
+  capacity_ = static_cast<std::size_t>(n);
+  samples_.reserve(capacity_);
+}
+
+void LatencyWindow::Add(double v) {
+  if (!std::isfinite(v)) return;
+  ++total_;
+  if (samples_.size() < capacity_) {
+    samples_.push_back(v);
+    return;
+  }
+  samples_[next_] = v;
+  next_ = (next_ + 1) % capacity_;
+}
+
+double LatencyWindow::Percentile(double p) const {
+  if (samples_.empty()) return std::numeric_limits<double>::quiet_NaN();
+  if (std::isnan(p)) return std::numeric_limits<double>::quiet_NaN();
+  p = std::clamp(p, 0.0, 100.0);
+  std::vector<double> sorted = samples_;
+  std::sort(sorted.begin(), sorted.end());
+  const double rank = p / 100.0 * static_cast<double>(sorted.size() - 1);
+  const std::size_t lo = static_cast<std::size_t>(std::floor(rank));
+  const std::size_t hi = std::min(lo + 1, sorted.size() - 1);
+  const double t = rank - static_cast<double>(lo);
+  return sorted[lo] + t * (sorted[hi] - sorted[lo]);
+}
+
+long LatencyWindow::count() const { return static_cast<long>(samples_.size()); }
+
+long LatencyWindow::total() const { return total_; }
+
+}  // namespace umbra

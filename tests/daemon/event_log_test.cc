@@ -1,0 +1,160 @@
+// umbrad's event log (daemon/outputs.h): survives a full disk, an
+// unwritable directory and rotation without losing or reordering lines;
+// rate-limited warnings.
+#include "tests/daemon/outputs_test_support.h"
+
+#include <signal.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstring>
+#include <filesystem>
+#include <fstream>
+#include <limits>
+#include <map>
+#include <optional>
+#include <regex>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+#include "tests/support/test_support.h"
+
+namespace umbra {
+namespace {
+
+using namespace outputs_test;  // the shared helpers and fixtures' vocabulary
+using testing::ReadText;
+
+namespace fs = std::filesystem;
+using Clock = std::chrono::steady_clock;
+
+// ---------------------------------------------------------------------------
+// EventLog
+// ---------------------------------------------------------------------------
+
+class EventLogTest : public ::testing::Test {
+ protected:
+  void SetUp() override { dir_ = testing::ScratchDir("outputs_eventlog"); }
+  void TearDown() override { fs::remove_all(dir_); }
+  fs::path dir_;
+};
+
+std::vector<long> IdsOf(const std::vector<std::string>& lines) {
+  std::vector<long> ids;
+  for (const std::string& line : lines) ids.push_back(static_cast<long>(ParseOrFail(line)["id"].number));
+  return ids;
+}
+
+TEST_F(EventLogTest, AppendsAcrossReopenNeverTruncates) {
+  const fs::path path = dir_ / "sub" / "dir" / "events.jsonl";  // parents are created
+  {
+    EventLog log(path.string());
+    EXPECT_EQ(log.path(), path.string());
+    EXPECT_TRUE(log.Append(Occluder("start", 1)));
+    EXPECT_TRUE(log.Append(Occluder("update", 1)));
+    EXPECT_EQ(log.pending(), 0u);
+  }
+  {
+    EventLog log(path.string(), /*sync=*/true);
+    EXPECT_TRUE(log.Append(Occluder("end", 1)));
+    EXPECT_TRUE(log.Append(CameraEvent("camera_lost", "gone")));
+  }
+  const std::vector<std::string> lines = ReadLines(path);
+  ASSERT_EQ(lines.size(), 4u);
+  EXPECT_EQ(ParseOrFail(lines[0])["type"].text, "start");
+  EXPECT_EQ(ParseOrFail(lines[1])["type"].text, "update");
+  EXPECT_EQ(ParseOrFail(lines[2])["type"].text, "end");
+  EXPECT_EQ(ParseOrFail(lines[3])["type"].text, "camera_lost");
+  const std::string text = ReadText(path);
+  EXPECT_EQ(text.back(), '\n');
+  struct stat st;
+  ASSERT_EQ(::stat(path.c_str(), &st), 0);
+  EXPECT_EQ(st.st_mode & 0777 & ~0644u, 0u);  // 0644 (less under a umask), never executable
+}
+
+TEST_F(EventLogTest, FullDiskQueuesThenFlushesInOrder) {
+  if (!fs::exists("/dev/full")) GTEST_SKIP() << "skipped: no /dev/full";
+  const fs::path path = dir_ / "events.jsonl";
+  fs::create_symlink("/dev/full", path);  // every write: ENOSPC
+  EventLog log(path.string());
+  EXPECT_FALSE(log.Append(Occluder("start", 1)));
+  EXPECT_EQ(log.pending(), 1u);
+  EXPECT_FALSE(log.Append(Occluder("update", 2)));
+  EXPECT_FALSE(log.Append(Occluder("update", 3)));
+  EXPECT_EQ(log.pending(), 3u);
+  EXPECT_FALSE(log.Flush());
+  EXPECT_EQ(log.written(), 0);
+
+  // Space returns: the path now names a regular file. The log notices the
+  // change and writes the backlog first, in order, then the new line.
+  fs::remove(path);
+  EXPECT_TRUE(log.Append(Occluder("end", 4)));
+  EXPECT_EQ(log.pending(), 0u);
+  EXPECT_EQ(log.written(), 4);
+  EXPECT_EQ(IdsOf(ReadLines(path)), (std::vector<long>{1, 2, 3, 4}));
+}
+
+TEST_F(EventLogTest, QueueIsBoundedDroppingOldest) {
+  if (!fs::exists("/dev/full")) GTEST_SKIP() << "skipped: no /dev/full";
+  const fs::path path = dir_ / "events.jsonl";
+  fs::create_symlink("/dev/full", path);
+  EventLog log(path.string(), false, /*max_pending=*/3);
+  for (long id = 1; id <= 5; ++id) EXPECT_FALSE(log.Append(Occluder("update", id)));
+  EXPECT_EQ(log.pending(), 3u);
+  EXPECT_EQ(log.dropped(), 2);
+  fs::remove(path);
+  EXPECT_TRUE(log.Flush());
+  EXPECT_EQ(IdsOf(ReadLines(path)), (std::vector<long>{3, 4, 5}));
+}
+
+TEST_F(EventLogTest, UnwritableDirectoryQueuesAndRecovers) {
+  // The parent is a regular file: open() fails (ENOTDIR) until it is fixed.
+  const fs::path blocker = dir_ / "state";
+  WriteBytes(blocker, 1);
+  const fs::path path = blocker / "events.jsonl";
+  EventLog log(path.string());
+  EXPECT_FALSE(log.Append(Occluder("start", 1)));
+  EXPECT_FALSE(log.Append(Occluder("end", 1)));
+  EXPECT_EQ(log.pending(), 2u);
+  fs::remove(blocker);
+  EXPECT_TRUE(log.Append(CameraEvent("camera_lost", "x")));
+  const std::vector<std::string> lines = ReadLines(path);
+  ASSERT_EQ(lines.size(), 3u);
+  EXPECT_EQ(ParseOrFail(lines[2])["type"].text, "camera_lost");
+}
+
+TEST_F(EventLogTest, FollowsRotation) {
+  const fs::path path = dir_ / "events.jsonl";
+  EventLog log(path.string());
+  EXPECT_TRUE(log.Append(Occluder("start", 1)));
+  fs::rename(path, dir_ / "events.jsonl.1");  // logrotate without copytruncate
+  EXPECT_TRUE(log.Append(Occluder("end", 1)));
+  EXPECT_EQ(IdsOf(ReadLines(dir_ / "events.jsonl.1")), (std::vector<long>{1}));
+  const std::vector<std::string> lines = ReadLines(path);
+  ASSERT_EQ(lines.size(), 1u);
+  EXPECT_EQ(ParseOrFail(lines[0])["type"].text, "end");
+}
+
+TEST(RateLimitedLog, OneLinePerIntervalPerKeyWithSuppressedCount) {
+  RateLimitedLog rate(0.3);
+  long suppressed = -1;
+  EXPECT_TRUE(rate.ShouldLog("a", &suppressed));
+  EXPECT_EQ(suppressed, 0);
+  EXPECT_FALSE(rate.ShouldLog("a", &suppressed));
+  EXPECT_FALSE(rate.ShouldLog("a", &suppressed));
+  EXPECT_TRUE(rate.ShouldLog("b", &suppressed));  // keys are independent
+  EXPECT_EQ(suppressed, 0);
+  std::this_thread::sleep_for(std::chrono::milliseconds(350));
+  EXPECT_TRUE(rate.ShouldLog("a", &suppressed));
+  EXPECT_EQ(suppressed, 2);
+  EXPECT_FALSE(rate.ShouldLog("a", nullptr));
+}
+
+}  // namespace
+}  // namespace umbra
