@@ -7,6 +7,8 @@ umbra_test(scene_test SRCS estimator/scene_test.cc DEPS umbra_estimator)
 umbra_test(transport_test SRCS estimator/transport_test.cc DEPS umbra_estimator)
 umbra_test(regularizer_test SRCS estimator/regularizer_test.cc DEPS umbra_estimator)
 umbra_test(model_test SRCS estimator/model_test.cc DEPS umbra_estimator)
+umbra_test(model_solve_test SRCS estimator/model_solve_test.cc DEPS umbra_estimator)
+umbra_test(model_nonnegative_test SRCS estimator/model_nonnegative_test.cc DEPS umbra_estimator)
 umbra_test(fixed16_test SRCS estimator/fixed16_test.cc DEPS umbra_estimator)
 umbra_test(environment_test SRCS estimator/environment_test.cc DEPS umbra_estimator)
 umbra_test(path_tracer_test SRCS estimator/path_tracer_test.cc DEPS umbra_estimator opencv_calib3d)
@@ -22,7 +24,7 @@ umbra_test(cli_test SRCS cli/cli_test.cc DEPS umbra_cli GTest::gmock LABEL integ
 umbra_test(render_cli_test SRCS cli/render_cli_test.cc DEPS umbra_cli GTest::gmock LABEL integration)
 umbra_test(recording_test SRCS io/recording_test.cc DEPS umbra_io)
 umbra_test(sequence_test SRCS cli/sequence_test.cc DEPS umbra_cli GTest::gmock LABEL integration)
-umbra_test(v4l2_capture_test SRCS daemon/v4l2_capture_test.cc daemon/emulated_v4l2.cc DEPS umbra_v4l2)
+umbra_test(v4l2_capture_test SRCS daemon/v4l2_capture_test.cc daemon/emulated_v4l2.cc daemon/emulated_v4l2_ioctl.cc DEPS umbra_v4l2)
 umbra_test(v4l2_hardware_test SRCS daemon/v4l2_hardware_test.cc DEPS umbra_v4l2 LABEL hardware)
 # No /dev/video* here: ctest reports the test as skipped, not passed.
 set_tests_properties(v4l2_hardware_test PROPERTIES SKIP_REGULAR_EXPRESSION "\\[  SKIPPED \\]")
@@ -45,7 +47,7 @@ umbra_test(scene_edit_test SRCS io/scene_edit_test.cc DEPS umbra_io)
 umbra_test(nelder_mead_test SRCS estimator/nelder_mead_test.cc DEPS umbra_estimator)
 umbra_test(pose_fit_test SRCS estimator/pose_fit_test.cc DEPS umbra_estimator)
 umbra_test(setup_cli_test SRCS cli/setup_cli_test.cc DEPS umbra_cli GTest::gmock LABEL integration)
-umbra_test(umbrad_v4l2_test SRCS daemon/umbrad_v4l2_test.cc daemon/emulated_v4l2.cc DEPS umbra_cli LABEL integration)
+umbra_test(umbrad_v4l2_test SRCS daemon/umbrad_v4l2_test.cc daemon/emulated_v4l2.cc daemon/emulated_v4l2_ioctl.cc DEPS umbra_cli LABEL integration)
 
 # The include rule: each probe is compiled with the usage requirements of one
 # layer's library and includes a header of the layer above (never built by `all`).
