@@ -1,5 +1,5 @@
 # --- umbra: the command-line tool (thin commands over the libraries) ---
 umbra_library(umbra_cli
-  SRCS commands.cc progress_printer.cc sequence.cc render_frame.cc report.cc setup_commands.cc replay.cc
+  SRCS commands.cc model_commands.cc render_commands.cc replay_commands.cc progress_printer.cc sequence.cc render_frame.cc report.cc setup_commands.cc replay.cc
   DEPS umbra_daemon CLI11::CLI11)
 umbra_executable(umbra SRCS umbra_main.cc DEPS umbra_cli)

@@ -1,7 +1,9 @@
-// The `umbra` command's subcommands, as a {name, setup} table (COLMAP's
-// exe/colmap.cc pattern): each parses its options, builds the real objects
-// from the libraries and runs them. Setup errors are exceptions caught in
-// RunUmbra, which prints them and returns a non-zero exit code.
+// The `umbra` command: a table of subcommand families (COLMAP's exe/colmap.cc
+// pattern) in cli/commands.cc; each family (cli/model_commands.h,
+// render_commands.h, setup_commands.h, replay_commands.h, and report) parses
+// its options, builds the real objects from the libraries and runs them.
+// Setup errors are exceptions caught in RunUmbra, which prints them and
+// returns a non-zero exit code.
 #pragma once
 
 #include <string>

@@ -291,4 +291,9 @@ void AddAlignCommand(CLI::App& app, std::function<int()>& run) {
   a->callback([o, &run] { run = [o] { return RunAlign(*o); }; });
 }
 
+void AddSetupCommands(CLI::App& app, std::function<int()>& run) {
+  AddCalibrateCommand(app, run);
+  AddAlignCommand(app, run);
+}
+
 }  // namespace umbra

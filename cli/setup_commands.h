@@ -48,5 +48,7 @@ int RunAlign(const AlignCliOptions& options);
 // `run` (which must outlive the parse) to the command.
 void AddCalibrateCommand(CLI::App& app, std::function<int()>& run);
 void AddAlignCommand(CLI::App& app, std::function<int()>& run);
+// Both: calibrate, then align.
+void AddSetupCommands(CLI::App& app, std::function<int()>& run);
 
 }  // namespace umbra

@@ -1,4 +1,4 @@
-// The `umbra` command: thin; everything lives in daemon/commands.cc and the libraries.
+// The `umbra` command: thin; the subcommand table is in cli/commands.cc, the commands in the libraries.
 #include <string>
 #include <vector>
 
