@@ -96,6 +96,7 @@ bool SamePath(const std::string& a, const std::string& b) {
 
 CalibrationResult CalibrateFromImages(const std::vector<std::string>& images, const std::string& ground_image,
                                       const CalibrationOptions& options) {
+  // Long: the steps (detect, intrinsics, ground pose, errors, warnings) share the views and read in order.
   if (const auto errors = options.Check(); !errors.empty()) throw std::invalid_argument(Join(errors, "; "));
   if (ground_image.empty()) throw std::invalid_argument("a ground image (the pattern lying on the ground) is needed");
   if (options.known_intrinsics && !images.empty())

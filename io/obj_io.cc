@@ -69,6 +69,7 @@ int ResolveObjIndex(const std::string& path, int line, std::string_view token, s
 }  // namespace
 
 MeshData ReadObj(const std::string& path) {
+  // Long: one pass over the statements, then the vt split that makes uvs per vertex.
   const std::string text = ReadWholeFile(path);
   std::vector<Eigen::Vector3f> v;
   std::vector<Eigen::Vector2f> vt;
