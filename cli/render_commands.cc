@@ -135,7 +135,7 @@ struct RenderCliOptions {
   SensorOptions sensor;
   bool bits_given = false;  // --bits was on the command line
   bool linear = false, quiet = false;
-  std::string sequence;  // --sequence SPEC.yaml: -o is then a recording directory (daemon/sequence.h)
+  std::string sequence;  // --sequence SPEC.yaml: -o is then a recording directory (cli/sequence.h)
   int width = 0;         // --width: render at this many pixels across (intrinsics rescaled); 0 = the scene's
 };
 

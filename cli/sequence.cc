@@ -173,144 +173,81 @@ Mesh MakeCapsule(double x, double y, double ground_z, double height, double radi
   return mesh;
 }
 
-int RunSequence(const SequenceRunSettings& in) {
-  SequenceRunSettings o = in;
-  if (o.linear) {
-    if (o.bits_given) throw std::invalid_argument("--bits applies to PNG frames; --linear frames are float EXR");
-    o.sensor.bits = 0;
-  }
-  CheckRenderSettings(o.render, o.sensor, o.rotate_deg);
-  const SequenceSpec spec = LoadSequenceSpec(o.spec);
-  Scene loaded = LoadScene(o.scene);
-  UseScaledCamera(o.width, o.scene, &loaded);
-  const Scene scene = std::move(loaded);
-  UseSceneEncoding(scene, o.scene, &o.sensor);
-  HdriClampCounts clamp;
-  const EnvImage base = ReadHdriClamped(o.env, &clamp);
-  const int env_h = scene.model.env_height, env_w = scene.model.env_width;
-  const EnvImage reference = ResampleEquirect(base, env_h, env_w, o.rotate_deg);
+// The distant occluder of frame i: darkens the HDRI, writes its truth and
+// returns its one-line description.
+std::string PlaceDistantOccluder(const SequenceSpec& spec, int i, double rotate_deg, EnvImage* hdri_image,
+                                 YAML::Emitter& truth) {
+  EnvImage& hdri = *hdri_image;
+  double az = spec.azimuth_start_deg + (spec.azimuth_end_deg - spec.azimuth_start_deg) * spec.Progress(i);
+  az = std::fmod(az, 360.0);
+  if (az < 0) az += 360.0;
+  const double lo = spec.elevation_deg[0] * kPi / 180, hi = spec.elevation_deg[1] * kPi / 180;
+  const double half = spec.width_deg / 2;
+  const long covered = DarkenHdri(&hdri, rotate_deg, spec.transmission, [&](double azimuth, double elevation) {
+    return elevation >= lo && elevation <= hi && std::fabs(WrapDeg(azimuth * 180 / kPi - az)) <= half;
+  });
+  truth << YAML::Key << "occluder" << YAML::Value << YAML::BeginMap << YAML::Key << "kind" << YAML::Value
+        << "distant" << YAML::Key << "azimuth_deg" << YAML::Value << az << YAML::Key << "elevation_deg"
+        << YAML::Value << YAML::Flow << YAML::BeginSeq << spec.elevation_deg[0] << spec.elevation_deg[1]
+        << YAML::EndSeq << YAML::Key << "elevation_centre_deg" << YAML::Value
+        << (spec.elevation_deg[0] + spec.elevation_deg[1]) / 2 << YAML::Key << "width_deg" << YAML::Value
+        << spec.width_deg << YAML::Key << "height_deg" << YAML::Value
+        << spec.elevation_deg[1] - spec.elevation_deg[0] << YAML::Key << "transmission" << YAML::Value
+        << spec.transmission << YAML::Key << "hdri_pixels" << YAML::Value << covered << YAML::EndMap;
+  return fmt::format("distant: azimuth {:.2f} deg, elevation [{}, {}] deg, width {} deg, transmission {}",
+                     az, spec.elevation_deg[0], spec.elevation_deg[1], spec.width_deg, spec.transmission);
+}
 
+// The walking occluder of frame i: a capsule added to the frame's scene (a
+// warning if the camera sees it or it is outside 2-5 m), its truth, and its
+// one-line description.
+std::string PlaceWalkingOccluder(const SequenceSpec& spec, int i, const Scene& scene, Scene* frame_scene,
+                                 YAML::Emitter& truth) {
+  const double f = spec.Progress(i);
+  const double x = spec.path_start[0] + (spec.path_end[0] - spec.path_start[0]) * f;
+  const double y = spec.path_start[1] + (spec.path_end[1] - spec.path_start[1]) * f;
+  Albedo albedo;
+  albedo.constant = Eigen::Vector3f::Constant(static_cast<float>(spec.albedo));
+  Mesh capsule = MakeCapsule(x, y, spec.ground_z, spec.height_m, spec.radius_m, albedo);
+  capsule.observed = true;
+  // Is it in the camera's view (it should not be)?
+  int visible = 0;
+  for (const Eigen::Vector3f& p : capsule.positions) {
+    double u, v;
+    if (scene.camera.Project(p.cast<double>(), &u, &v) && u >= -0.5 && v >= -0.5 &&
+        u <= scene.camera.width - 0.5 && v <= scene.camera.height - 0.5)
+      ++visible;
+  }
+  if (visible > 0) Log()->warn("frame {}: the walking occluder is in the camera's view ({} vertices)", i, visible);
+  frame_scene->surfaces.push_back(std::move(capsule));
+  const double rho = std::hypot(x, y);
+  if (rho < 2 || rho > 5)
+    Log()->warn("frame {}: the walking occluder is {:.2f} m from the object (2-5 m intended)", i, rho);
+  const double cz = spec.ground_z + spec.height_m / 2;
+  double az = std::atan2(y, x) * 180 / kPi;
+  if (az < 0) az += 360;
+  const double el = std::atan2(cz, rho) * 180 / kPi;
+  const double width = 2 * std::asin(std::min(1.0, spec.radius_m / std::max(rho, 1e-9))) * 180 / kPi;
+  const double height =
+      (std::atan2(spec.ground_z + spec.height_m, rho) - std::atan2(spec.ground_z, rho)) * 180 / kPi;
+  truth << YAML::Key << "occluder" << YAML::Value << YAML::BeginMap << YAML::Key << "kind" << YAML::Value
+        << "capsule" << YAML::Key << "position_m" << YAML::Value << YAML::Flow << YAML::BeginSeq << x << y
+        << spec.ground_z << YAML::EndSeq << YAML::Key << "height_m" << YAML::Value << spec.height_m << YAML::Key
+        << "radius_m" << YAML::Value << spec.radius_m << YAML::Key << "distance_m" << YAML::Value
+        << std::sqrt(rho * rho + cz * cz) << YAML::Key << "azimuth_deg" << YAML::Value << az << YAML::Key
+        << "elevation_deg" << YAML::Value << el << YAML::Key << "width_deg" << YAML::Value << width << YAML::Key
+        << "height_deg" << YAML::Value << height << YAML::Key << "in_view" << YAML::Value << (visible > 0)
+        << YAML::EndMap;
+  return fmt::format("capsule at ({:.3f}, {:.3f}) m: azimuth {:.2f} deg, elevation {:.2f} deg", x, y,
+                     az, el);
+}
+
+// recording.yaml of a rendered sequence: its frames, the scene (relative
+// when the two share a top folder), the ground truth and how it was made.
+void WriteSequenceRecording(const SequenceRunSettings& o, const SequenceSpec& spec, const Scene& scene,
+                            const EnvImage& base, const std::string& frame_pattern, bool has_diff) {
   const fs::path dir(o.output_dir);
-  fs::create_directories(dir / "truth");
-  const std::string ext = o.sensor.bits == 0 ? ".exr" : ".png";
-  const std::string frame_pattern = "frame_%05d" + ext;
-  const bool has_diff = spec.kind != SequenceKind::kWalkingOccluder;
-
-  static const char* kKindNames[] = {"distant_occluder", "walking_occluder", "drift", "jump", "static"};
-  const std::string kind_name = kKindNames[static_cast<int>(spec.kind)];
-  Log()->info("sequence '{}': {} frames of kind {} at {} fps under '{}' into '{}' ({} spp, base seed {})", o.spec,
-              spec.frames, kind_name, spec.fps, o.env, o.output_dir, o.render.samples_per_pixel, o.render.seed);
-  const auto started = std::chrono::steady_clock::now();
-  for (int i = 0; i < spec.frames; ++i) {
-    const double t = i / spec.fps;
-    const double scale = spec.GlobalScale(i);
-    EnvImage hdri = base;
-    if (scale != 1.0)
-      for (float& v : hdri.data) v *= static_cast<float>(scale);
-    Scene frame_scene = scene;
-    YAML::Emitter truth;
-    truth.SetDoublePrecision(12);
-    truth << YAML::BeginMap << YAML::Key << "frame" << YAML::Value << i << YAML::Key << "time_s" << YAML::Value << t
-          << YAML::Key << "kind" << YAML::Value << kind_name << YAML::Key << "global_scale" << YAML::Value << scale;
-    std::string occluder_text = "none";
-    if (spec.kind == SequenceKind::kDistantOccluder && spec.Present(i)) {
-      double az = spec.azimuth_start_deg + (spec.azimuth_end_deg - spec.azimuth_start_deg) * spec.Progress(i);
-      az = std::fmod(az, 360.0);
-      if (az < 0) az += 360.0;
-      const double lo = spec.elevation_deg[0] * kPi / 180, hi = spec.elevation_deg[1] * kPi / 180;
-      const double half = spec.width_deg / 2;
-      const long covered = DarkenHdri(&hdri, o.rotate_deg, spec.transmission, [&](double azimuth, double elevation) {
-        return elevation >= lo && elevation <= hi && std::fabs(WrapDeg(azimuth * 180 / kPi - az)) <= half;
-      });
-      truth << YAML::Key << "occluder" << YAML::Value << YAML::BeginMap << YAML::Key << "kind" << YAML::Value
-            << "distant" << YAML::Key << "azimuth_deg" << YAML::Value << az << YAML::Key << "elevation_deg"
-            << YAML::Value << YAML::Flow << YAML::BeginSeq << spec.elevation_deg[0] << spec.elevation_deg[1]
-            << YAML::EndSeq << YAML::Key << "elevation_centre_deg" << YAML::Value
-            << (spec.elevation_deg[0] + spec.elevation_deg[1]) / 2 << YAML::Key << "width_deg" << YAML::Value
-            << spec.width_deg << YAML::Key << "height_deg" << YAML::Value
-            << spec.elevation_deg[1] - spec.elevation_deg[0] << YAML::Key << "transmission" << YAML::Value
-            << spec.transmission << YAML::Key << "hdri_pixels" << YAML::Value << covered << YAML::EndMap;
-      occluder_text = fmt::format("distant: azimuth {:.2f} deg, elevation [{}, {}] deg, width {} deg, transmission {}",
-                                  az, spec.elevation_deg[0], spec.elevation_deg[1], spec.width_deg, spec.transmission);
-    } else if (spec.kind == SequenceKind::kWalkingOccluder && spec.Present(i)) {
-      const double f = spec.Progress(i);
-      const double x = spec.path_start[0] + (spec.path_end[0] - spec.path_start[0]) * f;
-      const double y = spec.path_start[1] + (spec.path_end[1] - spec.path_start[1]) * f;
-      Albedo albedo;
-      albedo.constant = Eigen::Vector3f::Constant(static_cast<float>(spec.albedo));
-      Mesh capsule = MakeCapsule(x, y, spec.ground_z, spec.height_m, spec.radius_m, albedo);
-      capsule.observed = true;
-      // Is it in the camera's view (it should not be)?
-      int visible = 0;
-      for (const Eigen::Vector3f& p : capsule.positions) {
-        double u, v;
-        if (scene.camera.Project(p.cast<double>(), &u, &v) && u >= -0.5 && v >= -0.5 &&
-            u <= scene.camera.width - 0.5 && v <= scene.camera.height - 0.5)
-          ++visible;
-      }
-      if (visible > 0) Log()->warn("frame {}: the walking occluder is in the camera's view ({} vertices)", i, visible);
-      frame_scene.surfaces.push_back(std::move(capsule));
-      const double rho = std::hypot(x, y);
-      if (rho < 2 || rho > 5)
-        Log()->warn("frame {}: the walking occluder is {:.2f} m from the object (2-5 m intended)", i, rho);
-      const double cz = spec.ground_z + spec.height_m / 2;
-      double az = std::atan2(y, x) * 180 / kPi;
-      if (az < 0) az += 360;
-      const double el = std::atan2(cz, rho) * 180 / kPi;
-      const double width = 2 * std::asin(std::min(1.0, spec.radius_m / std::max(rho, 1e-9))) * 180 / kPi;
-      const double height =
-          (std::atan2(spec.ground_z + spec.height_m, rho) - std::atan2(spec.ground_z, rho)) * 180 / kPi;
-      truth << YAML::Key << "occluder" << YAML::Value << YAML::BeginMap << YAML::Key << "kind" << YAML::Value
-            << "capsule" << YAML::Key << "position_m" << YAML::Value << YAML::Flow << YAML::BeginSeq << x << y
-            << spec.ground_z << YAML::EndSeq << YAML::Key << "height_m" << YAML::Value << spec.height_m << YAML::Key
-            << "radius_m" << YAML::Value << spec.radius_m << YAML::Key << "distance_m" << YAML::Value
-            << std::sqrt(rho * rho + cz * cz) << YAML::Key << "azimuth_deg" << YAML::Value << az << YAML::Key
-            << "elevation_deg" << YAML::Value << el << YAML::Key << "width_deg" << YAML::Value << width << YAML::Key
-            << "height_deg" << YAML::Value << height << YAML::Key << "in_view" << YAML::Value << (visible > 0)
-            << YAML::EndMap;
-      occluder_text = fmt::format("capsule at ({:.3f}, {:.3f}) m: azimuth {:.2f} deg, elevation {:.2f} deg", x, y,
-                                  az, el);
-    } else {
-      truth << YAML::Key << "occluder" << YAML::Value << YAML::Null;
-    }
-
-    RenderOptions render = o.render;
-    const std::uint64_t frame_seed = o.render.seed + static_cast<std::uint64_t>(i);
-    render.seed = spec.common_render_seed ? o.render.seed : frame_seed;
-    SensorOptions sensor = o.sensor;
-    sensor.seed = frame_seed;  // sensor noise is always independent per frame
-    const EnvironmentLight env(hdri.height, hdri.width, hdri.channels, hdri.data, o.rotate_deg);
-    const RenderedFrame rendered = RenderSensorFrame(frame_scene, env, render, sensor, {});
-    FrameSettings settings = BasicFrameSettings(scene, o.scene, o.env, base, clamp.negatives + clamp.non_finite,
-                                                o.rotate_deg, occluder_text, render, sensor, rendered.stats);
-    settings.push_back({"frame_index", std::to_string(i)});
-    settings.push_back({"time_s", fmt::format("{}", t)});
-    settings.push_back({"global_scale", fmt::format("{}", scale)});
-    const std::string frame_name = FormatFramePattern(frame_pattern, i);
-    WriteRenderedFrame((dir / frame_name).string(), rendered.frame, scene.camera, sensor.bits, settings, false);
-
-    if (has_diff) {
-      const std::string diff_name = FormatFramePattern("truth/diff_%05d.exr", i);
-      EnvImage diff = ResampleEquirect(hdri, env_h, env_w, o.rotate_deg);
-      for (std::size_t k = 0; k < diff.data.size(); ++k) diff.data[k] -= reference.data[k];
-      WriteEnvExr((dir / diff_name).string(), diff,
-                  {{"kind", "true differential map"},
-                   {"conventions_version", std::to_string(kConventionsVersion)},
-                   {"frame_index", std::to_string(i)},
-                   {"units", "HDRI radiance (times the exposure " + fmt::format("{}", o.sensor.exposure) +
-                                 " = image-value units)"},
-                   {"reference", "the unmodified HDRI " + o.env + " (scale 1, no occluder)"}});
-      truth << YAML::Key << "diff" << YAML::Value << fs::path(diff_name).filename().string();
-    }
-    truth << YAML::Key << "seed" << YAML::Value << render.seed << YAML::Key << "sensor_seed" << YAML::Value
-          << sensor.seed << YAML::EndMap;
-    const std::string truth_text = std::string(truth.c_str()) + "\n";
-    WriteFileAtomically((dir / FormatFramePattern("truth/frame_%05d.yaml", i)).string(), truth_text.data(),
-                        truth_text.size());
-    Log()->info("frame {}/{} (t = {:.3f} s, {}): rendered in {:.2f} s, {}", i + 1, spec.frames, t, frame_name,
-                rendered.stats.seconds, occluder_text);
-  }
-
+  const int env_h = scene.model.env_height, env_w = scene.model.env_width;
   RecordingInfo info;
   info.fps = spec.fps;
   info.start_time = spec.start_time;
@@ -360,6 +297,94 @@ int RunSequence(const SequenceRunSettings& in) {
   g << generator;
   info.generator_yaml = g.c_str();
   WriteRecordingYaml((dir / "recording.yaml").string(), info);
+}
+
+int RunSequence(const SequenceRunSettings& in) {
+  SequenceRunSettings o = in;
+  if (o.linear) {
+    if (o.bits_given) throw std::invalid_argument("--bits applies to PNG frames; --linear frames are float EXR");
+    o.sensor.bits = 0;
+  }
+  CheckRenderSettings(o.render, o.sensor, o.rotate_deg);
+  const SequenceSpec spec = LoadSequenceSpec(o.spec);
+  Scene loaded = LoadScene(o.scene);
+  UseScaledCamera(o.width, o.scene, &loaded);
+  const Scene scene = std::move(loaded);
+  UseSceneEncoding(scene, o.scene, &o.sensor);
+  HdriClampCounts clamp;
+  const EnvImage base = ReadHdriClamped(o.env, &clamp);
+  const int env_h = scene.model.env_height, env_w = scene.model.env_width;
+  const EnvImage reference = ResampleEquirect(base, env_h, env_w, o.rotate_deg);
+
+  const fs::path dir(o.output_dir);
+  fs::create_directories(dir / "truth");
+  const std::string ext = o.sensor.bits == 0 ? ".exr" : ".png";
+  const std::string frame_pattern = "frame_%05d" + ext;
+  const bool has_diff = spec.kind != SequenceKind::kWalkingOccluder;
+
+  static const char* kKindNames[] = {"distant_occluder", "walking_occluder", "drift", "jump", "static"};
+  const std::string kind_name = kKindNames[static_cast<int>(spec.kind)];
+  Log()->info("sequence '{}': {} frames of kind {} at {} fps under '{}' into '{}' ({} spp, base seed {})", o.spec,
+              spec.frames, kind_name, spec.fps, o.env, o.output_dir, o.render.samples_per_pixel, o.render.seed);
+  const auto started = std::chrono::steady_clock::now();
+  for (int i = 0; i < spec.frames; ++i) {
+    const double t = i / spec.fps;
+    const double scale = spec.GlobalScale(i);
+    EnvImage hdri = base;
+    if (scale != 1.0)
+      for (float& v : hdri.data) v *= static_cast<float>(scale);
+    Scene frame_scene = scene;
+    YAML::Emitter truth;
+    truth.SetDoublePrecision(12);
+    truth << YAML::BeginMap << YAML::Key << "frame" << YAML::Value << i << YAML::Key << "time_s" << YAML::Value << t
+          << YAML::Key << "kind" << YAML::Value << kind_name << YAML::Key << "global_scale" << YAML::Value << scale;
+    std::string occluder_text = "none";
+    if (spec.kind == SequenceKind::kDistantOccluder && spec.Present(i)) {
+      occluder_text = PlaceDistantOccluder(spec, i, o.rotate_deg, &hdri, truth);
+    } else if (spec.kind == SequenceKind::kWalkingOccluder && spec.Present(i)) {
+      occluder_text = PlaceWalkingOccluder(spec, i, scene, &frame_scene, truth);
+    } else {
+      truth << YAML::Key << "occluder" << YAML::Value << YAML::Null;
+    }
+
+    RenderOptions render = o.render;
+    const std::uint64_t frame_seed = o.render.seed + static_cast<std::uint64_t>(i);
+    render.seed = spec.common_render_seed ? o.render.seed : frame_seed;
+    SensorOptions sensor = o.sensor;
+    sensor.seed = frame_seed;  // sensor noise is always independent per frame
+    const EnvironmentLight env(hdri.height, hdri.width, hdri.channels, hdri.data, o.rotate_deg);
+    const RenderedFrame rendered = RenderSensorFrame(frame_scene, env, render, sensor, {});
+    FrameSettings settings = BasicFrameSettings(scene, o.scene, o.env, base, clamp.negatives + clamp.non_finite,
+                                                o.rotate_deg, occluder_text, render, sensor, rendered.stats);
+    settings.push_back({"frame_index", std::to_string(i)});
+    settings.push_back({"time_s", fmt::format("{}", t)});
+    settings.push_back({"global_scale", fmt::format("{}", scale)});
+    const std::string frame_name = FormatFramePattern(frame_pattern, i);
+    WriteRenderedFrame((dir / frame_name).string(), rendered.frame, scene.camera, sensor.bits, settings, false);
+
+    if (has_diff) {
+      const std::string diff_name = FormatFramePattern("truth/diff_%05d.exr", i);
+      EnvImage diff = ResampleEquirect(hdri, env_h, env_w, o.rotate_deg);
+      for (std::size_t k = 0; k < diff.data.size(); ++k) diff.data[k] -= reference.data[k];
+      WriteEnvExr((dir / diff_name).string(), diff,
+                  {{"kind", "true differential map"},
+                   {"conventions_version", std::to_string(kConventionsVersion)},
+                   {"frame_index", std::to_string(i)},
+                   {"units", "HDRI radiance (times the exposure " + fmt::format("{}", o.sensor.exposure) +
+                                 " = image-value units)"},
+                   {"reference", "the unmodified HDRI " + o.env + " (scale 1, no occluder)"}});
+      truth << YAML::Key << "diff" << YAML::Value << fs::path(diff_name).filename().string();
+    }
+    truth << YAML::Key << "seed" << YAML::Value << render.seed << YAML::Key << "sensor_seed" << YAML::Value
+          << sensor.seed << YAML::EndMap;
+    const std::string truth_text = std::string(truth.c_str()) + "\n";
+    WriteFileAtomically((dir / FormatFramePattern("truth/frame_%05d.yaml", i)).string(), truth_text.data(),
+                        truth_text.size());
+    Log()->info("frame {}/{} (t = {:.3f} s, {}): rendered in {:.2f} s, {}", i + 1, spec.frames, t, frame_name,
+                rendered.stats.seconds, occluder_text);
+  }
+
+  WriteSequenceRecording(o, spec, scene, base, frame_pattern, has_diff);
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
   std::printf("wrote %s: %d frames (%s), recording.yaml and truth/ in %.2f s (%.2f s per frame)\n",
               o.output_dir.c_str(), spec.frames, frame_pattern.c_str(), seconds, seconds / spec.frames);
