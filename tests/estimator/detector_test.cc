@@ -24,6 +24,7 @@
 #include "estimator/random.h"
 #include "estimator/scene.h"
 #include "estimator/transport.h"
+#include "tests/estimator/small_model.h"
 
 namespace umbra {
 namespace {
@@ -37,36 +38,9 @@ bool AllNotNaN(const Eigen::VectorXd& v) {
   return true;
 }
 
-// ---------------------------------------------------------------------------
-// A small Lambertian model: pixel p is an unoccluded surface point with a
-// random upward-leaning normal; A(p, t) = rho/pi max(0, n.d_t) Omega_t on the
-// kept texels (the upper rows). Smooth and ill-conditioned like a real one.
+// A small Lambertian model on one row of `pixels` pixels (tests/estimator/small_model.h).
 Model SmallModel(const EnvGrid& grid, int kept_rows, int pixels, std::uint64_t seed) {
-  Random rng(seed, 0);
-  Transport t;
-  t.grid = grid;
-  t.channels = 1;
-  t.image_width = pixels;
-  t.image_height = 1;
-  for (int r = 0; r < kept_rows; ++r)
-    for (int c = 0; c < grid.width; ++c) t.kept_texels.push_back(grid.Index(r, c));
-  t.kept_pixels.resize(pixels);
-  std::iota(t.kept_pixels.begin(), t.kept_pixels.end(), 0);
-  Eigen::MatrixXf a(pixels, static_cast<Eigen::Index>(t.kept_texels.size()));
-  for (int p = 0; p < pixels; ++p) {
-    Eigen::Vector3d n(rng.Gaussian(), rng.Gaussian(), rng.Gaussian() + 1.0);
-    n.normalize();
-    for (size_t k = 0; k < t.kept_texels.size(); ++k) {
-      const int r = t.kept_texels[k] / grid.width, c = t.kept_texels[k] % grid.width;
-      a(p, static_cast<Eigen::Index>(k)) =
-          static_cast<float>(0.5 / kPi * std::max(0.0, n.dot(grid.CenterDirection(r, c))) * grid.SolidAngle(r));
-    }
-  }
-  t.A.push_back(a);
-  Scene scene;
-  scene.regularization.lambda_s = 0.05;
-  scene.regularization.lambda_r = 0.01;
-  return BuildModel(std::move(t), scene);
+  return ::umbra::testing::SmallLambertianModel(grid, kept_rows, pixels, 1, seed);
 }
 
 // ---------------------------------------------------------------------------
