@@ -306,6 +306,15 @@ void AddRenderCommand(CLI::App& app, std::function<int()>& run) {
                 "shot noise: mean photon count at image value 1 (0 = none)");
   r->add_option("--read-noise", o->sensor.read_noise, "Gaussian read noise sigma, image units");
   r->add_option("--vignetting", o->sensor.vignetting, "cos^4 vignetting strength, 0..1");
+  r->add_option("--prnu", o->sensor.prnu, "fixed per-pixel gain, relative sigma (photo-response non-uniformity)");
+  r->add_option("--hot-pixels", o->sensor.hot_pixels, "number of hot pixels (fixed positions)");
+  r->add_option("--hot-pixel-level", o->sensor.hot_pixel_level, "extra dark level of a hot pixel, image units");
+  r->add_option("--pattern-seed", o->sensor.pattern_seed, "seed of the fixed pattern (PRNU, hot pixel positions)");
+  r->add_option("--flicker-depth", o->sensor.flicker_depth,
+                "light flicker: the scene times 1 + m sin(2 pi f t), m in [0, 1)");
+  r->add_option("--flicker-hz", o->sensor.flicker_hz, "flicker frequency f, Hz (100 for 50 Hz mains)");
+  r->add_option("--exposure-time", o->sensor.exposure_time_s,
+                "exposure duration, seconds: the flicker is averaged over it (0 = instantaneous)");
   auto* bits = r->add_option("--bits", o->sensor.bits, "PNG bit depth: 8, 12 (stored in 16) or 16")
                    ->check(CLI::IsMember({8, 12, 16}));
   r->add_flag("--linear", o->linear, "write linear float values (needs an .exr output)");

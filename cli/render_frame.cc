@@ -77,15 +77,18 @@ RenderedFrame RenderSensorFrame(const Scene& scene, const EnvironmentLight& env,
   out.linear = RenderImage(scene, env, render, progress, &out.stats);
   if (out.stats.invalid_samples > 0)
     Log()->warn("{} of {} samples were not finite and were dropped", out.stats.invalid_samples, out.stats.samples);
+  out.frame = ApplySensorFor(scene, out.linear, sensor);
+  return out;
+}
+
+Eigen::MatrixXf ApplySensorFor(const Scene& scene, const Eigen::MatrixXf& linear, const SensorOptions& sensor) {
   if (scene.input.mono) {
     // A monochrome camera: one channel of Rec.709 luminance goes through the sensor (estimator/conventions.h: no
     // colour when the camera is mono).
-    const Eigen::MatrixXf grey = out.linear * Eigen::Vector3d(kLuminanceR, kLuminanceG, kLuminanceB).cast<float>();
-    out.frame = ApplySensor(grey, scene.camera.width, scene.camera.height, scene.camera, sensor);
-  } else {
-    out.frame = ApplySensor(out.linear, scene.camera.width, scene.camera.height, scene.camera, sensor);
+    const Eigen::MatrixXf grey = linear * Eigen::Vector3d(kLuminanceR, kLuminanceG, kLuminanceB).cast<float>();
+    return ApplySensor(grey, scene.camera.width, scene.camera.height, scene.camera, sensor);
   }
-  return out;
+  return ApplySensor(linear, scene.camera.width, scene.camera.height, scene.camera, sensor);
 }
 
 FrameSettings BasicFrameSettings(const Scene& scene, const std::string& scene_path, const std::string& env_path,
@@ -93,7 +96,7 @@ FrameSettings BasicFrameSettings(const Scene& scene, const std::string& scene_pa
                                  const std::string& occluder, const RenderOptions& render,
                                  const SensorOptions& sensor, const RenderStats& stats) {
   const std::string encoding = sensor.bits == 0 ? "linear float" : (sensor.srgb ? "srgb" : "linear");
-  return {
+  FrameSettings settings{
       {"renderer", "umbra path tracer (estimator/path_tracer.cc): env importance sampling + cosine BSDF "
                    "sampling, power-heuristic MIS"},
       {"conventions_version", std::to_string(kConventionsVersion)},
@@ -121,6 +124,20 @@ FrameSettings BasicFrameSettings(const Scene& scene, const std::string& scene_pa
       {"rays", std::to_string(stats.rays)},
       {"render_seconds", fmt::format("{:.3f}", stats.seconds)},
   };
+  // The sensor's defects, only when there are any (older frames carry none).
+  if (sensor.prnu > 0 || sensor.hot_pixels > 0) {
+    settings.push_back({"prnu", fmt::format("{}", sensor.prnu)});
+    settings.push_back({"hot_pixels", std::to_string(sensor.hot_pixels)});
+    settings.push_back({"hot_pixel_level", fmt::format("{}", sensor.hot_pixel_level)});
+    settings.push_back({"pattern_seed", std::to_string(sensor.pattern_seed)});
+  }
+  if (sensor.flicker_depth > 0) {
+    settings.push_back({"flicker_depth", fmt::format("{}", sensor.flicker_depth)});
+    settings.push_back({"flicker_hz", fmt::format("{}", sensor.flicker_hz)});
+    settings.push_back({"exposure_time_s", fmt::format("{}", sensor.exposure_time_s)});
+    settings.push_back({"time_s", fmt::format("{}", sensor.time_s)});
+  }
+  return settings;
 }
 
 void WriteRenderedFrame(const std::string& path, const Eigen::MatrixXf& frame, const CameraModel& camera,

@@ -49,6 +49,8 @@ struct RenderedFrame {
 // Renders and applies the sensor (the sensor's seed is taken as given).
 RenderedFrame RenderSensorFrame(const Scene& scene, const EnvironmentLight& env, const RenderOptions& render,
                                 const SensorOptions& sensor, const ProgressCallback& progress);
+// The sensor alone on a rendered linear image ([w*h x 3]): Rec.709 luminance first for a mono camera.
+Eigen::MatrixXf ApplySensorFor(const Scene& scene, const Eigen::MatrixXf& linear, const SensorOptions& sensor);
 
 // The settings every rendered frame records (renderer, scene, env, sensor, stats).
 FrameSettings BasicFrameSettings(const Scene& scene, const std::string& scene_path, const std::string& env_path,

@@ -275,6 +275,15 @@ void WriteSequenceRecording(const SequenceRunSettings& o, const SequenceSpec& sp
       o.render.max_bounces, o.render.seed, o.width > 0 ? fmt::format(" --width {}", o.width) : "",
       o.rotate_deg != 0 ? fmt::format(" --rotate {}", o.rotate_deg) : "", o.sensor.exposure, o.sensor.photons_per_unit,
       o.sensor.read_noise, o.sensor.vignetting, o.linear ? "" : fmt::format(" --bits {}", o.sensor.bits));
+  if (o.sensor.prnu > 0 || o.sensor.hot_pixels > 0)
+    generator["command"] = generator["command"].as<std::string>() +
+                           fmt::format(" --prnu {} --hot-pixels {} --hot-pixel-level {} --pattern-seed {}",
+                                       o.sensor.prnu, o.sensor.hot_pixels, o.sensor.hot_pixel_level,
+                                       o.sensor.pattern_seed);
+  if (o.sensor.flicker_depth > 0)
+    generator["command"] = generator["command"].as<std::string>() +
+                           fmt::format(" --flicker-depth {} --flicker-hz {} --exposure-time {}",
+                                       o.sensor.flicker_depth, o.sensor.flicker_hz, o.sensor.exposure_time_s);
   generator["env"] = o.env;  // as given (relative to where the command ran), never a machine-specific path
   generator["env_size"] = fmt::format("{}x{}", base.height, base.width);
   generator["rotation_deg"] = o.rotate_deg;
@@ -287,6 +296,17 @@ void WriteSequenceRecording(const SequenceRunSettings& o, const SequenceSpec& sp
   generator["read_noise"] = o.sensor.read_noise;
   generator["vignetting"] = o.sensor.vignetting;
   generator["saturation"] = o.sensor.saturation;
+  if (o.sensor.prnu > 0 || o.sensor.hot_pixels > 0) {
+    generator["prnu"] = o.sensor.prnu;
+    generator["hot_pixels"] = o.sensor.hot_pixels;
+    generator["hot_pixel_level"] = o.sensor.hot_pixel_level;
+    generator["pattern_seed"] = o.sensor.pattern_seed;
+  }
+  if (o.sensor.flicker_depth > 0) {
+    generator["flicker_depth"] = o.sensor.flicker_depth;
+    generator["flicker_hz"] = o.sensor.flicker_hz;
+    generator["exposure_time_s"] = o.sensor.exposure_time_s;
+  }
   generator["bits"] = o.sensor.bits;
   generator["scene_hash"] = scene.hash;
   generator["truth_env_resolution"] = fmt::format("{}x{}", env_h, env_w);
@@ -327,6 +347,9 @@ int RunSequence(const SequenceRunSettings& in) {
   Log()->info("sequence '{}': {} frames of kind {} at {} fps under '{}' into '{}' ({} spp, base seed {})", o.spec,
               spec.frames, kind_name, spec.fps, o.env, o.output_dir, o.render.samples_per_pixel, o.render.seed);
   const auto started = std::chrono::steady_clock::now();
+  RenderedFrame previous;
+  std::string previous_occluder;
+  double previous_scale = 0;
   for (int i = 0; i < spec.frames; ++i) {
     const double t = i / spec.fps;
     const double scale = spec.GlobalScale(i);
@@ -352,8 +375,20 @@ int RunSequence(const SequenceRunSettings& in) {
     render.seed = spec.common_render_seed ? o.render.seed : frame_seed;
     SensorOptions sensor = o.sensor;
     sensor.seed = frame_seed;  // sensor noise is always independent per frame
-    const EnvironmentLight env(hdri.height, hdri.width, hdri.channels, hdri.data, o.rotate_deg);
-    const RenderedFrame rendered = RenderSensorFrame(frame_scene, env, render, sensor, {});
+    sensor.time_s = t;         // the flicker's phase
+    // With common random numbers a frame whose light and scene are those of
+    // the one before renders to the same image: only the sensor runs again.
+    const bool unchanged = spec.common_render_seed && occluder_text == previous_occluder && scale == previous_scale &&
+                           previous.frame.size() > 0;
+    if (!unchanged) {
+      const EnvironmentLight env(hdri.height, hdri.width, hdri.channels, hdri.data, o.rotate_deg);
+      previous = RenderSensorFrame(frame_scene, env, render, sensor, {});
+    } else {
+      previous.frame = ApplySensorFor(frame_scene, previous.linear, sensor);
+    }
+    previous_occluder = occluder_text;
+    previous_scale = scale;
+    const RenderedFrame& rendered = previous;
     FrameSettings settings = BasicFrameSettings(scene, o.scene, o.env, base, clamp.negatives + clamp.non_finite,
                                                 o.rotate_deg, occluder_text, render, sensor, rendered.stats);
     settings.push_back({"frame_index", std::to_string(i)});
@@ -380,8 +415,12 @@ int RunSequence(const SequenceRunSettings& in) {
     const std::string truth_text = std::string(truth.c_str()) + "\n";
     WriteFileAtomically((dir / FormatFramePattern("truth/frame_%05d.yaml", i)).string(), truth_text.data(),
                         truth_text.size());
-    Log()->info("frame {}/{} (t = {:.3f} s, {}): rendered in {:.2f} s, {}", i + 1, spec.frames, t, frame_name,
-                rendered.stats.seconds, occluder_text);
+    if (unchanged)
+      Log()->info("frame {}/{} (t = {:.3f} s, {}): the render of the frame before, a new sensor pass, {}", i + 1,
+                  spec.frames, t, frame_name, occluder_text);
+    else
+      Log()->info("frame {}/{} (t = {:.3f} s, {}): rendered in {:.2f} s, {}", i + 1, spec.frames, t, frame_name,
+                  rendered.stats.seconds, occluder_text);
   }
 
   WriteSequenceRecording(o, spec, scene, base, frame_pattern, has_diff);

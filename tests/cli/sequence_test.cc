@@ -13,6 +13,7 @@
 
 #include "cli/commands.h"
 #include "estimator/scene.h"
+#include "estimator/sensor.h"
 #include "io/exr_io.h"
 #include "io/recording.h"
 #include "io/scene_file.h"
@@ -147,6 +148,40 @@ TEST_F(Sequence, WalkingOccluderRecordsItsDirection) {
               std::atan2(0.875, std::sqrt(10.0)) * 180 / 3.14159265358979, 1e-6);
   EXPECT_GT(t1["occluder"]["width_deg"].as<double>(), 0);
   EXPECT_FALSE(t1["occluder"]["in_view"].as<bool>());
+}
+
+// Common random numbers and nothing changing: frames after the first reuse
+// the first render and only the sensor runs again, so a light flicker is the
+// only difference between frames and follows FlickerFactor exactly.
+TEST_F(Sequence, StaticCommonSeedReusesTheRenderAndFlickers) {
+  const fs::path out = dir_ / "flicker";
+  const fs::path spec = dir_ / "flicker_spec.yaml";
+  std::ofstream(spec) << "frames: 4\nfps: 30\nkind: static\nrender_seed: common\n";
+  const auto [code, text] =
+      UmbraCaptured({"render", scene_.string(), "--env", env_.string(), "--sequence", spec.string(), "-o",
+                     out.string(), "--spp", "4", "--max-bounces", "1", "--exposure", "0.5", "--linear",
+                     "--flicker-depth", "0.2", "--flicker-hz", "100", "-q"});
+  ASSERT_EQ(code, 0) << text;
+  EXPECT_THAT(text, HasSubstr("frame 2/4 (t = 0.033 s, frame_00001.exr): the render of the frame before"));
+  EXPECT_THAT(testing::ReadText(out / "recording.yaml"), HasSubstr("--flicker-depth 0.2 --flicker-hz 100"));
+  auto mean = [&](int i) {
+    const EnvImage f = ReadExr((out / FormatFramePattern("frame_%05d.exr", i)).string());
+    double sum = 0;
+    for (float v : f.data) sum += v;
+    return sum / static_cast<double>(f.data.size());
+  };
+  SensorOptions s;
+  s.flicker_depth = 0.2;
+  s.flicker_hz = 100;
+  const double first = mean(0);
+  ASSERT_GT(first, 0);
+  for (int i = 1; i < 4; ++i) {
+    s.time_s = i / 30.0;
+    const double f_i = FlickerFactor(s);
+    s.time_s = 0;
+    EXPECT_NEAR(mean(i) / first, f_i / FlickerFactor(s), 1e-5) << "frame " << i;
+  }
+  EXPECT_GT(std::fabs(mean(1) / first - 1), 0.05) << "the flicker must show (sin(20 pi / 3) = -0.87)";
 }
 
 TEST_F(Sequence, SpecIsStrict) {
