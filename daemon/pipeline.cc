@@ -159,6 +159,10 @@ void CameraPipeline::CollectReference(const SourceFrame& frame, const PreparedFr
 
 void CameraPipeline::FinishReference() {
   moved_.Finish();
+  if (const ShiftNull& null = moved_.null(); null.frames > 0)
+    Log()->info("camera '{}': camera-moved check: the reference frames' own shifts are {:.3g} px RMS (peak response "
+                "{:.3g}): a move is a sharp shift beyond {:.3g} px",
+                camera_.name, null.rms_shift_px, null.median_response, null.threshold_px);
   // (lag compares with ever-changing frames: its exclusions stay per frame)
   if (camera_.reference != ReferencePolicy::kLag) solve_.Fold(reference_.base_valid());
   Eigen::VectorXd pixel_var = reference_.pixel_noise().Variance();
@@ -364,7 +368,7 @@ class CameraRunner {
       frame_event("camera_moved",
                   fmt::format("the image moved by ({:.2f}, {:.2f}) px against the reference (threshold {} px); "
                               "occluder events stop until the camera is re-aligned and umbrad restarted",
-                              r.shift_x, r.shift_y, camera_.moved_threshold_px));
+                              r.shift_x, r.shift_y, pipeline_->moved_threshold_px()));
       sink_->OnState(CameraState::kCameraMoved, View());
       if (options_.on_status) options_.on_status("camera moved: re-align and restart");
     }

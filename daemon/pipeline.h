@@ -74,6 +74,8 @@ class CameraPipeline {
   const PipelineCounters& counters() const { return counters_; }
   bool events_open() const { return track_.active(); }
   bool camera_moved() const { return moved_.moved(); }  // no occluder events until ResetReference
+  // The shift threshold in use: the configured one, raised by the reference frames' own shift noise.
+  double moved_threshold_px() const { return moved_.null().threshold_px > 0 ? moved_.null().threshold_px : camera_.moved_threshold_px; }
   double filter_latency_s() const { return filter_.latency_frames() / fps_; }
   double noise_sigma() const { return sigma_median_; }  // median per-pixel noise sigma (0 before the reference)
   // What a sink may see now (the capture side's counters left 0).

@@ -4,9 +4,21 @@
 // frames the reference collected) by phase correlation with a Hanning
 // window. A shift beyond threshold_px means the model no longer fits the
 // camera: the pipeline ends open events and tracks none until the
-// reference is rebuilt (re-align, rebuild the model, restart). Units: native
-// image pixels. Not thread-safe.
+// reference is rebuilt (re-align, rebuild the model, restart).
+//
+// The estimator's own null: phase correlation on noisy frames returns a
+// shift even when nothing moved (on Monte Carlo noise or a flickering,
+// low-texture image, tens of pixels with a weak peak). At Finish, each
+// collected frame is correlated against the mean of the others (leave one
+// out); the (robust) spread of those shifts and their peak responses are the null. A
+// check counts as a move only if its shift exceeds max(threshold_px,
+// kNullSigmas x the null's RMS shift) and its peak response is at least
+// kMinResponseFraction of the null's median response (a real move of the
+// same scene keeps a sharp peak; a noise peak is weak). Units: native image
+// pixels. Not thread-safe.
 #pragma once
+
+#include <vector>
 
 #include <opencv2/core.hpp>
 
@@ -27,8 +39,20 @@ struct ShiftCheck {
 // shift, not the radiometry, is wanted).
 cv::Mat NativeGrey(const cv::Mat& image);
 
+// What the leave-one-out correlations of the reference frames measured.
+struct ShiftNull {
+  int frames = 0;                  // reference frames correlated (0: fewer than 2 collected)
+  double rms_shift_px = 0;         // RMS magnitude of their shifts, estimated robustly (1.201 x the median)
+  double median_response = 0;      // median phase-correlation peak response
+  double threshold_px = 0;         // the shift threshold in use: max(threshold_px, kNullSigmas rms_shift_px)
+};
+
 class CameraMovedCheck {
  public:
+  static constexpr double kNullSigmas = 5;
+  static constexpr double kMinResponseFraction = 0.5;
+  static constexpr int kMaxNullFrames = 16;  // reference frames kept for the null (native grey copies)
+
   explicit CameraMovedCheck(CameraMovedOptions options) : options_(options) {}
   // A frame the reference collects (its native image).
   void Collect(const cv::Mat& image);
@@ -37,11 +61,14 @@ class CameraMovedCheck {
   // A frame after the reference. camera_name, frame: for the log lines.
   ShiftCheck Check(const cv::Mat& image, const char* camera_name, long frame);
   bool moved() const { return moved_; }  // a move was seen since Reset
+  const ShiftNull& null() const { return null_; }
   void Reset();
 
  private:
   CameraMovedOptions options_;
   cv::Mat native_sum_, native_ref_, window_;
+  std::vector<cv::Mat> collected_frames_;  // the first kMaxNullFrames reference frames, for the null
+  ShiftNull null_;
   int collected_ = 0;
   bool moved_ = false;
   long since_reference_ = 0;  // frames checked or skipped since the reference

@@ -1,0 +1,35 @@
+#!/usr/bin/env bash
+# Renders the detector's evaluation recordings into out/eval/ (not committed:
+# about 60 MB). Their noise is not the one our own model describes:
+#   null200            200 noise-only frames from the independent path tracer,
+#                      512 spp, 4 bounces, a new renderer seed per frame, linear
+#                      EXR, no sensor noise (Monte Carlo noise only);
+#   distant_walk       5 empty frames, then a distant occluder walking the
+#                      horizon 0-110 deg, one frame per position, same renderer;
+#   defects_static_25  1000 static 8-bit sRGB frames with shot and read noise,
+#   defects_static_30  1% PRNU, 10 hot pixels and 2% 100 Hz flicker, at 25 and
+#                      30 fps (the flicker beats at 10 Hz against 30 fps).
+# Each is skipped when its recording.yaml exists. On the 2-core machine the
+# path-traced ones take about 7 s a frame when the machine is otherwise idle.
+# Then: bash scripts/eval_detector.sh
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+U="${UMBRA:-build/cli/umbra}"
+SPECS=recordings/eval/specs
+OUT=out/eval
+mkdir -p "$OUT"
+render() {  # NAME ARGS...
+  local name=$1; shift
+  if [[ -f "$OUT/$name/recording.yaml" ]]; then echo "[eval] $name: present"; return; fi
+  rm -rf "$OUT/$name"
+  echo "[eval] rendering $name"
+  "$U" render scenes/demo/scene.yaml --env assets/hdri/park.exr --sequence "$SPECS/$name.yaml" -o "$OUT/$name" -q "$@"
+}
+PT=(--spp 512 --max-bounces 4 --width 128 --exposure 1.2 --photons-per-unit 0 --read-noise 0 --vignetting 0 --linear)
+render null200 "${PT[@]}" --seed 1000
+render distant_walk "${PT[@]}" --seed 5000
+CAM=(--spp 64 --max-bounces 3 --seed 7 --width 256 --exposure 1.2 --photons-per-unit 2500 --read-noise 0.004
+     --vignetting 0 --bits 8 --prnu 0.01 --hot-pixels 10 --flicker-depth 0.02 --flicker-hz 100 --exposure-time 0.004)
+render defects_static_25 "${CAM[@]}"
+render defects_static_30 "${CAM[@]}"
