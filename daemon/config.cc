@@ -94,7 +94,7 @@ constexpr const char* kV4l2Prefix = "v4l2:";
 const std::vector<std::string> kCameraKeys = {"scene",     "model",  "source",  "fps",       "realtime",
                                               "loop",      "v4l2",   "reconnect", "reference", "gain",
                                               "filter",    "detection", "events", "maps",      "hooks",
-                                              "status",    "queue",  "camera_moved", "regularization"};
+                                              "status",    "queue",  "camera_moved", "regularization", "noise"};
 
 // --- value checks (the type checks are strict_yaml's; these add the ranges) ---
 
@@ -236,6 +236,16 @@ void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
       if (c->smoothing_deg > 45) x->Fail("must be in [0, 45] degrees, got " + DescribeYaml(x->node));
     }
   }
+  if (const auto e = m.Get("noise")) {
+    const YamlMap nm(*e, {"prior_frames", "forgetting", "clip_sigma", "refresh_every"});
+    if (const auto x = nm.Get("prior_frames")) c->noise.prior_frames = NonNegative(*x);
+    if (const auto x = nm.Get("forgetting")) {
+      c->noise.forgetting = Positive(*x);
+      if (c->noise.forgetting > 1) x->Fail("must be in (0, 1], got " + DescribeYaml(x->node));
+    }
+    if (const auto x = nm.Get("clip_sigma")) c->noise.clip_sigma = Positive(*x);
+    if (const auto x = nm.Get("refresh_every")) c->noise_refresh_every = IntAtLeast(*x, 1);
+  }
   if (const auto e = m.Get("regularization")) {
     const YamlMap r(*e, {"lambda_s", "lambda_r"});
     if (const auto x = r.Get("lambda_s")) c->lambda_s = NonNegative(*x);
@@ -317,6 +327,7 @@ void CheckMerged(const YamlValue& item, const CameraConfig& c) {
   check("filter", c.filter.Check());
   check("detection", c.detection.Check());
   check("events", c.events.Check());
+  check("noise", c.noise.Check());
   if (c.is_v4l2()) check("v4l2", c.v4l2_options().Check());
 }
 
@@ -454,6 +465,12 @@ std::string DescribeConfig(const DaemonConfig& config) {
     number("false_alarm", c.detection.false_alarm);
     integer("min_texels", c.detection.min_texels);
     number("smoothing_deg", c.smoothing_deg);
+    out << YAML::EndMap;
+    key("noise") << YAML::Flow << YAML::BeginMap;
+    number("prior_frames", c.noise.prior_frames);
+    number("forgetting", c.noise.forgetting);
+    number("clip_sigma", c.noise.clip_sigma);
+    integer("refresh_every", c.noise_refresh_every);
     out << YAML::EndMap;
     key("regularization") << YAML::Flow << YAML::BeginMap;
     number("lambda_s", c.lambda_s);

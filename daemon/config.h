@@ -52,6 +52,15 @@
 //     detection: {false_alarm: 1.0e-3, min_texels: 1, smoothing_deg: 5}   # false_alarm in (0, 1) per map;
 //                                   # min_texels >= 1; smoothing_deg in [0, 45]: Gaussian sigma of the
 //                                   # matched filter over the sphere before thresholding (0 = none)
+//     noise: {prior_frames: 4, forgetting: 0.99, clip_sigma: 3, refresh_every: 10}
+//                                 # the per-pixel noise (estimator/pixel_noise.h), from the reference
+//                                 #   frames' luminance: prior_frames >= 0 pseudo-frames of the global
+//                                 #   var = a y + b fit in each pixel's estimate; forgetting in (0, 1]
+//                                 #   the weight of the past per event-free frame (no event open, no
+//                                 #   blob; memory about 1 / (1 - forgetting) frames); clip_sigma > 0
+//                                 #   winsorises an update at that many sigma; refresh_every >= 1:
+//                                 #   event-free frames between re-propagations of the variances to
+//                                 #   the map (each about a third of a frame's solve)
 //     events: {min_frames: 3, event_gap: 5, gate_deg: 25}   # min_frames >= 1, event_gap >= 1 (frames
 //                                 #   without a match that end an event), gate_deg in (0, 180]
 //     maps: {write: events, every: 10, max_files: 2000, max_bytes: 1073741824}
@@ -76,6 +85,7 @@
 
 #include "daemon/v4l2_capture.h"
 #include "estimator/detector.h"
+#include "estimator/pixel_noise.h"
 #include "io/config_error.h"
 
 namespace umbra {
@@ -115,6 +125,8 @@ struct CameraConfig {
   FilterOptions filter;        // `filter:` (kalman, window 8, process_noise 0.05)
   DetectionOptions detection;  // `detection:` false_alarm (per map) and min_texels; eight_connected is not configurable
   double smoothing_deg = 5;    // `detection.smoothing_deg`: the matched filter's sigma, degrees
+  PixelNoiseOptions noise;     // `noise:` prior_frames, forgetting, clip_sigma
+  int noise_refresh_every = 10;  // `noise.refresh_every`: event-free frames between variance re-propagations, >= 1
   // The solve's lambdas (`regularization: {lambda_s, lambda_r}`), used
   // instead of the scene's: B is re-formed and factored at start-up
   // (WithRegularization, about 0.1 s; the model file stays as built). The

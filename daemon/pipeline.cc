@@ -157,11 +157,8 @@ void CameraPipeline::CollectReference(const SourceFrame& frame, const PreparedFr
   if (reference_.Collect(p.y, p.valid, fps_)) FinishReference();
 }
 
-void CameraPipeline::FinishReference() {
-  moved_.Finish();
-  // (lag compares with ever-changing frames: its exclusions stay per frame)
-  if (camera_.reference != ReferencePolicy::kLag) solve_.Fold(reference_.base_valid());
-  Eigen::VectorXd pixel_var = reference_.pixel_noise().Variance();
+void CameraPipeline::RefreshVariances() {
+  Eigen::VectorXd pixel_var = reference_.PixelVariance();
   const std::vector<std::uint8_t>& folded = solve_.folded();
   for (size_t i = 0; i < folded.size(); ++i)
     if (folded[i]) pixel_var[static_cast<Eigen::Index>(i)] = 0;  // zeroed in every dy
@@ -172,7 +169,14 @@ void CameraPipeline::FinishReference() {
   for (Eigen::Index i = 0; i < pixel_var.size(); ++i) sig[i] = std::sqrt(std::max(0.0, pixel_var[i]));
   std::nth_element(sig.begin(), sig.begin() + sig.size() / 2, sig.end());
   sigma_median_ = sig.empty() ? 0 : sig[sig.size() / 2];
-  Log()->info("camera '{}': reference ready after {} frames (policy {}); pixel noise var = {:.3g} y + {:.3g} "
+}
+
+void CameraPipeline::FinishReference() {
+  moved_.Finish();
+  // (lag compares with ever-changing frames: its exclusions stay per frame)
+  if (camera_.reference != ReferencePolicy::kLag) solve_.Fold(reference_.base_valid());
+  RefreshVariances();
+  Log()->info("camera '{}': reference ready after {} frames (policy {}); per-pixel noise shrunk to var = {:.3g} y + {:.3g} "
               "(median sigma {:.3g}); filter latency {:.2f} s",
               camera_.name, reference_.collected(), ReferencePolicyName(camera_.reference),
               reference_.pixel_noise().slope(), reference_.pixel_noise().offset(), sigma_median_, filter_latency_s());
@@ -249,8 +253,12 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
   r.map = filter_.mean();
   r.kind = FrameResult::Kind::kSolved;
   ++counters_.frames_solved;
-  // the reference's own update (ema, lag)
-  reference_.Update(p.y, p.valid, track_.active() || !blobs.empty());
+  // the reference's own update (ema, lag) and the per-pixel noise's (event-free
+  // frames); the map's variances follow every refresh_every noise updates,
+  // not every frame: each propagation costs about a third of a solve.
+  if (reference_.Update(p.y, p.valid, track_.active() || !blobs.empty()) &&
+      reference_.noise_updates() % std::max(1, camera_.noise_refresh_every) == 0)
+    RefreshVariances();
   return done();
 }
 

@@ -6,7 +6,8 @@
 //   preprocess    preprocess.h    linearise, undistort, area-average to the model image, gather
 //                                 the kept pixels; unusable frames are dropped with a reason
 //   reference     reference.h     fixed, file, ema (frozen while anything is detected) or lag;
-//                                 the first frames also fit the per-pixel noise model
+//                                 the first frames also estimate each pixel's noise, which
+//                                 event-free frames keep updating
 //   camera moved  camera_moved.h  every check_every frames the image's shift against the
 //                                 reference; beyond the threshold occluder events stop
 //   gain          gain.h          g = median(y / y_ref); |g - 1| beyond rebaseline_fraction
@@ -84,6 +85,8 @@ class CameraPipeline {
   // A frame while the reference is collected; completes it on the last one.
   void CollectReference(const SourceFrame& frame, const PreparedFrame& prepared, FrameResult& r);
   void FinishReference();
+  // The map's variances from the reference stage's per-pixel noise now (and noise_sigma()).
+  void RefreshVariances();
 
   CameraConfig camera_;
   Model model_;

@@ -4,6 +4,7 @@
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
+#include <limits>
 #include <utility>
 
 #include "daemon/pipeline/preprocess.h"
@@ -16,13 +17,15 @@ ReferenceOptions ReferenceOptionsOf(const CameraConfig& camera) {
   o.frames = camera.reference_frames;
   o.time_constant_s = camera.reference_time_constant_s;
   o.lag_frames = camera.reference_lag_frames;
+  o.noise = camera.noise;
   return o;
 }
 
 ReferenceStage::ReferenceStage(ReferenceOptions options, int kept_pixels, Eigen::MatrixXf file_reference,
                                std::vector<std::uint8_t> file_valid)
     : options_(options),
-      pixel_noise_(kept_pixels),
+      kept_pixels_(kept_pixels),
+      pixel_noise_(kept_pixels, options.noise),
       file_ref_(std::move(file_reference)),
       file_valid_(std::move(file_valid)) {
   if (options_.policy == ReferencePolicy::kFile &&
@@ -33,6 +36,19 @@ ReferenceStage::ReferenceStage(ReferenceOptions options, int kept_pixels, Eigen:
   }
 }
 
+namespace {
+
+// The luminance of y with the pixels `valid` excludes as NaN: PixelNoise
+// counts non-finite values as missing.
+Eigen::VectorXf MaskedLuminance(const Eigen::MatrixXf& y, const std::vector<std::uint8_t>& valid) {
+  Eigen::VectorXf lum = Luminance(y);
+  for (size_t i = 0; i < valid.size() && i < static_cast<size_t>(lum.size()); ++i)
+    if (!valid[i]) lum[static_cast<Eigen::Index>(i)] = std::numeric_limits<float>::quiet_NaN();
+  return lum;
+}
+
+}  // namespace
+
 bool ReferenceStage::Collect(const Eigen::MatrixXf& y, const std::vector<std::uint8_t>& valid, double fps) {
   if (ready_) return false;
   if (collected_ == 0) {
@@ -41,10 +57,15 @@ bool ReferenceStage::Collect(const Eigen::MatrixXf& y, const std::vector<std::ui
   }
   sum_ += y.cast<double>();
   for (size_t i = 0; i < valid.size(); ++i) collect_valid_[i] = collect_valid_[i] && valid[i];
-  pixel_noise_.Add(Luminance(y), valid);
+  frames_.push_back(y);
+  luminance_.push_back(MaskedLuminance(y, valid));  // a pixel unusable in one frame is missing in that one only
   ++collected_;
   if (collected_ < std::max(2, options_.frames)) return false;
   ready_ = true;
+  Eigen::MatrixXf luminance(y.rows(), collected_);
+  for (int k = 0; k < collected_; ++k) luminance.col(k) = luminance_[k];
+  luminance_.clear();
+  pixel_noise_.Initialise(luminance);  // K >= 2 and the row count are guaranteed here
   if (options_.policy == ReferencePolicy::kFile) {
     y_ref_ = file_ref_;
     ref_valid_ = file_valid_;
@@ -67,7 +88,12 @@ const std::vector<std::uint8_t>& ReferenceStage::reference_valid() const {
   return ref_valid_;
 }
 
-void ReferenceStage::Update(const Eigen::MatrixXf& y, const std::vector<std::uint8_t>& valid, bool detecting) {
+bool ReferenceStage::Update(const Eigen::MatrixXf& y, const std::vector<std::uint8_t>& valid, bool detecting) {
+  bool noise_changed = false;
+  if (!detecting && pixel_noise_.UpdateEventFree(MaskedLuminance(y, valid))) {
+    noise_changed = true;
+    ++noise_updates_;
+  }
   if (options_.policy == ReferencePolicy::kEma && !detecting) {
     const float a = static_cast<float>(ema_alpha_);
     for (Eigen::Index i = 0; i < y.rows(); ++i)
@@ -80,6 +106,7 @@ void ReferenceStage::Update(const Eigen::MatrixXf& y, const std::vector<std::uin
       lag_valid_.pop_front();
     }
   }
+  return noise_changed;
 }
 
 void ReferenceStage::Reset() {
@@ -87,7 +114,10 @@ void ReferenceStage::Reset() {
   collected_ = 0;
   lag_.clear();
   lag_valid_.clear();
-  pixel_noise_.Reset();
+  frames_.clear();
+  luminance_.clear();
+  noise_updates_ = 0;
+  pixel_noise_ = PixelNoise(kept_pixels_, options_.noise);
 }
 
 void ReferenceStage::TexelVariances(const TexelNoise& noise, const Eigen::VectorXd& pixel_variance,

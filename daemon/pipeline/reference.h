@@ -1,8 +1,12 @@
 // Stage 2 of the per-frame walk (daemon/pipeline.h): the reference every
-// frame is compared with, and the per-pixel noise model fitted while it is
+// frame is compared with, and the per-pixel noise model estimated while it is
 // collected. The first `frames` usable frames (at least 2) are collected for
-// every policy: they fit var = a y + b (estimator/detector.h PixelNoiseModel)
-// and, except for `file`, average into the reference. Then, per policy:
+// every policy: their luminance gives each pixel its own variance
+// (estimator/pixel_noise.h PixelNoise: gain-compensated MAD over the frames,
+// shrunk to the global a y + b fit; luminance because the detector thresholds
+// the luminance map) and, except for `file`, they average into the reference.
+// Every event-free solved frame (no event open, no blob) then updates the
+// per-pixel variances with the forgetting factor. Then, per policy:
 //   fixed  the mean of the collected frames, for ever (until Reset);
 //   file   a frame loaded from a file (only the noise model is collected);
 //   ema    the mean, then y_ref <- (1 - alpha) y_ref + alpha y after each
@@ -24,6 +28,7 @@
 
 #include "daemon/config.h"
 #include "estimator/detector.h"
+#include "estimator/pixel_noise.h"
 
 namespace umbra {
 
@@ -32,6 +37,7 @@ struct ReferenceOptions {
   int frames = 10;             // collected frames (at least 2 are used)
   double time_constant_s = 60;  // ema
   int lag_frames = 30;         // lag, >= 1
+  PixelNoiseOptions noise;     // the per-pixel noise estimate (must pass its Check(); the config checks it)
 };
 ReferenceOptions ReferenceOptionsOf(const CameraConfig& camera);
 
@@ -51,29 +57,44 @@ class ReferenceStage {
   const std::vector<std::uint8_t>& reference_valid() const;
   // The combined valid pixels of the finished reference (file's or the collected frames'); what may be folded out.
   const std::vector<std::uint8_t>& base_valid() const { return ref_valid_; }
-  // After a solved frame: ema blends y in where valid unless `detecting`
-  // (an event open or a blob this frame); lag remembers y. fixed / file: nothing.
-  void Update(const Eigen::MatrixXf& y, const std::vector<std::uint8_t>& valid, bool detecting);
+  // After a solved frame: unless `detecting` (an event open or a blob this
+  // frame) its luminance updates the per-pixel noise (every policy) and ema
+  // blends y in where valid; lag remembers y. fixed / file: the reference
+  // itself stays. Returns true when the noise estimate changed.
+  bool Update(const Eigen::MatrixXf& y, const std::vector<std::uint8_t>& valid, bool detecting);
   // Forgets the reference and the noise model: the next frames collect again.
   void Reset();
 
+  // Var(y_i) of one frame per kept pixel (PixelNoise::Variance; +infinity
+  // before ready()). What TexelVariances takes, with folded pixels zeroed.
+  Eigen::VectorXd PixelVariance() const { return pixel_noise_.Variance(); }
   // Per-texel variances of a frame's map, from the per-pixel variance:
   // var_frame (independent between frames) and var_common (shared by all
   // frames: the reference's own noise). fixed: var_common of a mean of K
   // frames; file: one frame's (its noise is unknown); ema: alpha / (2 -
   // alpha) of a frame's; lag: none, but var_frame doubles (the reference is
-  // one other, independent frame).
+  // one other, independent frame). For fixed, var_frame + var_common is the
+  // propagation of PixelNoise::DifferenceVariance (var_common of its
+  // ReferenceVariance).
   void TexelVariances(const TexelNoise& noise, const Eigen::VectorXd& pixel_variance, Eigen::VectorXd* var_frame,
                       Eigen::VectorXd* var_common) const;
 
-  const PixelNoiseModel& pixel_noise() const { return pixel_noise_; }
+  const PixelNoise& pixel_noise() const { return pixel_noise_; }
+  // The collected frames ([kept_pixels x C] each, in order) once ready(): the
+  // null maps of the threshold's calibration are formed from them. Emptied by Reset.
+  const std::vector<Eigen::MatrixXf>& collected_frames() const { return frames_; }
+  long noise_updates() const { return noise_updates_; }  // event-free frames in the noise estimate since the reference
   int collected() const { return collected_; }
   double ema_alpha() const { return ema_alpha_; }
   const ReferenceOptions& options() const { return options_; }
 
  private:
   ReferenceOptions options_;
-  PixelNoiseModel pixel_noise_;
+  int kept_pixels_;
+  PixelNoise pixel_noise_;
+  std::vector<Eigen::MatrixXf> frames_;  // the collected frames
+  std::vector<Eigen::VectorXf> luminance_;  // their luminance, NaN where unusable (while collecting)
+  long noise_updates_ = 0;
   bool ready_ = false;
   int collected_ = 0;
   Eigen::MatrixXd sum_;  // [kept_pixels x C]

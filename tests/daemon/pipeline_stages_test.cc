@@ -54,7 +54,7 @@ TEST(ReferenceStage, FixedIsTheMeanOfTheCollectedFramesAndNeverMoves) {
   // A pixel invalid in any collected frame is invalid in the reference.
   EXPECT_EQ(stage.reference_valid()[4], 0);
   EXPECT_EQ(stage.reference_valid()[3], 1);
-  EXPECT_TRUE(stage.pixel_noise().fitted());
+  EXPECT_TRUE(stage.pixel_noise().initialised());
   // Quiet frames do not move it.
   for (int t = 0; t < 5; ++t) stage.Update(Frame(100), AllValid(), /*detecting=*/false);
   EXPECT_FLOAT_EQ(stage.reference()(0, 0), 30);
@@ -80,7 +80,7 @@ TEST(ReferenceStage, FileIsTheGivenFrameAndTheCollectedFramesOnlyFitTheNoise) {
   for (int i = 0; i < kPixels; ++i) EXPECT_FLOAT_EQ(stage.reference()(i, 0), 500 + i) << i;
   EXPECT_EQ(stage.reference_valid(), file_valid);
   EXPECT_EQ(stage.base_valid(), file_valid);
-  EXPECT_EQ(stage.pixel_noise().frames(), 2);  // the collected frames went to the noise model
+  EXPECT_EQ(stage.pixel_noise().reference_frames(), 2);  // the collected frames went to the noise model
   stage.Update(Frame(0), AllValid(), false);
   EXPECT_FLOAT_EQ(stage.reference()(0, 0), 500);
 }
