@@ -199,6 +199,11 @@ ReplaySummary RunReplay(const ReplayOptions& o) {
 
   latency_s = sink.filter_latency_s;
   s.filter_latency_s = latency_s;
+  s.false_alarm_configured = sink.calibration.configured_false_alarm;
+  s.false_alarm_measured = sink.calibration.measured_false_alarm;
+  s.threshold_z = sink.calibration.threshold_z;
+  s.threshold_method = sink.calibration.method;
+  s.null_maps = sink.calibration.maps;
   const double fps = source->fps() > 0 ? source->fps() : 10;
   const long settle = camera.events.min_frames + static_cast<long>(std::ceil(latency_s * fps));
 
@@ -300,6 +305,9 @@ ReplaySummary RunReplay(const ReplayOptions& o) {
        << ", \"tolerance_deg\": " << o.tolerance_deg << ", \"median_error_deg\": " << Num(s.median_error_deg, 3)
        << ", \"single_frame_localised_fraction\": " << Num(s.single_localised_fraction, 4)
        << ", \"absent_frames\": " << s.absent_frames << ", \"false_alarm_frames\": " << s.false_alarm_frames << ", \"false_alarm_events\": " << s.false_alarm_events
+       << ", \"false_alarm_configured\": " << s.false_alarm_configured
+       << ", \"false_alarm_measured\": " << Num(s.false_alarm_measured, 5) << ", \"threshold_z\": " << Num(s.threshold_z, 3)
+       << ", \"threshold_method\": \"" << s.threshold_method << "\", \"null_maps\": " << s.null_maps
        << ", \"filter_latency_s\": " << Num(s.filter_latency_s, 3) << ", \"solve_ms_p50\": " << Num(s.solve_ms_p50)
        << ", \"solve_ms_p99\": " << Num(s.solve_ms_p99) << ", \"frame_ms_p50\": " << Num(s.frame_ms_p50)
        << ", \"frame_ms_p99\": " << Num(s.frame_ms_p99) << ", \"seconds\": " << Num(s.seconds)
@@ -329,6 +337,9 @@ ReplaySummary RunReplay(const ReplayOptions& o) {
        << "| events started without an occluder (false alarms) | " << s.false_alarm_events << " |\n";
   }
   md << "| regularization | lambda_s " << solved_at.lambda_s << ", lambda_r " << solved_at.lambda_r << " |\n";
+  md << "| false alarms per map: configured / measured on " << s.null_maps << " null maps | "
+     << s.false_alarm_configured << " / " << Num(s.false_alarm_measured, 4) << " |\n"
+     << "| detection threshold in use | abs(z) >= " << Num(s.threshold_z, 2) << " (" << s.threshold_method << ") |\n";
   md << "| filter latency | " << Num(s.filter_latency_s, 2) << " s |\n"
      << "| solve per frame p50 / p99 | " << Num(s.solve_ms_p50, 2) << " / " << Num(s.solve_ms_p99, 2) << " ms |\n"
      << "| whole frame (preprocess + solve + detect) p50 / p99 | " << Num(s.frame_ms_p50, 2) << " / "

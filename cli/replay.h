@@ -48,6 +48,12 @@ struct ReplaySummary {
   long single_localised_frames = 0;
   double single_localised_fraction = 0;
   double filter_latency_s = 0;
+  // The detection threshold at the end (daemon/pipeline/calibrate.h): the
+  // configured per-map false-alarm rate, the rate measured on the null maps,
+  // the |z| threshold in use, how it was obtained and over how many null maps.
+  double false_alarm_configured = 0, false_alarm_measured = 0, threshold_z = 0;
+  std::string threshold_method;
+  int null_maps = 0;
   double solve_ms_p50 = 0, solve_ms_p99 = 0, frame_ms_p50 = 0, frame_ms_p99 = 0;
   double seconds = 0, fps = 0;  // wall time of the replay and frames per second
 };

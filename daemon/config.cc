@@ -224,13 +224,18 @@ void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
     if (const auto x = f.Get("process_noise")) c->filter.process_noise = Positive(*x);
   }
   if (const auto e = m.Get("detection")) {
-    const YamlMap d(*e, {"false_alarm", "min_texels", "smoothing_deg"});
+    const YamlMap d(*e, {"false_alarm", "min_texels", "smoothing_deg", "calibrate", "min_fit_samples",
+                         "max_below_bonferroni", "null_guard_frames"});
     if (const auto x = d.Get("false_alarm")) {
       c->detection.false_alarm = x->Number();
       if (!(c->detection.false_alarm > 0 && c->detection.false_alarm < 1))
         x->Fail("must be in (0, 1), got " + DescribeYaml(x->node));
     }
     if (const auto x = d.Get("min_texels")) c->detection.min_texels = IntAtLeast(*x, 1);
+    if (const auto x = d.Get("calibrate")) c->calibrate = x->Boolean();
+    if (const auto x = d.Get("min_fit_samples")) c->calibration.min_fit_samples = IntAtLeast(*x, 2);
+    if (const auto x = d.Get("max_below_bonferroni")) c->calibration.max_below_bonferroni = NonNegative(*x);
+    if (const auto x = d.Get("null_guard_frames")) c->null_guard_frames = IntAtLeast(*x, 0);
     if (const auto x = d.Get("smoothing_deg")) {
       c->smoothing_deg = NonNegative(*x);
       if (c->smoothing_deg > 45) x->Fail("must be in [0, 45] degrees, got " + DescribeYaml(x->node));
@@ -328,6 +333,7 @@ void CheckMerged(const YamlValue& item, const CameraConfig& c) {
   check("detection", c.detection.Check());
   check("events", c.events.Check());
   check("noise", c.noise.Check());
+  check("detection", c.calibration.Check());
   if (c.is_v4l2()) check("v4l2", c.v4l2_options().Check());
 }
 
@@ -388,6 +394,7 @@ DaemonConfig LoadDaemonConfig(const std::string& path) {
         name_value.Fail("duplicate camera name '" + camera.name + "' (also cameras[" + std::to_string(i) + "], line " +
                         std::to_string(name_lines[i]) + ")");
     Apply(m, dir, &camera);
+    camera.calibration.false_alarm = camera.detection.false_alarm;  // one rate, two consumers
     CheckMerged(item, camera);
     if (camera.is_v4l2())
       for (std::size_t i = 0; i < config.cameras.size(); ++i)
@@ -465,6 +472,10 @@ std::string DescribeConfig(const DaemonConfig& config) {
     number("false_alarm", c.detection.false_alarm);
     integer("min_texels", c.detection.min_texels);
     number("smoothing_deg", c.smoothing_deg);
+    boolean("calibrate", c.calibrate);
+    integer("min_fit_samples", c.calibration.min_fit_samples);
+    number("max_below_bonferroni", c.calibration.max_below_bonferroni);
+    integer("null_guard_frames", c.null_guard_frames);
     out << YAML::EndMap;
     key("noise") << YAML::Flow << YAML::BeginMap;
     number("prior_frames", c.noise.prior_frames);

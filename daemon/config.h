@@ -52,6 +52,15 @@
 //     detection: {false_alarm: 1.0e-3, min_texels: 1, smoothing_deg: 5}   # false_alarm in (0, 1) per map;
 //                                   # min_texels >= 1; smoothing_deg in [0, 45]: Gaussian sigma of the
 //                                   # matched filter over the sphere before thresholding (0 = none)
+//     detection: {calibrate: true, min_fit_samples: 20, max_below_bonferroni: 0.5, null_guard_frames: 25}
+//                                   # calibrate: measure the per-map threshold on null maps (the
+//                                   # reference's leave-one-out maps, then event-free frames;
+//                                   # estimator/null_calibration.h) instead of Bonferroni alone;
+//                                   # min_fit_samples >= 2 maps before the extreme-value fit;
+//                                   # max_below_bonferroni >= 0 (z): how far below the Bonferroni
+//                                   # threshold the measured one may go; null_guard_frames >= 0: a
+//                                   # live frame is a null map only with no event open this many
+//                                   # frames before and after it
 //     noise: {prior_frames: 4, forgetting: 0.99, clip_sigma: 3, refresh_every: 10}
 //                                 # the per-pixel noise (estimator/pixel_noise.h), from the reference
 //                                 #   frames' luminance: prior_frames >= 0 pseudo-frames of the global
@@ -85,6 +94,7 @@
 
 #include "daemon/v4l2_capture.h"
 #include "estimator/detector.h"
+#include "estimator/null_calibration.h"
 #include "estimator/pixel_noise.h"
 #include "io/config_error.h"
 
@@ -125,6 +135,11 @@ struct CameraConfig {
   FilterOptions filter;        // `filter:` (kalman, window 8, process_noise 0.05)
   DetectionOptions detection;  // `detection:` false_alarm (per map) and min_texels; eight_connected is not configurable
   double smoothing_deg = 5;    // `detection.smoothing_deg`: the matched filter's sigma, degrees
+  bool calibrate = true;       // `detection.calibrate`: the threshold measured on null maps
+  // `detection.min_fit_samples`, `detection.max_below_bonferroni`; its
+  // false_alarm is detection.false_alarm (set at load), the rest the estimator's defaults.
+  NullCalibrationOptions calibration;
+  int null_guard_frames = 25;  // `detection.null_guard_frames`
   PixelNoiseOptions noise;     // `noise:` prior_frames, forgetting, clip_sigma
   int noise_refresh_every = 10;  // `noise.refresh_every`: event-free frames between variance re-propagations, >= 1
   // The solve's lambdas (`regularization: {lambda_s, lambda_r}`), used

@@ -101,6 +101,12 @@ ReferenceStage MakeReferenceStage(const CameraConfig& camera, const Model& model
   return ReferenceStage(ReferenceOptionsOf(camera), model.kept_pixels(), std::move(y), std::move(valid));
 }
 
+NullCalibrationOptions CalibrationOptionsOf(const CameraConfig& camera) {
+  NullCalibrationOptions o = camera.calibration;
+  o.false_alarm = camera.detection.false_alarm;  // one configured rate, whoever set it
+  return o;
+}
+
 }  // namespace
 
 CameraPipeline::CameraPipeline(const CameraConfig& camera, Model model)
@@ -111,6 +117,7 @@ CameraPipeline::CameraPipeline(const CameraConfig& camera, Model model)
       gain_(GainOptions{camera_.gain_compensate, camera_.rebaseline_fraction}),
       solve_(&model_, camera_.name),
       filter_(model_, camera_.smoothing_deg, camera_.filter),
+      calibration_(model_.kept_texels(), CalibrationOptionsOf(camera_), camera_.calibrate, camera_.null_guard_frames),
       detect_(model_, camera_.detection),
       track_(camera_.events) {
   if (camera_.fps > 0) fps_ = camera_.fps;
@@ -130,6 +137,7 @@ void CameraPipeline::ResetReference() {
   filter_.Reset();
   moved_.Reset();
   solve_.Restore();
+  calibration_.Reset();  // a new reference, new null maps (the light or the view changed)
 }
 
 PipelineView CameraPipeline::View() const {
@@ -140,6 +148,7 @@ PipelineView CameraPipeline::View() const {
   v.camera_moved = camera_moved();
   v.filter_latency_s = filter_latency_s();
   v.noise_sigma = noise_sigma();
+  v.calibration = calibration();
   return v;
 }
 
@@ -176,10 +185,27 @@ void CameraPipeline::FinishReference() {
   // (lag compares with ever-changing frames: its exclusions stay per frame)
   if (camera_.reference != ReferencePolicy::kLag) solve_.Fold(reference_.base_valid());
   RefreshVariances();
-  Log()->info("camera '{}': reference ready after {} frames (policy {}); per-pixel noise shrunk to var = {:.3g} y + {:.3g} "
-              "(median sigma {:.3g}); filter latency {:.2f} s",
+  const int seeded = calibration_.Seed(reference_, solve_, filter_);
+  const CalibrationStatus cal = calibration_.Status();
+  last_threshold_method_ = cal.method;
+  Log()->info("camera '{}': reference ready after {} frames (policy {}); per-pixel noise shrunk to var = {:.3g} y + "
+              "{:.3g} (median sigma {:.3g}); filter latency {:.2f} s; threshold |z| >= {:.2f} ({}, {} null maps of "
+              "which {} leave-one-out; false alarms per map configured {:g}, measured {:.3g}; Bonferroni {:.2f})",
               camera_.name, reference_.collected(), ReferencePolicyName(camera_.reference),
-              reference_.pixel_noise().slope(), reference_.pixel_noise().offset(), sigma_median_, filter_latency_s());
+              reference_.pixel_noise().slope(), reference_.pixel_noise().offset(), sigma_median_, filter_latency_s(),
+              cal.threshold_z, cal.method, cal.maps, seeded, cal.configured_false_alarm, cal.measured_false_alarm,
+              cal.bonferroni_z);
+}
+
+void CameraPipeline::LogCalibration(long frame) {
+  const CalibrationStatus cal = calibration_.Status();
+  // On every change of method (the fit taking over) and every 1000 solved frames.
+  if (cal.method == last_threshold_method_ && counters_.frames_solved % 1000 != 0) return;
+  last_threshold_method_ = cal.method;
+  Log()->info("camera '{}': frame {}: threshold |z| >= {:.2f} ({} over {} null maps); false alarms per map "
+              "configured {:g}, measured {:.3g}",
+              camera_.name, frame, cal.threshold_z, cal.method, cal.maps, cal.configured_false_alarm,
+              cal.measured_false_alarm);
 }
 
 FrameResult CameraPipeline::Process(const SourceFrame& frame) {
@@ -241,15 +267,27 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
   }
   // filter, detect, track
   const Eigen::VectorXd single_map = filter_.Update(solved.luminance);
-  const std::vector<Blob> blobs = detect_.Detect(filter_.mean(), filter_.variance());
-  const std::vector<Blob> single = detect_.Detect(single_map, filter_.single_frame_variance());
+  const double threshold_z = calibration_.Threshold();
+  r.threshold_z = threshold_z;
+  const Eigen::VectorXd variance = filter_.variance();
+  const std::vector<Blob> blobs = detect_.Detect(filter_.mean(), variance, threshold_z);
+  const std::vector<Blob> single = detect_.Detect(single_map, filter_.single_frame_variance(), threshold_z);
+  const bool open_before = track_.active();
   r.blobs = static_cast<int>(blobs.size());
   if (!blobs.empty()) r.filtered_peak = blobs.front();
   if (!single.empty()) r.single_peak = single.front();
   const std::vector<TrackEvent> tracked = track_.Update(frame.index, frame.timestamp_s, blobs, !moved_.moved());
   r.events.insert(r.events.end(), tracked.begin(), tracked.end());
+  bool started = false;
   for (const TrackEvent& e : r.events)
-    if (e.type == TrackEvent::Type::kStart) ++counters_.events_started;
+    if (e.type == TrackEvent::Type::kStart) {
+      ++counters_.events_started;
+      started = true;
+    }
+  // A null map for the threshold unless an event is near (calibrate.h); while
+  // the camera is moved the tracker is off, so nothing is known to be event-free.
+  calibration_.AddFrame(filter_.mean(), variance, open_before || started || track_.active() || moved_.moved());
+  LogCalibration(frame.index);
   r.map = filter_.mean();
   r.kind = FrameResult::Kind::kSolved;
   ++counters_.frames_solved;

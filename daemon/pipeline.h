@@ -16,7 +16,9 @@
 //                                 folded out of the model once
 //   filter        filter.h        the matched filter over the sphere and the temporal filter
 //                                 (none, mean, Kalman) with its propagated variance
-//   detect        detect.h        z = dx / sigma at the false-alarm rate, blobs on the sphere
+//   calibrate     calibrate.h     the per-map threshold measured on null maps: the reference's
+//                                 leave-one-out maps, then the event-free frames' filtered maps
+//   detect        detect.h        z = dx / sigma at that threshold, blobs on the sphere
 //   track         track.h         blobs into start/update/end events with stable ids
 //   sinks         sink.h          EventSink: event lines, a per-frame view, state changes;
 //                 standard_sink.h the event log, hooks, maps and status.json
@@ -32,6 +34,7 @@
 
 #include "daemon/config.h"
 #include "daemon/outputs.h"
+#include "daemon/pipeline/calibrate.h"
 #include "daemon/pipeline/camera_moved.h"
 #include "daemon/pipeline/detect.h"
 #include "daemon/pipeline/filter.h"
@@ -77,6 +80,8 @@ class CameraPipeline {
   bool camera_moved() const { return moved_.moved(); }  // no occluder events until ResetReference
   double filter_latency_s() const { return filter_.latency_frames() / fps_; }
   double noise_sigma() const { return sigma_median_; }  // median per-pixel noise sigma (0 before the reference)
+  // The configured and measured per-map false-alarm rates and the threshold in use.
+  CalibrationStatus calibration() const { return calibration_.Status(); }
   // What a sink may see now (the capture side's counters left 0).
   PipelineView View() const;
 
@@ -87,6 +92,8 @@ class CameraPipeline {
   void FinishReference();
   // The map's variances from the reference stage's per-pixel noise now (and noise_sigma()).
   void RefreshVariances();
+  // The threshold's log line when the calibration's method changed (and every 1000 solved frames).
+  void LogCalibration(long frame);
 
   CameraConfig camera_;
   Model model_;
@@ -97,10 +104,12 @@ class CameraPipeline {
   GainOptions gain_;
   SolveStage solve_;
   FilterStage filter_;
+  CalibrationStage calibration_;
   DetectStage detect_;
   TrackStage track_;
   double sigma_median_ = 0;
   PipelineCounters counters_;
+  std::string last_threshold_method_;  // the calibration's method last logged
 };
 
 struct RunOptions {

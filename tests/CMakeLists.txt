@@ -35,6 +35,7 @@ umbra_test(noise_robust_detection_test SRCS estimator/noise_robust_detection_tes
 umbra_test(outputs_test SRCS daemon/outputs_test.cc DEPS umbra_outputs)
 umbra_test(config_test SRCS daemon/config_test.cc DEPS umbra_config)
 umbra_test(pipeline_stages_test SRCS daemon/pipeline_stages_test.cc DEPS umbra_daemon)
+umbra_test(pipeline_calibration_test SRCS daemon/pipeline_calibration_test.cc DEPS umbra_daemon)
 umbra_test(umbrad_test SRCS daemon/umbrad_test.cc DEPS umbra_cli LABEL integration TIMEOUT 900)
 add_dependencies(umbrad_test umbrad)
 umbra_test(systemd_unit_test SRCS daemon/systemd_unit_test.cc DEPS umbra_test_support)

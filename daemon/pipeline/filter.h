@@ -28,6 +28,8 @@ class FilterStage {
   void SetVariances(Eigen::VectorXd var_frame, Eigen::VectorXd var_common);
   // One solved map (luminance at kept texels). Returns the single-frame S dx.
   Eigen::VectorXd Update(const Eigen::VectorXd& luminance);
+  // S luminance without touching the temporal filter (the calibration's null maps).
+  Eigen::VectorXd Smooth(const Eigen::VectorXd& luminance) const { return smoothing_ * luminance; }
   const Eigen::VectorXd& mean() const { return filter_.mean(); }        // filtered map
   Eigen::VectorXd variance() const { return filter_.variance(); }       // its per-texel variance
   Eigen::VectorXd single_frame_variance() const { return var_frame_ + var_common_; }  // of Update's return

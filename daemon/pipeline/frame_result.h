@@ -23,6 +23,7 @@ struct FrameResult {
   // The strongest blob of the filtered map (if any) and of the single-frame map (if any).
   std::optional<Blob> filtered_peak, single_peak;
   int blobs = 0;
+  double threshold_z = 0;  // solved: the |z| the maps were thresholded at (calibrate.h)
   std::vector<TrackEvent> events;     // tracker output for this frame
   bool rebaselined = false;
   // Camera-moved check (every camera_moved.check_every frames): the image

@@ -120,6 +120,16 @@ void ReferenceStage::Reset() {
   pixel_noise_ = PixelNoise(kept_pixels_, options_.noise);
 }
 
+double ReferenceStage::DifferenceVarianceFactor() const {
+  switch (options_.policy) {
+    case ReferencePolicy::kFixed: return 1.0 + 1.0 / std::max(1, collected_);
+    case ReferencePolicy::kFile: return 2.0;
+    case ReferencePolicy::kEma: return 1.0 + ema_alpha_ / (2 - ema_alpha_);
+    case ReferencePolicy::kLag: return 2.0;
+  }
+  return 2.0;  // not reached: every policy is handled above
+}
+
 void ReferenceStage::TexelVariances(const TexelNoise& noise, const Eigen::VectorXd& pixel_variance,
                                     Eigen::VectorXd* var_frame, Eigen::VectorXd* var_common) const {
   *var_frame = noise.Variance(pixel_variance);

@@ -79,6 +79,10 @@ class ReferenceStage {
   void TexelVariances(const TexelNoise& noise, const Eigen::VectorXd& pixel_variance, Eigen::VectorXd* var_frame,
                       Eigen::VectorXd* var_common) const;
 
+  // (var_frame + var_common) / var_frame of TexelVariances' pixel terms: the
+  // differential map's variance per unit frame variance under the policy
+  // (fixed 1 + 1/K, file 2, ema 1 + alpha / (2 - alpha), lag 2). ready() only.
+  double DifferenceVarianceFactor() const;
   const PixelNoise& pixel_noise() const { return pixel_noise_; }
   // The collected frames ([kept_pixels x C] each, in order) once ready(): the
   // null maps of the threshold's calibration are formed from them. Emptied by Reset.

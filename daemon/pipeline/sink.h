@@ -7,6 +7,7 @@
 #include <string>
 
 #include "daemon/outputs.h"
+#include "daemon/pipeline/calibrate.h"
 #include "daemon/pipeline/frame_result.h"
 #include "estimator/model.h"
 
@@ -21,6 +22,7 @@ struct PipelineView {
   bool camera_moved = false;                  // a move was seen: no occluder events until the reference is rebuilt
   double filter_latency_s = 0;
   double noise_sigma = 0;                     // median per-pixel noise sigma (0 before the reference)
+  CalibrationStatus calibration;              // configured / measured per-map false-alarm rate, threshold in use
   long frames_skipped = 0, frames_dropped = 0, reconnects = 0;  // the capture side's, since the start
 };
 

@@ -91,6 +91,7 @@ void StandardSink::WriteMap(const FrameResult& r, const PipelineView& view) {
 void StandardSink::OnFrame(const FrameResult& r, const PipelineView& view) {
   ++fps_frames_in_;
   filter_latency_s = view.filter_latency_s;
+  calibration = view.calibration;
   if (r.kind == FrameResult::Kind::kSolved) {
     ++fps_frames_solved_;
     solve_ms_.Add(r.solve_ms);

@@ -24,6 +24,7 @@ class StandardSink final : public EventSink {
   void OnState(CameraState state, const PipelineView& view) override;
 
   double filter_latency_s = 0;  // as last reported by the pipeline
+  CalibrationStatus calibration;  // the threshold's status as last reported by the pipeline
   const std::vector<FrameResult>& results() const { return results_; }  // when keep_results
   const std::vector<DaemonEvent>& events() const { return events_; }
   const EventLog& event_log() const { return *log_; }

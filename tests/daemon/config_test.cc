@@ -246,7 +246,9 @@ TEST_F(Config, UnknownKeysNameFileLineKeyAndTheAllowedOnes) {
                                   "    detection:\n      false_alarms: 0.01\n");
     EXPECT_EQ(e.line(), 6) << e.what();
     EXPECT_EQ(e.key(), "cameras[0].detection.false_alarms") << e.what();
-    EXPECT_TRUE(Contains(e.what(), "(allowed: false_alarm, min_texels, smoothing_deg)")) << e.what();
+    EXPECT_TRUE(Contains(e.what(), "(allowed: false_alarm, min_texels, smoothing_deg, calibrate, min_fit_samples, "
+                                   "max_below_bonferroni, null_guard_frames)"))
+        << e.what();
   }
 }
 
@@ -328,6 +330,11 @@ TEST_F(Config, OutOfRangeValuesAreRefused) {
       {"    queue: {max_frames: 0}\n", "cameras[0].queue.max_frames", ">= 1"},
       {"    maps: {max_bytes: 0}\n", "cameras[0].maps.max_bytes", ">= 1"},
       {"    reconnect: {initial_s: 5, max_s: 1}\n", "cameras[0].reconnect.max_s", ">= reconnect.initial_s"},
+      {"    noise: {forgetting: 1.5}\n", "cameras[0].noise.forgetting", "(0, 1]"},
+      {"    noise: {forgetting: 0}\n", "cameras[0].noise.forgetting", "> 0"},
+      {"    noise: {prior_frames: -1}\n", "cameras[0].noise.prior_frames", ">= 0"},
+      {"    noise: {clip_sigma: 0}\n", "cameras[0].noise.clip_sigma", "> 0"},
+      {"    noise: {refresh_every: 0}\n", "cameras[0].noise.refresh_every", ">= 1"},
   };
   for (const Case& c : cases) {
     const ConfigError e = ErrorOf(camera + c.extra);
@@ -499,6 +506,28 @@ TEST_F(Config, StateDirDefaultsToSystemdsStateDirectory) {
   const DaemonConfig plain = Load("cameras:\n  - {name: a, scene: s.yaml, source: r}\n");
   EXPECT_EQ(plain.state_dir, (fs::current_path() / "umbrad-state").string());
   if (saved) setenv("STATE_DIRECTORY", saved_value.c_str(), 1);
+}
+
+// The per-pixel noise keys: defaults as the estimator's, given values reach
+// the options the pipeline hands to PixelNoise, and DescribeConfig keeps them.
+TEST_F(Config, NoiseKeysReachThePipelineOptionsAndRoundTrip) {
+  const std::string camera = "cameras:\n  - name: a\n    scene: s.yaml\n    source: r\n";
+  const CameraConfig defaults = Load(camera).cameras[0];
+  EXPECT_EQ(defaults.noise.prior_frames, PixelNoiseOptions{}.prior_frames);
+  EXPECT_EQ(defaults.noise.forgetting, PixelNoiseOptions{}.forgetting);
+  EXPECT_EQ(defaults.noise_refresh_every, 10);
+  const DaemonConfig given =
+      Load(camera + "    noise: {prior_frames: 0, forgetting: 0.9, clip_sigma: 4, refresh_every: 3}\n");
+  const CameraConfig& c = given.cameras[0];
+  EXPECT_EQ(c.noise.prior_frames, 0);
+  EXPECT_EQ(c.noise.forgetting, 0.9);
+  EXPECT_EQ(c.noise.clip_sigma, 4);
+  EXPECT_EQ(c.noise_refresh_every, 3);
+  const CameraConfig again = LoadDaemonConfig(Write(DescribeConfig(given), "again.yaml")).cameras[0];
+  EXPECT_EQ(again.noise.prior_frames, 0);
+  EXPECT_EQ(again.noise.forgetting, 0.9);
+  EXPECT_EQ(again.noise.clip_sigma, 4);
+  EXPECT_EQ(again.noise_refresh_every, 3);
 }
 
 TEST_F(Config, DescribeConfigRoundTrips) {

@@ -18,6 +18,7 @@
 #include "daemon/pipeline/gain.h"
 #include "daemon/pipeline/reference.h"
 #include "daemon/pipeline/track.h"
+#include "estimator/random.h"
 
 namespace umbra {
 namespace {
@@ -61,6 +62,43 @@ TEST(ReferenceStage, FixedIsTheMeanOfTheCollectedFramesAndNeverMoves) {
   stage.Reset();
   EXPECT_FALSE(stage.ready());
   EXPECT_EQ(stage.collected(), 0);
+}
+
+// Each pixel gets its own variance from the reference frames (gain
+// compensated: a frame-wide flicker adds nothing), and only event-free frames
+// (detecting false) update it.
+TEST(ReferenceStage, PerPixelNoiseFromTheReferenceFramesAndEventFreeFrames) {
+  constexpr int kBig = 400;
+  ReferenceOptions o = Options(ReferencePolicy::kFixed, 8);
+  o.noise.prior_frames = 0;  // the raw per-pixel estimate
+  ReferenceStage stage(o, kBig);
+  Random rng(3, 1);
+  auto frame = [&](double gain, double noisy_sigma) {
+    Eigen::MatrixXf y(kBig, 1);
+    for (int i = 0; i < kBig; ++i)
+      y(i, 0) = static_cast<float>(gain * (1.0 + (i < kBig / 2 ? noisy_sigma : 0.01) * rng.Gaussian()));
+    return y;
+  };
+  const std::vector<std::uint8_t> valid(kBig, 1);
+  for (int k = 0; k < 8; ++k) stage.Collect(frame(1 + 0.05 * (k % 2), 0.06), valid, 10);
+  ASSERT_TRUE(stage.ready());
+  const Eigen::VectorXd var = stage.PixelVariance();
+  double noisy = 0, quiet = 0;
+  for (int i = 0; i < kBig; ++i) (i < kBig / 2 ? noisy : quiet) += var[i] / (kBig / 2);
+  // 36x the variance where the noise is 6x: a global a y + b fit cannot tell these
+  // pixels apart (all have y = 1); the 5% flicker (var 2.5e-3) is not in either.
+  EXPECT_NEAR(noisy / 3.6e-3, 1, 0.3);
+  EXPECT_NEAR(quiet / 1e-4, 1, 0.3);
+  // Frames with something detected leave the estimate alone; event-free ones update it.
+  EXPECT_FALSE(stage.Update(frame(1, 0.2), valid, /*detecting=*/true));
+  EXPECT_EQ(stage.noise_updates(), 0);
+  EXPECT_EQ(stage.PixelVariance(), var);
+  EXPECT_TRUE(stage.Update(frame(1, 0.2), valid, /*detecting=*/false));
+  EXPECT_EQ(stage.noise_updates(), 1);
+  EXPECT_GT(stage.PixelVariance()[0] + stage.PixelVariance()[1], var[0] + var[1]);
+  stage.Reset();
+  EXPECT_FALSE(stage.pixel_noise().initialised());
+  EXPECT_TRUE(stage.collected_frames().empty());
 }
 
 TEST(ReferenceStage, AtLeastTwoFramesAreCollected) {

@@ -1,0 +1,200 @@
+// daemon/pipeline/calibrate.h with the stages around it (reference, gain,
+// solve, filter, detect), on frames whose noise the global a y + b model does
+// not describe: 6x the variance in a shadowed third of the image, heavier
+// tails than Gaussian (kurtosis ~5.5) and a 3% global flicker. Today's chain
+// (PixelNoiseModel's global fit, Bonferroni threshold) alarms on noise-only
+// maps far above the configured per-map rate; the pipeline's chain
+// (per-pixel noise, the threshold measured on the reference's leave-one-out
+// maps and event-free frames) stays within 3x of it and still finds a real
+// change. Also: the guard that keeps an event's run-up out of the null maps.
+#include <cmath>
+#include <cstdint>
+#include <cstdio>
+#include <vector>
+
+#include <gtest/gtest.h>
+
+#include "daemon/pipeline/calibrate.h"
+#include "daemon/pipeline/detect.h"
+#include "daemon/pipeline/filter.h"
+#include "daemon/pipeline/gain.h"
+#include "daemon/pipeline/reference.h"
+#include "daemon/pipeline/solve.h"
+#include "estimator/detector.h"
+#include "estimator/random.h"
+#include "tests/estimator/small_model.h"
+
+namespace umbra {
+namespace {
+
+constexpr int kSide = 40;  // 1600 pixels
+constexpr int kReference = 20;
+constexpr double kFalseAlarm = 1e-2;
+
+struct World {
+  Model model = testing::SmallLambertianModel(EnvGrid{8, 16}, 4, kSide, kSide, 8);  // 64 texels
+  Eigen::VectorXd scene, sigma;
+};
+
+World MakeWorld() {
+  World w;
+  const int m = w.model.kept_pixels();
+  Random rng(1, 1);
+  w.scene.resize(m);
+  w.sigma.resize(m);
+  for (int i = 0; i < m; ++i) {
+    const bool shadow = (i % kSide) < kSide / 3;
+    w.scene[i] = shadow ? 0.1 + 0.1 * rng.Uniform() : 0.3 + 0.5 * rng.Uniform();
+    w.sigma[i] = 0.004 * (shadow ? std::sqrt(6.0) : 1.0);
+  }
+  return w;
+}
+
+// N(0, 1) with probability 0.95, N(0, 2.5^2) with 0.05, rescaled to unit variance.
+double HeavyNoise(Random* rng) {
+  const double s = rng->Uniform() < 0.05 ? 2.5 : 1.0;
+  return s * rng->Gaussian() / std::sqrt(0.95 + 0.05 * 6.25);
+}
+
+Eigen::MatrixXf Frame(const World& w, std::uint64_t index, const Eigen::VectorXd* change = nullptr) {
+  Random rng(index, 2);
+  const double gain = 1.0 + 0.03 * std::sin(2.1 * static_cast<double>(index));
+  Eigen::MatrixXf y(w.scene.size(), 1);
+  for (Eigen::Index i = 0; i < y.rows(); ++i)
+    y(i, 0) = static_cast<float>(gain * (w.scene[i] + (change ? (*change)[i] : 0.0) + w.sigma[i] * HeavyNoise(&rng)));
+  return y;
+}
+
+ReferenceOptions FixedOptions() {
+  ReferenceOptions o;
+  o.policy = ReferencePolicy::kFixed;
+  o.frames = kReference;
+  return o;
+}
+
+// The pipeline's stages for one camera (policy fixed, no temporal filter, no smoothing), as CameraPipeline wires them.
+struct Stages {
+  explicit Stages(World* w)
+      : reference(FixedOptions(), w->model.kept_pixels()),
+        solve(&w->model, "test"),
+        filter(w->model, 0, [] {
+          FilterOptions o;
+          o.kind = FilterOptions::Kind::kNone;
+          return o;
+        }()),
+        calibration(w->model.kept_texels(), [] {
+          NullCalibrationOptions o;
+          o.false_alarm = kFalseAlarm;
+          return o;
+        }(), true, 0),
+        detect(w->model, [] {
+          DetectionOptions o;
+          o.false_alarm = kFalseAlarm;
+          return o;
+        }()) {}
+
+  void Finish() {
+    solve.Fold(reference.base_valid());
+    Eigen::VectorXd var_frame, var_common;
+    reference.TexelVariances(filter.noise(), reference.PixelVariance(), &var_frame, &var_common);
+    filter.SetVariances(var_frame, var_common);
+    calibration.Seed(reference, solve, filter);
+  }
+  // One live frame: its blobs at the calibrated threshold.
+  std::vector<Blob> Detect(const Eigen::MatrixXf& y) {
+    std::vector<std::uint8_t> valid(static_cast<size_t>(y.rows()), 1);
+    const GainResult gain = MeasureGain(y, reference.reference(), valid, GainOptions{});
+    const SolveOutcome solved = solve.Solve(y, reference.reference(), gain.applied, &valid);
+    EXPECT_TRUE(solved.ok) << solved.failure;
+    filter.Update(solved.luminance);
+    last_variance = filter.variance();
+    return detect.Detect(filter.mean(), last_variance, calibration.Threshold());
+  }
+
+  ReferenceStage reference;
+  SolveStage solve;
+  FilterStage filter;
+  CalibrationStage calibration;
+  DetectStage detect;
+  Eigen::VectorXd last_variance;
+};
+
+TEST(PipelineCalibration, NoiseOnlyMapsAlarmNearTheConfiguredRateWhereTodaysChainDoesNot) {
+  World w = MakeWorld();
+  const int m = w.model.kept_pixels(), n = w.model.kept_texels();
+  Stages stages(&w);
+  // Today's chain: the global fit over the same reference frames, Bonferroni.
+  PixelNoiseModel global(m);
+  const TexelNoise texel_noise(w.model);
+  for (int k = 0; k < kReference; ++k) {
+    const Eigen::MatrixXf y = Frame(w, 1000 + k);
+    global.Add(y.col(0), {});
+    stages.reference.Collect(y, std::vector<std::uint8_t>(m, 1), 10);
+  }
+  ASSERT_TRUE(stages.reference.ready());
+  stages.Finish();
+  EXPECT_EQ(stages.calibration.Status().maps, kReference);  // the leave-one-out maps
+  const Eigen::VectorXd old_var = texel_noise.Variance(global.Variance() * (1.0 + 1.0 / kReference));
+  const double bonferroni = DetectionThreshold(n, kFalseAlarm);
+
+  // 100 event-free frames join the null maps (the pipeline feeds them as they come).
+  for (int t = 0; t < 100; ++t) {
+    stages.Detect(Frame(w, 5000 + t));
+    stages.calibration.AddFrame(stages.filter.mean(), stages.last_variance, /*event_near=*/false);
+  }
+  const double threshold = stages.calibration.Threshold();
+  int old_alarms = 0, new_alarms = 0;
+  const int frames = 1500;  // 15 alarms expected at the configured rate
+  const Eigen::VectorXd ref = stages.reference.reference().col(0).cast<double>();
+  for (int t = 0; t < frames; ++t) {
+    const Eigen::MatrixXf y = Frame(w, 9000 + t);
+    const Eigen::VectorXd old_dx = testing::SolveWith(w.model, y.col(0).cast<double>() - ref);
+    old_alarms += ZScores(old_dx, old_var).cwiseAbs().maxCoeff() >= bonferroni ? 1 : 0;
+    new_alarms += stages.Detect(y).empty() ? 0 : 1;
+  }
+  const double old_rate = double(old_alarms) / frames, new_rate = double(new_alarms) / frames;
+  const CalibrationStatus status = stages.calibration.Status();
+  std::printf("per-map false alarms at %g: today's chain %.4f, the pipeline's %.4f (|z| >= %.2f by %s over %d maps, "
+              "measured %.4f; Bonferroni %.2f)\n",
+              kFalseAlarm, old_rate, new_rate, threshold, status.method.c_str(), status.maps,
+              status.measured_false_alarm, bonferroni);
+  EXPECT_GT(old_rate, 3 * kFalseAlarm);
+  EXPECT_LE(new_rate, 3 * kFalseAlarm);
+  EXPECT_GE(new_rate, kFalseAlarm / 3);
+  EXPECT_EQ(status.configured_false_alarm, kFalseAlarm);
+  EXPECT_EQ(status.threshold_z, threshold);
+
+  // A real change (a lobe of light blocked) is still found.
+  int found = 0;
+  for (int t = 0; t < 20; ++t) {
+    const Eigen::VectorXd change = testing::Forward(w.model, testing::Lobe(w.model, 10 + t, 0.15, 20.0));
+    found += stages.Detect(Frame(w, 20000 + t, &change)).empty() ? 0 : 1;
+  }
+  EXPECT_GE(found, 19);
+}
+
+// Frames within guard_frames of an event never become null maps; older quiet ones do.
+TEST(PipelineCalibration, TheGuardKeepsAnEventsRunUpAndTailOutOfTheNullMaps) {
+  CalibrationStage stage(10, NullCalibrationOptions{}, true, 3);
+  const Eigen::VectorXd variance = Eigen::VectorXd::Ones(10);
+  auto map = [](double peak) {
+    Eigen::VectorXd v = Eigen::VectorXd::Zero(10);
+    v[0] = peak;
+    return v;
+  };
+  for (int t = 0; t < 3; ++t) stage.AddFrame(map(1), variance, false);  // 3 quiet frames: still held
+  EXPECT_EQ(stage.Status().maps, 0);
+  stage.AddFrame(map(9), variance, true);  // an event: the held run-up is dropped
+  for (int t = 0; t < 6; ++t) stage.AddFrame(map(2), variance, false);  // 3 of tail, then 3 held
+  EXPECT_EQ(stage.Status().maps, 0);
+  stage.AddFrame(map(2), variance, false);
+  EXPECT_EQ(stage.Status().maps, 1);  // the first frame past the guard on both sides
+  CalibrationStage off(10, NullCalibrationOptions{}, false, 0);
+  off.AddFrame(map(1), variance, false);
+  EXPECT_EQ(off.Status().maps, 0);
+  EXPECT_EQ(off.Threshold(), DetectionThreshold(10, NullCalibrationOptions{}.false_alarm));
+  EXPECT_EQ(off.Status().method, "bonferroni");
+}
+
+}  // namespace
+}  // namespace umbra
