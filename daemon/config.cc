@@ -34,6 +34,8 @@ const NameTable<MapsWrite> kMapsWrites = {
     {"none", MapsWrite::kNone}, {"all", MapsWrite::kAll}, {"every", MapsWrite::kEvery}, {"events", MapsWrite::kEvents}};
 const NameTable<FilterOptions::Kind> kFilterKinds = {
     {"none", FilterOptions::Kind::kNone}, {"mean", FilterOptions::Kind::kMean}, {"kalman", FilterOptions::Kind::kKalman}};
+const NameTable<RobustMode> kRobustModes = {
+    {"none", RobustMode::kNone}, {"clip", RobustMode::kClip}, {"irls", RobustMode::kIrls}};
 const NameTable<LogLevel> kLogLevels = {{"trace", LogLevel::kTrace},
                                         {"debug", LogLevel::kDebug},
                                         {"info", LogLevel::kInfo},
@@ -65,6 +67,7 @@ const char* ReferencePolicyName(ReferencePolicy policy) { return NameOf(kReferen
 const char* MapsWriteName(MapsWrite write) { return NameOf(kMapsWrites, write); }
 const char* FilterKindName(FilterOptions::Kind kind) { return NameOf(kFilterKinds, kind); }
 const char* LogLevelName(LogLevel level) { return NameOf(kLogLevels, level); }
+const char* RobustModeName(RobustMode mode) { return NameOf(kRobustModes, mode); }
 
 bool ParseFilterKind(const std::string& name, FilterOptions::Kind* kind) {
   for (const auto& [n, value] : kFilterKinds)
@@ -224,14 +227,16 @@ void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
     if (const auto x = f.Get("process_noise")) c->filter.process_noise = Positive(*x);
   }
   if (const auto e = m.Get("detection")) {
-    const YamlMap d(*e, {"false_alarm", "min_texels", "smoothing_deg", "calibrate", "min_fit_samples",
-                         "max_below_bonferroni", "null_guard_frames"});
+    const YamlMap d(*e, {"false_alarm", "min_texels", "smoothing_deg", "robust", "robust_sigma", "calibrate",
+                         "min_fit_samples", "max_below_bonferroni", "null_guard_frames"});
     if (const auto x = d.Get("false_alarm")) {
       c->detection.false_alarm = x->Number();
       if (!(c->detection.false_alarm > 0 && c->detection.false_alarm < 1))
         x->Fail("must be in (0, 1), got " + DescribeYaml(x->node));
     }
     if (const auto x = d.Get("min_texels")) c->detection.min_texels = IntAtLeast(*x, 1);
+    if (const auto x = d.Get("robust")) c->robust = ParseEnum(*x, kRobustModes);
+    if (const auto x = d.Get("robust_sigma")) c->robust_sigma = Positive(*x);
     if (const auto x = d.Get("calibrate")) c->calibrate = x->Boolean();
     if (const auto x = d.Get("min_fit_samples")) c->calibration.min_fit_samples = IntAtLeast(*x, 2);
     if (const auto x = d.Get("max_below_bonferroni")) c->calibration.max_below_bonferroni = NonNegative(*x);
@@ -472,6 +477,8 @@ std::string DescribeConfig(const DaemonConfig& config) {
     number("false_alarm", c.detection.false_alarm);
     integer("min_texels", c.detection.min_texels);
     number("smoothing_deg", c.smoothing_deg);
+    key("robust") << RobustModeName(c.robust);
+    number("robust_sigma", c.robust_sigma);
     boolean("calibrate", c.calibrate);
     integer("min_fit_samples", c.calibration.min_fit_samples);
     number("max_below_bonferroni", c.calibration.max_below_bonferroni);

@@ -52,6 +52,9 @@
 //     detection: {false_alarm: 1.0e-3, min_texels: 1, smoothing_deg: 5}   # false_alarm in (0, 1) per map;
 //                                   # min_texels >= 1; smoothing_deg in [0, 45]: Gaussian sigma of the
 //                                   # matched filter over the sphere before thresholding (0 = none)
+//     detection: {robust: clip, robust_sigma: 4}   # none|clip|irls: the solve's robust step
+//                                   # (daemon/pipeline/solve.h; clip costs O(pixels), irls about 2
+//                                   # solves per pass); robust_sigma > 0: where it starts, in sigma
 //     detection: {calibrate: true, min_fit_samples: 20, max_below_bonferroni: 0.5, null_guard_frames: 25}
 //                                   # calibrate: measure the per-map threshold on null maps (the
 //                                   # reference's leave-one-out maps, then event-free frames;
@@ -103,6 +106,9 @@ namespace umbra {
 enum class ReferencePolicy { kFixed, kFile, kEma, kLag };
 enum class MapsWrite { kNone, kAll, kEvery, kEvents };  // which filtered maps are written (see `maps:`)
 enum class LogLevel { kTrace, kDebug, kInfo, kWarn, kError };
+// The solve's robust step (daemon/pipeline/solve.h): none, clip (winsorise
+// isolated outliers, O(pixels)) or irls (estimator/robust.h RobustSolve).
+enum class RobustMode { kNone, kClip, kIrls };
 
 // The spelling in the file: "fixed", "file", "ema", "lag"; "none", "all",
 // "every", "events"; "none", "mean", "kalman"; "trace" ... "error".
@@ -110,6 +116,7 @@ const char* ReferencePolicyName(ReferencePolicy policy);
 const char* MapsWriteName(MapsWrite write);
 const char* FilterKindName(FilterOptions::Kind kind);
 const char* LogLevelName(LogLevel level);
+const char* RobustModeName(RobustMode mode);  // "none", "clip", "irls"
 // The filter kind spelled `name` ("none", "mean", "kalman"); false for anything else.
 bool ParseFilterKind(const std::string& name, FilterOptions::Kind* kind);
 
@@ -135,6 +142,8 @@ struct CameraConfig {
   FilterOptions filter;        // `filter:` (kalman, window 8, process_noise 0.05)
   DetectionOptions detection;  // `detection:` false_alarm (per map) and min_texels; eight_connected is not configurable
   double smoothing_deg = 5;    // `detection.smoothing_deg`: the matched filter's sigma, degrees
+  RobustMode robust = RobustMode::kClip;  // `detection.robust`
+  double robust_sigma = 4;     // `detection.robust_sigma`: clip / Huber point, in sigma of dy
   bool calibrate = true;       // `detection.calibrate`: the threshold measured on null maps
   // `detection.min_fit_samples`, `detection.max_below_bonferroni`; its
   // false_alarm is detection.false_alarm (set at load), the rest the estimator's defaults.

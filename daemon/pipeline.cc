@@ -115,7 +115,7 @@ CameraPipeline::CameraPipeline(const CameraConfig& camera, Model model)
       reference_(MakeReferenceStage(camera_, model_)),
       moved_(CameraMovedOptions{camera_.moved_check_every, camera_.moved_threshold_px}),
       gain_(GainOptions{camera_.gain_compensate, camera_.rebaseline_fraction}),
-      solve_(&model_, camera_.name),
+      solve_(&model_, camera_.name, camera_.robust, camera_.robust_sigma),
       filter_(model_, camera_.smoothing_deg, camera_.filter),
       calibration_(model_.kept_texels(), CalibrationOptionsOf(camera_), camera_.calibrate, camera_.null_guard_frames),
       detect_(model_, camera_.detection),
@@ -174,6 +174,7 @@ void CameraPipeline::RefreshVariances() {
   Eigen::VectorXd var_frame, var_common;
   reference_.TexelVariances(filter_.noise(), pixel_var, &var_frame, &var_common);
   filter_.SetVariances(std::move(var_frame), std::move(var_common));
+  solve_.SetPixelVariance(pixel_var * reference_.DifferenceVarianceFactor());  // Var(dy_i), for the robust step
   std::vector<double> sig(pixel_var.size());
   for (Eigen::Index i = 0; i < pixel_var.size(); ++i) sig[i] = std::sqrt(std::max(0.0, pixel_var[i]));
   std::nth_element(sig.begin(), sig.begin() + sig.size() / 2, sig.end());

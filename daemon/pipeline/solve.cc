@@ -1,12 +1,15 @@
 #include "daemon/pipeline/solve.h"
 
+#include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <utility>
 
 #include <spdlog/spdlog.h>
 
 #include "daemon/logging.h"
 #include "daemon/pipeline/preprocess.h"
+#include "estimator/robust.h"
 
 namespace umbra {
 namespace {
@@ -15,7 +18,104 @@ double Ms(std::chrono::steady_clock::time_point since) {
 }
 }  // namespace
 
-SolveStage::SolveStage(Model* model, std::string camera_name) : model_(model), camera_name_(std::move(camera_name)) {}
+SolveStage::SolveStage(Model* model, std::string camera_name, RobustMode robust, double robust_sigma)
+    : model_(model), camera_name_(std::move(camera_name)), robust_(robust), robust_sigma_(robust_sigma) {
+  if (robust_ != RobustMode::kClip) return;
+  // Each kept pixel's kept 3x3 neighbours, once: the clip's per-frame cost is then a compare per pixel.
+  const Transport& t = model_->transport;
+  const int m = model_->kept_pixels(), w = t.image_width, h = t.image_height;
+  std::vector<int> index_of(static_cast<size_t>(std::max(0, w * h)), -1);
+  for (int i = 0; i < m; ++i)
+    if (t.kept_pixels[i] >= 0 && t.kept_pixels[i] < w * h) index_of[t.kept_pixels[i]] = i;
+  neighbours_.assign(static_cast<size_t>(m) * 8, -1);
+  for (int i = 0; i < m; ++i) {
+    const int u = t.kept_pixels[i] % std::max(1, w), v = t.kept_pixels[i] / std::max(1, w);
+    int k = 0;
+    for (int dv = -1; dv <= 1; ++dv)
+      for (int du = -1; du <= 1; ++du) {
+        if (du == 0 && dv == 0) continue;
+        const int uu = u + du, vv = v + dv;
+        if (uu >= 0 && uu < w && vv >= 0 && vv < h) neighbours_[static_cast<size_t>(i) * 8 + k] = index_of[vv * w + uu];
+        ++k;
+      }
+  }
+}
+
+void SolveStage::SetPixelVariance(const Eigen::VectorXd& dy_variance) {
+  if (dy_variance.size() != model_->kept_pixels()) {
+    sigma_.resize(0);
+    return;
+  }
+  sigma_ = dy_variance.cwiseMax(0.0).cwiseSqrt().cast<float>();
+}
+
+void SolveStage::Clip(Eigen::MatrixXf* dy, const std::vector<std::uint8_t>& valid, int* clipped) const {
+  const Eigen::Index m = dy->rows();
+  if (sigma_.size() != m || static_cast<Eigen::Index>(neighbours_.size()) != 8 * m) return;
+  const float c = static_cast<float>(robust_sigma_);
+  const Eigen::MatrixXf original = *dy;  // the medians see the unclipped neighbours
+  float window[9];
+  for (Eigen::Index i = 0; i < m; ++i) {
+    const float limit = c * sigma_[i];
+    if (!(limit > 0) || !valid[i]) continue;
+    for (Eigen::Index ch = 0; ch < dy->cols(); ++ch) {
+      const float value = original(i, ch);
+      if (std::abs(value) <= limit) continue;  // the common case: within the noise
+      int n = 0;
+      window[n++] = value;
+      for (int k = 0; k < 8; ++k) {
+        const int j = neighbours_[static_cast<size_t>(i) * 8 + k];
+        if (j >= 0 && valid[j] && std::isfinite(original(j, ch))) window[n++] = original(j, ch);
+      }
+      std::nth_element(window, window + n / 2, window + n);
+      const float centre = window[n / 2];
+      const float kept = std::clamp(value, centre - limit, centre + limit);
+      if (kept != value) {
+        (*dy)(i, ch) = kept;
+        ++*clipped;
+      }
+    }
+  }
+}
+
+bool SolveStage::SolveIrls(const Eigen::MatrixXf& dy, const std::vector<std::uint8_t>& valid, Eigen::MatrixXd* dx,
+                           int* downweighted, std::string* failure) const {
+  const Eigen::Index m = dy.rows(), channels = dy.cols();
+  const int transport_channels = model_->transport.channels;
+  RobustOptions options;
+  options.huber_k = robust_sigma_;
+  const Eigen::VectorXd variance = sigma_.cast<double>().cwiseAbs2();
+  dx->resize(model_->kept_texels(), channels);
+  for (Eigen::Index ch = 0; ch < channels; ++ch) {
+    // One channel's solve: alone with a grey transport (its factor serves every
+    // frame channel); with an RGB one, the other channels zero.
+    const PixelSolve solve = [&](const Eigen::VectorXd& d) {
+      Eigen::MatrixXf rhs = Eigen::MatrixXf::Zero(m, transport_channels == 1 ? 1 : channels);
+      rhs.col(transport_channels == 1 ? 0 : ch) = d.cast<float>();
+      Eigen::MatrixXd out;
+      const SolveStatus status = SolveDifferential(*model_, rhs, valid, &out);
+      if (!status.ok()) {
+        *failure = status.message;
+        return Eigen::VectorXd(Eigen::VectorXd::Zero(model_->kept_texels()));
+      }
+      return Eigen::VectorXd(out.col(transport_channels == 1 ? 0 : ch));
+    };
+    const Eigen::MatrixXf& a = model_->transport.A[transport_channels == 1 ? 0 : ch];
+    const ForwardModel forward = [&](const Eigen::VectorXd& x) {
+      Eigen::VectorXd y = a.cast<double>() * x;
+      for (Eigen::Index i = 0; i < m; ++i)
+        if (!valid[i]) y[i] = 0;  // an excluded pixel has no residual
+      return y;
+    };
+    Eigen::VectorXd d = dy.col(ch).cast<double>(), x;
+    const RobustReport report = RobustSolve(d, variance.size() == m ? variance : Eigen::VectorXd::Zero(m), solve,
+                                            forward, options, &x);
+    if (!failure->empty()) return false;
+    *downweighted += report.downweighted_pixels;
+    dx->col(ch) = x;
+  }
+  return true;
+}
 
 void SolveStage::Restore() {
   if (!original_systems_.empty()) model_->systems = std::move(original_systems_);
@@ -68,7 +168,15 @@ SolveOutcome SolveStage::Solve(const Eigen::MatrixXf& y, const Eigen::MatrixXf& 
     }
   Eigen::MatrixXd dx;
   const auto start = std::chrono::steady_clock::now();
-  const SolveStatus status = SolveDifferential(*model_, dy, *valid, &dx);
+  if (robust_ == RobustMode::kClip) Clip(&dy, *valid, &out.clipped_pixels);
+  SolveStatus status = SolveDifferential(*model_, dy, *valid, &dx);
+  if (status.ok() && robust_ == RobustMode::kIrls && sigma_.size() == dy.rows()) {
+    std::string failure;
+    if (!SolveIrls(dy, *valid, &dx, &out.clipped_pixels, &failure)) {
+      out.failure = failure;
+      return out;
+    }
+  }
   out.solve_ms = Ms(start);
   out.excluded_pixels = status.excluded_pixels;
   if (!status.ok() || !dx.allFinite()) {

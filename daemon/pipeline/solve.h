@@ -5,7 +5,18 @@
 // Pixels the reference cannot use (saturated or invalid in it) are removed
 // from the model once, by refactoring B - A_bad^T A_bad (about 0.1 s; Fold),
 // instead of by a Woodbury update in every frame (about 2 N^2 k per frame);
-// Restore puts the unmodified systems back. Not thread-safe; the stage
+// Restore puts the unmodified systems back.
+//
+// Robustness (detection.robust): a pixel far outside its noise (hot pixel,
+// firefly, glint) must not reach the map. clip (the default, O(pixels)):
+// where |dy_i| > c sigma_i, dy_i is winsorised to within c sigma_i of the
+// median of its kept 3x3 image neighbours - the Huber weight under the
+// hypothesis that the pixel agrees with its neighbourhood, so an isolated
+// outlier is cut while a shadow, smooth across pixels, passes unchanged.
+// irls: estimator/robust.h RobustSolve (Huber at c) on each channel, about
+// two more solves per pass (three times that with an RGB transport, whose
+// channels are solved together). sigma_i: the luminance's Var(dy_i), for
+// every channel. Not thread-safe; the stage
 // modifies the Model it is given (its systems), which must outlive it.
 #pragma once
 
@@ -15,6 +26,7 @@
 
 #include <Eigen/Core>
 
+#include "daemon/config.h"
 #include "estimator/model.h"
 
 namespace umbra {
@@ -23,14 +35,19 @@ struct SolveOutcome {
   bool ok = false;
   std::string failure;   // !ok: why (the solver's message, or "non-finite map")
   int excluded_pixels = 0;
-  double solve_ms = 0;   // SolveDifferential alone, milliseconds
+  int clipped_pixels = 0;  // robust clip: pixel values winsorised; irls: pixels downweighted (last pass)
+  double solve_ms = 0;   // the robust step and SolveDifferential, milliseconds
   Eigen::VectorXd luminance;  // ok: dx as luminance at kept texels (Rec. 709 of 3 channels)
 };
 
 class SolveStage {
  public:
   // camera_name: for log lines. model: the pipeline's (modified by Fold / Restore).
-  SolveStage(Model* model, std::string camera_name);
+  SolveStage(Model* model, std::string camera_name, RobustMode robust = RobustMode::kNone, double robust_sigma = 4);
+  // Var(dy_i) per kept pixel for the robust step ([kept_pixels]; until set,
+  // or with a wrong size, no pixel is clipped or downweighted).
+  void SetPixelVariance(const Eigen::VectorXd& dy_variance);
+  RobustMode robust() const { return robust_; }
   // Removes the pixels with ref_valid 0 from the model (after Restore). On a
   // factorisation failure the full model stays (logged): the pixels are then
   // excluded frame by frame.
@@ -45,8 +62,16 @@ class SolveStage {
                      std::vector<std::uint8_t>* valid) const;
 
  private:
+  void Clip(Eigen::MatrixXf* dy, const std::vector<std::uint8_t>& valid, int* clipped) const;
+  bool SolveIrls(const Eigen::MatrixXf& dy, const std::vector<std::uint8_t>& valid, Eigen::MatrixXd* dx,
+                 int* downweighted, std::string* failure) const;
+
   Model* model_;
   std::string camera_name_;
+  RobustMode robust_;
+  double robust_sigma_;
+  Eigen::VectorXf sigma_;               // sqrt(Var(dy_i)); empty = no robust step
+  std::vector<int> neighbours_;         // [kept_pixels x 8] kept 3x3 neighbours (row-major), -1 = none
   std::vector<std::uint8_t> folded_;
   std::vector<ChannelSystem> original_systems_;  // the unmodified systems while a reduced one is in use
 };

@@ -246,8 +246,8 @@ TEST_F(Config, UnknownKeysNameFileLineKeyAndTheAllowedOnes) {
                                   "    detection:\n      false_alarms: 0.01\n");
     EXPECT_EQ(e.line(), 6) << e.what();
     EXPECT_EQ(e.key(), "cameras[0].detection.false_alarms") << e.what();
-    EXPECT_TRUE(Contains(e.what(), "(allowed: false_alarm, min_texels, smoothing_deg, calibrate, min_fit_samples, "
-                                   "max_below_bonferroni, null_guard_frames)"))
+    EXPECT_TRUE(Contains(e.what(), "(allowed: false_alarm, min_texels, smoothing_deg, robust, robust_sigma, calibrate, "
+                                   "min_fit_samples, max_below_bonferroni, null_guard_frames)"))
         << e.what();
   }
 }
@@ -335,6 +335,10 @@ TEST_F(Config, OutOfRangeValuesAreRefused) {
       {"    noise: {prior_frames: -1}\n", "cameras[0].noise.prior_frames", ">= 0"},
       {"    noise: {clip_sigma: 0}\n", "cameras[0].noise.clip_sigma", "> 0"},
       {"    noise: {refresh_every: 0}\n", "cameras[0].noise.refresh_every", ">= 1"},
+      {"    detection: {robust: huber}\n", "cameras[0].detection.robust", "none, clip, irls"},
+      {"    detection: {robust_sigma: 0}\n", "cameras[0].detection.robust_sigma", "> 0"},
+      {"    detection: {min_fit_samples: 1}\n", "cameras[0].detection.min_fit_samples", ">= 2"},
+      {"    detection: {null_guard_frames: -1}\n", "cameras[0].detection.null_guard_frames", ">= 0"},
   };
   for (const Case& c : cases) {
     const ConfigError e = ErrorOf(camera + c.extra);
@@ -528,6 +532,23 @@ TEST_F(Config, NoiseKeysReachThePipelineOptionsAndRoundTrip) {
   EXPECT_EQ(again.noise.forgetting, 0.9);
   EXPECT_EQ(again.noise.clip_sigma, 4);
   EXPECT_EQ(again.noise_refresh_every, 3);
+  // The detection keys of the threshold's calibration and the robust step, the same way.
+  EXPECT_EQ(defaults.robust, RobustMode::kClip);
+  EXPECT_TRUE(defaults.calibrate);
+  EXPECT_EQ(defaults.calibration.false_alarm, defaults.detection.false_alarm);
+  const DaemonConfig detection = Load(camera + "    detection: {false_alarm: 0.01, robust: irls, robust_sigma: 3, "
+                                               "calibrate: false, min_fit_samples: 50, max_below_bonferroni: 0, "
+                                               "null_guard_frames: 7}\n");
+  for (const CameraConfig& d : {detection.cameras[0],
+                                LoadDaemonConfig(Write(DescribeConfig(detection), "again2.yaml")).cameras[0]}) {
+    EXPECT_EQ(d.robust, RobustMode::kIrls);
+    EXPECT_EQ(d.robust_sigma, 3);
+    EXPECT_FALSE(d.calibrate);
+    EXPECT_EQ(d.calibration.false_alarm, 0.01);
+    EXPECT_EQ(d.calibration.min_fit_samples, 50);
+    EXPECT_EQ(d.calibration.max_below_bonferroni, 0);
+    EXPECT_EQ(d.null_guard_frames, 7);
+  }
 }
 
 TEST_F(Config, DescribeConfigRoundTrips) {

@@ -6,7 +6,8 @@
 // maps far above the configured per-map rate; the pipeline's chain
 // (per-pixel noise, the threshold measured on the reference's leave-one-out
 // maps and event-free frames) stays within 3x of it and still finds a real
-// change. Also: the guard that keeps an event's run-up out of the null maps.
+// change. Also: the guard that keeps an event's run-up out of the null maps,
+// and the solve's robust step (clip) keeping hot pixels from starting events.
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
@@ -20,6 +21,7 @@
 #include "daemon/pipeline/gain.h"
 #include "daemon/pipeline/reference.h"
 #include "daemon/pipeline/solve.h"
+#include "daemon/pipeline/track.h"
 #include "estimator/detector.h"
 #include "estimator/random.h"
 #include "tests/estimator/small_model.h"
@@ -74,9 +76,9 @@ ReferenceOptions FixedOptions() {
 
 // The pipeline's stages for one camera (policy fixed, no temporal filter, no smoothing), as CameraPipeline wires them.
 struct Stages {
-  explicit Stages(World* w)
+  explicit Stages(World* w, RobustMode robust = RobustMode::kClip)
       : reference(FixedOptions(), w->model.kept_pixels()),
-        solve(&w->model, "test"),
+        solve(&w->model, "test", robust, 4),
         filter(w->model, 0, [] {
           FilterOptions o;
           o.kind = FilterOptions::Kind::kNone;
@@ -98,6 +100,7 @@ struct Stages {
     Eigen::VectorXd var_frame, var_common;
     reference.TexelVariances(filter.noise(), reference.PixelVariance(), &var_frame, &var_common);
     filter.SetVariances(var_frame, var_common);
+    solve.SetPixelVariance(reference.PixelVariance() * reference.DifferenceVarianceFactor());
     calibration.Seed(reference, solve, filter);
   }
   // One live frame: its blobs at the calibrated threshold.
@@ -194,6 +197,41 @@ TEST(PipelineCalibration, TheGuardKeepsAnEventsRunUpAndTailOutOfTheNullMaps) {
   EXPECT_EQ(off.Status().maps, 0);
   EXPECT_EQ(off.Threshold(), DetectionThreshold(10, NullCalibrationOptions{}.false_alarm));
   EXPECT_EQ(off.Status().method, "bonferroni");
+}
+
+// Ten hot pixels (a sensor defect appearing after the reference) in every
+// frame: without a robust step they start an event; clipped at 4 sigma of
+// their neighbourhood they do not, and a real change is still found.
+TEST(PipelineRobust, TenHotPixelsNoLongerStartAnEvent) {
+  for (const RobustMode mode : {RobustMode::kNone, RobustMode::kClip, RobustMode::kIrls}) {
+    World w = MakeWorld();
+    const int m = w.model.kept_pixels();
+    Stages stages(&w, mode);
+    for (int k = 0; k < kReference; ++k) stages.reference.Collect(Frame(w, 1000 + k), std::vector<std::uint8_t>(m, 1), 10);
+    stages.Finish();
+    TrackStage track{TrackerOptions{}};
+    Random rng(77, 3);
+    std::vector<int> hot;
+    for (int k = 0; k < 10; ++k) hot.push_back(static_cast<int>(rng.Uniform() * m) % m);
+    int starts = 0;
+    for (int t = 0; t < 20; ++t) {
+      Eigen::MatrixXf y = Frame(w, 3000 + t);
+      for (int i : hot) y(i, 0) += 0.5f;  // 125 sigma of the lit pixels' noise
+      for (const TrackEvent& e : track.Update(t, 0.1 * t, stages.Detect(y), true))
+        starts += e.type == TrackEvent::Type::kStart ? 1 : 0;
+    }
+    if (mode == RobustMode::kNone) {
+      EXPECT_GE(starts, 1) << "the hot pixels must matter without a robust step, or this test shows nothing";
+    } else {
+      EXPECT_EQ(starts, 0) << RobustModeName(mode);
+      int found = 0;
+      for (int t = 0; t < 20; ++t) {
+        const Eigen::VectorXd change = testing::Forward(w.model, testing::Lobe(w.model, 10 + t, 0.15, 20.0));
+        found += stages.Detect(Frame(w, 21000 + t, &change)).empty() ? 0 : 1;
+      }
+      EXPECT_GE(found, 19) << RobustModeName(mode);
+    }
+  }
 }
 
 }  // namespace
