@@ -55,13 +55,16 @@
 //     detection: {robust: clip, robust_sigma: 4}   # none|clip|irls: the solve's robust step
 //                                   # (daemon/pipeline/solve.h; clip costs O(pixels), irls about 2
 //                                   # solves per pass); robust_sigma > 0: where it starts, in sigma
-//     detection: {calibrate: true, min_fit_samples: 20, max_below_bonferroni: 0.5, null_guard_frames: 25}
+//     detection: {calibrate: true, min_fit_samples: 5, max_below_bonferroni: 0, null_guard_frames: 25}
 //                                   # calibrate: measure the per-map threshold on null maps (the
 //                                   # reference's leave-one-out maps, then event-free frames;
 //                                   # estimator/null_calibration.h) instead of Bonferroni alone;
-//                                   # min_fit_samples >= 2 maps before the extreme-value fit;
-//                                   # max_below_bonferroni >= 0 (z): how far below the Bonferroni
-//                                   # threshold the measured one may go; null_guard_frames >= 0: a
+//                                   # min_fit_samples >= 2 maps before the extreme-value fit (5: the
+//                                   # reference's own leave-one-out maps suffice - with fewer, a
+//                                   # camera whose every frame alarms never gets an event-free map
+//                                   # to learn from); max_below_bonferroni >= 0 (z): how far below
+//                                   # the Bonferroni threshold the measured one may go (0: Bonferroni
+//                                   # is the floor; below it recordings/demo/walk gained side events); null_guard_frames >= 0: a
 //                                   # live frame is a null map only with no event open this many
 //                                   # frames before and after it
 //     noise: {prior_frames: 4, forgetting: 0.99, clip_sigma: 3, refresh_every: 10}
@@ -145,9 +148,15 @@ struct CameraConfig {
   RobustMode robust = RobustMode::kClip;  // `detection.robust`
   double robust_sigma = 4;     // `detection.robust_sigma`: clip / Huber point, in sigma of dy
   bool calibrate = true;       // `detection.calibrate`: the threshold measured on null maps
-  // `detection.min_fit_samples`, `detection.max_below_bonferroni`; its
-  // false_alarm is detection.false_alarm (set at load), the rest the estimator's defaults.
-  NullCalibrationOptions calibration;
+  // `detection.min_fit_samples`, `detection.max_below_bonferroni` (defaults
+  // 5 and 0, see the schema); its false_alarm is detection.false_alarm (set
+  // at load), the rest the estimator's defaults.
+  NullCalibrationOptions calibration = [] {
+    NullCalibrationOptions o;
+    o.min_fit_samples = 5;
+    o.max_below_bonferroni = 0;
+    return o;
+  }();
   int null_guard_frames = 25;  // `detection.null_guard_frames`
   PixelNoiseOptions noise;     // `noise:` prior_frames, forgetting, clip_sigma
   int noise_refresh_every = 10;  // `noise.refresh_every`: event-free frames between variance re-propagations, >= 1

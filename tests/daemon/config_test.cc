@@ -536,6 +536,8 @@ TEST_F(Config, NoiseKeysReachThePipelineOptionsAndRoundTrip) {
   EXPECT_EQ(defaults.robust, RobustMode::kClip);
   EXPECT_TRUE(defaults.calibrate);
   EXPECT_EQ(defaults.calibration.false_alarm, defaults.detection.false_alarm);
+  EXPECT_EQ(defaults.calibration.min_fit_samples, 5);  // the reference's leave-one-out maps suffice
+  EXPECT_EQ(defaults.calibration.max_below_bonferroni, 0);  // Bonferroni is the floor
   const DaemonConfig detection = Load(camera + "    detection: {false_alarm: 0.01, robust: irls, robust_sigma: 3, "
                                                "calibrate: false, min_fit_samples: 50, max_below_bonferroni: 0, "
                                                "null_guard_frames: 7}\n");
