@@ -34,6 +34,8 @@ const NameTable<MapsWrite> kMapsWrites = {
     {"none", MapsWrite::kNone}, {"all", MapsWrite::kAll}, {"every", MapsWrite::kEvery}, {"events", MapsWrite::kEvents}};
 const NameTable<FilterOptions::Kind> kFilterKinds = {
     {"none", FilterOptions::Kind::kNone}, {"mean", FilterOptions::Kind::kMean}, {"kalman", FilterOptions::Kind::kKalman}};
+const NameTable<RobustMode> kRobustModes = {
+    {"none", RobustMode::kNone}, {"clip", RobustMode::kClip}, {"irls", RobustMode::kIrls}};
 const NameTable<LogLevel> kLogLevels = {{"trace", LogLevel::kTrace},
                                         {"debug", LogLevel::kDebug},
                                         {"info", LogLevel::kInfo},
@@ -65,6 +67,7 @@ const char* ReferencePolicyName(ReferencePolicy policy) { return NameOf(kReferen
 const char* MapsWriteName(MapsWrite write) { return NameOf(kMapsWrites, write); }
 const char* FilterKindName(FilterOptions::Kind kind) { return NameOf(kFilterKinds, kind); }
 const char* LogLevelName(LogLevel level) { return NameOf(kLogLevels, level); }
+const char* RobustModeName(RobustMode mode) { return NameOf(kRobustModes, mode); }
 
 bool ParseFilterKind(const std::string& name, FilterOptions::Kind* kind) {
   for (const auto& [n, value] : kFilterKinds)
@@ -94,7 +97,7 @@ constexpr const char* kV4l2Prefix = "v4l2:";
 const std::vector<std::string> kCameraKeys = {"scene",     "model",  "source",  "fps",       "realtime",
                                               "loop",      "v4l2",   "reconnect", "reference", "gain",
                                               "filter",    "detection", "events", "maps",      "hooks",
-                                              "status",    "queue",  "camera_moved", "regularization"};
+                                              "status",    "queue",  "camera_moved", "regularization", "noise"};
 
 // --- value checks (the type checks are strict_yaml's; these add the ranges) ---
 
@@ -224,17 +227,34 @@ void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
     if (const auto x = f.Get("process_noise")) c->filter.process_noise = Positive(*x);
   }
   if (const auto e = m.Get("detection")) {
-    const YamlMap d(*e, {"false_alarm", "min_texels", "smoothing_deg"});
+    const YamlMap d(*e, {"false_alarm", "min_texels", "smoothing_deg", "robust", "robust_sigma", "calibrate",
+                         "min_fit_samples", "max_below_bonferroni", "null_guard_frames"});
     if (const auto x = d.Get("false_alarm")) {
       c->detection.false_alarm = x->Number();
       if (!(c->detection.false_alarm > 0 && c->detection.false_alarm < 1))
         x->Fail("must be in (0, 1), got " + DescribeYaml(x->node));
     }
     if (const auto x = d.Get("min_texels")) c->detection.min_texels = IntAtLeast(*x, 1);
+    if (const auto x = d.Get("robust")) c->robust = ParseEnum(*x, kRobustModes);
+    if (const auto x = d.Get("robust_sigma")) c->robust_sigma = Positive(*x);
+    if (const auto x = d.Get("calibrate")) c->calibrate = x->Boolean();
+    if (const auto x = d.Get("min_fit_samples")) c->calibration.min_fit_samples = IntAtLeast(*x, 2);
+    if (const auto x = d.Get("max_below_bonferroni")) c->calibration.max_below_bonferroni = NonNegative(*x);
+    if (const auto x = d.Get("null_guard_frames")) c->null_guard_frames = IntAtLeast(*x, 0);
     if (const auto x = d.Get("smoothing_deg")) {
       c->smoothing_deg = NonNegative(*x);
       if (c->smoothing_deg > 45) x->Fail("must be in [0, 45] degrees, got " + DescribeYaml(x->node));
     }
+  }
+  if (const auto e = m.Get("noise")) {
+    const YamlMap nm(*e, {"prior_frames", "forgetting", "clip_sigma", "refresh_every"});
+    if (const auto x = nm.Get("prior_frames")) c->noise.prior_frames = NonNegative(*x);
+    if (const auto x = nm.Get("forgetting")) {
+      c->noise.forgetting = Positive(*x);
+      if (c->noise.forgetting > 1) x->Fail("must be in (0, 1], got " + DescribeYaml(x->node));
+    }
+    if (const auto x = nm.Get("clip_sigma")) c->noise.clip_sigma = Positive(*x);
+    if (const auto x = nm.Get("refresh_every")) c->noise_refresh_every = IntAtLeast(*x, 1);
   }
   if (const auto e = m.Get("regularization")) {
     const YamlMap r(*e, {"lambda_s", "lambda_r"});
@@ -317,6 +337,8 @@ void CheckMerged(const YamlValue& item, const CameraConfig& c) {
   check("filter", c.filter.Check());
   check("detection", c.detection.Check());
   check("events", c.events.Check());
+  check("noise", c.noise.Check());
+  check("detection", c.calibration.Check());
   if (c.is_v4l2()) check("v4l2", c.v4l2_options().Check());
 }
 
@@ -377,6 +399,7 @@ DaemonConfig LoadDaemonConfig(const std::string& path) {
         name_value.Fail("duplicate camera name '" + camera.name + "' (also cameras[" + std::to_string(i) + "], line " +
                         std::to_string(name_lines[i]) + ")");
     Apply(m, dir, &camera);
+    camera.calibration.false_alarm = camera.detection.false_alarm;  // one rate, two consumers
     CheckMerged(item, camera);
     if (camera.is_v4l2())
       for (std::size_t i = 0; i < config.cameras.size(); ++i)
@@ -454,6 +477,18 @@ std::string DescribeConfig(const DaemonConfig& config) {
     number("false_alarm", c.detection.false_alarm);
     integer("min_texels", c.detection.min_texels);
     number("smoothing_deg", c.smoothing_deg);
+    key("robust") << RobustModeName(c.robust);
+    number("robust_sigma", c.robust_sigma);
+    boolean("calibrate", c.calibrate);
+    integer("min_fit_samples", c.calibration.min_fit_samples);
+    number("max_below_bonferroni", c.calibration.max_below_bonferroni);
+    integer("null_guard_frames", c.null_guard_frames);
+    out << YAML::EndMap;
+    key("noise") << YAML::Flow << YAML::BeginMap;
+    number("prior_frames", c.noise.prior_frames);
+    number("forgetting", c.noise.forgetting);
+    number("clip_sigma", c.noise.clip_sigma);
+    integer("refresh_every", c.noise_refresh_every);
     out << YAML::EndMap;
     key("regularization") << YAML::Flow << YAML::BeginMap;
     number("lambda_s", c.lambda_s);

@@ -52,6 +52,30 @@
 //     detection: {false_alarm: 1.0e-3, min_texels: 1, smoothing_deg: 5}   # false_alarm in (0, 1) per map;
 //                                   # min_texels >= 1; smoothing_deg in [0, 45]: Gaussian sigma of the
 //                                   # matched filter over the sphere before thresholding (0 = none)
+//     detection: {robust: clip, robust_sigma: 4}   # none|clip|irls: the solve's robust step
+//                                   # (daemon/pipeline/solve.h; clip costs O(pixels), irls about 2
+//                                   # solves per pass); robust_sigma > 0: where it starts, in sigma
+//     detection: {calibrate: true, min_fit_samples: 5, max_below_bonferroni: 0, null_guard_frames: 25}
+//                                   # calibrate: measure the per-map threshold on null maps (the
+//                                   # reference's leave-one-out maps, then event-free frames;
+//                                   # estimator/null_calibration.h) instead of Bonferroni alone;
+//                                   # min_fit_samples >= 2 maps before the extreme-value fit (5: the
+//                                   # reference's own leave-one-out maps suffice - with fewer, a
+//                                   # camera whose every frame alarms never gets an event-free map
+//                                   # to learn from); max_below_bonferroni >= 0 (z): how far below
+//                                   # the Bonferroni threshold the measured one may go (0: Bonferroni
+//                                   # is the floor; below it recordings/demo/walk gained side events); null_guard_frames >= 0: a
+//                                   # live frame is a null map only with no event open this many
+//                                   # frames before and after it
+//     noise: {prior_frames: 4, forgetting: 0.99, clip_sigma: 3, refresh_every: 10}
+//                                 # the per-pixel noise (estimator/pixel_noise.h), from the reference
+//                                 #   frames' luminance: prior_frames >= 0 pseudo-frames of the global
+//                                 #   var = a y + b fit in each pixel's estimate; forgetting in (0, 1]
+//                                 #   the weight of the past per event-free frame (no event open, no
+//                                 #   blob; memory about 1 / (1 - forgetting) frames); clip_sigma > 0
+//                                 #   winsorises an update at that many sigma; refresh_every >= 1:
+//                                 #   event-free frames between re-propagations of the variances to
+//                                 #   the map (each about a third of a frame's solve)
 //     events: {min_frames: 3, event_gap: 5, gate_deg: 25}   # min_frames >= 1, event_gap >= 1 (frames
 //                                 #   without a match that end an event), gate_deg in (0, 180]
 //     maps: {write: events, every: 10, max_files: 2000, max_bytes: 1073741824}
@@ -76,6 +100,8 @@
 
 #include "daemon/v4l2_capture.h"
 #include "estimator/detector.h"
+#include "estimator/null_calibration.h"
+#include "estimator/pixel_noise.h"
 #include "io/config_error.h"
 
 namespace umbra {
@@ -83,6 +109,9 @@ namespace umbra {
 enum class ReferencePolicy { kFixed, kFile, kEma, kLag };
 enum class MapsWrite { kNone, kAll, kEvery, kEvents };  // which filtered maps are written (see `maps:`)
 enum class LogLevel { kTrace, kDebug, kInfo, kWarn, kError };
+// The solve's robust step (daemon/pipeline/solve.h): none, clip (winsorise
+// isolated outliers, O(pixels)) or irls (estimator/robust.h RobustSolve).
+enum class RobustMode { kNone, kClip, kIrls };
 
 // The spelling in the file: "fixed", "file", "ema", "lag"; "none", "all",
 // "every", "events"; "none", "mean", "kalman"; "trace" ... "error".
@@ -90,6 +119,7 @@ const char* ReferencePolicyName(ReferencePolicy policy);
 const char* MapsWriteName(MapsWrite write);
 const char* FilterKindName(FilterOptions::Kind kind);
 const char* LogLevelName(LogLevel level);
+const char* RobustModeName(RobustMode mode);  // "none", "clip", "irls"
 // The filter kind spelled `name` ("none", "mean", "kalman"); false for anything else.
 bool ParseFilterKind(const std::string& name, FilterOptions::Kind* kind);
 
@@ -115,6 +145,21 @@ struct CameraConfig {
   FilterOptions filter;        // `filter:` (kalman, window 8, process_noise 0.05)
   DetectionOptions detection;  // `detection:` false_alarm (per map) and min_texels; eight_connected is not configurable
   double smoothing_deg = 5;    // `detection.smoothing_deg`: the matched filter's sigma, degrees
+  RobustMode robust = RobustMode::kClip;  // `detection.robust`
+  double robust_sigma = 4;     // `detection.robust_sigma`: clip / Huber point, in sigma of dy
+  bool calibrate = true;       // `detection.calibrate`: the threshold measured on null maps
+  // `detection.min_fit_samples`, `detection.max_below_bonferroni` (defaults
+  // 5 and 0, see the schema); its false_alarm is detection.false_alarm (set
+  // at load), the rest the estimator's defaults.
+  NullCalibrationOptions calibration = [] {
+    NullCalibrationOptions o;
+    o.min_fit_samples = 5;
+    o.max_below_bonferroni = 0;
+    return o;
+  }();
+  int null_guard_frames = 25;  // `detection.null_guard_frames`
+  PixelNoiseOptions noise;     // `noise:` prior_frames, forgetting, clip_sigma
+  int noise_refresh_every = 10;  // `noise.refresh_every`: event-free frames between variance re-propagations, >= 1
   // The solve's lambdas (`regularization: {lambda_s, lambda_r}`), used
   // instead of the scene's: B is re-formed and factored at start-up
   // (WithRegularization, about 0.1 s; the model file stays as built). The

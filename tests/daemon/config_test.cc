@@ -246,7 +246,9 @@ TEST_F(Config, UnknownKeysNameFileLineKeyAndTheAllowedOnes) {
                                   "    detection:\n      false_alarms: 0.01\n");
     EXPECT_EQ(e.line(), 6) << e.what();
     EXPECT_EQ(e.key(), "cameras[0].detection.false_alarms") << e.what();
-    EXPECT_TRUE(Contains(e.what(), "(allowed: false_alarm, min_texels, smoothing_deg)")) << e.what();
+    EXPECT_TRUE(Contains(e.what(), "(allowed: false_alarm, min_texels, smoothing_deg, robust, robust_sigma, calibrate, "
+                                   "min_fit_samples, max_below_bonferroni, null_guard_frames)"))
+        << e.what();
   }
 }
 
@@ -328,6 +330,15 @@ TEST_F(Config, OutOfRangeValuesAreRefused) {
       {"    queue: {max_frames: 0}\n", "cameras[0].queue.max_frames", ">= 1"},
       {"    maps: {max_bytes: 0}\n", "cameras[0].maps.max_bytes", ">= 1"},
       {"    reconnect: {initial_s: 5, max_s: 1}\n", "cameras[0].reconnect.max_s", ">= reconnect.initial_s"},
+      {"    noise: {forgetting: 1.5}\n", "cameras[0].noise.forgetting", "(0, 1]"},
+      {"    noise: {forgetting: 0}\n", "cameras[0].noise.forgetting", "> 0"},
+      {"    noise: {prior_frames: -1}\n", "cameras[0].noise.prior_frames", ">= 0"},
+      {"    noise: {clip_sigma: 0}\n", "cameras[0].noise.clip_sigma", "> 0"},
+      {"    noise: {refresh_every: 0}\n", "cameras[0].noise.refresh_every", ">= 1"},
+      {"    detection: {robust: huber}\n", "cameras[0].detection.robust", "none, clip, irls"},
+      {"    detection: {robust_sigma: 0}\n", "cameras[0].detection.robust_sigma", "> 0"},
+      {"    detection: {min_fit_samples: 1}\n", "cameras[0].detection.min_fit_samples", ">= 2"},
+      {"    detection: {null_guard_frames: -1}\n", "cameras[0].detection.null_guard_frames", ">= 0"},
   };
   for (const Case& c : cases) {
     const ConfigError e = ErrorOf(camera + c.extra);
@@ -499,6 +510,47 @@ TEST_F(Config, StateDirDefaultsToSystemdsStateDirectory) {
   const DaemonConfig plain = Load("cameras:\n  - {name: a, scene: s.yaml, source: r}\n");
   EXPECT_EQ(plain.state_dir, (fs::current_path() / "umbrad-state").string());
   if (saved) setenv("STATE_DIRECTORY", saved_value.c_str(), 1);
+}
+
+// The per-pixel noise keys: defaults as the estimator's, given values reach
+// the options the pipeline hands to PixelNoise, and DescribeConfig keeps them.
+TEST_F(Config, NoiseKeysReachThePipelineOptionsAndRoundTrip) {
+  const std::string camera = "cameras:\n  - name: a\n    scene: s.yaml\n    source: r\n";
+  const CameraConfig defaults = Load(camera).cameras[0];
+  EXPECT_EQ(defaults.noise.prior_frames, PixelNoiseOptions{}.prior_frames);
+  EXPECT_EQ(defaults.noise.forgetting, PixelNoiseOptions{}.forgetting);
+  EXPECT_EQ(defaults.noise_refresh_every, 10);
+  const DaemonConfig given =
+      Load(camera + "    noise: {prior_frames: 0, forgetting: 0.9, clip_sigma: 4, refresh_every: 3}\n");
+  const CameraConfig& c = given.cameras[0];
+  EXPECT_EQ(c.noise.prior_frames, 0);
+  EXPECT_EQ(c.noise.forgetting, 0.9);
+  EXPECT_EQ(c.noise.clip_sigma, 4);
+  EXPECT_EQ(c.noise_refresh_every, 3);
+  const CameraConfig again = LoadDaemonConfig(Write(DescribeConfig(given), "again.yaml")).cameras[0];
+  EXPECT_EQ(again.noise.prior_frames, 0);
+  EXPECT_EQ(again.noise.forgetting, 0.9);
+  EXPECT_EQ(again.noise.clip_sigma, 4);
+  EXPECT_EQ(again.noise_refresh_every, 3);
+  // The detection keys of the threshold's calibration and the robust step, the same way.
+  EXPECT_EQ(defaults.robust, RobustMode::kClip);
+  EXPECT_TRUE(defaults.calibrate);
+  EXPECT_EQ(defaults.calibration.false_alarm, defaults.detection.false_alarm);
+  EXPECT_EQ(defaults.calibration.min_fit_samples, 5);  // the reference's leave-one-out maps suffice
+  EXPECT_EQ(defaults.calibration.max_below_bonferroni, 0);  // Bonferroni is the floor
+  const DaemonConfig detection = Load(camera + "    detection: {false_alarm: 0.01, robust: irls, robust_sigma: 3, "
+                                               "calibrate: false, min_fit_samples: 50, max_below_bonferroni: 0, "
+                                               "null_guard_frames: 7}\n");
+  for (const CameraConfig& d : {detection.cameras[0],
+                                LoadDaemonConfig(Write(DescribeConfig(detection), "again2.yaml")).cameras[0]}) {
+    EXPECT_EQ(d.robust, RobustMode::kIrls);
+    EXPECT_EQ(d.robust_sigma, 3);
+    EXPECT_FALSE(d.calibrate);
+    EXPECT_EQ(d.calibration.false_alarm, 0.01);
+    EXPECT_EQ(d.calibration.min_fit_samples, 50);
+    EXPECT_EQ(d.calibration.max_below_bonferroni, 0);
+    EXPECT_EQ(d.null_guard_frames, 7);
+  }
 }
 
 TEST_F(Config, DescribeConfigRoundTrips) {
