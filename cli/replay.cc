@@ -165,52 +165,27 @@ double Percentile(std::vector<double> v, double p) {
 
 }  // namespace
 
-ReplaySummary RunReplay(const ReplayOptions& o) {
-  const CameraConfig camera = ResolveCamera(o);
-  fs::create_directories(o.output_dir);
-  const std::string out = o.output_dir;
-  // A fresh event log per replay: an old one in DIR is kept under a new name, never overwritten.
+namespace {
+
+// A fresh event log per replay: an old one in DIR is kept under a new name, never overwritten.
+void KeepOldEventLog(const std::string& out) {
   const fs::path log_path = fs::path(out) / "events.jsonl";
   if (fs::exists(log_path)) {
     int k = 1;
     while (fs::exists(fs::path(out) / ("events." + std::to_string(k) + ".jsonl"))) ++k;
     fs::rename(log_path, fs::path(out) / ("events." + std::to_string(k) + ".jsonl"));
   }
-  Model model = LoadOrBuildModel(camera, out, {});
-  const Regularization solved_at = model.regularization;
-  std::unique_ptr<FrameSource> source = OpenSource(camera);
-  const RecordingInfo info = source->recording() ? *source->recording() : RecordingInfo{};
-  const std::string recording_dir = source->recording() ? info.directory : std::string();
-  StandardSink sink(camera, out, /*keep_results=*/true);
-  std::atomic<bool> stop{false};
-  const auto start = std::chrono::steady_clock::now();
-  double latency_s = 0;
-  {
-    RunOptions options;
-    RunCamera(camera, std::move(model), source.get(), &sink, stop, options);
-  }
-  ReplaySummary s;
-  s.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  const std::vector<FrameResult>& results = sink.results();
-  s.frames = static_cast<long>(results.size());
-  s.fps = s.seconds > 0 ? s.frames / s.seconds : 0;
-  const long last_index = results.empty() ? 0 : results.back().index + 1;
-  const std::vector<Truth> truth = LoadTruth(recording_dir, info, last_index);
+}
 
-  latency_s = sink.filter_latency_s;
-  s.filter_latency_s = latency_s;
-  s.false_alarm_configured = sink.calibration.configured_false_alarm;
-  s.false_alarm_measured = sink.calibration.measured_false_alarm;
-  s.threshold_z = sink.calibration.threshold_z;
-  s.threshold_method = sink.calibration.method;
-  s.null_maps = sink.calibration.maps;
-  const double fps = source->fps() > 0 ? source->fps() : 10;
-  const long settle = camera.events.min_frames + static_cast<long>(std::ceil(latency_s * fps));
-
-  std::vector<std::optional<double>> event_az(results.size());
-  std::vector<double> errors, solve, total;
+// Scores every frame against the ground truth (counts into *s, the azimuth of
+// the best event per frame, the azimuth errors and the timings) and writes
+// frames.csv, one line per frame.
+void ScoreFrames(const std::vector<FrameResult>& results, const std::vector<Truth>& truth, long settle,
+                 double tolerance_deg, const fs::path& csv_path, ReplaySummary* s,
+                 std::vector<std::optional<double>>* event_az, std::vector<double>* errors, std::vector<double>* solve,
+                 std::vector<double>* total) {
   long first_present = -1;
-  std::ofstream csv(fs::path(out) / "frames.csv");
+  std::ofstream csv(csv_path);
   csv << "frame,time_s,kind,gain,excluded_pixels,solve_ms,total_ms,blobs,peak_azimuth_deg,peak_elevation_deg,peak_score,"
          "single_azimuth_deg,single_elevation_deg,single_score,event_id,event_azimuth_deg,event_elevation_deg,"
          "truth_azimuth_deg,truth_elevation_deg,error_deg\n";
@@ -218,13 +193,13 @@ ReplaySummary RunReplay(const ReplayOptions& o) {
     const FrameResult& r = results[k];
     const long i = r.index;
     if (r.kind == FrameResult::Kind::kSolved) {
-      ++s.solved;
-      solve.push_back(r.solve_ms);
-      total.push_back(r.total_ms);
+      ++s->solved;
+      solve->push_back(r.solve_ms);
+      total->push_back(r.total_ms);
     } else if (r.kind == FrameResult::Kind::kReference) {
-      ++s.reference;
+      ++s->reference;
     } else {
-      ++s.invalid;
+      ++s->invalid;
     }
     const Truth t = i < static_cast<long>(truth.size()) ? truth[i] : Truth{};
     // The event at this frame closest to the truth (or the strongest, without truth).
@@ -232,8 +207,8 @@ ReplaySummary RunReplay(const ReplayOptions& o) {
     double best_err = 1e9;
     for (const TrackEvent& e : r.events) {
       if (e.type == TrackEvent::Type::kStart) {
-        ++s.events;
-        if (t.known && !t.present) ++s.false_alarm_events;
+        ++s->events;
+        if (t.known && !t.present) ++s->false_alarm_events;
       }
       if (e.type == TrackEvent::Type::kEnd) continue;
       const double err = t.present ? std::fabs(WrapDeg(e.blob.azimuth_deg - t.azimuth_deg)) : -e.blob.score;
@@ -243,33 +218,33 @@ ReplaySummary RunReplay(const ReplayOptions& o) {
       }
     }
     if (best) {
-      ++s.event_frames;
-      event_az[k] = best->blob.azimuth_deg;
+      ++s->event_frames;
+      (*event_az)[k] = best->blob.azimuth_deg;
     }
-    if (t.known) ++s.truth_frames;
+    if (t.known) ++s->truth_frames;
     if (t.present) {
-      ++s.present_frames;
+      ++s->present_frames;
       if (first_present < 0) first_present = i;
     } else {
       first_present = -1;
       if (t.known) {
-        ++s.absent_frames;
-        if (best) ++s.false_alarm_frames;
+        ++s->absent_frames;
+        if (best) ++s->false_alarm_frames;
       }
     }
     const bool detectable = t.present && first_present >= 0 && i - first_present >= settle &&
                             r.kind == FrameResult::Kind::kSolved;
     double err = std::numeric_limits<double>::quiet_NaN();
     if (detectable) {
-      ++s.detectable_frames;
+      ++s->detectable_frames;
       if (best) {
         err = best_err;
-        errors.push_back(err);
-        if (err <= o.tolerance_deg) ++s.tracked_frames;
+        errors->push_back(err);
+        if (err <= tolerance_deg) ++s->tracked_frames;
       }
       if (r.single_peak && r.single_peak->sign < 0 &&
-          std::fabs(WrapDeg(r.single_peak->azimuth_deg - t.azimuth_deg)) <= o.tolerance_deg)
-        ++s.single_localised_frames;
+          std::fabs(WrapDeg(r.single_peak->azimuth_deg - t.azimuth_deg)) <= tolerance_deg)
+        ++s->single_localised_frames;
     }
     static const char* kKinds[] = {"invalid", "reference", "solved", "failed"};
     csv << i << ',' << Num(r.timestamp_s, 4) << ',' << kKinds[static_cast<int>(r.kind)] << ',' << Num(r.gain, 5)
@@ -285,15 +260,12 @@ ReplaySummary RunReplay(const ReplayOptions& o) {
         << ',' << Num(err, 2) << '\n';
   }
   csv.close();
-  s.tracked_fraction = s.detectable_frames ? double(s.tracked_frames) / s.detectable_frames : 0;
-  s.single_localised_fraction = s.detectable_frames ? double(s.single_localised_frames) / s.detectable_frames : 0;
-  s.median_error_deg = Percentile(errors, 50);
-  s.solve_ms_p50 = Percentile(solve, 50);
-  s.solve_ms_p99 = Percentile(solve, 99);
-  s.frame_ms_p50 = Percentile(total, 50);
-  s.frame_ms_p99 = Percentile(total, 99);
-  DrawTracking((fs::path(out) / "tracking.png").string(), results, truth, event_az, o.tolerance_deg);
+}
 
+// summary.json: the replay's settings and every figure of the summary.
+void WriteSummaryJson(const ReplayOptions& o, const CameraConfig& camera, const Regularization& solved_at,
+                      const ReplaySummary& s) {
+  const std::string out = o.output_dir;
   std::ostringstream json;
   json << "{\"recording\": \"" << o.recording << "\", \"camera\": \"" << camera.name << "\", \"filter\": \""
        << FilterKindName(camera.filter.kind) << "\", \"lambda_s\": " << solved_at.lambda_s << ", \"lambda_r\": " << solved_at.lambda_r
@@ -314,7 +286,12 @@ ReplaySummary RunReplay(const ReplayOptions& o) {
        << ", \"fps\": " << Num(s.fps, 1) << "}\n";
   const std::string js = json.str();
   WriteFileAtomically((fs::path(out) / "summary.json").string(), js.data(), js.size());
+}
 
+// summary.md: the same figures as a table a person reads, with the tracking plot.
+void WriteSummaryMarkdown(const ReplayOptions& o, const CameraConfig& camera, const Regularization& solved_at,
+                          const ReplaySummary& s) {
+  const std::string out = o.output_dir;
   std::ostringstream md;
   md << "# Replay of `" << o.recording << "`\n\n"
      << "Camera `" << camera.name << "`, filter `" << FilterKindName(camera.filter.kind) << "`, false-alarm setting "
@@ -349,6 +326,62 @@ ReplaySummary RunReplay(const ReplayOptions& o) {
         "`maps/` (differential maps), `status.json`.\n";
   const std::string mds = md.str();
   WriteFileAtomically((fs::path(out) / "summary.md").string(), mds.data(), mds.size());
+}
+
+}  // namespace
+
+ReplaySummary RunReplay(const ReplayOptions& o) {
+  const CameraConfig camera = ResolveCamera(o);
+  fs::create_directories(o.output_dir);
+  const std::string out = o.output_dir;
+  KeepOldEventLog(out);
+  Model model = LoadOrBuildModel(camera, out, {});
+  const Regularization solved_at = model.regularization;
+  std::unique_ptr<FrameSource> source = OpenSource(camera);
+  const RecordingInfo info = source->recording() ? *source->recording() : RecordingInfo{};
+  const std::string recording_dir = source->recording() ? info.directory : std::string();
+  StandardSink sink(camera, out, /*keep_results=*/true);
+  std::atomic<bool> stop{false};
+  const auto start = std::chrono::steady_clock::now();
+  double latency_s = 0;
+  {
+    RunOptions options;
+    RunCamera(camera, std::move(model), source.get(), &sink, stop, options);
+  }
+  ReplaySummary s;
+  s.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  const std::vector<FrameResult>& results = sink.results();
+  s.frames = static_cast<long>(results.size());
+  s.fps = s.seconds > 0 ? s.frames / s.seconds : 0;
+  const long last_index = results.empty() ? 0 : results.back().index + 1;
+  const std::vector<Truth> truth = LoadTruth(recording_dir, info, last_index);
+
+  latency_s = sink.filter_latency_s;
+  s.filter_latency_s = latency_s;
+  s.false_alarm_configured = sink.calibration.configured_false_alarm;
+  s.false_alarm_measured = sink.calibration.measured_false_alarm;
+  s.threshold_z = sink.calibration.threshold_z;
+  s.threshold_method = sink.calibration.method;
+  s.null_maps = sink.calibration.maps;
+  const double fps = source->fps() > 0 ? source->fps() : 10;
+  const long settle = camera.events.min_frames + static_cast<long>(std::ceil(latency_s * fps));
+
+  std::vector<std::optional<double>> event_az(results.size());
+  std::vector<double> errors, solve, total;
+  ScoreFrames(results, truth, settle, o.tolerance_deg, fs::path(out) / "frames.csv", &s, &event_az, &errors, &solve,
+              &total);
+  s.tracked_fraction = s.detectable_frames ? double(s.tracked_frames) / s.detectable_frames : 0;
+  s.single_localised_fraction = s.detectable_frames ? double(s.single_localised_frames) / s.detectable_frames : 0;
+  s.median_error_deg = Percentile(errors, 50);
+  s.solve_ms_p50 = Percentile(solve, 50);
+  s.solve_ms_p99 = Percentile(solve, 99);
+  s.frame_ms_p50 = Percentile(total, 50);
+  s.frame_ms_p99 = Percentile(total, 99);
+  DrawTracking((fs::path(out) / "tracking.png").string(), results, truth, event_az, o.tolerance_deg);
+
+  WriteSummaryJson(o, camera, solved_at, s);
+
+  WriteSummaryMarkdown(o, camera, solved_at, s);
   Log()->info("replay of '{}': {} frames in {:.2f} s ({:.1f} frames/s), {} events{}", o.recording, s.frames,
               s.seconds, s.fps, s.events,
               s.truth_frames ? fmt::format("; tracked {} of {} detectable frames within {} deg, {} false-alarm frames",

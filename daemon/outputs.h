@@ -314,6 +314,12 @@ struct StatusSnapshot {
   long reconnects = 0, events = 0, open_events = 0;
   double solve_ms_p50 = 0, solve_ms_p99 = 0, frame_ms_p50 = 0, frame_ms_p99 = 0;
   double noise_sigma = 0, condition_estimate = 0, filter_latency_s = 0;
+  // The detector's false-alarm promise: the per-map rate configured, the rate
+  // measured on the null maps collected so far, the |z| threshold in use, how
+  // it was set ("bonferroni", "gumbel", "empirical") and on how many maps.
+  double false_alarm_configured = 0, false_alarm_measured = 0, threshold_z = 0;
+  std::string threshold_method;
+  long null_maps = 0;
   std::string last_event;  // a line from EventToJson (embedded as an object), or "" (null)
   double updated_wall_time = 0;  // seconds since the Unix epoch
 };

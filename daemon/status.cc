@@ -61,7 +61,12 @@ std::string StatusToJson(const StatusSnapshot& s) {
       .Num("frame_ms_p99", s.frame_ms_p99)
       .Num("noise_sigma", s.noise_sigma)
       .Num("condition_estimate", s.condition_estimate)
-      .Num("filter_latency_s", s.filter_latency_s);
+      .Num("filter_latency_s", s.filter_latency_s)
+      .Num("false_alarm_configured", s.false_alarm_configured)
+      .Num("false_alarm_measured", s.false_alarm_measured)
+      .Num("threshold_z", s.threshold_z)
+      .Str("threshold_method", s.threshold_method)
+      .Int("null_maps", s.null_maps);
   // last_event is a line EventToJson made: embed it as an object, not a string to decode twice.
   const bool object = s.last_event.size() >= 2 && s.last_event.front() == '{' && s.last_event.back() == '}' &&
                       s.last_event.find('\n') == std::string::npos;

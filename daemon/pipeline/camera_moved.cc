@@ -26,6 +26,17 @@ cv::Mat NativeGrey(const cv::Mat& image) {
   return f;
 }
 
+bool ShiftSeenAtHalfResolution(const cv::Mat& reference, const cv::Mat& frame, const cv::Point2d& shift) {
+  if (reference.size() != frame.size() || reference.cols < 16 || reference.rows < 16) return false;
+  cv::Mat reference_half, frame_half, window_half;
+  cv::pyrDown(reference, reference_half);
+  cv::pyrDown(frame, frame_half);
+  cv::createHanningWindow(window_half, reference_half.size(), CV_32F);
+  const cv::Point2d half = cv::phaseCorrelate(reference_half, frame_half, window_half);
+  const double disagreement = std::hypot(2 * half.x - shift.x, 2 * half.y - shift.y);
+  return std::isfinite(disagreement) && disagreement <= std::max(1.0, kHalfResolutionTolerance * std::hypot(shift.x, shift.y));
+}
+
 void CameraMovedCheck::Collect(const cv::Mat& image) {
   ++collected_;
   if (options_.check_every <= 0) return;
@@ -82,12 +93,16 @@ ShiftCheck CameraMovedCheck::Check(const cv::Mat& image, const char* camera_name
   r.shift_y_px = shift.y;
   const double magnitude = std::hypot(shift.x, shift.y);
   const double threshold = null_.threshold_px > 0 ? null_.threshold_px : options_.threshold_px;
-  // A weak peak is the estimator's noise, not a move of this scene.
+  // A shift the estimator found in noise has a weak peak and is not found
+  // again at half the resolution; a real move of the scene has neither flaw.
   const bool sharp = null_.frames == 0 || response >= kMinResponseFraction * null_.median_response;
-  if (magnitude > threshold && !sharp && !moved_) {
-    DaemonLogger()->debug("camera '{}': frame {}: shift ({:.2f}, {:.2f}) px with a weak peak (response {:.3g}, "
-                          "reference frames {:.3g}): not a move",
-                          camera_name, frame, shift.x, shift.y, response, null_.median_response);
+  const bool confirmed =
+      magnitude > threshold && !moved_ && sharp && ShiftSeenAtHalfResolution(native_ref_, grey, shift);
+  if (magnitude > threshold && !confirmed && !moved_) {
+    DaemonLogger()->info("camera '{}': frame {}: shift ({:.2f}, {:.2f}) px (peak response {:.3g}, the reference "
+                         "frames' {:.3g}) {}: the estimator's noise, not a move",
+                         camera_name, frame, shift.x, shift.y, response, null_.median_response,
+                         sharp ? "not seen at half resolution" : "a weak peak");
   } else if (magnitude > threshold && !moved_) {
     moved_ = true;
     r.moved_now = true;
@@ -96,7 +111,7 @@ ShiftCheck CameraMovedCheck::Check(const cv::Mat& image, const char* camera_name
         "occluder events stop, since their directions would be wrong. Re-align the camera (umbra calibrate / umbra "
         "align) and rebuild the model (umbra build), then restart umbrad",
         camera_name, frame, shift.x, shift.y, threshold);
-  } else if (magnitude > 0.3 * threshold && sharp && !moved_) {
+  } else if (magnitude > 0.3 * threshold && magnitude <= threshold && !moved_) {
     DaemonLogger()->info("camera '{}': frame {}: small image shift ({:.2f}, {:.2f}) px against the reference (below "
                          "the {} px threshold)",
                          camera_name, frame, shift.x, shift.y, threshold);

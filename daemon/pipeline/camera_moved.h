@@ -10,12 +10,13 @@
 // shift even when nothing moved (on Monte Carlo noise or a flickering,
 // low-texture image, tens of pixels with a weak peak). At Finish, each
 // collected frame is correlated against the mean of the others (leave one
-// out); the (robust) spread of those shifts and their peak responses are the null. A
-// check counts as a move only if its shift exceeds max(threshold_px,
-// kNullSigmas x the null's RMS shift) and its peak response is at least
-// kMinResponseFraction of the null's median response (a real move of the
-// same scene keeps a sharp peak; a noise peak is weak). Units: native image
-// pixels. Not thread-safe.
+// out); the robust spread of those shifts is the null. A check counts as a
+// move only if its shift exceeds max(threshold_px, kNullSigmas x the null's
+// RMS shift), its peak response is at least kMinResponseFraction of the
+// reference frames' median, and it is found again at half the resolution
+// (twice the half-size shift within max(1 px, kHalfResolutionTolerance of
+// it)): a real move of the scene passes both, a peak found in noise fails. Units: native image pixels. Not
+// thread-safe.
 #pragma once
 
 #include <vector>
@@ -34,6 +35,14 @@ struct ShiftCheck {
   double shift_x_px = 0, shift_y_px = 0;
   bool moved_now = false;     // this frame found the move (the first beyond the threshold)
 };
+
+// How far (relative to the shift) the half-resolution estimate may disagree.
+inline constexpr double kHalfResolutionTolerance = 0.25;
+
+// Is `shift` (native pixels, phase correlation of frame against reference,
+// both NativeGrey images of one size) found again on both images at half the
+// resolution? See the class comment.
+bool ShiftSeenAtHalfResolution(const cv::Mat& reference, const cv::Mat& frame, const cv::Point2d& shift);
 
 // The native frame as one float channel in [0, 1] (no linearisation: the
 // shift, not the radiometry, is wanted).

@@ -144,6 +144,11 @@ void StandardSink::WriteStatus(const PipelineView& view, CameraState state, bool
     s.noise_sigma = view.noise_sigma;
     s.condition_estimate = view.model->ConditionEstimate();
     s.filter_latency_s = view.filter_latency_s;
+    s.false_alarm_configured = view.calibration.configured_false_alarm;
+    s.false_alarm_measured = view.calibration.measured_false_alarm;
+    s.threshold_z = view.calibration.threshold_z;
+    s.threshold_method = view.calibration.method;
+    s.null_maps = view.calibration.maps;
   }
   s.frames_skipped = view.frames_skipped;
   s.frames_dropped = view.frames_dropped;

@@ -1,7 +1,8 @@
 // The camera-moved check (daemon/pipeline/camera_moved.h) against its own
 // null: on a static, textured scene with sensor noise, a frame swamped by
-// noise makes phase correlation return a large shift with a weak peak; that
-// must not count as a move, while a real 2-pixel move of the same scene must.
+// noise makes phase correlation return a large shift that is not found again
+// at half the resolution; that must not count as a move, while a real 2-pixel
+// move of the same scene must.
 #include "daemon/pipeline/camera_moved.h"
 
 #include <cmath>
@@ -12,7 +13,7 @@
 namespace umbra {
 namespace {
 
-// A smooth random texture (the static scene), 8-bit, 96 x 96.
+// A smooth random texture (the static scene), float, 96 x 96.
 cv::Mat Scene(cv::RNG& rng) {
   cv::Mat noise(96, 96, CV_32F);
   rng.fill(noise, cv::RNG::NORMAL, 0.5, 0.25);
@@ -23,16 +24,14 @@ cv::Mat Scene(cv::RNG& rng) {
 }
 
 cv::Mat Frame(const cv::Mat& scene, cv::RNG& rng, double sigma, double shift_x = 0) {
-  cv::Mat moved = scene;
+  cv::Mat moved = scene.clone();  // warpAffine must not write into the scene it reads
   if (shift_x != 0) {
     const cv::Mat m = (cv::Mat_<double>(2, 3) << 1, 0, shift_x, 0, 1, 0);
     cv::warpAffine(scene, moved, m, scene.size(), cv::INTER_LINEAR, cv::BORDER_REFLECT);
   }
   cv::Mat noise(scene.size(), CV_32F);
   rng.fill(noise, cv::RNG::NORMAL, 0, sigma);
-  cv::Mat out;
-  cv::Mat(moved + noise).convertTo(out, CV_8U, 255);
-  return out;
+  return cv::Mat(moved + noise);  // a linear float frame (as from an EXR recording)
 }
 
 CameraMovedCheck Referenced(const cv::Mat& scene, cv::RNG& rng) {

@@ -12,6 +12,7 @@
 
 #include <gtest/gtest.h>
 #include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
 
 #include "daemon/pipeline/camera_moved.h"
 #include "daemon/pipeline/capture.h"
@@ -239,14 +240,20 @@ TEST(TrackStage, NoOccluderEventsWhileTheCameraIsMoved) {
   EXPECT_DOUBLE_EQ(line.azimuth_deg, 90);
 }
 
+// A smooth random view (fixed seed), moved by whole pixels: phase
+// correlation measures such a view's shift to a fraction of a pixel.
 cv::Mat Texture(int shift_x_px) {
-  cv::Mat image(64, 64, CV_8UC1);
-  for (int r = 0; r < image.rows; ++r)
-    for (int c = 0; c < image.cols; ++c) {
-      const int x = c - shift_x_px;
-      image.at<std::uint8_t>(r, c) =
-          static_cast<std::uint8_t>(128 + 60 * std::sin(0.37 * x) * std::cos(0.23 * r) + 30 * std::sin(0.11 * x * r));
-    }
+  cv::RNG rng(11);
+  cv::Mat noise(64, 64, CV_32F);
+  rng.fill(noise, cv::RNG::NORMAL, 0, 1);
+  cv::Mat smooth;
+  cv::GaussianBlur(noise, smooth, cv::Size(0, 0), 2.5);
+  cv::normalize(smooth, smooth, 30, 225, cv::NORM_MINMAX);
+  cv::Mat moved;
+  const cv::Mat m = (cv::Mat_<double>(2, 3) << 1, 0, shift_x_px, 0, 1, 0);
+  cv::warpAffine(smooth, moved, m, smooth.size(), cv::INTER_NEAREST, cv::BORDER_REFLECT);
+  cv::Mat image;
+  moved.convertTo(image, CV_8U);
   return image;
 }
 

@@ -48,6 +48,11 @@ TEST(Status, WrittenAtomicallyAndParses) {
   s.reconnects = 1;
   s.solve_ms_p99 = std::numeric_limits<double>::quiet_NaN();
   s.condition_estimate = 1.5e6;
+  s.false_alarm_configured = 1e-3;
+  s.false_alarm_measured = 2e-3;
+  s.threshold_z = 5.25;
+  s.threshold_method = "empirical";
+  s.null_maps = 1500;
   s.last_event = EventToJson(Occluder("start", 7));
   s.updated_wall_time = kJune1Noon;
   WriteStatusJson(path.string(), s);
@@ -63,6 +68,11 @@ TEST(Status, WrittenAtomicallyAndParses) {
   EXPECT_EQ(j["reconnects"].number, 1);
   EXPECT_EQ(j["solve_ms_p99"].kind, Json::kNull);
   EXPECT_EQ(j["condition_estimate"].number, 1.5e6);
+  EXPECT_EQ(j["false_alarm_configured"].number, 1e-3);
+  EXPECT_EQ(j["false_alarm_measured"].number, 2e-3);
+  EXPECT_EQ(j["threshold_z"].number, 5.25);
+  EXPECT_EQ(j["threshold_method"].text, "empirical");
+  EXPECT_EQ(j["null_maps"].number, 1500);
   EXPECT_EQ(j["updated"].text, "2026-06-01T12:00:00.000Z");
   EXPECT_EQ(j["last_event"].kind, Json::kObject);
   EXPECT_EQ(j["last_event"]["id"].number, 7);
