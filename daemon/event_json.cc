@@ -172,12 +172,7 @@ std::string EventToJson(const DaemonEvent& e) {
   } else {
     json.Null("frame");
   }
-  const std::string time = IsoTimeUtc(e.wall_time);
-  if (time.empty()) {
-    json.Null("time");
-  } else {
-    json.Str("time", time);
-  }
+  json.TimeOrNull("time", IsoTimeUtc(e.wall_time));
   json.Num("monotonic_s", e.monotonic_s);
   if (occluder) {
     json.Num("azimuth_deg", e.azimuth_deg).Num("elevation_deg", e.elevation_deg).Num("extent_deg", e.extent_deg);

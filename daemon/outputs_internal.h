@@ -32,6 +32,10 @@ class JsonObject {
   JsonObject& Num(const char* key, double value) { return Raw(key, JsonNumber(value)); }
   JsonObject& Int(const char* key, long long value) { return Raw(key, std::to_string(value)); }
   JsonObject& Null(const char* key) { return Raw(key, "null"); }
+  // An ISO 8601 time (IsoTimeUtc), or null when there is none ("").
+  JsonObject& TimeOrNull(const char* key, const std::string& iso_time) {
+    return iso_time.empty() ? Null(key) : Str(key, iso_time);
+  }
   JsonObject& Raw(const char* key, const std::string& json) {
     out_ += first_ ? "" : ",";
     first_ = false;

@@ -75,12 +75,7 @@ std::string StatusToJson(const StatusSnapshot& s) {
   } else {
     json.Null("last_event");
   }
-  const std::string updated = IsoTimeUtc(s.updated_wall_time);
-  if (updated.empty()) {
-    json.Null("updated");
-  } else {
-    json.Str("updated", updated);
-  }
+  json.TimeOrNull("updated", IsoTimeUtc(s.updated_wall_time));
   json.Num("updated_wall_time", s.updated_wall_time);
   return json.Done();
 }
