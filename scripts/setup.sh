@@ -41,7 +41,9 @@ fi
 say "building (Release) in build/"
 CMAKE_ARGS=(-G Ninja -DCMAKE_BUILD_TYPE=Release)
 # CI (CI set in the environment) builds with -Werror: a new warning fails the run.
-if [[ -n "${CI:-}" ]]; then CMAKE_ARGS+=(-DUMBRA_WERROR=ON); else CMAKE_ARGS+=(-DUMBRA_WERROR=OFF); fi
+# Otherwise the build keeps what it had (off for a new build), so that a local
+# run after a CI-style one does not change the flags and rebuild everything.
+if [[ -n "${CI:-}" ]]; then CMAKE_ARGS+=(-DUMBRA_WERROR=ON); fi
 # ccache, when installed, makes rebuilds after a checkout cheap; the build does not need it.
 if command -v ccache >/dev/null 2>&1; then CMAKE_ARGS+=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache); fi
 cmake -S "$ROOT" -B "$ROOT/build" "${CMAKE_ARGS[@]}" >/dev/null
