@@ -17,6 +17,7 @@
 #include "estimator/pixel_noise.h"
 #include "estimator/random.h"
 #include "estimator/robust.h"
+#include "tests/estimator/shadow_world.h"
 #include "tests/estimator/small_model.h"
 
 namespace umbra {
@@ -31,45 +32,15 @@ constexpr int kSide = 40;  // 1600 pixels
 constexpr int kReference = 20;
 constexpr double kFalseAlarm = 1e-2;
 
-struct World {
-  Model model = SmallLambertianModel(EnvGrid{8, 16}, 4, kSide, kSide, 8);  // 64 texels
-  Eigen::VectorXd scene, sigma;
-};
+using World = testing::ShadowWorld;
 
 const World& TheWorld() {
-  static const World world = [] {
-    World w;
-    const int m = w.model.kept_pixels();
-    Random rng(1, 1);
-    w.scene.resize(m);
-    w.sigma.resize(m);
-    for (int i = 0; i < m; ++i) {
-      const bool shadow = (i % kSide) < kSide / 3;
-      w.scene[i] = shadow ? 0.1 + 0.1 * rng.Uniform() : 0.3 + 0.5 * rng.Uniform();
-      w.sigma[i] = 0.004 * (shadow ? std::sqrt(6.0) : 1.0);
-    }
-    return w;
-  }();
+  static const World world = testing::MakeShadowWorld(kSide);
   return world;
 }
 
-// A Gaussian scale mixture: N(0, 1) with probability 0.95, N(0, 2.5^2) with
-// 0.05, rescaled to unit variance: kurtosis 5.46.
-double HeavyNoise(Random* rng) {
-  const double s = rng->Uniform() < 0.05 ? 2.5 : 1.0;
-  return s * rng->Gaussian() / std::sqrt(0.95 + 0.05 * 6.25);
-}
-
-// One frame: gain g (1 +- 3% flicker) times (scene + change + noise).
 Eigen::VectorXf Frame(const World& w, std::uint64_t index, const Eigen::VectorXd* change = nullptr) {
-  Random rng(index, 2);
-  const double gain = 1.0 + 0.03 * std::sin(2.1 * static_cast<double>(index));
-  Eigen::VectorXf y(w.scene.size());
-  for (Eigen::Index i = 0; i < y.size(); ++i) {
-    const double clean = w.scene[i] + (change ? (*change)[i] : 0.0);
-    y[i] = static_cast<float>(gain * (clean + w.sigma[i] * HeavyNoise(&rng)));
-  }
-  return y;
+  return testing::ShadowWorldFrame(w, index, change);
 }
 
 double MaxAbs(const Eigen::VectorXd& v) { return v.cwiseAbs().maxCoeff(); }
