@@ -184,6 +184,21 @@ TEST_F(Sequence, StaticCommonSeedReusesTheRenderAndFlickers) {
   EXPECT_GT(std::fabs(mean(1) / first - 1), 0.05) << "the flicker must show (sin(20 pi / 3) = -0.87)";
 }
 
+// The sensor-defect options are checked before anything renders, each bad one named.
+TEST_F(Sequence, BadSensorDefectsAreRefusedByName) {
+  const fs::path spec = dir_ / "defects_spec.yaml";
+  std::ofstream(spec) << "frames: 2\nfps: 30\nkind: static\n";
+  const auto [code, text] =
+      UmbraCaptured({"render", scene_.string(), "--env", env_.string(), "--sequence", spec.string(), "-o",
+                     (dir_ / "defects").string(), "--spp", "4", "--prnu", "2", "--flicker-depth", "1.5",
+                     "--hot-pixels", "-1", "-q"});
+  EXPECT_NE(code, 0);
+  EXPECT_THAT(text, HasSubstr("prnu must be in [0, 0.5], got 2"));
+  EXPECT_THAT(text, HasSubstr("flicker_depth must be in [0, 1), got 1.5"));
+  EXPECT_THAT(text, HasSubstr("hot_pixels"));
+  EXPECT_FALSE(fs::exists(dir_ / "defects" / "recording.yaml"));
+}
+
 TEST_F(Sequence, SpecIsStrict) {
   const fs::path spec = dir_ / "bad.yaml";
   std::ofstream(spec) << "frames: 3\nfps: 5\nkind: drift\namplitude: 0.1\nperiod_s: 2\ncolour: red\n";
