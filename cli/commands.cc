@@ -9,6 +9,7 @@
 #include <CLI/CLI.hpp>
 #include <spdlog/spdlog.h>
 
+#include "cli/albedo_commands.h"
 #include "cli/command_support.h"
 #include "cli/model_commands.h"
 #include "cli/render_commands.h"
@@ -45,6 +46,7 @@ constexpr AddCommands kCommandFamilies[] = {
     AddReportCommand,   // report
     AddSetupCommands,   // calibrate, align
     AddReplayCommands,  // replay
+    AddAlbedoCommands,  // albedo
 };
 
 }  // namespace

@@ -125,21 +125,14 @@ std::vector<std::string> AlbedoOptions::Check(int kept_pixels) const {
   return errors;
 }
 
-double LightingDiversity(const std::vector<AlbedoFrame>& frames) {
-  if (frames.size() < 2) return 0;
-  const Eigen::Index pixels = frames[0].y.rows();
-  std::vector<int> rows;
-  for (int i = 0; i < pixels; ++i) {
-    bool ok = true;
-    for (const AlbedoFrame& f : frames) ok = ok && f.y.rows() == pixels && Valid(f, i);
-    if (ok) rows.push_back(i);
-  }
-  if (rows.empty()) return 0;
-  const Eigen::Index k_frames = static_cast<Eigen::Index>(frames.size());
-  Eigen::MatrixXd y(static_cast<Eigen::Index>(rows.size()), k_frames);
+double LightingDiversity(const std::vector<Eigen::VectorXd>& shadings) {
+  if (shadings.size() < 2) return 0;
+  const Eigen::Index k_frames = static_cast<Eigen::Index>(shadings.size());
+  Eigen::MatrixXd y(shadings[0].size(), k_frames);
   for (Eigen::Index k = 0; k < k_frames; ++k) {
-    for (size_t r = 0; r < rows.size(); ++r)
-      y(static_cast<Eigen::Index>(r), k) = frames[static_cast<size_t>(k)].y.row(rows[r]).cast<double>().mean();
+    if (shadings[static_cast<size_t>(k)].size() != y.rows())
+      throw std::invalid_argument("LightingDiversity: shadings of different lengths");
+    y.col(k) = shadings[static_cast<size_t>(k)];
     const double norm = y.col(k).norm();
     if (norm > 0) y.col(k) /= norm;
   }
@@ -188,8 +181,6 @@ AlbedoResult EstimateAlbedo(const Model& white, const std::vector<AlbedoFrame>& 
   const Eigen::Index pixels = white.kept_pixels();
   const Eigen::MatrixXf& a = white.transport.A[0];
   AlbedoResult result;
-  result.lighting_diversity = LightingDiversity(frames);
-  result.similar_lightings = result.lighting_diversity < o.min_lighting_diversity;
 
   // Frames valid per pixel (fixed).
   std::vector<int> valid_frames(static_cast<size_t>(pixels), 0);
@@ -210,14 +201,20 @@ AlbedoResult EstimateAlbedo(const Model& white, const std::vector<AlbedoFrame>& 
       for (const Eigen::MatrixXd& x : result.env) white_norm += o.scale.albedo * x.norm();
     // (b) closed-form albedo per pixel with the white rows' shading.
     Eigen::VectorXd num = Eigen::VectorXd::Zero(pixels), den = Eigen::VectorXd::Zero(pixels);
+    std::vector<Eigen::VectorXd> shadings;
     for (size_t k = 0; k < frames.size(); ++k) {
       const Eigen::MatrixXd s = (a * result.env[k].cast<float>()).cast<double>();
+      if (t == 0) shadings.push_back(s.rowwise().mean());
       const AlbedoFrame& f = frames[k];
       for (Eigen::Index i = 0; i < pixels; ++i) {
         if (!Valid(f, static_cast<int>(i))) continue;
         num[i] += f.y.row(i).cast<double>().dot(s.row(i));
         den[i] += s.row(i).squaredNorm();
       }
+    }
+    if (t == 0) {
+      result.lighting_diversity = LightingDiversity(shadings);
+      result.similar_lightings = result.lighting_diversity < o.min_lighting_diversity;
     }
     const double den_max = den.maxCoeff();
     double den_sum = 0, rho_sum = 0;

@@ -86,19 +86,22 @@ struct AlbedoResult {
   double env_gain = 1;
   double mean_albedo = 0;              // mean over fitted pixels after the clamp
   int clamped_low = 0, clamped_high = 0;  // fitted pixels at the clamp bounds
-  double lighting_diversity = 0;       // LightingDiversity of the frames
+  double lighting_diversity = 0;       // LightingDiversity of the first solve's shadings
   bool similar_lightings = false;      // lighting_diversity < options.min_lighting_diversity
 };
 
-// The measure of how different the frames' lightings are:
-// sqrt(lambda_2 / lambda_1) of the K x K Gram matrix of the frames as
-// unit-norm columns (channel mean per kept pixel, pixels valid in every
-// frame). 0 when all lightings are proportional (identical or differing only
-// in exposure): then no frame says anything about the albedo the others do
-// not, and the alternation only redistributes the one frame's shading
-// between rho and x. Noise alone gives a floor of about sigma / mean.
-// Returns 0 for fewer than two frames.
-double LightingDiversity(const std::vector<AlbedoFrame>& frames);
+// The measure of how different the frames' lightings are, applied to the
+// model's shading s_k = A x_k of the first env solve (the white rows, any
+// uniform albedo): sqrt(lambda_2 / lambda_1) of the K x K Gram matrix of the
+// shadings as unit-norm columns (channel mean per kept pixel). 0 when all
+// lightings are proportional (identical or differing only in exposure): then
+// no frame says anything about the albedo the others do not, and the
+// alternation only redistributes the one frame's shading between rho and x.
+// The shading rather than the frames themselves, because the regularised
+// solve filters most pixel noise (on the frames, the path tracer's noise at
+// 64 spp alone gave 0.1, as much as different skies). Returns 0 for fewer
+// than two columns.
+double LightingDiversity(const std::vector<Eigen::VectorXd>& shadings);
 
 // The alternation above. `white` must be a one-channel model (built with
 // albedo 1); frames as AlbedoFrame. Throws std::invalid_argument for fewer

@@ -74,5 +74,6 @@ set_tests_properties(include_rule_test PROPERTIES LABELS unit RESOURCE_LOCK buil
 umbra_test(report_test SRCS cli/report/report_test.cc DEPS umbra_cli GTest::gmock LABEL integration)
 umbra_test(report_spec_test SRCS cli/report/spec_test.cc DEPS umbra_cli GTest::gmock)
 umbra_test(albedo_test SRCS estimator/albedo_test.cc DEPS umbra_estimator)
+umbra_test(albedo_cli_test SRCS cli/albedo_cli_test.cc DEPS umbra_cli GTest::gmock LABEL integration)
 umbra_test(report_plots_test SRCS cli/report/plots_test.cc DEPS umbra_cli)
 umbra_test(report_summary_test SRCS cli/report/summary_test.cc DEPS umbra_cli GTest::gmock)

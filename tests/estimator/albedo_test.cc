@@ -160,14 +160,17 @@ TEST(Albedo, FlagsIdenticalAndProportionalLightings) {
   x.push_back(x[0]);        // identical
   x.push_back(2.5 * x[0]);  // the same lighting at another exposure
   const std::vector<AlbedoFrame> same = Frames(white, rho, x);
-  EXPECT_LT(LightingDiversity(same), 1e-3);
   AlbedoOptions o;
   o.iterations = 1;
-  EXPECT_TRUE(EstimateAlbedo(white, same, o).similar_lightings);
+  const AlbedoResult r_same = EstimateAlbedo(white, same, o);
+  EXPECT_LT(r_same.lighting_diversity, 1e-3);
+  EXPECT_TRUE(r_same.similar_lightings);
 
-  const std::vector<AlbedoFrame> different = Frames(white, rho, Lightings(3, white.kept_texels()));
-  EXPECT_GT(LightingDiversity(different), 0.05);
-  EXPECT_FALSE(EstimateAlbedo(white, different, o).similar_lightings);
+  const AlbedoResult r_different = EstimateAlbedo(white, Frames(white, rho, Lightings(3, white.kept_texels())), o);
+  EXPECT_GT(r_different.lighting_diversity, 0.05);
+  EXPECT_FALSE(r_different.similar_lightings);
+  EXPECT_EQ(LightingDiversity({x[0]}), 0);
+  EXPECT_LT(LightingDiversity({x[0], 3.0 * x[0]}), 1e-6);
 }
 
 TEST(Albedo, ExcludedPixelsAreLeftOutOfTheirFrame) {

@@ -1,0 +1,283 @@
+#include "cli/albedo_commands.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <memory>
+#include <sstream>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include <CLI/CLI.hpp>
+#include <spdlog/fmt/fmt.h>
+#include <spdlog/spdlog.h>
+
+#include "cli/command_support.h"
+#include "estimator/albedo.h"
+#include "io/exr_io.h"
+#include "io/image_io.h"
+#include "io/model_file.h"
+#include "io/model_images.h"
+#include "io/scene_file.h"
+
+namespace umbra {
+namespace {
+
+using cli_internal::Log;
+using cli_internal::PreviewPathFor;
+namespace fs = std::filesystem;
+
+struct AlbedoCommandOptions {
+  std::string model;
+  std::vector<std::string> frames;
+  std::string output, model_out, env_out, truth_model, truth_out;
+  std::string reference_patch;  // "U0,V0,U1,V1,ALBEDO"
+  bool allow_non_white = false;
+  AlbedoOptions albedo;
+};
+
+// The model must have been built with albedo 1 everywhere: its rows are then
+// the white transport the alternation scales. The scene it names is loaded to
+// check; a scene that is gone or changed since the build can only be warned about.
+void CheckWhiteScene(const Model& model, bool allow_non_white) {
+  Scene scene;
+  try {
+    scene = LoadScene(model.scene_source);
+  } catch (const std::exception& e) {
+    Log()->warn("cannot check that the model was built with white albedo: its scene '{}' does not load ({})",
+                model.scene_source, e.what());
+    return;
+  }
+  if (scene.hash != model.scene_hash)
+    Log()->warn("scene '{}' changed since the model was built (hash {} -> {}): its albedo is checked as it is now",
+                model.scene_source, model.scene_hash, scene.hash);
+  std::vector<std::string> not_white;
+  for (const Mesh& m : scene.surfaces)
+    if (m.albedo.texture || !(m.albedo.constant.array() == 1.0f).all()) not_white.push_back(m.name);
+  if (not_white.empty()) return;
+  std::string names;
+  for (const std::string& n : not_white) names += (names.empty() ? "" : ", ") + n;
+  const std::string message = fmt::format(
+      "model '{}' was not built with white albedo: surfaces {} of '{}' have albedo other than 1, so the "
+      "estimate would be relative to those values (set `albedo: 1` on every surface and rebuild{})",
+      model.scene_source, names, model.scene_source, allow_non_white ? "" : ", or pass --allow-non-white");
+  if (!allow_non_white) throw std::runtime_error(message);
+  Log()->warn("{}", message);
+}
+
+// "U0,V0,U1,V1,ALBEDO": model pixels u in [U0, U1), v in [V0, V1) of known
+// albedo -> kept-pixel indices.
+void ParseReferencePatch(const std::string& spec, const Transport& t, AlbedoScale* scale) {
+  std::vector<double> v;
+  std::stringstream ss(spec);
+  std::string item;
+  while (std::getline(ss, item, ',')) {
+    try {
+      size_t used = 0;
+      v.push_back(std::stod(item, &used));
+      if (used != item.size()) throw std::invalid_argument(item);
+    } catch (const std::exception&) {
+      throw std::runtime_error(fmt::format("--reference-patch '{}': '{}' is not a number", spec, item));
+    }
+  }
+  if (v.size() != 5)
+    throw std::runtime_error(fmt::format("--reference-patch '{}': expected U0,V0,U1,V1,ALBEDO (model pixels)", spec));
+  const int u0 = static_cast<int>(v[0]), v0 = static_cast<int>(v[1]), u1 = static_cast<int>(v[2]),
+            v1 = static_cast<int>(v[3]);
+  if (!(u0 >= 0 && v0 >= 0 && u1 > u0 && v1 > v0 && u1 <= t.image_width && v1 <= t.image_height))
+    throw std::runtime_error(fmt::format("--reference-patch '{}': the rectangle must lie within the {}x{} model image",
+                                         spec, t.image_width, t.image_height));
+  scale->albedo = v[4];
+  scale->patch.clear();
+  for (int row = v0; row < v1; ++row)
+    for (int col = u0; col < u1; ++col) {
+      const auto it = std::lower_bound(t.kept_pixels.begin(), t.kept_pixels.end(), row * t.image_width + col);
+      if (it != t.kept_pixels.end() && *it == row * t.image_width + col)
+        scale->patch.push_back(static_cast<int>(it - t.kept_pixels.begin()));
+    }
+  if (scale->patch.empty())
+    throw std::runtime_error(fmt::format("--reference-patch '{}': no kept model pixel lies in it", spec));
+}
+
+void WriteAlbedo(const std::string& path, const Model& white, const AlbedoResult& r,
+                 const std::map<std::string, std::string>& attributes) {
+  const Transport& t = white.transport;
+  EnvImage image = EnvImage::Zeros(t.image_height, t.image_width, 1);
+  image.mask.assign(static_cast<size_t>(t.image_width) * t.image_height, 0);
+  Eigen::MatrixXf values = Eigen::MatrixXf::Zero(static_cast<Eigen::Index>(image.mask.size()), 1);
+  for (size_t i = 0; i < t.kept_pixels.size(); ++i) {
+    const int p = t.kept_pixels[i];
+    image.data[static_cast<size_t>(p)] = static_cast<float>(r.albedo[static_cast<Eigen::Index>(i)]);
+    values(p, 0) = image.data[static_cast<size_t>(p)];
+    image.mask[static_cast<size_t>(p)] = r.fitted[i];
+  }
+  WriteEnvExr(path, image, attributes);
+  const int scale = std::max(1, 256 / std::max(t.image_width, t.image_height));
+  WriteModelImagePng(PreviewPathFor(path), values, t.image_width, t.image_height, image.mask, PreviewKind::kAbsolute,
+                     scale);
+}
+
+// Channel mean of a [texels x C] env estimate.
+Eigen::VectorXd Grey(const Eigen::MatrixXd& x) { return x.rowwise().mean(); }
+
+// The evaluation against a model of the true scene (same geometry and seed):
+// albedo error after the scale fit, and env maps against the true model's.
+void CompareWithTruth(const std::string& truth_path, const std::string& truth_out, const Model& white, const std::vector<AlbedoFrame>& frames,
+                      const AlbedoResult& r, const NonNegativeOptions& solver) {
+  const Model truth = LoadModel(truth_path);
+  const Eigen::VectorXd true_albedo = RowAlbedoRatio(white, truth);
+  const double albedo_error = RelativeRmsAfterScale(r.albedo, true_albedo, r.fitted);
+  const Eigen::VectorXd uniform = Eigen::VectorXd::Ones(true_albedo.size());
+  const double uniform_error = RelativeRmsAfterScale(uniform, true_albedo, r.fitted);
+  std::printf("truth %s: albedo relative RMS after the scale fit %.4f (a uniform albedo: %.4f) over %d fitted pixels\n",
+              truth_path.c_str(), albedo_error, uniform_error,
+              static_cast<int>(std::count(r.fitted.begin(), r.fitted.end(), 1)));
+  double worst = 0, worst_white = 0;
+  // The oracle: step (b) once with the true model's env maps, the best the
+  // per-pixel fit can do when the lightings are right (what is left is model
+  // error: interreflections, the env map's resolution, noise).
+  Eigen::VectorXd num = Eigen::VectorXd::Zero(true_albedo.size()), den = num;
+  for (size_t k = 0; k < frames.size(); ++k) {
+    Eigen::MatrixXd x_true, x_white;
+    NonNegativeReport report;
+    if (!EstimateNonNegative(truth, frames[k].y, frames[k].valid, solver, &x_true, &report).ok() ||
+        !EstimateNonNegative(white, frames[k].y, frames[k].valid, solver, &x_white, &report).ok())
+      throw std::runtime_error(fmt::format("frame {}: the comparison solve failed", k));
+    const Eigen::MatrixXd shading = (white.transport.A[0] * x_true.cast<float>()).cast<double>();
+    for (Eigen::Index i = 0; i < num.size(); ++i)
+      if (frames[k].valid.empty() || frames[k].valid[static_cast<size_t>(i)]) {
+        num[i] += frames[k].y.row(i).cast<double>().dot(shading.row(i));
+        den[i] += shading.row(i).squaredNorm();
+      }
+    const double e = RelativeRmsAfterScale(Grey(r.env[k]), Grey(x_true), {});
+    const double e_white = RelativeRmsAfterScale(Grey(x_white), Grey(x_true), {});
+    worst = std::max(worst, e);
+    worst_white = std::max(worst_white, e_white);
+    std::printf("  frame %zu: env relative RMSE after the scale fit against the true-albedo model %.4f "
+                "(white model: %.4f)\n",
+                k, e, e_white);
+  }
+  const Eigen::VectorXd oracle = num.cwiseQuotient(den.cwiseMax(1e-300));
+  const double oracle_error = RelativeRmsAfterScale(oracle, true_albedo, r.fitted);
+  std::printf("truth summary: albedo_rel_rms %.4f uniform_rel_rms %.4f oracle_rel_rms %.4f env_rel_rmse_max %.4f "
+              "white_env_rel_rmse_max %.4f\n",
+              albedo_error, uniform_error, oracle_error, worst, worst_white);
+  if (!truth_out.empty()) {
+    AlbedoResult t = r;
+    t.albedo = true_albedo;
+    WriteAlbedo(truth_out, white, t, {{"kind", "true albedo factor (row sums of the true model / the white model)"}});
+    std::printf("wrote %s: the true albedo factor\n", truth_out.c_str());
+  }
+}
+
+int RunAlbedo(const AlbedoCommandOptions& o) {
+  const Model white = LoadModel(o.model);
+  CheckWhiteScene(white, o.allow_non_white);
+  AlbedoOptions options = o.albedo;
+  if (!o.reference_patch.empty()) ParseReferencePatch(o.reference_patch, white.transport, &options.scale);
+  std::vector<AlbedoFrame> frames;
+  for (const std::string& path : o.frames) {
+    const ModelFrame frame = LoadFrameForModel(white, path);
+    if (frame.invalid_model > 0)
+      Log()->warn("frame '{}': {} model pixels excluded ({} saturated and {} invalid native pixels)", path,
+                  frame.invalid_model, frame.saturated_native, frame.invalid_native);
+    AlbedoFrame f;
+    f.y = GatherKeptPixels(white.transport, frame, &f.valid);
+    // Linear EXR frames get no saturation test, and a clipped pixel reads
+    // the same whatever its albedo: flattened patches in the estimate.
+    const float peak = f.y.maxCoeff();
+    const Eigen::Index at_peak = (f.y.array() >= 0.999f * peak).rowwise().any().count();
+    if (peak > 0 && at_peak > f.y.rows() / 100)
+      Log()->warn("frame '{}': {} of {} kept pixels sit at its largest value {:.4g}: clipped? Clipped pixels bias "
+                  "the albedo; expose the frames lower",
+                  path, at_peak, f.y.rows(), peak);
+    frames.push_back(std::move(f));
+  }
+  const auto start = std::chrono::steady_clock::now();
+  const AlbedoResult r = EstimateAlbedo(white, frames, options);
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  if (r.similar_lightings)
+    Log()->warn("the {} lightings are too similar to tell albedo from shading: lighting diversity {:.3g} "
+                "(sqrt(lambda2 / lambda1) of the Gram matrix of the frames' model shadings A x_k; 0 = proportional lightings) is below {:.3g}; "
+                "use frames under clearly different skies",
+                frames.size(), r.lighting_diversity, options.min_lighting_diversity);
+  for (size_t k = 0; k < r.env_reports.size(); ++k)
+    if (!r.env_reports[k].converged)
+      Log()->warn("frame {}: the final env solve stopped at the ADMM iteration cap ({})", k,
+                  r.env_reports[k].iterations);
+  const int fitted = static_cast<int>(std::count(r.fitted.begin(), r.fitted.end(), 1));
+  std::map<std::string, std::string> attributes = MapAttributes(white, "albedo");
+  attributes["albedo_mean"] = fmt::format("{:.6g}", r.mean_albedo);
+  attributes["albedo_convention"] =
+      options.scale.patch.empty() ? "mean over fitted pixels" : "mean over the reference patch " + o.reference_patch;
+  attributes["albedo_iterations"] = std::to_string(r.iterations);
+  attributes["albedo_frames"] = std::to_string(frames.size());
+  WriteAlbedo(o.output, white, r, attributes);
+  std::string changes;
+  for (double c : r.changes) changes += fmt::format("{}{:.2g}", changes.empty() ? "" : ", ", c);
+  std::printf("wrote %s and %s (%zu frames, %.1f s)\n", o.output.c_str(), PreviewPathFor(o.output).c_str(),
+              frames.size(), seconds);
+  std::printf("  %d albedo updates (%s), relative changes %s\n", r.iterations,
+              r.converged ? fmt::format("stopped: change below {:.1e}", options.tolerance).c_str()
+                          : "stopped at the iteration count",
+              changes.c_str());
+  std::printf("  fitted %d of %d kept pixels (%d clamped at %.2f, %d at %.2f); the others set to the mean\n", fitted,
+              white.kept_pixels(), r.clamped_low, options.min_albedo, r.clamped_high, options.max_albedo);
+  std::printf("  scale: %s = %.4g (last update scaled by %.4g); env maps are %.4g x the white model's\n",
+              options.scale.patch.empty() ? "mean albedo of the fitted pixels" : "mean albedo of the reference patch",
+              options.scale.albedo, r.scale, r.env_gain);
+  std::printf("  lighting diversity %.3g%s\n", r.lighting_diversity, r.similar_lightings ? " (too similar)" : "");
+  if (!o.model_out.empty()) {
+    Model out = r.model;
+    // Not the scene's own model: `umbra build` must never take it as up to date.
+    out.scene_hash = white.scene_hash + "+albedo";
+    SaveModel(out, o.model_out);
+    std::printf("wrote %s: the model with A's rows scaled by the albedo (%s)\n", o.model_out.c_str(),
+                out.factor_note.c_str());
+  }
+  if (!o.env_out.empty()) {
+    fs::create_directories(o.env_out);
+    for (size_t k = 0; k < r.env.size(); ++k) {
+      const std::string path = (fs::path(o.env_out) / fmt::format("env_{}.exr", k)).string();
+      const EnvImage map = KeptToEnvImage(white.transport, r.env[k]);
+      WriteEnvExr(path, map, MapAttributes(r.model, "absolute"));
+      WriteEnvPreviewPng(PreviewPathFor(path), map, PreviewKind::kAbsolute);
+    }
+    std::printf("wrote %zu env maps to %s\n", r.env.size(), o.env_out.c_str());
+  }
+  if (!o.truth_model.empty()) CompareWithTruth(o.truth_model, o.truth_out, white, frames, r, options.solver);
+  return 0;
+}
+
+}  // namespace
+
+void AddAlbedoCommands(CLI::App& app, std::function<int()>& run) {
+  auto o = std::make_shared<AlbedoCommandOptions>();
+  auto* a = app.add_subcommand("albedo",
+                               "per-pixel albedo of a white-albedo model from K >= 2 frames under different lightings");
+  a->add_option("model", o->model, "model built with albedo 1 on every surface")->required();
+  a->add_option("frames", o->frames, "frames under different lightings (at least 2)")->required();
+  a->add_option("-o,--output", o->output, "albedo EXR in model-image space (a PNG preview is written next to it)")
+      ->required();
+  a->add_option("--model-out", o->model_out, "also write the model with A's rows scaled by the albedo");
+  a->add_option("--env-out", o->env_out, "also write each frame's env map (DIR/env_K.exr)");
+  a->add_option("--iterations", o->albedo.iterations, "albedo updates (default 3)")->check(CLI::PositiveNumber);
+  a->add_option("--tolerance", o->albedo.tolerance, "stop earlier when the relative change of the albedo is below this")
+      ->check(CLI::Range(0.0, 1.0));
+  a->add_option("--mean-albedo", o->albedo.scale.albedo, "scale convention: mean albedo of the fitted pixels")
+      ->check(CLI::Range(1e-6, 1.0));
+  a->add_option("--reference-patch", o->reference_patch,
+                "scale convention instead: U0,V0,U1,V1,ALBEDO, model pixels [U0,U1) x [V0,V1) of known albedo")
+      ->excludes("--mean-albedo");
+  a->add_option("--prior-weight", o->albedo.prior_weight, "ridge towards the mean, relative to the mean shading")
+      ->check(CLI::NonNegativeNumber);
+  a->add_option("--truth-model", o->truth_model,
+                "evaluate against a model built from the true scene (same geometry and seed)");
+  a->add_option("--truth-out", o->truth_out, "with --truth-model: also write the true albedo factor as an EXR");
+  a->add_flag("--allow-non-white", o->allow_non_white, "warn instead of refusing a model not built with albedo 1");
+  a->callback([o, &run] { run = [o] { return RunAlbedo(*o); }; });
+}
+
+}  // namespace umbra

@@ -1,0 +1,38 @@
+#!/usr/bin/env bash
+# The albedo evaluation of docs/ALBEDO.md: builds the white and the true
+# model of scenes/eval/albedo, path-traces the true scene under four HDRIs
+# (4 bounces, 128 spp, independent seeds, exposures that keep every frame
+# below the clip level), estimates the albedo from them with `umbra albedo`
+# and scores it against the true scene's model. Then the same from frames
+# rendered direct-only (--max-bounces 0), which separates what the
+# interreflections cost from what the alternation costs.
+# Usage: scripts/eval_albedo.sh [OUT_DIR (default out/albedo)] [ITERATIONS (default 3)]
+set -euo pipefail
+cd "$(dirname "$0")/.."
+OUT=${1:-out/albedo}
+ITERATIONS=${2:-3}
+UMBRA=${UMBRA:-build/cli/umbra}
+mkdir -p "$OUT"
+"$UMBRA" build scenes/eval/albedo/white.yaml -o "$OUT/white.model" -q
+"$UMBRA" build scenes/eval/albedo/true.yaml -o "$OUT/true.model" -q
+# HDRI:exposure (radiance -> image value; each frame's brightest pixels stay below 1).
+LIGHTS="park:0.5 sunset:0.6 studio:0.08 city:0.5"
+for BOUNCES in 4 0; do
+  FRAMES=()
+  SEED=100
+  for LIGHT in $LIGHTS; do
+    HDRI=${LIGHT%%:*}
+    EXPOSURE=${LIGHT##*:}
+    SEED=$((SEED + 1))
+    FRAME="$OUT/frame_${HDRI}_b${BOUNCES}.exr"
+    if [ ! -f "$FRAME" ]; then
+      "$UMBRA" render scenes/eval/albedo/true.yaml --env "assets/hdri/$HDRI.exr" -o "$FRAME" --linear --spp 128 \
+        --max-bounces "$BOUNCES" --exposure "$EXPOSURE" --seed "$SEED" -q
+    fi
+    FRAMES+=("$FRAME")
+  done
+  echo "== frames with $BOUNCES bounces, $ITERATIONS albedo updates"
+  "$UMBRA" albedo "$OUT/white.model" "${FRAMES[@]}" -o "$OUT/albedo_b${BOUNCES}.exr" \
+    --model-out "$OUT/albedo_b${BOUNCES}.model" --env-out "$OUT/env_b${BOUNCES}" --iterations "$ITERATIONS" \
+    --truth-model "$OUT/true.model" --truth-out "$OUT/true_albedo.exr"
+done

@@ -1,0 +1,185 @@
+// `umbra albedo` end to end on a tiny version of the evaluation scene
+// (scenes/eval/albedo): the bunny at 0.6 on the patched, striped ground
+// texture, path-traced with 4 bounces under three HDRIs with independent
+// seeds, against a model built from the white twin. Checks the outputs, that
+// the estimate beats a uniform albedo against the true scene's model, and the
+// refusals (one frame, a model not built with white albedo) and the warning
+// for lightings that are too similar.
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <regex>
+#include <string>
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include "io/exr_io.h"
+#include "io/model_file.h"
+#include "tests/support/test_support.h"
+#include "tests/support/umbra_cli.h"
+
+namespace umbra {
+namespace {
+
+namespace fs = std::filesystem;
+using ::testing::HasSubstr;
+using ::testing::Not;
+using testing::UmbraCaptured;
+
+// The evaluation scene at a 64x64 camera and a 32x32 model, env 16x32.
+std::string Scene(const fs::path& bunny, const fs::path& texture, bool white) {
+  const std::string bunny_albedo = white ? "1" : "0.6";
+  const std::string ground_albedo =
+      white ? "1" : "{texture: " + texture.string() + ", encoding: linear}";
+  return "camera:\n  width: 64\n  height: 64\n  fx: 175.0\n  fy: 175.0\n  cx: 31.5\n  cy: 31.5\n"
+         "  R: [[1.0, 0.0, 0.0], [0.0, -0.64278761, -0.766044443], [0.0, 0.766044443, -0.64278761]]\n"
+         "  t: [0.0, 0.068944, 1.257850885]\n"
+         "model:\n  width: 32\n  height: 32\n  env: {height: 16, width: 32}\n  samples_per_pixel: 4\n"
+         "  samples_per_texel: 8\n  bounces: 0\n  seed: 1\n"
+         "surfaces:\n  - mesh: " + bunny.string() + "\n    name: bunny\n    albedo: " + bunny_albedo + "\n"
+         "  - plane: {center: [0, 0, 0], normal: [0, 0, 1], size: 1.6}\n    name: ground\n    albedo: " +
+         ground_albedo + "\n"
+         "regularization: {lambda_s: 1.0, lambda_r: 1.0e-2}\n"
+         "input: {encoding: linear, mono: true}\n";
+}
+
+double Field(const std::string& text, const std::string& name) {
+  std::smatch m;
+  if (!std::regex_search(text, m, std::regex(name + " ([0-9.eE+-]+)"))) return -1;
+  return std::stod(m[1]);
+}
+
+// Radiance -> image value per HDRI, keeping each frame below the clip level
+// (a clipped pixel reads the same whatever its albedo).
+constexpr const char* kExposures[] = {"0.5", "0.6", "0.5"};
+
+class AlbedoCli : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    std::string reason;
+    const fs::path bunny = testing::AssetPath("bunny.ply", &reason);
+    for (const char* h : {"park", "sunset", "city"}) {  // exposures in kExposures
+      hdris_.push_back(testing::AssetPath(std::string("hdri/") + h + ".exr", &reason));
+      if (hdris_.back().empty()) asset_missing_ = true;
+    }
+    skip_reason_ = reason;
+    if (bunny.empty() || asset_missing_) return;
+    dir_ = testing::ScratchDir("albedo_cli");
+    const fs::path texture = testing::SourceDir() / "scenes/eval/albedo/ground_albedo.png";
+    std::ofstream(dir_ / "white.yaml") << Scene(bunny, texture, true);
+    std::ofstream(dir_ / "true.yaml") << Scene(bunny, texture, false);
+    for (const char* kind : {"white", "true"}) {
+      const auto [code, text] = UmbraCaptured({"build", (dir_ / (std::string(kind) + ".yaml")).string(), "-o",
+                                               (dir_ / (std::string(kind) + ".model")).string(), "-q"});
+      if (code != 0) setup_error_ += text;
+    }
+    for (size_t k = 0; k < hdris_.size(); ++k) {
+      const fs::path frame = dir_ / ("frame_" + std::to_string(k) + ".exr");
+      const auto [code, text] = UmbraCaptured({"render", (dir_ / "true.yaml").string(), "--env", hdris_[k].string(),
+                                               "-o", frame.string(), "--linear", "--spp", "64", "--max-bounces", "4",
+                                               "--exposure", kExposures[k], "--seed", std::to_string(11 + k), "-q"});
+      if (code != 0) setup_error_ += text;
+      frames_.push_back(frame.string());
+    }
+  }
+  static void TearDownTestSuite() {
+    if (!dir_.empty()) fs::remove_all(dir_);
+  }
+  void SetUp() override {
+    if (dir_.empty()) {
+      if (!skip_reason_.empty()) GTEST_SKIP() << skip_reason_;
+      FAIL() << "assets missing (see above)";
+    }
+    ASSERT_TRUE(setup_error_.empty()) << setup_error_;
+  }
+
+  static inline fs::path dir_;
+  static inline std::vector<fs::path> hdris_;
+  static inline std::vector<std::string> frames_;
+  static inline std::string skip_reason_, setup_error_;
+  static inline bool asset_missing_ = false;
+};
+
+TEST_F(AlbedoCli, EstimatesTheAlbedoBetterThanAUniformOneAndWritesAUsableModel) {
+  const fs::path out = dir_ / "albedo.exr", model_out = dir_ / "albedo.model";
+  std::vector<std::string> args = {"albedo", (dir_ / "white.model").string()};
+  args.insert(args.end(), frames_.begin(), frames_.end());
+  args.insert(args.end(), {"-o", out.string(), "--model-out", model_out.string(), "--truth-model",
+                           (dir_ / "true.model").string()});
+  const auto [code, text] = UmbraCaptured(args);
+  ASSERT_EQ(code, 0) << text;
+  EXPECT_THAT(text, HasSubstr("3 albedo updates"));
+  EXPECT_THAT(text, Not(HasSubstr("too similar")));
+  const double error = Field(text, "albedo_rel_rms"), uniform = Field(text, "uniform_rel_rms");
+  ASSERT_GT(error, 0) << text;
+  ASSERT_GT(uniform, 0) << text;
+  // The texture's patches and stripe: a uniform albedo is far off; the
+  // estimate must remove most of that (figures in docs/ALBEDO.md).
+  EXPECT_LT(error, 0.7 * uniform) << text;
+
+  const EnvImage albedo = ReadExr(out.string());
+  ASSERT_EQ(albedo.width, 32);
+  ASSERT_EQ(albedo.height, 32);
+  ASSERT_EQ(albedo.channels, 1);
+  EXPECT_TRUE(fs::exists(dir_ / "albedo.png"));
+  float lo = 1, hi = 0;
+  for (float v : albedo.data) {
+    lo = std::min(lo, v);
+    hi = std::max(hi, v);
+  }
+  EXPECT_GE(lo, 0.02f);
+  EXPECT_LE(hi, 1.0f);
+
+  // The written model is the white one with each row scaled by the albedo.
+  const Model white = LoadModel((dir_ / "white.model").string());
+  const Model scaled = LoadModel(model_out.string());
+  ASSERT_EQ(scaled.transport.kept_pixels, white.transport.kept_pixels);
+  ASSERT_EQ(scaled.transport.kept_texels, white.transport.kept_texels);
+  EXPECT_NE(scaled.scene_hash, white.scene_hash);
+  for (size_t i = 0; i < white.transport.kept_pixels.size(); i += 37) {
+    const int p = white.transport.kept_pixels[i];
+    const Eigen::VectorXf expected = white.transport.A[0].row(static_cast<Eigen::Index>(i)) * albedo.data[p];
+    EXPECT_LT((scaled.transport.A[0].row(static_cast<Eigen::Index>(i)).transpose() - expected).norm(),
+              1e-6f * (expected.norm() + 1e-20f))
+        << "pixel " << p;
+  }
+  // ... and the other commands take it: `umbra estimate` solves a frame with it.
+  const auto [estimate_code, estimate_text] =
+      UmbraCaptured({"estimate", model_out.string(), frames_[0], "-o", (dir_ / "env.exr").string()});
+  EXPECT_EQ(estimate_code, 0) << estimate_text;
+}
+
+TEST_F(AlbedoCli, RefusesOneFrame) {
+  const auto [code, text] =
+      UmbraCaptured({"albedo", (dir_ / "white.model").string(), frames_[0], "-o", (dir_ / "one.exr").string()});
+  EXPECT_EQ(code, 1);
+  EXPECT_THAT(text, HasSubstr("at least 2 frames"));
+  EXPECT_FALSE(fs::exists(dir_ / "one.exr"));
+}
+
+TEST_F(AlbedoCli, RefusesAModelNotBuiltWithWhiteAlbedo) {
+  const auto [code, text] = UmbraCaptured({"albedo", (dir_ / "true.model").string(), frames_[0], frames_[1], "-o",
+                                           (dir_ / "nonwhite.exr").string()});
+  EXPECT_EQ(code, 1);
+  EXPECT_THAT(text, HasSubstr("not built with white albedo"));
+  EXPECT_THAT(text, HasSubstr("bunny, ground"));
+}
+
+TEST_F(AlbedoCli, WarnsWhenTheLightingsAreTheSame) {
+  // The same HDRI rendered twice with independent seeds: only noise differs.
+  const fs::path again = dir_ / "frame_0_again.exr";
+  const auto [render_code, render_text] =
+      UmbraCaptured({"render", (dir_ / "true.yaml").string(), "--env", hdris_[0].string(), "-o", again.string(),
+                     "--linear", "--spp", "64", "--max-bounces", "4", "--exposure", kExposures[0], "--seed", "99",
+                     "-q"});
+  ASSERT_EQ(render_code, 0) << render_text;
+  const auto [code, text] = UmbraCaptured({"albedo", (dir_ / "white.model").string(), frames_[0], again.string(),
+                                           "-o", (dir_ / "same.exr").string(), "--iterations", "1"});
+  EXPECT_EQ(code, 0) << text;
+  EXPECT_THAT(text, HasSubstr("too similar"));
+  EXPECT_THAT(text, HasSubstr("lighting diversity"));
+}
+
+}  // namespace
+}  // namespace umbra
