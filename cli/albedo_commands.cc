@@ -273,6 +273,8 @@ void AddAlbedoCommands(CLI::App& app, std::function<int()>& run) {
       ->excludes("--mean-albedo");
   a->add_option("--prior-weight", o->albedo.prior_weight, "ridge towards the mean, relative to the mean shading")
       ->check(CLI::NonNegativeNumber);
+  a->add_option("--relaxation", o->albedo.relaxation, "over-relaxation of the albedo updates after the first (1 = none)")
+      ->check(CLI::Range(1.0, 3.0));
   a->add_option("--truth-model", o->truth_model,
                 "evaluate against a model built from the true scene (same geometry and seed)");
   a->add_option("--truth-out", o->truth_out, "with --truth-model: also write the true albedo factor as an EXR");

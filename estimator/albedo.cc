@@ -115,6 +115,8 @@ std::vector<std::string> AlbedoOptions::Check(int kept_pixels) const {
     errors.push_back(fmt::format("need 0 < min_albedo < max_albedo <= 1, got {} and {}", min_albedo, max_albedo));
   if (!(scale.albedo > 0 && scale.albedo <= 1))
     errors.push_back(fmt::format("the reference albedo must be in (0, 1], got {}", scale.albedo));
+  if (!(relaxation >= 1 && relaxation <= 3))
+    errors.push_back(fmt::format("relaxation must be in [1, 3], got {}", relaxation));
   if (!(min_relative_shading >= 0 && min_relative_shading < 1))
     errors.push_back(fmt::format("min_relative_shading must be in [0, 1), got {}", min_relative_shading));
   for (int i : scale.patch)
@@ -233,7 +235,14 @@ AlbedoResult EstimateAlbedo(const Model& white, const std::vector<AlbedoFrame>& 
     Eigen::VectorXd raw = Eigen::VectorXd::Constant(pixels, current_mean);
     for (Eigen::Index i = 0; i < pixels; ++i)
       if (result.fitted[static_cast<size_t>(i)]) raw[i] = (num[i] + mu * current_mean) / (den[i] + mu);
-    const Scaled s = ApplyScaleConvention(raw, result.fitted, o);
+    Scaled s = ApplyScaleConvention(raw, result.fitted, o);
+    if (o.relaxation != 1.0 && t > 0) {
+      // Over-relaxation: the alternation creeps along the flat directions of
+      // the bilinear problem (each update a roughly constant fraction of the
+      // last), so the step is extrapolated; the convention and clamp again.
+      Eigen::VectorXd extrapolated = rho + o.relaxation * (s.albedo - rho);
+      s = ApplyScaleConvention(extrapolated.cwiseMax(0.0), result.fitted, o);
+    }
     Eigen::VectorXd next = s.albedo;
     for (Eigen::Index i = 0; i < pixels; ++i)
       if (!result.fitted[static_cast<size_t>(i)]) next[i] = s.mean;

@@ -51,6 +51,9 @@ struct AlbedoOptions {
   // towards the mean, which keeps weakly lit pixels near it. >= 0.
   double prior_weight = 1e-3;
   double min_albedo = 0.02, max_albedo = 1.0;  // clamp after scaling
+  // Updates after the first move rho by this multiple of the closed-form
+  // step (1 = plain alternation; in [1, 3]).
+  double relaxation = 1.0;
   // A pixel is fitted when lit (sum_k |s_ik|^2 above this fraction of the
   // largest) and valid in at least two frames; the others get the mean and
   // are left out of the env solves after the first (their factor is a guess).

@@ -101,6 +101,22 @@ TEST(Albedo, RecoversAlbedoAndLightingWithoutNoise) {
   EXPECT_NEAR(r.env_gain, 1.0 / rho.mean(), 0.2 / rho.mean());
 }
 
+TEST(Albedo, OverRelaxationReachesTheSameAnswerInFewerUpdates) {
+  const Model white = WhiteModel();
+  const Eigen::VectorXd rho = TrueAlbedo(white.kept_pixels());
+  const std::vector<AlbedoFrame> frames = Frames(white, rho, Lightings(3, white.kept_texels()));
+  AlbedoOptions o = Exact();
+  o.scale.albedo = rho.mean();
+  const AlbedoResult plain = EstimateAlbedo(white, frames, o);
+  o.relaxation = 1.8;
+  const AlbedoResult relaxed = EstimateAlbedo(white, frames, o);
+  EXPECT_TRUE(relaxed.converged);
+  EXPECT_LT(((relaxed.albedo - rho).array() / rho.array()).abs().maxCoeff(), 1e-4);
+  EXPECT_LT(relaxed.iterations, plain.iterations);
+  o.relaxation = 0.5;
+  EXPECT_THROW(EstimateAlbedo(white, frames, o), std::invalid_argument);
+}
+
 TEST(Albedo, ScaleConventionFixesMeanOrReferencePatch) {
   const Model white = WhiteModel();
   const Eigen::VectorXd rho = TrueAlbedo(white.kept_pixels());
