@@ -114,9 +114,11 @@ TEST_F(AlbedoCli, EstimatesTheAlbedoBetterThanAUniformOneAndWritesAUsableModel) 
   const double error = Field(text, "albedo_rel_rms"), uniform = Field(text, "uniform_rel_rms");
   ASSERT_GT(error, 0) << text;
   ASSERT_GT(uniform, 0) << text;
+  std::printf("albedo relative RMS %.4f, uniform albedo %.4f, oracle %.4f\n", error, uniform,
+              Field(text, "oracle_rel_rms"));
   // The texture's patches and stripe: a uniform albedo is far off; the
   // estimate must remove most of that (figures in docs/ALBEDO.md).
-  EXPECT_LT(error, 0.7 * uniform) << text;
+  EXPECT_LT(error, 0.5 * uniform) << text;  // measured: 0.092 against 0.273
 
   const EnvImage albedo = ReadExr(out.string());
   ASSERT_EQ(albedo.width, 32);
