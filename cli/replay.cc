@@ -188,7 +188,8 @@ void ScoreFrames(const std::vector<FrameResult>& results, const std::vector<Trut
   std::ofstream csv(csv_path);
   csv << "frame,time_s,kind,gain,excluded_pixels,solve_ms,total_ms,blobs,peak_azimuth_deg,peak_elevation_deg,peak_score,"
          "single_azimuth_deg,single_elevation_deg,single_score,event_id,event_azimuth_deg,event_elevation_deg,"
-         "truth_azimuth_deg,truth_elevation_deg,error_deg\n";
+         "truth_azimuth_deg,truth_elevation_deg,error_deg,residual_q_dy,residual_q_r,residual_region_ratio,explained,"
+         "unexplained\n";
   for (size_t k = 0; k < results.size(); ++k) {
     const FrameResult& r = results[k];
     const long i = r.index;
@@ -257,7 +258,10 @@ void ScoreFrames(const std::vector<FrameResult>& results, const std::vector<Trut
         << (r.single_peak ? Num(r.single_peak->score, 2) : "") << ',' << (best ? std::to_string(best->id) : "") << ','
         << (best ? Num(best->blob.azimuth_deg, 2) : "") << ',' << (best ? Num(best->blob.elevation_deg, 2) : "")
         << ',' << (t.present ? Num(t.azimuth_deg, 2) : "") << ',' << (t.present ? Num(t.elevation_deg, 2) : "")
-        << ',' << Num(err, 2) << '\n';
+        << ',' << Num(err, 2) << ',' << Num(r.residual_q_dy, 4) << ','
+        << (r.residual_tested ? Num(r.residual_q_r, 4) : "") << ','
+        << (r.unexplained ? Num(r.residual_region_ratio, 4) : "") << ','
+        << (r.unexplained ? Num(r.residual_explained, 3) : "") << ',' << (r.unexplained ? 1 : 0) << '\n';
   }
   csv.close();
 }

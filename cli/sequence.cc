@@ -51,7 +51,8 @@ SequenceSpec LoadSequenceSpec(const std::string& path) {
   // The kind decides which other keys are allowed, so it is read first.
   const std::optional<YamlValue> kind_value = root.Peek("kind");
   if (!kind_value) throw ConfigError(path, root.line, "kind", "required key is missing");
-  const std::string kind = kind_value->Enum({"distant_occluder", "walking_occluder", "drift", "jump", "static"});
+  const std::string kind =
+      kind_value->Enum({"distant_occluder", "walking_occluder", "drift", "jump", "static", "near_object"});
   std::vector<std::string> allowed = {"frames", "fps", "start_time", "kind", "render_seed"};
   std::vector<std::string> required;
   if (kind == "distant_occluder") {
@@ -63,6 +64,10 @@ SequenceSpec LoadSequenceSpec(const std::string& path) {
     spec.kind = SequenceKind::kWalkingOccluder;
     required = {"path_start", "path_end"};
     for (const char* k : {"height_m", "radius_m", "albedo", "ground_z", "present_frames"}) allowed.push_back(k);
+  } else if (kind == "near_object") {
+    spec.kind = SequenceKind::kNearObject;
+    required = {"box_center", "box_size_m"};
+    for (const char* k : {"albedo", "ground_z", "present_frames"}) allowed.push_back(k);
   } else if (kind == "drift") {
     spec.kind = SequenceKind::kDrift;
     required = {"amplitude", "period_s"};
@@ -129,6 +134,21 @@ SequenceSpec LoadSequenceSpec(const std::string& path) {
       spec.factor = number("factor");
       if (!(spec.factor >= 0)) fail("factor", "must be >= 0");
       break;
+    case SequenceKind::kNearObject: {
+      spec.box_center = top.Require("box_center").Pair();
+      const YamlValue size = top.Require("box_size_m");
+      if (!size.node.IsSequence() || size.node.size() != 3) size.Fail("must be [x, y, z] metres");
+      for (int k = 0; k < 3; ++k) {
+        spec.box_size[k] = size.node[k].as<double>();
+        if (!(spec.box_size[k] > 0 && spec.box_size[k] <= 100)) size.Fail("each size must be in (0, 100] metres");
+      }
+      if (top.Has("albedo")) spec.albedo = number("albedo");
+      if (top.Has("ground_z")) spec.ground_z = number("ground_z");
+      if (!(spec.albedo >= 0 && spec.albedo <= 1)) fail("albedo", "must be in [0, 1]");
+      for (double c : spec.box_center)
+        if (!(std::fabs(c) <= 1e4)) fail("box_center", "must be finite metres within 1e4 of the origin");
+      break;
+    }
     case SequenceKind::kStatic:
       break;
   }
@@ -171,6 +191,50 @@ Mesh MakeCapsule(double x, double y, double ground_z, double height, double radi
     mesh.triangles.push_back({at(n - 1, j), bottom, at(n - 1, j + 1)});
   }
   return mesh;
+}
+
+// An axis-aligned box standing on z = ground_z, outward-facing triangles.
+Mesh MakeBox(const std::array<double, 2>& center, double ground_z, const std::array<double, 3>& size,
+             const Albedo& albedo, const std::string& name) {
+  Mesh mesh;
+  mesh.name = name;
+  mesh.albedo = albedo;
+  const double x0 = center[0] - size[0] / 2, x1 = center[0] + size[0] / 2;
+  const double y0 = center[1] - size[1] / 2, y1 = center[1] + size[1] / 2;
+  const double z0 = ground_z, z1 = ground_z + size[2];
+  for (int k = 0; k < 8; ++k)  // bit 0: x, bit 1: y, bit 2: z
+    mesh.positions.push_back(Eigen::Vector3f(k & 1 ? x1 : x0, k & 2 ? y1 : y0, k & 4 ? z1 : z0));
+  // Each face as a quad (a, b, c, d) counter-clockwise seen from outside.
+  const int faces[6][4] = {{0, 2, 3, 1}, {4, 5, 7, 6}, {0, 1, 5, 4}, {2, 6, 7, 3}, {0, 4, 6, 2}, {1, 3, 7, 5}};
+  for (const auto& f : faces) {
+    mesh.triangles.push_back({f[0], f[1], f[2]});
+    mesh.triangles.push_back({f[0], f[2], f[3]});
+  }
+  return mesh;
+}
+
+// The near object of frame i: a box added to the frame's scene, its truth
+// (with how many of its corners the camera sees), and its description.
+std::string PlaceNearObject(const SequenceSpec& spec, const Scene& scene, Scene* frame_scene, YAML::Emitter& truth) {
+  Albedo albedo;
+  albedo.constant = Eigen::Vector3f::Constant(static_cast<float>(spec.albedo));
+  Mesh box = MakeBox(spec.box_center, spec.ground_z, spec.box_size, albedo, "near_box");
+  int visible = 0;
+  for (const Eigen::Vector3f& p : box.positions) {
+    double u, v;
+    if (scene.camera.Project(p.cast<double>(), &u, &v) && u >= -0.5 && v >= -0.5 &&
+        u <= scene.camera.width - 0.5 && v <= scene.camera.height - 0.5)
+      ++visible;
+  }
+  frame_scene->surfaces.push_back(std::move(box));
+  truth << YAML::Key << "occluder" << YAML::Value << YAML::BeginMap << YAML::Key << "kind" << YAML::Value << "box"
+        << YAML::Key << "center_m" << YAML::Value << YAML::Flow << YAML::BeginSeq << spec.box_center[0]
+        << spec.box_center[1] << spec.ground_z << YAML::EndSeq << YAML::Key << "size_m" << YAML::Value << YAML::Flow
+        << YAML::BeginSeq << spec.box_size[0] << spec.box_size[1] << spec.box_size[2] << YAML::EndSeq << YAML::Key
+        << "visible_corners" << YAML::Value << visible << YAML::Key << "in_view" << YAML::Value << (visible > 0)
+        << YAML::EndMap;
+  return fmt::format("near box at ({}, {}) m, {} x {} x {} m, {} of 8 corners in view", spec.box_center[0],
+                     spec.box_center[1], spec.box_size[0], spec.box_size[1], spec.box_size[2], visible);
 }
 
 // The distant occluder of frame i: darkens the HDRI, writes its truth and
@@ -340,9 +404,10 @@ int RunSequence(const SequenceRunSettings& in) {
   fs::create_directories(dir / "truth");
   const std::string ext = o.sensor.bits == 0 ? ".exr" : ".png";
   const std::string frame_pattern = "frame_%05d" + ext;
-  const bool has_diff = spec.kind != SequenceKind::kWalkingOccluder;
+  // A scene object has no differential environment map.
+  const bool has_diff = spec.kind != SequenceKind::kWalkingOccluder && spec.kind != SequenceKind::kNearObject;
 
-  static const char* kKindNames[] = {"distant_occluder", "walking_occluder", "drift", "jump", "static"};
+  static const char* kKindNames[] = {"distant_occluder", "walking_occluder", "drift", "jump", "static", "near_object"};
   const std::string kind_name = kKindNames[static_cast<int>(spec.kind)];
   Log()->info("sequence '{}': {} frames of kind {} at {} fps under '{}' into '{}' ({} spp, base seed {})", o.spec,
               spec.frames, kind_name, spec.fps, o.env, o.output_dir, o.render.samples_per_pixel, o.render.seed);
@@ -366,6 +431,8 @@ int RunSequence(const SequenceRunSettings& in) {
       occluder_text = PlaceDistantOccluder(spec, i, o.rotate_deg, &hdri, truth);
     } else if (spec.kind == SequenceKind::kWalkingOccluder && spec.Present(i)) {
       occluder_text = PlaceWalkingOccluder(spec, i, scene, &frame_scene, truth);
+    } else if (spec.kind == SequenceKind::kNearObject && spec.Present(i)) {
+      occluder_text = PlaceNearObject(spec, scene, &frame_scene, truth);
     } else {
       truth << YAML::Key << "occluder" << YAML::Value << YAML::Null;
     }

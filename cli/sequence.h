@@ -13,7 +13,8 @@
 //                                  # numbers, so the renderer's Monte Carlo error is the same in
 //                                  # every frame and cancels in differences, as a real scene's
 //                                  # static part does; sensor noise stays independent per frame)
-//   kind: distant_occluder         # required: distant_occluder | walking_occluder | drift | jump | static
+//   kind: distant_occluder         # required: distant_occluder | walking_occluder | drift | jump | static |
+//                                  #   near_object
 //   # distant_occluder and walking_occluder: optional present_frames: [first, last]
 //   # (inclusive): the occluder exists on those frames only and moves over them
 //   # (default: all frames), so a sequence can start and end empty.
@@ -40,6 +41,13 @@
 //   # jump: env scaled by 1 before frame_index, by factor from it on; both required
 //   frame_index: 30
 //   factor: 1.5
+//   # near_object: a box standing on z = ground_z (axis-aligned), meant to be near the
+//   # object and in the camera's view (something the distant-light model cannot
+//   # explain); optional present_frames as above (it does not move).
+//   box_center: [0, 0.45]          # required, metres (x, y)
+//   box_size_m: [0.15, 0.15, 0.15] # required, metres (x, y, z), each > 0
+//   albedo: 0.3                    # optional (default 0.1)
+//   ground_z: 0                    # optional (default)
 //   # static: no further keys
 #pragma once
 
@@ -52,7 +60,7 @@
 
 namespace umbra {
 
-enum class SequenceKind { kDistantOccluder, kWalkingOccluder, kDrift, kJump, kStatic };
+enum class SequenceKind { kDistantOccluder, kWalkingOccluder, kDrift, kJump, kStatic, kNearObject };
 
 struct SequenceSpec {
   std::string file;  // the spec's path
@@ -68,6 +76,9 @@ struct SequenceSpec {
   // walking_occluder
   std::array<double, 2> path_start{0, 0}, path_end{0, 0};
   double height_m = 1.75, radius_m = 0.225, albedo = 0.1, ground_z = 0;
+  // near_object
+  std::array<double, 2> box_center{0, 0};
+  std::array<double, 3> box_size{0, 0, 0};
   // drift / jump
   double amplitude = 0, period_s = 0;
   int frame_index = 0;

@@ -13,6 +13,6 @@ umbra_library(umbra_config SRCS config.cc DEPS umbra_io umbra_v4l2)
 # The per-camera pipeline and the sources, used by `umbrad` and `umbra replay`.
 umbra_library(umbra_daemon SRCS source.cc pipeline.cc
   pipeline/capture.cc pipeline/preprocess.cc pipeline/reference.cc pipeline/camera_moved.cc pipeline/gain.cc
-  pipeline/solve.cc pipeline/filter.cc pipeline/calibrate.cc pipeline/detect.cc pipeline/track.cc pipeline/sink.cc pipeline/standard_sink.cc
+  pipeline/solve.cc pipeline/residual.cc pipeline/filter.cc pipeline/calibrate.cc pipeline/detect.cc pipeline/track.cc pipeline/sink.cc pipeline/standard_sink.cc
   DEPS umbra_io umbra_v4l2 umbra_outputs umbra_config PkgConfig::SYSTEMD)
 umbra_executable(umbrad SRCS umbrad_main.cc DEPS umbra_daemon CLI11::CLI11)

@@ -67,6 +67,13 @@ const char* ReferencePolicyName(ReferencePolicy policy) { return NameOf(kReferen
 const char* MapsWriteName(MapsWrite write) { return NameOf(kMapsWrites, write); }
 const char* FilterKindName(FilterOptions::Kind kind) { return NameOf(kFilterKinds, kind); }
 const char* LogLevelName(LogLevel level) { return NameOf(kLogLevels, level); }
+std::vector<std::string> UnexplainedOptions::Check() const {
+  std::vector<std::string> e;
+  if (!(max_explained > 0 && max_explained <= 1)) e.push_back("max_explained must be in (0, 1]");
+  if (!(region_level > 0) || !std::isfinite(region_level)) e.push_back("region_level must be finite and > 0");
+  if (min_region_pixels < 1) e.push_back("min_region_pixels must be >= 1");
+  return e;
+}
 const char* RobustModeName(RobustMode mode) { return NameOf(kRobustModes, mode); }
 
 bool ParseFilterKind(const std::string& name, FilterOptions::Kind* kind) {
@@ -97,7 +104,7 @@ constexpr const char* kV4l2Prefix = "v4l2:";
 const std::vector<std::string> kCameraKeys = {"scene",     "model",  "source",  "fps",       "realtime",
                                               "loop",      "v4l2",   "reconnect", "reference", "gain",
                                               "filter",    "detection", "events", "maps",      "hooks",
-                                              "status",    "queue",  "camera_moved", "regularization", "noise"};
+                                              "status",    "queue",  "camera_moved", "regularization", "noise", "unexplained"};
 
 // --- value checks (the type checks are strict_yaml's; these add the ranges) ---
 
@@ -246,6 +253,17 @@ void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
       if (c->smoothing_deg > 45) x->Fail("must be in [0, 45] degrees, got " + DescribeYaml(x->node));
     }
   }
+  if (const auto e = m.Get("unexplained")) {
+    const YamlMap u(*e, {"enabled", "max_explained", "region_level", "min_region_pixels"});
+    UnexplainedOptions& o = c->unexplained;
+    if (const auto x = u.Get("enabled")) o.enabled = x->Boolean();
+    if (const auto x = u.Get("max_explained")) {
+      o.max_explained = Positive(*x);
+      if (o.max_explained > 1) x->Fail("must be in (0, 1], got " + DescribeYaml(x->node));
+    }
+    if (const auto x = u.Get("region_level")) o.region_level = Positive(*x);
+    if (const auto x = u.Get("min_region_pixels")) o.min_region_pixels = IntAtLeast(*x, 1);
+  }
   if (const auto e = m.Get("noise")) {
     const YamlMap nm(*e, {"prior_frames", "forgetting", "clip_sigma", "refresh_every"});
     if (const auto x = nm.Get("prior_frames")) c->noise.prior_frames = NonNegative(*x);
@@ -339,6 +357,7 @@ void CheckMerged(const YamlValue& item, const CameraConfig& c) {
   check("events", c.events.Check());
   check("noise", c.noise.Check());
   check("detection", c.calibration.Check());
+  check("unexplained", c.unexplained.Check());
   if (c.is_v4l2()) check("v4l2", c.v4l2_options().Check());
 }
 
@@ -483,6 +502,12 @@ std::string DescribeConfig(const DaemonConfig& config) {
     integer("min_fit_samples", c.calibration.min_fit_samples);
     number("max_below_bonferroni", c.calibration.max_below_bonferroni);
     integer("null_guard_frames", c.null_guard_frames);
+    out << YAML::EndMap;
+    key("unexplained") << YAML::Flow << YAML::BeginMap;
+    boolean("enabled", c.unexplained.enabled);
+    number("max_explained", c.unexplained.max_explained);
+    number("region_level", c.unexplained.region_level);
+    integer("min_region_pixels", c.unexplained.min_region_pixels);
     out << YAML::EndMap;
     key("noise") << YAML::Flow << YAML::BeginMap;
     number("prior_frames", c.noise.prior_frames);

@@ -85,6 +85,11 @@
 //     status: {interval_s: 5}     # > 0
 //     queue: {max_frames: 4}      # >= 1; when full, frames are skipped (counted)
 //     camera_moved: {check_every: 10, threshold_px: 1.0}   # check_every >= 1 frames; threshold_px > 0
+//     unexplained: {enabled: true, max_explained: 0.5, region_level: 10, min_region_pixels: 4}
+//                                 # the residual test (daemon/pipeline/residual.h): an image region
+//                                 #   (min_region_pixels >= 1 pixels at r^2 / var >= region_level > 0)
+//                                 #   where the map explains less than max_explained in (0, 1] of the
+//                                 #   change is one unexplained_change event, not environment blobs
 //   cameras:                      # required, non-empty
 //     - name: front               # required, unique, [A-Za-z0-9_-]+
 //       source: v4l2:/dev/video0  # after merging every camera needs a source; two cameras may
@@ -123,6 +128,18 @@ const char* RobustModeName(RobustMode mode);  // "none", "clip", "irls"
 // The filter kind spelled `name` ("none", "mean", "kalman"); false for anything else.
 bool ParseFilterKind(const std::string& name, FilterOptions::Kind* kind);
 
+// `unexplained:` the test of the solve's residual (daemon/pipeline/residual.h).
+struct UnexplainedOptions {
+  bool enabled = true;
+  double max_explained = 0.5;  // a region is unexplained if the map explains less than this fraction of dy there, (0, 1]
+  // r^2 / var (and its 3x3 mean) that marks a pixel of a region, > 0: under
+  // Gaussian noise a 3x3 mean of 10 has p ~ 1e-11 per window; a box in view
+  // reaches hundreds.
+  double region_level = 10;
+  int min_region_pixels = 4;  // pixels at region_level of their own in a region, >= 1
+  std::vector<std::string> Check() const;  // every violation; empty = fine
+};
+
 // One camera's settings after merging defaults; units in the names. See the schema above.
 struct CameraConfig {
   std::string name;
@@ -158,6 +175,7 @@ struct CameraConfig {
     return o;
   }();
   int null_guard_frames = 25;  // `detection.null_guard_frames`
+  UnexplainedOptions unexplained;  // `unexplained:`
   PixelNoiseOptions noise;     // `noise:` prior_frames, forgetting, clip_sigma
   int noise_refresh_every = 10;  // `noise.refresh_every`: event-free frames between variance re-propagations, >= 1
   // The solve's lambdas (`regularization: {lambda_s, lambda_r}`), used

@@ -190,6 +190,18 @@ std::string EventToJson(const DaemonEvent& e) {
         .Num("peak_azimuth_deg", e.peak_azimuth_deg)
         .Num("peak_elevation_deg", e.peak_elevation_deg);
   }
+  if (e.type == "unexplained_change") {
+    json.Num("score", e.score)
+        .Num("residual_ratio", e.residual_ratio)
+        .Num("explained_fraction", e.explained_fraction);
+    if (e.has_region) {
+      json.Raw("region_px", "[" + JsonNumber(e.region_u_min) + "," + JsonNumber(e.region_v_min) + "," +
+                                JsonNumber(e.region_u_max) + "," + JsonNumber(e.region_v_max) + "]");
+      json.Raw("region_centroid_px", "[" + JsonNumber(e.region_u) + "," + JsonNumber(e.region_v) + "]");
+    } else {
+      json.Null("region_px");
+    }
+  }
   if (HasMessage(e)) json.Str("message", e.message);
   return json.Done();
 }

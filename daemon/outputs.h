@@ -59,7 +59,8 @@ namespace umbra {
 
 // One event as the daemon reports it (log line, hook environment, status).
 struct DaemonEvent {
-  std::string type;        // start | update | end | camera_lost | camera_found | rebaseline | camera_moved
+  std::string type;        // start | update | end | camera_lost | camera_found | rebaseline | camera_moved |
+                           // unexplained_change
   long id = 0;             // occluder events: stable id; others 0
   std::string camera;      // camera name from the config
   long frame = -1;         // frame index (-1 = none)
@@ -73,7 +74,14 @@ struct DaemonEvent {
   // End only.
   double duration_s = 0, peak_score = 0;
   double peak_azimuth_deg = 0, peak_elevation_deg = 0;
-  std::string message;  // camera_lost/found/rebaseline/camera_moved: human-readable reason
+  // unexplained_change only (daemon/pipeline/residual.h; its score is `score`):
+  // the strongest unexplained image region's mean r^2 / var, the fraction of
+  // the change the map explains there, and the region in native camera
+  // pixels (inclusive box and chi2-weighted centroid; has_region false = none).
+  double residual_ratio = 0, explained_fraction = 0;
+  bool has_region = false;
+  double region_u_min = 0, region_v_min = 0, region_u_max = 0, region_v_max = 0, region_u = 0, region_v = 0;
+  std::string message;  // camera_lost/found/rebaseline/camera_moved/unexplained_change: human-readable reason
 };
 
 // True for start/update/end (the types that carry an occluder).

@@ -116,6 +116,7 @@ CameraPipeline::CameraPipeline(const CameraConfig& camera, Model model)
       moved_(CameraMovedOptions{camera_.moved_check_every, camera_.moved_threshold_px}),
       gain_(GainOptions{camera_.gain_compensate, camera_.rebaseline_fraction}),
       solve_(&model_, camera_.name, camera_.robust, camera_.robust_sigma),
+      residual_(model_, camera_.unexplained),
       filter_(model_, camera_.smoothing_deg, camera_.filter),
       calibration_(model_.kept_texels(), CalibrationOptionsOf(camera_), camera_.calibrate, camera_.null_guard_frames),
       detect_(model_, camera_.detection),
@@ -138,6 +139,8 @@ void CameraPipeline::ResetReference() {
   moved_.Reset();
   solve_.Restore();
   calibration_.Reset();  // a new reference, new null maps (the light or the view changed)
+  unexplained_open_ = false;
+  explained_run_ = 0;
 }
 
 PipelineView CameraPipeline::View() const {
@@ -175,6 +178,7 @@ void CameraPipeline::RefreshVariances() {
   reference_.TexelVariances(filter_.noise(), pixel_var, &var_frame, &var_common);
   filter_.SetVariances(std::move(var_frame), std::move(var_common));
   solve_.SetPixelVariance(pixel_var * reference_.DifferenceVarianceFactor());  // Var(dy_i), for the robust step
+  residual_.SetPixelVariance(pixel_var * reference_.DifferenceVarianceFactor());
   std::vector<double> sig(pixel_var.size());
   for (Eigen::Index i = 0; i < pixel_var.size(); ++i) sig[i] = std::sqrt(std::max(0.0, pixel_var[i]));
   std::nth_element(sig.begin(), sig.begin() + sig.size() / 2, sig.end());
@@ -191,6 +195,10 @@ void CameraPipeline::FinishReference() {
   if (camera_.reference != ReferencePolicy::kLag) solve_.Fold(reference_.base_valid());
   RefreshVariances();
   const int seeded = calibration_.Seed(reference_, solve_, filter_);
+  if (residual_.MeasureKurtosis(reference_) > 0)
+    Log()->info("camera '{}': residual test: noise kurtosis {:.2f} (3 = Gaussian); an image region where the map "
+                "explains less than {:.0f}% of the change is an unexplained_change",
+                camera_.name, residual_.kurtosis(), 100 * camera_.unexplained.max_explained);
   const CalibrationStatus cal = calibration_.Status();
   last_threshold_method_ = cal.method;
   Log()->info("camera '{}': reference ready after {} frames (policy {}); per-pixel noise shrunk to var = {:.3g} y + "
@@ -211,6 +219,33 @@ void CameraPipeline::LogCalibration(long frame) {
               "configured {:g}, measured {:.3g}",
               camera_.name, frame, cal.threshold_z, cal.method, cal.maps, cal.configured_false_alarm,
               cal.measured_false_alarm);
+}
+
+void CameraPipeline::NoteResidual(const ResidualCheck& check, const SourceFrame& frame, FrameResult& r) {
+  r.residual_tested = check.tested;
+  r.residual_q_dy = check.q_dy;
+  r.residual_q_r = check.q_r;
+  r.residual_region_ratio = check.region_ratio;
+  r.residual_explained = check.explained;
+  r.residual_score = check.score;
+  r.unexplained = check.unexplained;
+  if (check.unexplained) {
+    ++counters_.frames_unexplained;
+    explained_run_ = 0;
+    r.residual_regions = check.regions;
+    if (!unexplained_open_) {
+      unexplained_open_ = true;
+      r.unexplained_started = true;
+      ++counters_.unexplained_changes;
+      Log()->info("camera '{}': frame {}: a change the environment does not explain ({} image region(s), the "
+                  "strongest at {:.3g} times the noise, {:.0f}% explained): occluder blobs withheld",
+                  camera_.name, frame.index, check.regions.size(), check.region_ratio, 100 * check.explained);
+    }
+  } else if (unexplained_open_ && ++explained_run_ >= camera_.events.event_gap) {
+    unexplained_open_ = false;
+    Log()->info("camera '{}': frame {}: the unexplained change is over ({} frames explained again)", camera_.name,
+                frame.index, explained_run_);
+  }
 }
 
 FrameResult CameraPipeline::Process(const SourceFrame& frame) {
@@ -270,13 +305,20 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
     ++counters_.frames_failed;
     return done();
   }
+  // residual: does the map explain the change?
+  const ResidualCheck residual = residual_.Test(solved.dy, solved.dx, p.valid);
+  NoteResidual(residual, frame, r);
   // filter, detect, track
   const Eigen::VectorXd single_map = filter_.Update(solved.luminance);
   const double threshold_z = calibration_.Threshold();
   r.threshold_z = threshold_z;
   const Eigen::VectorXd variance = filter_.variance();
-  const std::vector<Blob> blobs = detect_.Detect(filter_.mean(), variance, threshold_z);
-  const std::vector<Blob> single = detect_.Detect(single_map, filter_.single_frame_variance(), threshold_z);
+  std::vector<Blob> blobs = detect_.Detect(filter_.mean(), variance, threshold_z);
+  std::vector<Blob> single = detect_.Detect(single_map, filter_.single_frame_variance(), threshold_z);
+  if (r.unexplained) {  // not the environment: no occluder blobs from this frame
+    blobs.clear();
+    single.clear();
+  }
   const bool open_before = track_.active();
   r.blobs = static_cast<int>(blobs.size());
   if (!blobs.empty()) r.filtered_peak = blobs.front();
@@ -291,7 +333,8 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
     }
   // A null map for the threshold unless an event is near (calibrate.h); while
   // the camera is moved the tracker is off, so nothing is known to be event-free.
-  calibration_.AddFrame(filter_.mean(), variance, open_before || started || track_.active() || moved_.moved());
+  const bool event_near = open_before || started || track_.active() || moved_.moved() || unexplained_open_;
+  calibration_.AddFrame(filter_.mean(), variance, event_near);
   LogCalibration(frame.index);
   r.map = filter_.mean();
   r.kind = FrameResult::Kind::kSolved;
@@ -299,7 +342,7 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
   // the reference's own update (ema, lag) and the per-pixel noise's (event-free
   // frames); the map's variances follow every refresh_every noise updates,
   // not every frame: each propagation costs about a third of a solve.
-  if (reference_.Update(p.y, p.valid, track_.active() || !blobs.empty()) &&
+  if (reference_.Update(p.y, p.valid, track_.active() || !blobs.empty() || unexplained_open_) &&
       reference_.noise_updates() % std::max(1, camera_.noise_refresh_every) == 0)
     RefreshVariances();
   return done();
@@ -408,6 +451,7 @@ class CameraRunner {
       sink_->OnEvent(e);
     };
     EmitAll(r.events, r.wall_time);
+    if (r.unexplained_started) UnexplainedEvent(r);
     if (r.rebaselined)
       frame_event("rebaseline",
                   fmt::format("global brightness changed by a factor {:.3f}; the reference is rebuilt", r.gain));
@@ -420,6 +464,42 @@ class CameraRunner {
       if (options_.on_status) options_.on_status("camera moved: re-align and restart");
     }
     sink_->OnFrame(r, View());
+  }
+
+  // One unexplained_change event: the residual and its strongest region in native pixels.
+  void UnexplainedEvent(const FrameResult& r) {
+    DaemonEvent e;
+    e.type = "unexplained_change";
+    e.camera = camera_.name;
+    e.frame = r.index;
+    e.wall_time = r.wall_time;
+    e.monotonic_s = r.timestamp_s;
+    e.score = r.residual_score;
+    e.residual_ratio = r.residual_region_ratio;
+    e.explained_fraction = r.residual_explained;
+    const Model& model = pipeline_->model();
+    const double sx = static_cast<double>(model.camera.width) / std::max(1, model.transport.image_width);
+    const double sy = static_cast<double>(model.camera.height) / std::max(1, model.transport.image_height);
+    std::string where = "no compact region";
+    if (!r.residual_regions.empty()) {
+      const ResidualRegion& g = r.residual_regions.front();
+      // A model pixel covers [u sx, (u + 1) sx) native pixels; centres at (u + 0.5) sx - 0.5.
+      e.has_region = true;
+      e.region_u_min = g.u_min * sx;
+      e.region_v_min = g.v_min * sy;
+      e.region_u_max = (g.u_max + 1) * sx - 1;
+      e.region_v_max = (g.v_max + 1) * sy - 1;
+      e.region_u = (g.centroid_u + 0.5) * sx - 0.5;
+      e.region_v = (g.centroid_v + 0.5) * sy - 0.5;
+      where = fmt::format("strongest region [{:.0f}, {:.0f}] - [{:.0f}, {:.0f}] px", e.region_u_min, e.region_v_min,
+                          e.region_u_max, e.region_v_max);
+    }
+    e.message = fmt::format(
+        "a change the environment map does not explain: {}, its residual {:.3g} times the noise, {:.0f}% "
+        "explained; occluder blobs are withheld while it lasts (something near the scene or in the view, or on "
+        "the lens)",
+        where, r.residual_region_ratio, 100 * r.residual_explained);
+    sink_->OnEvent(e);
   }
 
   const CameraConfig& camera_;

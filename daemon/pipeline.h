@@ -14,6 +14,8 @@
 //                                 is a light switch: events end, the reference restarts
 //   solve         solve.h         dx = B^-1 A^T (y - g y_ref), reference-excluded pixels
 //                                 folded out of the model once
+//   residual      residual.h      does the map explain the change? If not: one
+//                                 unexplained_change event, the frame's blobs withheld
 //   filter        filter.h        the matched filter over the sphere and the temporal filter
 //                                 (none, mean, Kalman) with its propagated variance
 //   calibrate     calibrate.h     the per-map threshold measured on null maps: the reference's
@@ -42,6 +44,7 @@
 #include "daemon/pipeline/gain.h"
 #include "daemon/pipeline/preprocess.h"
 #include "daemon/pipeline/reference.h"
+#include "daemon/pipeline/residual.h"
 #include "daemon/pipeline/sink.h"
 #include "daemon/pipeline/solve.h"
 #include "daemon/pipeline/standard_sink.h"
@@ -96,6 +99,8 @@ class CameraPipeline {
   void RefreshVariances();
   // The threshold's log line when the calibration's method changed (and every 1000 solved frames).
   void LogCalibration(long frame);
+  // The residual test's outcome into r, and the unexplained episode's start and end.
+  void NoteResidual(const ResidualCheck& check, const SourceFrame& frame, FrameResult& r);
 
   CameraConfig camera_;
   Model model_;
@@ -105,6 +110,9 @@ class CameraPipeline {
   CameraMovedCheck moved_;
   GainOptions gain_;
   SolveStage solve_;
+  ResidualStage residual_;
+  int explained_run_ = 0;        // solved frames since the last unexplained one
+  bool unexplained_open_ = false;  // an unexplained change is going on (ends after events.event_gap explained frames)
   FilterStage filter_;
   CalibrationStage calibration_;
   DetectStage detect_;

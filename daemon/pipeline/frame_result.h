@@ -9,6 +9,7 @@
 #include <Eigen/Core>
 
 #include "estimator/detector.h"
+#include "estimator/residual_test.h"
 
 namespace umbra {
 
@@ -32,11 +33,20 @@ struct FrameResult {
   double shift_x = 0, shift_y = 0;
   bool camera_moved = false;  // this frame found a shift beyond the threshold (occluder events stop)
   Eigen::VectorXd map;                // filtered dx (luminance) at kept texels (empty unless solved)
+  // The residual test (daemon/pipeline/residual.h), solved frames.
+  bool residual_tested = false;       // the full test (A dx) ran
+  bool unexplained = false;           // a change the map cannot explain: this frame's blobs withheld
+  bool unexplained_started = false;   // the first frame of such a change (one unexplained_change event)
+  double residual_q_dy = 0, residual_q_r = 0;  // mean dy^2 / var and (tested) r^2 / var over the pixels used
+  // The strongest unexplained region: mean r^2 / var, fraction of dy explained, excess in standard deviations.
+  double residual_region_ratio = 0, residual_explained = 1, residual_score = 0;
+  std::vector<ResidualRegion> residual_regions;       // model image pixels, strongest first
 };
 
 struct PipelineCounters {
   long frames_in = 0, frames_solved = 0, frames_reference = 0, frames_invalid = 0, frames_failed = 0;
   long rebaselines = 0, events_started = 0;
+  long frames_unexplained = 0, unexplained_changes = 0;  // frames withheld; episodes (events)
 };
 
 }  // namespace umbra

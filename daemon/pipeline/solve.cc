@@ -185,6 +185,8 @@ SolveOutcome SolveStage::Solve(const Eigen::MatrixXf& y, const Eigen::MatrixXf& 
   }
   out.ok = true;
   out.luminance = dx.cols() == 3 ? Eigen::VectorXd(dx * Rec709Weights().cast<double>()) : Eigen::VectorXd(dx.col(0));
+  out.dx = std::move(dx);
+  out.dy = std::move(dy);
   return out;
 }
 

@@ -38,6 +38,8 @@ struct SolveOutcome {
   int clipped_pixels = 0;  // robust clip: pixel values winsorised; irls: pixels downweighted (last pass)
   double solve_ms = 0;   // the robust step and SolveDifferential, milliseconds
   Eigen::VectorXd luminance;  // ok: dx as luminance at kept texels (Rec. 709 of 3 channels)
+  Eigen::MatrixXd dx;         // ok: [kept_texels x C] per channel
+  Eigen::MatrixXf dy;         // ok: [kept_pixels x C] what was solved (after the clip; folded pixels 0)
 };
 
 class SolveStage {
