@@ -97,7 +97,7 @@ constexpr const char* kV4l2Prefix = "v4l2:";
 const std::vector<std::string> kCameraKeys = {"scene",     "model",  "source",  "fps",       "realtime",
                                               "loop",      "v4l2",   "reconnect", "reference", "gain",
                                               "filter",    "detection", "events", "maps",      "hooks",
-                                              "status",    "queue",  "camera_moved", "regularization", "noise"};
+                                              "status",    "queue",  "camera_moved", "regularization", "noise", "mqtt"};
 
 // --- value checks (the type checks are strict_yaml's; these add the ranges) ---
 
@@ -303,6 +303,85 @@ void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
     if (const auto x = cm.Get("check_every")) c->moved_check_every = IntAtLeast(*x, 1);
     if (const auto x = cm.Get("threshold_px")) c->moved_threshold_px = Positive(*x);
   }
+  if (const auto e = m.Get("mqtt")) {
+    const YamlMap q(*e, {"publish_maps"});
+    if (const auto x = q.Get("publish_maps")) c->mqtt_publish_maps = x->Boolean();
+  }
+}
+
+// A string that may be empty ("" or no value at all).
+std::string MaybeEmptyString(const YamlValue& v) {
+  if (v.IsNull() || (v.node.IsScalar() && v.node.Scalar().empty())) return "";
+  return v.String();
+}
+
+// A path to a file that must exist now (the daemon reads it at start-up).
+std::string ExistingFile(const YamlValue& v, const fs::path& dir) {
+  const std::string path = Resolve(dir, v.String());
+  std::error_code ec;
+  if (!fs::is_regular_file(path, ec)) v.Fail("no such file: '" + path + "'");
+  return path;
+}
+
+// The top-level `mqtt:` section.
+MqttConfig ParseMqtt(const YamlValue& value, const fs::path& dir) {
+  const YamlMap m(value, {"host", "port", "client_id", "username", "password_file", "tls", "topic_prefix", "qos",
+                          "retain_state", "publish_maps", "discovery_prefix", "queue_max"});
+  MqttConfig q;
+  q.enabled = true;
+  if (const auto x = m.Get("host")) q.host = x->String();
+  if (const auto x = m.Get("port")) q.port = x->Int(1, 65535);
+  if (const auto x = m.Get("client_id")) q.client_id = x->String();
+  if (const auto x = m.Get("username")) q.username = x->String();
+  if (const auto x = m.Get("password_file")) q.password_file = ExistingFile(*x, dir);
+  if (!q.password_file.empty() && q.username.empty())
+    m.Fail("password_file", "a password needs a username (give mqtt.username)");
+  if (const auto x = m.Get("tls")) {
+    const YamlMap t(*x, {"ca_file", "cert_file", "key_file"});
+    q.tls_ca_file = ExistingFile(t.Require("ca_file"), dir);
+    if (const auto f = t.Get("cert_file")) q.tls_cert_file = ExistingFile(*f, dir);
+    if (const auto f = t.Get("key_file")) q.tls_key_file = ExistingFile(*f, dir);
+    if (q.tls_cert_file.empty() != q.tls_key_file.empty())
+      t.Fail(q.tls_cert_file.empty() ? "key_file" : "cert_file", "cert_file and key_file go together");
+  }
+  if (const auto x = m.Get("topic_prefix")) {
+    q.topic_prefix = x->String();
+    const bool bad = q.topic_prefix.find_first_of("+# \t") != std::string::npos || q.topic_prefix.front() == '/' ||
+                     q.topic_prefix.back() == '/';
+    if (bad) x->Fail("a topic prefix has no '+', '#' or spaces and no leading or trailing '/', got '" + q.topic_prefix + "'");
+  }
+  if (const auto x = m.Get("qos")) q.qos = x->Int(0, 2);
+  if (const auto x = m.Get("retain_state")) q.retain_state = x->Boolean();
+  if (const auto x = m.Get("publish_maps")) q.publish_maps = x->Boolean();
+  if (const auto x = m.Get("discovery_prefix")) {
+    q.discovery_prefix = MaybeEmptyString(*x);
+    if (q.discovery_prefix.find_first_of("+# ") != std::string::npos)
+      x->Fail("a discovery prefix has no '+', '#' or spaces, got '" + q.discovery_prefix + "'");
+  }
+  if (const auto x = m.Get("queue_max")) q.queue_max = IntAtLeast(*x, 1);
+  return q;
+}
+
+// The top-level `metrics:` section: listen HOST:PORT.
+MetricsConfig ParseMetrics(const YamlValue& value) {
+  const YamlMap m(value, {"listen"});
+  MetricsConfig c;
+  c.enabled = true;
+  if (const auto x = m.Get("listen")) {
+    const std::string text = x->String();
+    const std::size_t colon = text.rfind(':');
+    int port = -1;
+    if (colon != std::string::npos && colon > 0) {
+      const char* first = text.data() + colon + 1;
+      const char* last = text.data() + text.size();
+      const auto [end, ec] = std::from_chars(first, last, port);
+      if (ec != std::errc() || end != last || first == last) port = -1;
+    }
+    if (port < 0 || port > 65535) x->Fail("expected HOST:PORT with a port in [0, 65535], got '" + text + "'");
+    c.host = text.substr(0, colon);
+    c.port = port;
+  }
+  return c;
 }
 
 // Checks that need the merged camera; problems are reported at the camera's entry.
@@ -370,15 +449,28 @@ DaemonConfig LoadDaemonConfig(const std::string& path) {
   const YamlDocument doc = LoadYamlDocument(path, "configuration file");
   if (doc.empty()) throw ConfigError(path, 1, "", "the configuration file is empty (it needs at least cameras:)");
   const fs::path dir = fs::absolute(path).parent_path();
-  const YamlMap top(doc.Root(), {"state_dir", "log_level", "defaults", "cameras"});
+  const YamlMap top(doc.Root(), {"state_dir", "log_level", "defaults", "cameras", "mqtt", "metrics"});
 
   DaemonConfig config;
   config.file = path;
   config.state_dir = top.Has("state_dir") ? Resolve(dir, top.Require("state_dir").String()) : DefaultStateDir();
   if (const auto e = top.Get("log_level")) config.log_level = ParseEnum(*e, kLogLevels);
 
+  if (const auto e = top.Get("mqtt")) config.mqtt = ParseMqtt(*e, dir);
+  if (const auto e = top.Get("metrics")) config.metrics = ParseMetrics(*e);
+  // A camera's mqtt: overrides the top-level section, which must be there.
+  auto check_mqtt = [&](const YamlMap& m) {
+    if (m.Has("mqtt") && !config.mqtt.enabled)
+      m.Fail("mqtt", "needs the top-level mqtt: section (the broker to publish to)");
+  };
+
   CameraConfig defaults;
-  if (const auto e = top.Get("defaults")) Apply(YamlMap(*e, kCameraKeys), dir, &defaults);
+  defaults.mqtt_publish_maps = config.mqtt.publish_maps;
+  if (const auto e = top.Get("defaults")) {
+    const YamlMap m(*e, kCameraKeys);
+    check_mqtt(m);
+    Apply(m, dir, &defaults);
+  }
 
   std::vector<std::string> camera_keys = {"name"};
   camera_keys.insert(camera_keys.end(), kCameraKeys.begin(), kCameraKeys.end());
@@ -388,6 +480,7 @@ DaemonConfig LoadDaemonConfig(const std::string& path) {
   std::vector<int> name_lines;
   for (const YamlValue& item : items) {
     const YamlMap m(item, camera_keys);
+    check_mqtt(m);
     const YamlValue name_value = m.Require("name");
     CameraConfig camera = defaults;
     camera.name = name_value.String();
@@ -522,9 +615,43 @@ std::string DescribeConfig(const DaemonConfig& config) {
     integer("check_every", c.moved_check_every);
     number("threshold_px", c.moved_threshold_px);
     out << YAML::EndMap;
+    if (config.mqtt.enabled) {
+      key("mqtt") << YAML::Flow << YAML::BeginMap;
+      boolean("publish_maps", c.mqtt_publish_maps);
+      out << YAML::EndMap;
+    }
     out << YAML::EndMap;
   }
-  out << YAML::EndSeq << YAML::EndMap;
+  out << YAML::EndSeq;
+  if (config.mqtt.enabled) {
+    const MqttConfig& q = config.mqtt;
+    key("mqtt") << YAML::BeginMap;
+    key("host") << q.host;
+    integer("port", q.port);
+    key("client_id") << q.client_id;
+    if (!q.username.empty()) key("username") << q.username;
+    if (!q.password_file.empty()) key("password_file") << q.password_file;  // the path only, never the password
+    if (!q.tls_ca_file.empty()) {
+      key("tls") << YAML::BeginMap;
+      key("ca_file") << q.tls_ca_file;
+      if (!q.tls_cert_file.empty()) key("cert_file") << q.tls_cert_file;
+      if (!q.tls_key_file.empty()) key("key_file") << q.tls_key_file;
+      out << YAML::EndMap;
+    }
+    key("topic_prefix") << q.topic_prefix;
+    integer("qos", q.qos);
+    boolean("retain_state", q.retain_state);
+    boolean("publish_maps", q.publish_maps);
+    key("discovery_prefix") << YAML::DoubleQuoted << q.discovery_prefix;
+    integer("queue_max", q.queue_max);
+    out << YAML::EndMap;
+  }
+  if (config.metrics.enabled) {
+    key("metrics") << YAML::Flow << YAML::BeginMap;
+    key("listen") << (config.metrics.host + ":" + std::to_string(config.metrics.port));
+    out << YAML::EndMap;
+  }
+  out << YAML::EndMap;
   return std::string(out.c_str()) + "\n";
 }
 

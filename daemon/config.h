@@ -90,6 +90,24 @@
 //       source: v4l2:/dev/video0  # after merging every camera needs a source; two cameras may
 //                                 #   not share one V4L2 device
 //       reference: {policy: ema}  # any defaults key
+//       mqtt: {publish_maps: true}  # (also in defaults) overrides the top-level mqtt.publish_maps;
+//                                 #   needs the top-level mqtt: section
+//   mqtt:                         # top level only; absent = no MQTT at all (docs/MONITORING.md)
+//     host: localhost             # the broker
+//     port: 1883                  # [1, 65535]
+//     client_id: umbrad           # non-empty
+//     username: umbrad            # optional; password_file (optional) holds its password, first line
+//     password_file: /etc/umbrad/mqtt.password   # must exist; read at start, never logged
+//     tls: {ca_file: ca.pem, cert_file: c.pem, key_file: c.key}   # optional; ca_file required in it,
+//                                 #   cert_file and key_file together; every file must exist
+//     topic_prefix: umbra         # PREFIX/available, PREFIX/CAMERA/{events,state,diff}; no + # or spaces
+//     qos: 1                      # 0 | 1 | 2: the events' QoS (state and discovery use 1)
+//     retain_state: true          # PREFIX/CAMERA/state is retained
+//     publish_maps: false         # the latest differential preview PNG on PREFIX/CAMERA/diff (<= 1/s)
+//     discovery_prefix: ""        # "" = no Home Assistant discovery; "homeassistant" to publish it
+//     queue_max: 10000            # >= 1 event lines kept while the broker is unreachable
+//   metrics: {listen: 127.0.0.1:9478}   # top level only; absent = no HTTP server. HOST:PORT, port
+//                                 #   [0, 65535] (0 = any free port, logged): GET /metrics (Prometheus)
 //
 // Thread-compatible; LoadDaemonConfig reads $STATE_DIRECTORY.
 #pragma once
@@ -182,6 +200,8 @@ struct CameraConfig {
   int queue_max_frames = 4;
   int moved_check_every = 10;
   double moved_threshold_px = 1.0;
+  // `mqtt.publish_maps` after merging the top-level value with defaults' and this camera's.
+  bool mqtt_publish_maps = false;
 
   bool is_v4l2() const;            // source starts with "v4l2:"
   std::string v4l2_path() const;   // "v4l2:/dev/video0" -> "/dev/video0"; "" when not is_v4l2()
@@ -189,11 +209,36 @@ struct CameraConfig {
   V4l2Options v4l2_options() const;
 };
 
+// The top-level `mqtt:` section (see the schema); paths absolute.
+struct MqttConfig {
+  bool enabled = false;  // the section is present
+  std::string host = "localhost";
+  int port = 1883;
+  std::string client_id = "umbrad";
+  std::string username, password_file;  // empty = none
+  std::string tls_ca_file, tls_cert_file, tls_key_file;  // empty = no TLS (ca_file set when TLS is on)
+  std::string topic_prefix = "umbra";
+  int qos = 1;
+  bool retain_state = true;
+  bool publish_maps = false;
+  std::string discovery_prefix;  // empty = no Home Assistant discovery
+  int queue_max = 10000;
+};
+
+// The top-level `metrics:` section.
+struct MetricsConfig {
+  bool enabled = false;  // the section is present
+  std::string host = "127.0.0.1";
+  int port = 9478;  // 0 = any free port
+};
+
 struct DaemonConfig {
   std::string file;       // the config file as given; empty for ConfigForReplay
   std::string state_dir;  // absolute
   LogLevel log_level = LogLevel::kInfo;
   std::vector<CameraConfig> cameras;  // non-empty, names unique, in file order
+  MqttConfig mqtt;
+  MetricsConfig metrics;
 };
 
 // Reads and validates the configuration, including every embedded option
