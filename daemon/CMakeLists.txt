@@ -15,4 +15,11 @@ umbra_library(umbra_daemon SRCS source.cc pipeline.cc
   pipeline/capture.cc pipeline/preprocess.cc pipeline/reference.cc pipeline/camera_moved.cc pipeline/gain.cc
   pipeline/solve.cc pipeline/filter.cc pipeline/calibrate.cc pipeline/detect.cc pipeline/track.cc pipeline/sink.cc pipeline/standard_sink.cc
   DEPS umbra_io umbra_v4l2 umbra_outputs umbra_config PkgConfig::SYSTEMD)
-umbra_executable(umbrad SRCS umbrad_main.cc DEPS umbra_daemon CLI11::CLI11)
+# Monitoring (docs/MONITORING.md): MQTT through libmosquitto, Prometheus /metrics through cpp-httplib.
+pkg_check_modules(MOSQUITTO REQUIRED IMPORTED_TARGET libmosquitto)
+# Debian's cpp-httplib is a compiled library (libcpp-httplib.so), not header-only.
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
+find_package(Threads REQUIRED)
+umbra_library(umbra_monitoring SRCS mqtt.cc metrics.cc http_server.cc pipeline/monitor_sink.cc
+  DEPS umbra_daemon PkgConfig::MOSQUITTO PkgConfig::HTTPLIB Threads::Threads)
+umbra_executable(umbrad SRCS umbrad_main.cc DEPS umbra_daemon umbra_monitoring CLI11::CLI11)

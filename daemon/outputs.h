@@ -321,6 +321,8 @@ struct StatusSnapshot {
   std::string threshold_method;
   long null_maps = 0;
   std::string last_event;  // a line from EventToJson (embedded as an object), or "" (null)
+  // The MQTT publisher's {"connected":B,"queue_depth":N,"dropped":N} (embedded as "mqtt"), or "" (no key).
+  std::string mqtt_json;
   double updated_wall_time = 0;  // seconds since the Unix epoch
 };
 

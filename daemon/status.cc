@@ -75,6 +75,7 @@ std::string StatusToJson(const StatusSnapshot& s) {
   } else {
     json.Null("last_event");
   }
+  if (!s.mqtt_json.empty()) json.Raw("mqtt", s.mqtt_json);
   json.TimeOrNull("updated", IsoTimeUtc(s.updated_wall_time));
   json.Num("updated_wall_time", s.updated_wall_time);
   return json.Done();

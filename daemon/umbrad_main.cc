@@ -33,6 +33,7 @@
 #include "daemon/logging.h"
 #include "daemon/config.h"
 #include "daemon/pipeline.h"
+#include "daemon/pipeline/monitor_sink.h"
 #include "daemon/source.h"
 #include "io/scene_file.h"
 
@@ -42,6 +43,7 @@ namespace fs = std::filesystem;
 
 std::atomic<bool> g_stop{false};
 std::atomic<bool> g_reload{false};
+Monitoring* g_monitoring = nullptr;  // MQTT and /metrics (daemon/pipeline/monitor_sink.h); set in Main
 
 void OnSignal(int sig) {
   if (sig == SIGHUP)
@@ -80,7 +82,8 @@ void StartCamera(CameraRun* run, const std::string& state_root) {
       fs::create_directories(dir);
       Model model = LoadOrBuildModel(c, dir, [run](const std::string& s) { SetStatus(run, s); });
       std::unique_ptr<FrameSource> source = OpenSource(c);
-      StandardSink sink(c, dir, /*keep_results=*/false);
+      StandardSink standard(c, dir, /*keep_results=*/false);
+      MonitorSink sink(c, &standard, g_monitoring);
       RunOptions options;
       options.on_ready = [run] { run->ready = true; };
       options.on_frame = [run] { run->last_frame = Clock::now().time_since_epoch().count(); };
@@ -89,8 +92,8 @@ void StartCamera(CameraRun* run, const std::string& state_root) {
       // SIGTERM and reloads both reach the camera through run->stop (StopAll).
       const int rc = RunCamera(c, std::move(model), source.get(), &sink, run->stop, options);
       run->exit_code = rc;
-      Log()->info("camera '{}': stopped ({} events written to '{}')", c.name, sink.events_written(),
-                  sink.event_log().path());
+      Log()->info("camera '{}': stopped ({} events written to '{}')", c.name, standard.events_written(),
+                  standard.event_log().path());
     } catch (const ConfigError& e) {
       Log()->error("camera '{}': {}", c.name, e.what());
       run->exit_code = 2;
@@ -183,6 +186,15 @@ int Main(int argc, char** argv) {
   sigaction(SIGHUP, &sa, nullptr);
   signal(SIGPIPE, SIG_IGN);
 
+  // Kept across SIGHUP reloads: mqtt: and metrics: changes take a restart.
+  std::unique_ptr<Monitoring> monitoring;
+  try {
+    monitoring = std::make_unique<Monitoring>(config);
+  } catch (const std::exception& e) {
+    Log()->error("{}", e.what());
+    return 1;
+  }
+  g_monitoring = monitoring.get();
   std::uint64_t watchdog_us = 0;
   const bool watchdog = sd_watchdog_enabled(0, &watchdog_us) > 0;
   auto runs = StartAll(config, only);

@@ -4,6 +4,7 @@
 // from the pipeline's thread only; not thread-safe.
 #pragma once
 
+#include <functional>
 #include <memory>
 #include <string>
 #include <vector>
@@ -25,6 +26,8 @@ class StandardSink final : public EventSink {
 
   double filter_latency_s = 0;  // as last reported by the pipeline
   CalibrationStatus calibration;  // the threshold's status as last reported by the pipeline
+  // When set, status.json's "mqtt" object (StatusSnapshot::mqtt_json), asked at each status write.
+  std::function<std::string()> mqtt_status;
   const std::vector<FrameResult>& results() const { return results_; }  // when keep_results
   const std::vector<DaemonEvent>& events() const { return events_; }
   const EventLog& event_log() const { return *log_; }
