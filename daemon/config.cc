@@ -507,6 +507,45 @@ DaemonConfig LoadDaemonConfig(const std::string& path) {
   return config;
 }
 
+namespace {
+
+// The mqtt: and metrics: sections for DescribeConfig, when configured (the password file's path only).
+void DescribeMonitoring(const DaemonConfig& config, YAML::Emitter& out) {
+  auto key = [&](const char* name) -> YAML::Emitter& { return out << YAML::Key << name << YAML::Value; };
+  auto integer = [&](const char* name, long long x) { key(name) << std::to_string(x); };
+  auto boolean = [&](const char* name, bool x) { key(name) << (x ? "true" : "false"); };
+  if (config.mqtt.enabled) {
+    const MqttConfig& q = config.mqtt;
+    key("mqtt") << YAML::BeginMap;
+    key("host") << q.host;
+    integer("port", q.port);
+    key("client_id") << q.client_id;
+    if (!q.username.empty()) key("username") << q.username;
+    if (!q.password_file.empty()) key("password_file") << q.password_file;  // the path only, never the password
+    if (!q.tls_ca_file.empty()) {
+      key("tls") << YAML::BeginMap;
+      key("ca_file") << q.tls_ca_file;
+      if (!q.tls_cert_file.empty()) key("cert_file") << q.tls_cert_file;
+      if (!q.tls_key_file.empty()) key("key_file") << q.tls_key_file;
+      out << YAML::EndMap;
+    }
+    key("topic_prefix") << q.topic_prefix;
+    integer("qos", q.qos);
+    boolean("retain_state", q.retain_state);
+    boolean("publish_maps", q.publish_maps);
+    key("discovery_prefix") << YAML::DoubleQuoted << q.discovery_prefix;
+    integer("queue_max", q.queue_max);
+    out << YAML::EndMap;
+  }
+  if (config.metrics.enabled) {
+    key("metrics") << YAML::Flow << YAML::BeginMap;
+    key("listen") << (config.metrics.host + ":" + std::to_string(config.metrics.port));
+    out << YAML::EndMap;
+  }
+}
+
+}  // namespace
+
 std::string DescribeConfig(const DaemonConfig& config) {
   YAML::Emitter out;
   auto key = [&](const char* name) -> YAML::Emitter& { return out << YAML::Key << name << YAML::Value; };
@@ -623,34 +662,7 @@ std::string DescribeConfig(const DaemonConfig& config) {
     out << YAML::EndMap;
   }
   out << YAML::EndSeq;
-  if (config.mqtt.enabled) {
-    const MqttConfig& q = config.mqtt;
-    key("mqtt") << YAML::BeginMap;
-    key("host") << q.host;
-    integer("port", q.port);
-    key("client_id") << q.client_id;
-    if (!q.username.empty()) key("username") << q.username;
-    if (!q.password_file.empty()) key("password_file") << q.password_file;  // the path only, never the password
-    if (!q.tls_ca_file.empty()) {
-      key("tls") << YAML::BeginMap;
-      key("ca_file") << q.tls_ca_file;
-      if (!q.tls_cert_file.empty()) key("cert_file") << q.tls_cert_file;
-      if (!q.tls_key_file.empty()) key("key_file") << q.tls_key_file;
-      out << YAML::EndMap;
-    }
-    key("topic_prefix") << q.topic_prefix;
-    integer("qos", q.qos);
-    boolean("retain_state", q.retain_state);
-    boolean("publish_maps", q.publish_maps);
-    key("discovery_prefix") << YAML::DoubleQuoted << q.discovery_prefix;
-    integer("queue_max", q.queue_max);
-    out << YAML::EndMap;
-  }
-  if (config.metrics.enabled) {
-    key("metrics") << YAML::Flow << YAML::BeginMap;
-    key("listen") << (config.metrics.host + ":" + std::to_string(config.metrics.port));
-    out << YAML::EndMap;
-  }
+  DescribeMonitoring(config, out);
   out << YAML::EndMap;
   return std::string(out.c_str()) + "\n";
 }

@@ -45,6 +45,11 @@ umbra_test(pipeline_stages_test SRCS daemon/pipeline_stages_test.cc DEPS umbra_d
 umbra_test(pipeline_calibration_test SRCS daemon/pipeline_calibration_test.cc DEPS umbra_daemon)
 umbra_test(umbrad_test SRCS daemon/umbrad_test.cc DEPS umbra_cli LABEL integration TIMEOUT 900)
 add_dependencies(umbrad_test umbrad)
+# Monitoring: each starts the real service (mosquitto / umbrad with /metrics) on a free loopback port.
+umbra_test(mqtt_test SRCS daemon/mqtt_test.cc DEPS umbra_cli umbra_monitoring LABEL integration TIMEOUT 900)
+add_dependencies(mqtt_test umbrad)
+umbra_test(metrics_test SRCS daemon/metrics_test.cc DEPS umbra_cli umbra_monitoring LABEL integration TIMEOUT 600)
+add_dependencies(metrics_test umbrad)
 umbra_test(systemd_unit_test SRCS daemon/systemd_unit_test.cc DEPS umbra_test_support)
 target_compile_definitions(systemd_unit_test PRIVATE UMBRA_INSTALL_PREFIX="${CMAKE_INSTALL_PREFIX}")
 umbra_test(solvers_test SRCS estimator/solvers_test.cc DEPS umbra_estimator)
