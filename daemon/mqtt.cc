@@ -89,13 +89,17 @@ MqttPublisher::MqttPublisher(const MqttConfig& config, const std::vector<std::st
   mosquitto_disconnect_callback_set(mosq_, &MqttPublisher::OnDisconnect);
   mosquitto_publish_callback_set(mosq_, &MqttPublisher::OnPublish);
   mosquitto_reconnect_delay_set(mosq_, 1, 30, /*exponential=*/true);
-  rc = mosquitto_connect_async(mosq_, config_.host.c_str(), config_.port, kKeepaliveS);
-  if (rc != MOSQ_ERR_SUCCESS)  // e.g. the broker is not up yet: the loop thread keeps trying
-    Log()->warn("mqtt: cannot connect to {}:{} yet ({}); retrying in the background", config_.host, config_.port,
-                rc == MOSQ_ERR_ERRNO ? std::strerror(errno) : mosquitto_strerror(rc));
+  // The loop thread first, then the connection: started this way, libmosquitto
+  // makes the first attempt on its thread and keeps retrying with the back-off
+  // when the broker is not up yet (an attempt that failed before the loop
+  // started is never retried).
   rc = mosquitto_loop_start(mosq_);
   if (rc != MOSQ_ERR_SUCCESS) fail("mosquitto_loop_start", rc);
   loop_started_ = true;
+  rc = mosquitto_connect_async(mosq_, config_.host.c_str(), config_.port, kKeepaliveS);
+  if (rc != MOSQ_ERR_SUCCESS)
+    Log()->warn("mqtt: cannot connect to {}:{} yet ({}); retrying in the background", config_.host, config_.port,
+                rc == MOSQ_ERR_ERRNO ? std::strerror(errno) : mosquitto_strerror(rc));
   Log()->info("mqtt: publishing to {}:{} under '{}'{}", config_.host, config_.port, config_.topic_prefix,
               config_.discovery_prefix.empty() ? "" : " with Home Assistant discovery under '" + config_.discovery_prefix + "'");
 }

@@ -19,6 +19,7 @@
 #include <gtest/gtest.h>
 
 #include "daemon/config.h"
+#include "daemon/mqtt.h"
 #include "tests/daemon/monitoring_test_support.h"
 
 namespace umbra {
@@ -44,6 +45,8 @@ class Broker {
  public:
   Broker(std::string binary, fs::path dir, int port) : binary_(std::move(binary)), dir_(std::move(dir)), port_(port) {
     fs::create_directories(dir_ / "db");
+    // Started as root, mosquitto drops to its own user, which must be able to save the database.
+    fs::permissions(dir_ / "db", fs::perms::all);
     std::ofstream(dir_ / "mosquitto.conf") << "listener " << port_ << " 127.0.0.1\nallow_anonymous true\n"
                                            << "persistence true\npersistence_location " << (dir_ / "db").string()
                                            << "/\nlog_dest stdout\n";
@@ -154,11 +157,12 @@ class MqttUmbrad : public ::testing::Test {
     ASSERT_GT(port_, 0);
   }
   // umbrad replaying the walk in real time at `fps` with MQTT (and discovery) on port_.
-  fs::path WriteConfig(double fps) {
+  fs::path WriteConfig(double fps, bool publish_maps = false) {
     const fs::path config = dir_ / "umbrad.yaml";
     std::ofstream(config) << "state_dir: " << (dir_ / "state").string() << "\n"
                           << "mqtt: {host: 127.0.0.1, port: " << port_ << ", client_id: umbrad-test, topic_prefix: "
-                          << kPrefix << ", qos: 1, discovery_prefix: hatest}\n"
+                          << kPrefix << ", qos: 1, discovery_prefix: hatest, publish_maps: " << (publish_maps ? "true" : "false")
+                          << "}\n"
                           << "defaults:\n  model: " << model_.string() << "\n  realtime: true\n  fps: " << fps
                           << "\n  status: {interval_s: 0.5}\n"
                           << "cameras:\n  - name: demo\n    source: " << testing::DemoRecording("walk").string() << "\n";
@@ -177,10 +181,12 @@ TEST_F(MqttUmbrad, EveryEventLineStateAvailabilityAndDiscoveryArrive) {
   ASSERT_TRUE(broker.Start()) << broker.log();
   Subscriber live(port_, "umbra-test-live", false);
   ASSERT_TRUE(live.WaitSubscribed(10));
-  const pid_t pid = testing::SpawnProcess({testing::UmbradBinary().string(), "--config", WriteConfig(0).string()},
-                                          dir_ / "umbrad.log");
+  const auto started = std::chrono::steady_clock::now();
+  const pid_t pid = testing::SpawnProcess(
+      {testing::UmbradBinary().string(), "--config", WriteConfig(0, /*publish_maps=*/true).string()}, dir_ / "umbrad.log");
   ASSERT_GT(pid, 0);
   const int rc = testing::WaitExit(pid, 300);
+  const double run_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
   ASSERT_EQ(rc, 0) << UmbradLog();
   const std::string available = std::string(kPrefix) + "/available";
   ASSERT_TRUE(testing::WaitFor(
@@ -201,6 +207,12 @@ TEST_F(MqttUmbrad, EveryEventLineStateAvailabilityAndDiscoveryArrive) {
   ASSERT_GE(availability.size(), 2u);
   EXPECT_NE(std::find(availability.begin(), availability.end(), "online"), availability.end());
   EXPECT_EQ(availability.back(), "offline");
+
+  // publish_maps: differential preview PNGs, at most one a second.
+  const std::vector<std::string> diffs = live.Payloads(std::string(kPrefix) + "/demo/diff");
+  ASSERT_GE(diffs.size(), 1u);
+  EXPECT_LE(static_cast<double>(diffs.size()), run_s + 1) << "more than one map a second";
+  for (const std::string& png : diffs) EXPECT_EQ(png.substr(0, 8), std::string("\x89PNG\r\n\x1a\n", 8));
 
   // A fresh subscriber gets the retained messages: availability, state and discovery.
   Subscriber late(port_, "umbra-test-late", false);
@@ -281,6 +293,46 @@ TEST_F(MqttUmbrad, BrokerRestartLosesNoEvent) {
   ASSERT_TRUE(testing::WaitFor([&] { return WithoutRedeliveries(sub.Payloads(events_topic)).size() >= logged.size(); }, 20))
       << "received " << WithoutRedeliveries(sub.Payloads(events_topic)).size() << " of " << logged.size() << " lines";
   EXPECT_EQ(WithoutRedeliveries(sub.Payloads(events_topic)), logged);
+}
+
+// The publisher on its own: with no broker, lines queue up to queue_max (the
+// oldest dropped and counted); once a broker listens on the port, the kept
+// lines arrive in order.
+TEST(MqttPublisherQueue, KeepsTheNewestLinesWhileUnreachableThenFlushesInOrder) {
+  UMBRA_REQUIRE_PROGRAM(mosquitto, "mosquitto");
+  const fs::path dir = testing::ScratchDir("mqtt_queue");
+  const int port = testing::FreePort();
+  ASSERT_GT(port, 0);
+  MqttConfig config;
+  config.enabled = true;
+  config.host = "127.0.0.1";
+  config.port = port;
+  config.client_id = "umbrad-queue-test";
+  config.topic_prefix = kPrefix;
+  config.queue_max = 3;
+  // A persistent subscription first, so that the lines reach it whenever it reconnects.
+  Broker broker(mosquitto, dir / "broker", port);
+  ASSERT_TRUE(broker.Start()) << broker.log();
+  Subscriber sub(port, "umbra-queue-sub", /*persistent=*/true);
+  ASSERT_TRUE(sub.WaitSubscribed(10));
+  broker.Stop();
+  std::vector<std::string> received;
+  {
+    MqttPublisher publisher(config, {"cam"});
+    for (int i = 1; i <= 5; ++i) publisher.PublishEvent("cam", "{\"line\":" + std::to_string(i) + "}");
+    EXPECT_FALSE(publisher.connected());
+    EXPECT_EQ(publisher.queue_depth(), 3u);
+    EXPECT_EQ(publisher.dropped(), 2);
+    ASSERT_TRUE(broker.Start()) << broker.log();
+    // The publisher retries with back-off (about 1 s, then 4 s, ...).
+    EXPECT_TRUE(testing::WaitFor([&] { return publisher.queue_depth() == 0; }, 30)) << broker.log();
+    EXPECT_TRUE(testing::WaitFor([&] { return sub.Payloads(std::string(kPrefix) + "/cam/events").size() >= 3; }, 10));
+    received = sub.Payloads(std::string(kPrefix) + "/cam/events");
+    EXPECT_EQ(publisher.delivered(), 3);
+    EXPECT_EQ(publisher.connects(), 1);
+  }
+  const std::vector<std::string> expected = {"{\"line\":3}", "{\"line\":4}", "{\"line\":5}"};
+  EXPECT_EQ(WithoutRedeliveries(received), expected);
 }
 
 // ---- the configuration
