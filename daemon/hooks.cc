@@ -79,6 +79,7 @@ std::string HookOptions::Check() const {
   if (!(timeout_s > 0) || !std::isfinite(timeout_s))
     errors += "hook timeout_s must be a finite number > 0, got " + JsonNumber(timeout_s) + "\n";
   if (max_running < 1) errors += "hook max_running must be >= 1, got " + std::to_string(max_running) + "\n";
+  if (max_queued < 0) errors += "hook max_queued must be >= 0, got " + std::to_string(max_queued) + "\n";
   return errors;
 }
 
@@ -126,6 +127,12 @@ HookRunner::~HookRunner() {
   {
     std::lock_guard<std::mutex> lock(mutex_);
     stopping_ = true;
+    if (!queue_.empty()) {
+      stats_.dropped += static_cast<long>(queue_.size());
+      Log()->error("{} queued hook(s) never started: the daemon is stopping ({} dropped in all)", queue_.size(),
+                   stats_.dropped);
+      queue_.clear();
+    }
     for (Child& child : children_) {
       Log()->warn("hook '{}' (pid {}) still running at shutdown; killing it", child.name, child.pid);
       SignalHook(child.pid, SIGKILL);
@@ -144,75 +151,100 @@ void HookRunner::Run(const std::vector<std::string>& argv, const DaemonEvent& e)
       Log()->warn("hook for '{}' event not started: empty command", e.type);
       return;
     }
-    const std::vector<std::string> own = EventEnvironment(e);
-    std::vector<char*> envp;
-    for (char** entry = environ; entry && *entry; ++entry)
-      if (!IsOwnEnvironmentEntry(*entry)) envp.push_back(*entry);
-    for (const std::string& entry : own) envp.push_back(const_cast<char*>(entry.c_str()));
-    envp.push_back(nullptr);
-    std::vector<char*> args;
-    for (const std::string& arg : argv) args.push_back(const_cast<char*>(arg.c_str()));
-    args.push_back(nullptr);
-
+    Pending pending;
+    pending.argv = argv;
+    pending.environment = EventEnvironment(e);
+    pending.event_type = e.type;
     // Held while spawning so that concurrent Run()s cannot exceed max_running.
     std::lock_guard<std::mutex> lock(mutex_);
-    if (static_cast<int>(children_.size()) >= options_.max_running) {
+    if (static_cast<int>(children_.size()) < options_.max_running && queue_.empty()) {
+      SpawnLocked(pending);
+      return;
+    }
+    if (static_cast<int>(queue_.size()) >= options_.max_queued) {
       ++stats_.dropped;
       long suppressed = 0;
       if (rate_.ShouldLog("dropped", &suppressed))
-        Log()->warn("hook '{}' for '{}' event dropped: {} hooks already running ({} dropped so far){}", argv[0],
-                    e.type, children_.size(), stats_.dropped, SuppressedSuffix(suppressed));
+        Log()->error("hook '{}' for '{}' event dropped: {} hooks running and {} queued, the queue's limit ({} "
+                     "dropped so far){}",
+                     argv[0], e.type, children_.size(), queue_.size(), stats_.dropped, SuppressedSuffix(suppressed));
       return;
     }
-
-    posix_spawn_file_actions_t actions;
-    posix_spawnattr_t attr;
-    posix_spawn_file_actions_init(&actions);
-    posix_spawnattr_init(&attr);
-    posix_spawn_file_actions_addopen(&actions, STDIN_FILENO, "/dev/null", O_RDONLY, 0);
-#if defined(__GLIBC__) && (__GLIBC__ > 2 || (__GLIBC__ == 2 && __GLIBC_MINOR__ >= 34))
-    // Descriptors the daemon leaked without O_CLOEXEC (camera, sockets) stay out of hooks.
-    posix_spawn_file_actions_addclosefrom_np(&actions, STDERR_FILENO + 1);
-#endif
-    // The daemon may block signals (signalfd) or ignore SIGPIPE; a hook starts clean,
-    // in its own process group so a timeout reaches everything it started.
-    sigset_t empty_mask, all_signals;
-    sigemptyset(&empty_mask);
-    sigfillset(&all_signals);
-    sigdelset(&all_signals, SIGKILL);
-    sigdelset(&all_signals, SIGSTOP);
-    posix_spawnattr_setsigmask(&attr, &empty_mask);
-    posix_spawnattr_setsigdefault(&attr, &all_signals);
-    posix_spawnattr_setpgroup(&attr, 0);
-    posix_spawnattr_setflags(&attr, POSIX_SPAWN_SETPGROUP | POSIX_SPAWN_SETSIGMASK | POSIX_SPAWN_SETSIGDEF);
-    pid_t pid = -1;
-    const int rc = posix_spawnp(&pid, args[0], &actions, &attr, args.data(), envp.data());
-    posix_spawn_file_actions_destroy(&actions);
-    posix_spawnattr_destroy(&attr);
-    if (rc != 0) {
-      ++stats_.failed_to_start;
-      long suppressed = 0;
-      if (rate_.ShouldLog("start:" + argv[0], &suppressed))
-        Log()->warn("hook '{}' for '{}' event failed to start: {}{}", argv[0], e.type, std::strerror(rc),
-                    SuppressedSuffix(suppressed));
-      return;
-    }
-    ++stats_.started;
-    Child child;
-    child.pid = pid;
-    child.name = argv[0];
-    child.deadline = std::chrono::steady_clock::now() +
-                     std::chrono::duration_cast<std::chrono::steady_clock::duration>(
-                         std::chrono::duration<double>(options_.timeout_s));
-    children_.push_back(std::move(child));
-    Log()->debug("hook '{}' for '{}' event started (pid {})", argv[0], e.type, pid);
-    wake_.notify_one();
+    queue_.push_back(std::move(pending));
+    ++stats_.queued;
+    long suppressed = 0;
+    if (rate_.ShouldLog("queued", &suppressed))
+      Log()->info("hook '{}' for '{}' event queued: {} hooks already running ({} queued){}", argv[0], e.type,
+                  children_.size(), queue_.size(), SuppressedSuffix(suppressed));
   } catch (const std::exception& error) {
     // Allocation failure and the like: a hook is never worth the frame loop.
     std::lock_guard<std::mutex> lock(mutex_);
     ++stats_.failed_to_start;
     Log()->error("hook for '{}' event not started: {}", e.type, error.what());
   }
+}
+
+void HookRunner::StartQueuedLocked() {
+  while (!queue_.empty() && static_cast<int>(children_.size()) < options_.max_running && !stopping_) {
+    Pending next = std::move(queue_.front());
+    queue_.pop_front();
+    SpawnLocked(next);
+  }
+}
+
+void HookRunner::SpawnLocked(const Pending& p) {
+  // The daemon's environment as it is now (at spawn, not at Run), minus our own names.
+  std::vector<char*> envp;
+  for (char** entry = environ; entry && *entry; ++entry)
+    if (!IsOwnEnvironmentEntry(*entry)) envp.push_back(*entry);
+  for (const std::string& entry : p.environment) envp.push_back(const_cast<char*>(entry.c_str()));
+  envp.push_back(nullptr);
+  std::vector<char*> args;
+  for (const std::string& arg : p.argv) args.push_back(const_cast<char*>(arg.c_str()));
+  args.push_back(nullptr);
+
+  posix_spawn_file_actions_t actions;
+  posix_spawnattr_t attr;
+  posix_spawn_file_actions_init(&actions);
+  posix_spawnattr_init(&attr);
+  posix_spawn_file_actions_addopen(&actions, STDIN_FILENO, "/dev/null", O_RDONLY, 0);
+#if defined(__GLIBC__) && (__GLIBC__ > 2 || (__GLIBC__ == 2 && __GLIBC_MINOR__ >= 34))
+  // Descriptors the daemon leaked without O_CLOEXEC (camera, sockets) stay out of hooks.
+  posix_spawn_file_actions_addclosefrom_np(&actions, STDERR_FILENO + 1);
+#endif
+  // The daemon may block signals (signalfd) or ignore SIGPIPE; a hook starts clean,
+  // in its own process group so a timeout reaches everything it started.
+  sigset_t empty_mask, all_signals;
+  sigemptyset(&empty_mask);
+  sigfillset(&all_signals);
+  sigdelset(&all_signals, SIGKILL);
+  sigdelset(&all_signals, SIGSTOP);
+  posix_spawnattr_setsigmask(&attr, &empty_mask);
+  posix_spawnattr_setsigdefault(&attr, &all_signals);
+  posix_spawnattr_setpgroup(&attr, 0);
+  posix_spawnattr_setflags(&attr, POSIX_SPAWN_SETPGROUP | POSIX_SPAWN_SETSIGMASK | POSIX_SPAWN_SETSIGDEF);
+  pid_t pid = -1;
+  const int rc = posix_spawnp(&pid, args[0], &actions, &attr, args.data(), envp.data());
+  posix_spawn_file_actions_destroy(&actions);
+  posix_spawnattr_destroy(&attr);
+  if (rc != 0) {
+    ++stats_.failed_to_start;
+    long suppressed = 0;
+    if (rate_.ShouldLog("start:" + p.argv[0], &suppressed))
+      Log()->warn("hook '{}' for '{}' event failed to start: {}{}", p.argv[0], p.event_type, std::strerror(rc),
+                  SuppressedSuffix(suppressed));
+    return;
+  }
+  ++stats_.started;
+  Child child;
+  child.pid = pid;
+  child.name = p.argv[0];
+  child.deadline = std::chrono::steady_clock::now() +
+                   std::chrono::duration_cast<std::chrono::steady_clock::duration>(
+                       std::chrono::duration<double>(options_.timeout_s));
+  children_.push_back(std::move(child));
+  Log()->debug("hook '{}' for '{}' event started (pid {})", p.argv[0], p.event_type, pid);
+  wake_.notify_one();
 }
 
 void HookRunner::ReaperLoop() {
@@ -254,6 +286,8 @@ void HookRunner::ReaperLoop() {
           }
         }
         children_.erase(children_.begin() + static_cast<std::ptrdiff_t>(i));
+        // A slot is free: the oldest queued hook takes it (appended, so this loop reaps it too).
+        StartQueuedLocked();
         idle_.notify_all();
         continue;
       }
@@ -283,6 +317,11 @@ HookRunner::Stats HookRunner::stats() const {
   return stats_;
 }
 
+int HookRunner::queued() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return static_cast<int>(queue_.size());
+}
+
 int HookRunner::running() const {
   std::lock_guard<std::mutex> lock(mutex_);
   return static_cast<int>(children_.size());
@@ -292,7 +331,7 @@ void HookRunner::WaitIdle(double max_seconds) {
   std::unique_lock<std::mutex> lock(mutex_);
   const auto limit = std::chrono::duration_cast<std::chrono::steady_clock::duration>(
       std::chrono::duration<double>(std::max(0.0, std::isfinite(max_seconds) ? max_seconds : 0.0)));
-  idle_.wait_for(lock, limit, [&] { return children_.empty(); });
+  idle_.wait_for(lock, limit, [&] { return children_.empty() && queue_.empty(); });
 }
 
 }  // namespace umbra

@@ -235,7 +235,8 @@ class MapStore {
 // Limits for HookRunner.
 struct HookOptions {
   double timeout_s = 10;  // > 0: SIGTERM to the hook's process group after this, SIGKILL 2 s later
-  int max_running = 4;    // >= 1: hooks running at once; further Run()s are dropped
+  int max_running = 4;    // >= 1: hooks running at once; further Run()s wait in a queue
+  int max_queued = 1000;  // >= 0: hooks waiting for a slot; beyond that a Run() is dropped (counted, logged)
   // Empty if valid, else every violation, one per line.
   std::string Check() const;
 };
@@ -251,7 +252,9 @@ struct HookOptions {
 // Every variable is always set; fields that do not apply to the event type
 // (or are not finite) are empty strings. Numbers are written as in the JSON.
 // Run() never blocks on the hook: a background thread reaps the children
-// (waitpid on their pids only, never -1) and enforces the timeout.
+// (waitpid on their pids only, never -1) and enforces the timeout. A Run()
+// while max_running hooks run is queued (first in, first out) and started as
+// soon as one ends; only when max_queued are already waiting is it dropped.
 // The constructor throws std::invalid_argument for bad options. Run() never
 // throws. Thread-safe.
 class HookRunner {
@@ -266,16 +269,17 @@ class HookRunner {
   void Run(const std::vector<std::string>& argv, const DaemonEvent& e);
 
   // started: spawned; failed_to_start: spawn failed (e.g. no such program,
-  // empty argv); timed_out: hit the timeout (SIGTERM sent); dropped: refused
-  // because max_running were running; nonzero_exit: ended with a nonzero
-  // status or a signal, not counting timed-out ones or those killed at
-  // destruction.
+  // empty argv); timed_out: hit the timeout (SIGTERM sent); queued: had to
+  // wait for a slot; dropped: refused because max_queued were waiting, or
+  // still waiting at destruction; nonzero_exit: ended with a nonzero status
+  // or a signal, not counting timed-out ones or those killed at destruction.
   struct Stats {
-    long started = 0, failed_to_start = 0, timed_out = 0, dropped = 0, nonzero_exit = 0;
+    long started = 0, failed_to_start = 0, timed_out = 0, dropped = 0, nonzero_exit = 0, queued = 0;
   };
   Stats stats() const;
   int running() const;
-  // Returns when no hook is running or after max_seconds.
+  int queued() const;  // waiting for a slot now
+  // Returns when no hook is running or queued, or after max_seconds.
   void WaitIdle(double max_seconds);
 
   // The environment entries ("NAME=value") Run adds for `e`, in the order
@@ -292,13 +296,22 @@ class HookRunner {
     bool kill_sent = false;
     bool shutdown_kill = false;  // SIGKILLed by the destructor: not counted as nonzero_exit
   };
+  // A Run() waiting for a slot: everything needed to spawn it later.
+  struct Pending {
+    std::vector<std::string> argv;
+    std::vector<std::string> environment;  // EventEnvironment(e)
+    std::string event_type;                // for log lines
+  };
   void ReaperLoop();
+  void SpawnLocked(const Pending& p);  // requires mutex_; counts started / failed_to_start
+  void StartQueuedLocked();            // requires mutex_: spawns queued hooks while slots are free
 
   HookOptions options_;
   mutable std::mutex mutex_;
   std::condition_variable wake_;      // reaper: children added / stopping
   std::condition_variable idle_;      // WaitIdle: a child ended
   std::vector<Child> children_;
+  std::deque<Pending> queue_;  // oldest first, at most options_.max_queued
   Stats stats_;
   bool stopping_ = false;
   RateLimitedLog rate_;

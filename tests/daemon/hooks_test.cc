@@ -173,19 +173,39 @@ TEST_F(HookTest, NonzeroExitIsCounted) {
   EXPECT_EQ(hooks.stats().started, 3);
 }
 
-TEST_F(HookTest, ExcessRunsAreDropped) {
-  HookRunner hooks({.timeout_s = 0.3, .max_running = 2});
+TEST_F(HookTest, RunsBeyondTheLimitWaitTheirTurnAndAllRun) {
+  // 8 on_start hooks with room for 4 at once: each leaves a file, none is lost.
+  HookRunner hooks({.timeout_s = 10, .max_running = 4});
+  for (int i = 0; i < 8; ++i)
+    hooks.Run({"/bin/sh", "-c", "sleep 0.2; touch \"$0/hook_$UMBRA_EVENT_ID\"", dir_.string()},
+              Occluder("start", i));
+  EXPECT_EQ(hooks.running(), 4);
+  EXPECT_EQ(hooks.queued(), 4);
+  hooks.WaitIdle(20);
+  const HookRunner::Stats stats = hooks.stats();
+  EXPECT_EQ(stats.started, 8);
+  EXPECT_EQ(stats.queued, 4);
+  EXPECT_EQ(stats.dropped, 0);
+  EXPECT_EQ(stats.nonzero_exit, 0);
+  for (int i = 0; i < 8; ++i) EXPECT_TRUE(fs::exists(dir_ / ("hook_" + std::to_string(i)))) << "hook " << i;
+}
+
+TEST_F(HookTest, QueueIsBoundedAndOverflowIsCounted) {
+  HookRunner hooks({.timeout_s = 0.3, .max_running = 2, .max_queued = 1});
   for (int i = 0; i < 5; ++i) hooks.Run({"sleep", "10"}, Occluder("update", i));
   EXPECT_EQ(hooks.running(), 2);
+  EXPECT_EQ(hooks.queued(), 1);
   HookRunner::Stats stats = hooks.stats();
   EXPECT_EQ(stats.started, 2);
-  EXPECT_EQ(stats.dropped, 3);
-  hooks.WaitIdle(10);
-  hooks.Run({"true"}, Occluder("update", 9));  // room again
-  hooks.WaitIdle(10);
+  EXPECT_EQ(stats.dropped, 2);
+  hooks.WaitIdle(10);  // the two time out, the queued one starts and times out too
   stats = hooks.stats();
   EXPECT_EQ(stats.started, 3);
-  EXPECT_EQ(stats.timed_out, 2);
+  EXPECT_EQ(stats.timed_out, 3);
+  hooks.Run({"true"}, Occluder("update", 9));  // room again
+  hooks.WaitIdle(10);
+  EXPECT_EQ(hooks.stats().started, 4);
+  EXPECT_EQ(hooks.stats().dropped, 2);
 }
 
 TEST_F(HookTest, DestructorKillsHooksAfterTimeout) {
@@ -203,6 +223,7 @@ TEST_F(HookTest, DestructorKillsHooksAfterTimeout) {
 
 TEST(HookOptions, BadOptionsThrow) {
   EXPECT_THROW(HookRunner({.timeout_s = 0, .max_running = 1}), std::invalid_argument);
+  EXPECT_THROW(HookRunner({.timeout_s = 1, .max_running = 1, .max_queued = -1}), std::invalid_argument);
   EXPECT_THROW(HookRunner({.timeout_s = 1, .max_running = 0}), std::invalid_argument);
 }
 
