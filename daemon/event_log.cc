@@ -94,12 +94,17 @@ bool EventLog::AppendLine(const std::string& line) {
     // Keep a half-written front line: its rest must follow what is in the file.
     const std::size_t victim = (front_written_ > 0 && queue_.size() > 1) ? 1 : 0;
     if (victim == 0) front_written_ = 0;
+    std::string lost = std::move(queue_[victim]);
     queue_.erase(queue_.begin() + static_cast<std::ptrdiff_t>(victim));
     ++dropped_;
+    if (!lost.empty() && lost.back() == '\n') lost.pop_back();
+    // Never rate-limited: the journal is this line's only copy now.
+    Log()->error("event log '{}': queue full ({} lines), the oldest unwritten event line is not kept; it was: {}",
+                 path_, max_pending_, lost);
     long suppressed = 0;
     if (rate_.ShouldLog("dropped", &suppressed))
-      Log()->error("event log '{}': queue full ({} lines), dropped the oldest unwritten event line ({} dropped so far){}",
-                   path_, max_pending_, dropped_, SuppressedSuffix(suppressed));
+      Log()->error("event log '{}': {} event line(s) only in the journal so far{}", path_, dropped_,
+                   SuppressedSuffix(suppressed));
   }
   return written;
 }
@@ -119,6 +124,11 @@ long EventLog::dropped() const {
   return dropped_;
 }
 
+long EventLog::torn_tails_dropped() const {
+  std::lock_guard<std::mutex> lock(mutex_);
+  return torn_tails_dropped_;
+}
+
 long EventLog::written() const {
   std::lock_guard<std::mutex> lock(mutex_);
   return written_;
@@ -136,7 +146,8 @@ bool EventLog::EnsureOpenLocked() {
     std::error_code ignored;  // open() below reports the real problem
     fs::create_directories(parent, ignored);
   }
-  const int fd = ::open(path_.c_str(), O_WRONLY | O_APPEND | O_CREAT | O_CLOEXEC, 0644);
+  // Read access too: the torn-tail check reads the last bytes back.
+  const int fd = ::open(path_.c_str(), O_RDWR | O_APPEND | O_CREAT | O_CLOEXEC, 0644);
   if (fd < 0) {
     ReportErrorLocked("open", errno);
     return false;
@@ -147,9 +158,41 @@ bool EventLog::EnsureOpenLocked() {
     if ((st.st_dev != dev_ || st.st_ino != ino_) && front_written_ > 0) front_written_ = 0;
     dev_ = st.st_dev;
     ino_ = st.st_ino;
+    // A tail without its '\n' that is not our own half-written line (a crash
+    // mid-write): cut it so that the next line does not fuse with it.
+    if (front_written_ == 0 && S_ISREG(st.st_mode) && st.st_size > 0) DropTornTail(fd, st.st_size);
   }
   fd_ = fd;
   return true;
+}
+
+void EventLog::DropTornTail(int fd, off_t size) {
+  char last = '\n';
+  if (::pread(fd, &last, 1, size - 1) != 1 || last == '\n') return;
+  // Back to the last '\n' (or the start of the file), in blocks.
+  off_t keep = 0;
+  char block[4096];
+  for (off_t end = size; end > 0 && keep == 0;) {
+    const off_t begin = std::max<off_t>(0, end - static_cast<off_t>(sizeof block));
+    const ssize_t n = ::pread(fd, block, static_cast<std::size_t>(end - begin), begin);
+    if (n != end - begin) {
+      ReportErrorLocked("read of the torn last line", n < 0 ? errno : EIO);
+      return;
+    }
+    for (ssize_t i = n - 1; i >= 0; --i)
+      if (block[i] == '\n') {
+        keep = begin + i + 1;
+        break;
+      }
+    end = begin;
+  }
+  if (::ftruncate(fd, keep) != 0) {
+    ReportErrorLocked("truncation of the torn last line", errno);
+    return;
+  }
+  ++torn_tails_dropped_;
+  Log()->warn("event log '{}': the last line was cut short (a crash mid-write?); dropped its {} byte(s)", path_,
+              static_cast<long long>(size - keep));
 }
 
 void EventLog::CloseLocked() {

@@ -124,12 +124,16 @@ class RateLimitedLog {
 // unwritten lines in a bounded in-memory queue, logs a rate-limited error and
 // closes the file; every later Append first reopens and retries the queue in
 // order, so nothing already reported is lost while space returns. When the
-// queue is full the oldest queued line is dropped (counted in dropped()).
-// A line cut short by a partial write is completed, never duplicated.
+// queue is full the oldest queued line leaves it for the logger (logged in
+// full at error level, so the journal keeps it) and is counted in dropped().
+// A line cut short by a partial write is completed, never duplicated. On
+// every open, a file whose last byte is not '\n' (a line torn by a crash,
+// not ours to complete) is truncated back to its last '\n' first, logging
+// how many bytes went.
 // Never throws from Append. Thread-safe (one mutex).
 class EventLog {
  public:
-  static constexpr std::size_t kDefaultMaxPending = 10000;
+  static constexpr std::size_t kDefaultMaxPending = 100000;
 
   explicit EventLog(std::string path, bool sync = false, std::size_t max_pending = kDefaultMaxPending);
   ~EventLog();
@@ -148,6 +152,7 @@ class EventLog {
   std::size_t pending() const;  // lines queued, not yet written
   long dropped() const;         // lines lost because the queue was full
   long written() const;         // lines written through since construction
+  long torn_tails_dropped() const;  // torn last lines truncated at an open
   const std::string& path() const { return path_; }
 
  private:
@@ -155,6 +160,8 @@ class EventLog {
   bool EnsureOpenLocked();
   void CloseLocked();
   void ReportErrorLocked(const char* what, int err);
+  void DropTornTail(int fd, off_t size);  // requires mutex_
+
 
   std::string path_;
   bool sync_;
@@ -167,6 +174,7 @@ class EventLog {
   std::size_t front_written_ = 0;  // bytes of queue_.front() already in the file
   long dropped_ = 0;
   long written_ = 0;
+  long torn_tails_dropped_ = 0;
   bool failing_ = false;  // an error was reported and not yet followed by a full flush
   RateLimitedLog rate_;
 };

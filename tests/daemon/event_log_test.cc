@@ -22,6 +22,10 @@
 #include <vector>
 
 #include <gtest/gtest.h>
+#include <spdlog/sinks/ostream_sink.h>
+#include <spdlog/spdlog.h>
+
+#include "daemon/logging.h"
 
 #include "tests/support/test_support.h"
 
@@ -139,6 +143,76 @@ TEST_F(EventLogTest, FollowsRotation) {
   const std::vector<std::string> lines = ReadLines(path);
   ASSERT_EQ(lines.size(), 1u);
   EXPECT_EQ(ParseOrFail(lines[0])["type"].text, "end");
+}
+
+// What the daemon's logger says while this object lives.
+class CapturedLog {
+ public:
+  CapturedLog() : sink_(std::make_shared<spdlog::sinks::ostream_sink_mt>(text_)) { DaemonLogger()->sinks().push_back(sink_); }
+  ~CapturedLog() {
+    auto& sinks = DaemonLogger()->sinks();
+    sinks.erase(std::remove(sinks.begin(), sinks.end(), sink_), sinks.end());
+  }
+  std::string text() const { return text_.str(); }
+
+ private:
+  std::ostringstream text_;
+  std::shared_ptr<spdlog::sinks::ostream_sink_mt> sink_;
+};
+
+TEST_F(EventLogTest, LineBeyondTheQueueGoesToTheLoggerInFull) {
+  if (!fs::exists("/dev/full")) GTEST_SKIP() << "skipped: no /dev/full";
+  const fs::path path = dir_ / "events.jsonl";
+  fs::create_symlink("/dev/full", path);
+  CapturedLog captured;
+  EventLog log(path.string(), false, /*max_pending=*/2);
+  for (long id = 101; id <= 104; ++id) EXPECT_FALSE(log.Append(Occluder("update", id)));
+  EXPECT_EQ(log.dropped(), 2);
+  const std::string text = captured.text();
+  // Every dropped line, whole, even within the rate limit's interval.
+  EXPECT_NE(text.find(EventToJson(Occluder("update", 101))), std::string::npos) << text;
+  EXPECT_NE(text.find(EventToJson(Occluder("update", 102))), std::string::npos) << text;
+  EXPECT_EQ(text.find(EventToJson(Occluder("update", 103))), std::string::npos) << text;
+}
+
+TEST_F(EventLogTest, DefaultQueueHoldsAHundredThousandLines) {
+  EXPECT_GE(EventLog::kDefaultMaxPending, 100000u);
+}
+
+TEST_F(EventLogTest, TornLastLineIsTruncatedBeforeAppending) {
+  const fs::path path = dir_ / "events.jsonl";
+  const std::string good = EventToJson(Occluder("start", 1)) + "\n";
+  const std::string torn = "{\"type\":\"update\",\"id\":1,\"cam";
+  std::ofstream(path, std::ios::binary) << good << torn;
+  CapturedLog captured;
+  {
+    EventLog log(path.string());
+    EXPECT_EQ(log.torn_tails_dropped(), 1);
+    EXPECT_TRUE(log.Append(Occluder("end", 1)));
+  }
+  EXPECT_EQ(ReadText(path), good + EventToJson(Occluder("end", 1)) + "\n");
+  EXPECT_NE(captured.text().find(std::to_string(torn.size()) + " byte"), std::string::npos) << captured.text();
+}
+
+TEST_F(EventLogTest, TornOnlyLineIsTruncatedToEmpty) {
+  const fs::path path = dir_ / "events.jsonl";
+  std::ofstream(path, std::ios::binary) << "{\"type\":";
+  {
+    EventLog log(path.string());
+    EXPECT_TRUE(log.Append(Occluder("start", 7)));
+  }
+  EXPECT_EQ(IdsOf(ReadLines(path)), (std::vector<long>{7}));
+}
+
+TEST_F(EventLogTest, IntactFileIsLeftAlone) {
+  const fs::path path = dir_ / "events.jsonl";
+  const std::string good = EventToJson(Occluder("start", 1)) + "\n";
+  std::ofstream(path, std::ios::binary) << good;
+  {
+    EventLog log(path.string());
+    EXPECT_EQ(log.torn_tails_dropped(), 0);
+  }
+  EXPECT_EQ(ReadText(path), good);
 }
 
 TEST(RateLimitedLog, OneLinePerIntervalPerKeyWithSuppressedCount) {
