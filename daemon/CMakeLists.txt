@@ -15,4 +15,8 @@ umbra_library(umbra_daemon SRCS source.cc pipeline.cc
   pipeline/capture.cc pipeline/preprocess.cc pipeline/reference.cc pipeline/camera_moved.cc pipeline/gain.cc
   pipeline/solve.cc pipeline/filter.cc pipeline/calibrate.cc pipeline/detect.cc pipeline/track.cc pipeline/sink.cc pipeline/standard_sink.cc
   DEPS umbra_io umbra_v4l2 umbra_outputs umbra_config PkgConfig::SYSTEMD)
-umbra_executable(umbrad SRCS umbrad_main.cc DEPS umbra_daemon CLI11::CLI11)
+# The daemon proper, and `umbrad`, a dependency-free launcher that blocks the
+# stop signals across the daemon's slow dynamic loading (umbrad_launcher.cc).
+umbra_executable(umbrad-main SRCS umbrad_main.cc DEPS umbra_daemon CLI11::CLI11)
+umbra_executable(umbrad SRCS umbrad_launcher.cc)
+add_dependencies(umbrad umbrad-main)

@@ -167,6 +167,7 @@ std::string EventToJson(const DaemonEvent& e) {
   const bool occluder = IsOccluderEvent(e.type);
   if (occluder) json.Int("id", e.id);
   json.Str("camera", e.camera);
+  if (!e.run.empty()) json.Str("run", e.run);
   if (e.frame >= 0) {
     json.Int("frame", e.frame);
   } else {
@@ -190,6 +191,7 @@ std::string EventToJson(const DaemonEvent& e) {
         .Num("peak_azimuth_deg", e.peak_azimuth_deg)
         .Num("peak_elevation_deg", e.peak_elevation_deg);
   }
+  if (HasEndFields(e.type) && !e.reason.empty()) json.Str("reason", e.reason);
   if (HasMessage(e)) json.Str("message", e.message);
   return json.Done();
 }

@@ -17,6 +17,7 @@
 #include <filesystem>
 #include <fstream>
 #include <limits>
+#include <random>
 #include <stdexcept>
 #include <system_error>
 
@@ -238,6 +239,114 @@ bool EventLog::FlushLocked() {
     Log()->info("event log '{}': writable again, {} queued event line(s) written", path_, flushed);
   }
   return true;
+}
+
+// ---------------------------------------------------------------------------
+// Reading an event log back (a daemon starting on its predecessor's file)
+// ---------------------------------------------------------------------------
+
+namespace {
+
+// The raw JSON text of `key`'s value in one of our own lines (a string
+// literal with its quotes, a number, null), or "" if the key is absent. Our
+// writer puts no spaces and escapes quotes, so a scan is enough.
+std::string RawValue(const std::string& line, const std::string& key) {
+  const std::string pattern = "\"" + key + "\":";
+  std::size_t at = 0;
+  while ((at = line.find(pattern, at)) != std::string::npos) {
+    // A key follows '{' or ','; anything else is inside a string value.
+    if (at > 0 && (line[at - 1] == '{' || line[at - 1] == ',')) break;
+    at += pattern.size();
+  }
+  if (at == std::string::npos) return "";
+  std::size_t begin = at + pattern.size(), end = begin;
+  if (begin < line.size() && line[begin] == '"') {
+    for (end = begin + 1; end < line.size() && line[end] != '"'; ++end)
+      if (line[end] == '\\') ++end;
+    ++end;
+  } else {
+    while (end < line.size() && line[end] != ',' && line[end] != '}') ++end;
+  }
+  return end <= line.size() ? line.substr(begin, end - begin) : "";
+}
+
+// A string value without its quotes (our fields here need no unescaping).
+std::string TextValue(const std::string& line, const std::string& key) {
+  const std::string raw = RawValue(line, key);
+  return raw.size() >= 2 && raw.front() == '"' ? raw.substr(1, raw.size() - 2) : "";
+}
+
+double NumberValue(const std::string& line, const std::string& key) {
+  const std::string raw = RawValue(line, key);
+  if (raw.empty() || raw == "null") return std::numeric_limits<double>::quiet_NaN();
+  char* end = nullptr;
+  const double v = std::strtod(raw.c_str(), &end);
+  return end && *end == '\0' ? v : std::numeric_limits<double>::quiet_NaN();
+}
+
+}  // namespace
+
+EventLogHistory ReadEventLogHistory(const std::string& path, const std::string& camera) {
+  EventLogHistory history;
+  std::error_code error;
+  // Not a device (/dev/full reads zeros forever), a FIFO or a directory.
+  if (!fs::is_regular_file(path, error)) return history;
+  std::ifstream in(path, std::ios::binary);
+  const std::string camera_json = JsonString(camera);
+  std::vector<std::pair<std::string, long>> order;  // (run, id) of open events, in start order
+  std::map<std::pair<std::string, long>, DaemonEvent> open;
+  std::string line;
+  while (std::getline(in, line)) {
+    const std::string type = TextValue(line, "type");
+    if (!IsOccluderEvent(type) || RawValue(line, "camera") != camera_json) continue;
+    const double id_value = NumberValue(line, "id");
+    if (!std::isfinite(id_value)) continue;
+    const long id = static_cast<long>(id_value);
+    history.last_id = std::max(history.last_id, id);
+    const std::pair<std::string, long> key{TextValue(line, "run"), id};
+    if (type == "end") {
+      open.erase(key);
+      continue;
+    }
+    DaemonEvent e;
+    e.type = type;
+    e.id = id;
+    e.camera = camera;
+    e.run = key.first;
+    const double frame = NumberValue(line, "frame");
+    e.frame = std::isfinite(frame) ? static_cast<long>(frame) : -1;
+    e.monotonic_s = NumberValue(line, "monotonic_s");
+    e.azimuth_deg = NumberValue(line, "azimuth_deg");
+    e.elevation_deg = NumberValue(line, "elevation_deg");
+    e.extent_deg = NumberValue(line, "extent_deg");
+    const std::string sign = TextValue(line, "sign");
+    e.sign = sign == "blocked" ? -1 : sign == "revealed" ? 1 : 0;
+    e.score = NumberValue(line, "score");
+    if (open.count(key) == 0) order.push_back(key);
+    open[key] = std::move(e);
+  }
+  for (const auto& key : order) {
+    auto it = open.find(key);
+    if (it == open.end()) continue;
+    history.open.push_back(std::move(it->second));
+    open.erase(it);
+  }
+  return history;
+}
+
+std::string NewRunId() {
+  static std::mutex mutex;
+  static std::mt19937_64 generator = [] {
+    std::random_device device;
+    std::seed_seq seed{device(), device(), device(), device(),
+                       static_cast<unsigned>(std::chrono::system_clock::now().time_since_epoch().count()),
+                       static_cast<unsigned>(::getpid())};
+    return std::mt19937_64(seed);
+  }();
+  std::lock_guard<std::mutex> lock(mutex);
+  char text[17];
+  std::snprintf(text, sizeof text, "%016llx", static_cast<unsigned long long>(generator()));
+  return text;
 }
 
 }  // namespace umbra

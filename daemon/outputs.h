@@ -11,6 +11,8 @@
 //                                                          camera_found | rebaseline | camera_moved
 // id                  integer  start, update, end         occluder id, stable from start to end
 // camera              string   always                     camera name from the config
+// run                 string   when known                 this daemon run's id (random, one per
+//                                                          camera start): tells restarts apart
 // frame               integer  always (null = no frame)   frame index the event refers to
 // time                string   always (null = unknown)    wall clock, ISO 8601 UTC with
 //                                                          milliseconds: 2026-06-01T12:00:00.100Z
@@ -29,6 +31,9 @@
 // peak_score          number   end                        highest score over the event
 // peak_azimuth_deg    number   end                        blob centre at the peak score
 // peak_elevation_deg  number   end                        blob centre at the peak score
+// reason              string   end, when not the tracker  why the event ended: "restart" = its
+//                              ending it                  start was left open by a daemon that
+//                                                          stopped without ending it (a crash)
 // message             string   camera_lost, camera_found, human-readable reason
 //                              rebaseline, camera_moved
 // Any number that is not finite is written as null (never NaN/Infinity).
@@ -74,6 +79,8 @@ struct DaemonEvent {
   double duration_s = 0, peak_score = 0;
   double peak_azimuth_deg = 0, peak_elevation_deg = 0;
   std::string message;  // camera_lost/found/rebaseline/camera_moved: human-readable reason
+  std::string run;      // the daemon run's id ("" = not written)
+  std::string reason;   // end only: why it ended when not by the tracker, e.g. "restart" ("" = not written)
 };
 
 // True for start/update/end (the types that carry an occluder).
@@ -94,6 +101,21 @@ std::string IsoTimeUtc(double unix_seconds);
 std::string JsonNumber(double v);
 // A JSON string literal (with quotes), escaped as EventToJson does.
 std::string JsonString(const std::string& s);
+
+// What an existing event log says about one camera, for a daemon starting
+// on it: the highest occluder id it used and the events it left open (a
+// start, maybe updates, no end), each as its last start/update line read
+// back (type, id, camera, run, frame, monotonic_s, directions, sign,
+// score). Events are matched by (run, id). Only a regular file is read; a
+// missing one gives an empty result; lines that are not ours are skipped.
+struct EventLogHistory {
+  long last_id = 0;
+  std::vector<DaemonEvent> open;  // in the order they started
+};
+EventLogHistory ReadEventLogHistory(const std::string& path, const std::string& camera);
+
+// A run id: 16 random hex digits. Thread-safe.
+std::string NewRunId();
 
 // Rate-limited warnings: at most one log line per `interval_s` per key.
 // Thread-safe.

@@ -1,4 +1,5 @@
-// umbrad: the monitoring daemon (daemon/pipeline.h for what each
+// umbrad-main, the monitoring daemon that the launcher `umbrad`
+// (umbrad_launcher.cc) execs with the stop signals blocked (daemon/pipeline.h for what each
 // frame goes through). One process runs every camera of one configuration
 // file (daemon/config.h), each in its own threads.
 //
@@ -22,8 +23,11 @@
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
+#include <functional>
 #include <memory>
 #include <mutex>
+#include <optional>
+#include <stdexcept>
 #include <string>
 #include <thread>
 #include <vector>
@@ -54,12 +58,18 @@ std::shared_ptr<spdlog::logger> Log() { return spdlog::get("umbrad"); }
 
 using Clock = std::chrono::steady_clock;
 
+// Thrown from a model load's progress callback once a stop is requested:
+// a long build ends between its chunks instead of running to completion.
+struct StopRequested {};
+
 // One running camera: its threads, stop flag and health.
 struct CameraRun {
   CameraConfig config;
+  std::optional<Model> preloaded;  // a model loaded before the start (a reload checks it first)
   std::atomic<bool> stop{false};
   std::atomic<bool> ready{false};
   std::atomic<bool> finished{false};
+  std::atomic<bool> loading{true};  // still in the model load: no output file open yet
   std::atomic<int> exit_code{0};
   std::atomic<Clock::rep> last_frame{0};
   std::mutex status_mutex;
@@ -72,57 +82,118 @@ void SetStatus(CameraRun* run, const std::string& s) {
   run->status = s;
 }
 
-void StartCamera(CameraRun* run, const std::string& state_root) {
-  run->thread = std::thread([run, state_root] {
-    const CameraConfig& c = run->config;
-    const std::string dir = (fs::path(state_root) / c.name).string();
-    try {
-      fs::create_directories(dir);
-      Model model = LoadOrBuildModel(c, dir, [run](const std::string& s) { SetStatus(run, s); });
-      std::unique_ptr<FrameSource> source = OpenSource(c);
-      StandardSink sink(c, dir, /*keep_results=*/false);
-      RunOptions options;
-      options.on_ready = [run] { run->ready = true; };
-      options.on_frame = [run] { run->last_frame = Clock::now().time_since_epoch().count(); };
-      options.on_status = [run](const std::string& s) { SetStatus(run, s); };
-      SetStatus(run, "running on " + source->Describe());
-      // SIGTERM and reloads both reach the camera through run->stop (StopAll).
-      const int rc = RunCamera(c, std::move(model), source.get(), &sink, run->stop, options);
-      run->exit_code = rc;
-      Log()->info("camera '{}': stopped ({} events written to '{}')", c.name, sink.events_written(),
-                  sink.event_log().path());
-    } catch (const ConfigError& e) {
-      Log()->error("camera '{}': {}", c.name, e.what());
-      run->exit_code = 2;
-    } catch (const std::exception& e) {
-      Log()->error("camera '{}': {}", c.name, e.what());
-      run->exit_code = 1;
-    }
-    SetStatus(run, "stopped");
-    run->finished = true;
+std::string CameraStateDir(const std::string& state_root, const CameraConfig& c) {
+  return (fs::path(state_root) / c.name).string();
+}
+
+// LoadOrBuildModel that gives up (StopRequested) at its next progress step once `stop` is raised.
+Model LoadModelUnlessStopped(const CameraConfig& c, const std::string& dir, const std::atomic<bool>& stop,
+                             const std::function<void(const std::string&)>& status) {
+  if (stop.load()) throw StopRequested{};
+  Model model = LoadOrBuildModel(c, dir, [&](const std::string& s) {
+    if (stop.load() || g_stop.load()) throw StopRequested{};
+    if (status) status(s);
   });
+  if (stop.load() || g_stop.load()) throw StopRequested{};
+  return model;
+}
+
+// The camera's thread body: model, source, sink, RunCamera; the exit code in run->exit_code.
+void RunOneCamera(CameraRun* run, const std::string& state_root) {
+  const CameraConfig& c = run->config;
+  const std::string dir = CameraStateDir(state_root, c);
+  try {
+    fs::create_directories(dir);
+    Model model = run->preloaded ? std::move(*run->preloaded)
+                                 : LoadModelUnlessStopped(c, dir, run->stop, [run](const std::string& s) {
+                                     SetStatus(run, s);
+                                   });
+    run->preloaded.reset();
+    std::unique_ptr<FrameSource> source = OpenSource(c);
+    if (run->stop.load()) throw StopRequested{};
+    StandardSink sink(c, dir, /*keep_results=*/false);
+    run->loading = false;
+    RunOptions options;
+    options.on_ready = [run] { run->ready = true; };
+    options.on_frame = [run] { run->last_frame = Clock::now().time_since_epoch().count(); };
+    options.on_status = [run](const std::string& s) { SetStatus(run, s); };
+    SetStatus(run, "running on " + source->Describe());
+    // SIGTERM and reloads both reach the camera through run->stop (StopAll).
+    run->exit_code = RunCamera(c, std::move(model), source.get(), &sink, run->stop, options);
+    const bool complete = sink.FinishEventLog();
+    const long written = sink.event_log().written();
+    if (complete && sink.event_lines_unwritten() == 0) {
+      Log()->info("camera '{}': stopped ({} event line(s) written to '{}')", c.name, written,
+                  sink.event_log().path());
+    } else {
+      // The lines still queued went to the log already if they were pushed out;
+      // the ones left are lost with this process: that is a failure.
+      Log()->error("camera '{}': stopped, but {} event line(s) never reached '{}' ({} written)", c.name,
+                   sink.event_lines_unwritten(), sink.event_log().path(), written);
+      run->exit_code = std::max(run->exit_code.load(), 1);
+    }
+  } catch (const StopRequested&) {
+    Log()->info("camera '{}': stopped while loading its model", c.name);
+  } catch (const ConfigError& e) {
+    Log()->error("camera '{}': {}", c.name, e.what());
+    run->exit_code = 2;
+  } catch (const std::exception& e) {
+    Log()->error("camera '{}': {}", c.name, e.what());
+    run->exit_code = 1;
+  }
+  run->loading = false;
+  SetStatus(run, "stopped");
+  run->finished = true;
 }
 
 std::string StateRoot(const DaemonConfig& config) {
   return config.state_dir.empty() ? std::string("umbrad-state") : config.state_dir;
 }
 
-std::vector<std::unique_ptr<CameraRun>> StartAll(const DaemonConfig& config, const std::string& only) {
+bool Selected(const CameraConfig& c, const std::string& only) { return only.empty() || c.name == only; }
+
+// `models`: one per selected camera, in order (a reload's preloaded ones), or empty.
+std::vector<std::unique_ptr<CameraRun>> StartAll(const DaemonConfig& config, const std::string& only,
+                                                 std::vector<Model> models = {}) {
   std::vector<std::unique_ptr<CameraRun>> runs;
+  std::size_t next_model = 0;
   for (const CameraConfig& c : config.cameras) {
-    if (!only.empty() && c.name != only) continue;
+    if (!Selected(c, only)) continue;
     auto run = std::make_unique<CameraRun>();
     run->config = c;
-    StartCamera(run.get(), StateRoot(config));
+    if (next_model < models.size()) run->preloaded = std::move(models[next_model++]);
+    CameraRun* raw = run.get();
+    const std::string root = StateRoot(config);
+    run->thread = std::thread([raw, root] { RunOneCamera(raw, root); });
     runs.push_back(std::move(run));
   }
   return runs;
 }
 
-int StopAll(std::vector<std::unique_ptr<CameraRun>>* runs) {
+// How long a stop waits for a camera still in a step of its model load that
+// cannot be interrupted (reading the file, factorising) before the process
+// exits without it: nothing of that camera's is open for writing yet.
+constexpr std::chrono::milliseconds kLoadingStopWait{250};
+
+// Stops and joins every camera; returns the highest exit code. With
+// `may_abandon_loading`, cameras still loading after kLoadingStopWait are
+// left (their threads detached); *abandoned counts them.
+int StopAll(std::vector<std::unique_ptr<CameraRun>>* runs, bool may_abandon_loading = false, int* abandoned = nullptr) {
   int rc = 0;
   for (auto& r : *runs) r->stop = true;
+  const auto deadline = Clock::now() + kLoadingStopWait;
   for (auto& r : *runs) {
+    if (may_abandon_loading) {
+      while (!r->finished.load() && r->loading.load() && Clock::now() < deadline)
+        std::this_thread::sleep_for(std::chrono::milliseconds(5));
+      if (!r->finished.load() && r->loading.load()) {
+        Log()->warn("camera '{}': still in a step of its model load; not waiting for it", r->config.name);
+        r->thread.detach();
+        if (abandoned) ++*abandoned;
+        r.release();  // its thread still uses it; the process exits next
+        continue;
+      }
+    }
     if (r->thread.joinable()) r->thread.join();
     rc = std::max(rc, r->exit_code.load());
   }
@@ -130,7 +201,45 @@ int StopAll(std::vector<std::unique_ptr<CameraRun>>* runs) {
   return rc;
 }
 
+// A reload's models, loaded while the running cameras go on; throws (naming
+// the file) if one cannot be loaded, StopRequested on SIGTERM.
+std::vector<Model> LoadModelsFor(const DaemonConfig& config, const std::string& only) {
+  std::vector<Model> models;
+  const std::atomic<bool> never{false};
+  for (const CameraConfig& c : config.cameras) {
+    if (!Selected(c, only)) continue;
+    const std::string dir = CameraStateDir(StateRoot(config), c);
+    fs::create_directories(dir);
+    try {
+      models.push_back(LoadModelUnlessStopped(c, dir, never, {}));
+    } catch (const StopRequested&) {
+      throw;
+    } catch (const std::exception& e) {
+      throw std::runtime_error("camera '" + c.name + "': " + e.what());
+    }
+  }
+  return models;
+}
+
 int Main(int argc, char** argv) {
+  // Before anything slow (parsing, the configuration, models): a SIGTERM at
+  // any moment is a clean stop, never the default disposition's kill.
+  struct sigaction sa {};
+  sa.sa_handler = OnSignal;
+  sigemptyset(&sa.sa_mask);
+  sigaction(SIGTERM, &sa, nullptr);
+  sigaction(SIGINT, &sa, nullptr);
+  sigaction(SIGHUP, &sa, nullptr);
+  signal(SIGPIPE, SIG_IGN);
+  // The launcher (umbrad_launcher.cc) blocked them across our loading; one
+  // that arrived meanwhile is delivered here, to the handler.
+  sigset_t stop_signals;
+  sigemptyset(&stop_signals);
+  sigaddset(&stop_signals, SIGTERM);
+  sigaddset(&stop_signals, SIGINT);
+  sigaddset(&stop_signals, SIGHUP);
+  sigprocmask(SIG_UNBLOCK, &stop_signals, nullptr);
+
   CLI::App app{"umbrad: watches cameras and reports what changed in the light around a known object"};
   std::string config_path, check_path, only, level;
   app.add_option("-c,--config", config_path, "configuration file (YAML)");
@@ -174,14 +283,10 @@ int Main(int argc, char** argv) {
   }
   Log()->info("umbrad starting with '{}', state in '{}'; effective configuration:\n{}", config_path,
               StateRoot(config), DescribeConfig(config));
-
-  struct sigaction sa {};
-  sa.sa_handler = OnSignal;
-  sigemptyset(&sa.sa_mask);
-  sigaction(SIGTERM, &sa, nullptr);
-  sigaction(SIGINT, &sa, nullptr);
-  sigaction(SIGHUP, &sa, nullptr);
-  signal(SIGPIPE, SIG_IGN);
+  if (g_stop.load()) {
+    Log()->info("stop requested during the start-up; exiting");
+    return 0;
+  }
 
   std::uint64_t watchdog_us = 0;
   const bool watchdog = sd_watchdog_enabled(0, &watchdog_us) > 0;
@@ -190,23 +295,40 @@ int Main(int argc, char** argv) {
   auto last_status = Clock::now() - std::chrono::hours(1);
   int rc = 0;
   while (true) {
-    std::this_thread::sleep_for(std::chrono::milliseconds(100));
+    // Short sleeps: a stop is noticed within 10 ms.
+    for (int i = 0; i < 10 && !g_stop.load() && !g_reload.load(); ++i)
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
     if (g_stop.load()) {
       sd_notify(0, "STOPPING=1\nSTATUS=stopping: draining and ending open events");
       Log()->info("stop requested: draining");
-      rc = StopAll(&runs);
+      int abandoned = 0;
+      rc = StopAll(&runs, /*may_abandon_loading=*/true, &abandoned);
       // A stop by signal is a clean exit; a camera's configuration or runtime failure is not.
+      if (abandoned > 0) {
+        Log()->info("exiting with {} ({} camera(s) stopped in their model load)", rc, abandoned);
+        spdlog::shutdown();
+        std::fflush(nullptr);
+        std::_Exit(rc);  // the abandoned threads hold no output file; static destructors would race them
+      }
       break;
     }
     if (g_reload.exchange(false)) {
       sd_notify(0, "RELOADING=1");
       try {
         DaemonConfig fresh = LoadDaemonConfig(config_path);
-        Log()->info("SIGHUP: '{}' is valid; restarting the cameras with it:\n{}", config_path, DescribeConfig(fresh));
+        if (!only.empty() && std::none_of(fresh.cameras.begin(), fresh.cameras.end(),
+                                          [&](const CameraConfig& c) { return c.name == only; }))
+          throw std::runtime_error(config_path + ": no camera named '" + only + "'");
+        Log()->info("SIGHUP: '{}' is valid; loading its models before restarting the cameras", config_path);
+        // The new models first: a missing or broken one keeps the running pipeline.
+        std::vector<Model> models = LoadModelsFor(fresh, only);
+        Log()->info("SIGHUP: models ready; restarting the cameras with:\n{}", DescribeConfig(fresh));
         StopAll(&runs);
         config = std::move(fresh);
-        runs = StartAll(config, only);
+        runs = StartAll(config, only, std::move(models));
         ready_sent = false;
+      } catch (const StopRequested&) {
+        Log()->info("SIGHUP: reload abandoned, a stop was requested");
       } catch (const std::exception& e) {
         Log()->error("SIGHUP: new configuration refused, keeping the running one: {}", e.what());
       }

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <filesystem>
+#include <limits>
 #include <map>
 
 #include <spdlog/spdlog.h>
@@ -26,7 +27,28 @@ double NowUnix() {
 StandardSink::StandardSink(const CameraConfig& camera, const std::string& dir, bool keep_results)
     : camera_(camera), dir_(dir), keep_results_(keep_results) {
   fs::create_directories(dir_);
-  log_ = std::make_unique<EventLog>((fs::path(dir_) / "events.jsonl").string());
+  const std::string events_path = (fs::path(dir_) / "events.jsonl").string();
+  log_ = std::make_unique<EventLog>(events_path);  // opening it cuts a torn last line first
+  run_id_ = NewRunId();
+  // Ids go on from the previous runs' (the tracker counts from 1 each run),
+  // and what a crash left open is ended before this run's first event.
+  const EventLogHistory history = ReadEventLogHistory(events_path, camera_.name);
+  id_offset_ = history.last_id;
+  for (const DaemonEvent& open : history.open) {
+    DaemonEvent end = open;
+    end.type = "end";
+    end.run = run_id_;
+    end.reason = "restart";
+    end.wall_time = NowUnix();
+    end.duration_s = end.peak_score = std::numeric_limits<double>::quiet_NaN();  // unknown: null
+    end.peak_azimuth_deg = open.azimuth_deg;
+    end.peak_elevation_deg = open.elevation_deg;
+    log_->Append(end);
+    ++restart_ends_;
+  }
+  if (restart_ends_ > 0)
+    Log()->warn("camera '{}': {} event(s) left open by the previous run ended with reason 'restart'", camera_.name,
+                restart_ends_);
   if (camera_.maps_write != MapsWrite::kNone) {
     RetentionOptions r;
     r.max_files = camera_.maps_max_files;
@@ -43,7 +65,16 @@ StandardSink::~StandardSink() {
   if (hooks_) hooks_->WaitIdle(camera_.hook_timeout_s);
 }
 
-void StandardSink::OnEvent(const DaemonEvent& e) {
+bool StandardSink::FinishEventLog() { return log_->Flush(); }
+
+long StandardSink::event_lines_unwritten() const {
+  return static_cast<long>(log_->pending()) + log_->dropped();
+}
+
+void StandardSink::OnEvent(const DaemonEvent& event) {
+  DaemonEvent e = event;
+  e.run = run_id_;
+  if (IsOccluderEvent(e.type)) e.id += id_offset_;
   log_->Append(e);
   ++events_written_;
   last_event_ = EventToJson(e);

@@ -1,7 +1,11 @@
 // The sink the daemon and `umbra replay` use (daemon/pipeline/sink.h): the
 // JSON Lines event log, hooks, map files with retention and a periodic
-// status snapshot, under `dir` (events.jsonl, maps/, status.json). Called
-// from the pipeline's thread only; not thread-safe.
+// status snapshot, under `dir` (events.jsonl, maps/, status.json). Every
+// line carries this sink's run id; occluder ids continue after the highest
+// one events.jsonl already holds for the camera, and events a previous run
+// left open (a crash) get their end, reason "restart", at construction,
+// before any new line. Called from the pipeline's thread only; not
+// thread-safe.
 #pragma once
 
 #include <memory>
@@ -28,7 +32,13 @@ class StandardSink final : public EventSink {
   const std::vector<FrameResult>& results() const { return results_; }  // when keep_results
   const std::vector<DaemonEvent>& events() const { return events_; }
   const EventLog& event_log() const { return *log_; }
-  long events_written() const { return events_written_; }
+  long events_written() const { return events_written_; }  // events reported to OnEvent (not all may be in the file)
+  // Retries the event log's queue; true if every line is in the file now.
+  bool FinishEventLog();
+  // Lines not in the file: still queued, or pushed out of the queue (only in the log).
+  long event_lines_unwritten() const;
+  const std::string& run_id() const { return run_id_; }
+  long restart_ends() const { return restart_ends_; }  // ends written for the previous run's open events
 
  private:
   // Writes status.json if status.interval_s passed since the last write, or `force`.
@@ -45,6 +55,9 @@ class StandardSink final : public EventSink {
   std::vector<FrameResult> results_;
   std::vector<DaemonEvent> events_;
   long events_written_ = 0, open_events_ = 0;
+  std::string run_id_;
+  long id_offset_ = 0;  // added to the tracker's ids
+  long restart_ends_ = 0;
   std::string last_event_;
   double last_status_ = 0, fps_window_start_ = 0;
   long fps_frames_in_ = 0, fps_frames_solved_ = 0;

@@ -345,6 +345,15 @@ bool WaitFor(const std::function<bool()>& condition, double seconds) {
 
 class UmbradProcess : public DemoReplay {
  protected:
+  // A configuration replaying the walk as fast as it can, once; `model` replaces the demo model.
+  fs::path WriteFastConfig(const fs::path& dir, const std::string& model = "") {
+    const fs::path config = dir / "umbrad.yaml";
+    std::ofstream(config) << "state_dir: " << (dir / "state").string() << "\n"
+                          << "defaults:\n  model: " << (model.empty() ? model_.string() : model)
+                          << "\n  realtime: false\n  loop: false\n"
+                          << "cameras:\n  - name: demo\n    source: " << Demo("walk").string() << "\n";
+    return config;
+  }
   // A configuration replaying the walk in real time (9 s), looping if asked.
   fs::path WriteConfig(const fs::path& dir, bool loop) {
     const fs::path config = dir / "umbrad.yaml";
@@ -398,6 +407,132 @@ TEST_F(UmbradProcess, SighupWithBrokenConfigKeepsRunning) {
   EXPECT_TRUE(WaitFor([&] { return fs::last_write_time(status) != before; }, 5));
   kill(pid, SIGTERM);
   EXPECT_EQ(WaitExit(pid, 30), 0);
+  ExpectBalancedEvents(ReadJsonLines(dir / "state" / "demo" / "events.jsonl"));
+}
+
+// A SIGTERM early in the start-up (during parsing, the configuration or the
+// model load) is a clean stop: exit 0, within about half a second.
+TEST_F(UmbradProcess, SigtermRightAfterStartIsACleanStop) {
+  for (const double delay_s : {0.01, 0.05, 0.3}) {
+    const fs::path dir = testing::ScratchDir("umbrad_early_term");
+    const fs::path config = WriteConfig(dir, true);
+    const pid_t pid = Spawn({"--config", config.string()}, dir / "log.txt");
+    ASSERT_GT(pid, 0);
+    std::this_thread::sleep_for(std::chrono::duration<double>(delay_s));
+    ASSERT_EQ(kill(pid, SIGTERM), 0);
+    const auto sent = std::chrono::steady_clock::now();
+    const int rc = WaitExit(pid, 30);
+    const double took_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - sent).count();
+    EXPECT_EQ(rc, 0) << "SIGTERM " << delay_s << " s after the start; log:\n" << ReadText(dir / "log.txt");
+    EXPECT_LT(took_s, 1.5) << "SIGTERM " << delay_s << " s after the start took " << took_s << " s; log:\n"
+                           << ReadText(dir / "log.txt");
+    const fs::path events = dir / "state" / "demo" / "events.jsonl";
+    if (fs::exists(events)) {
+      const std::string text = ReadText(events);
+      EXPECT_TRUE(text.empty() || text.back() == '\n');
+    }
+  }
+}
+
+// Ids never repeat for a camera across restarts, every line names its run,
+// and a start a crashed daemon left open is ended (reason restart) before
+// anything new.
+TEST_F(UmbradProcess, RestartAfterSigkillEndsTheOpenEventAndKeepsIdsUnique) {
+  const fs::path dir = testing::ScratchDir("umbrad_restart");
+  const fs::path events = dir / "state" / "demo" / "events.jsonl";
+  const pid_t first = Spawn({"--config", WriteConfig(dir, false).string()}, dir / "log1.txt");
+  ASSERT_GT(first, 0);
+  const bool started = WaitFor([&] { return ReadText(events).find("\"start\"") != std::string::npos; }, 60);
+  kill(first, SIGKILL);
+  WaitExit(first, 30);
+  ASSERT_TRUE(started) << ReadText(dir / "log1.txt");
+  std::vector<YAML::Node> before = ReadJsonLines(events);
+  std::map<long, int> open;
+  std::set<long> old_ids;
+  std::set<std::string> old_runs;
+  for (const YAML::Node& e : before) {
+    ASSERT_TRUE(e["run"]) << "a line without its run id";
+    old_runs.insert(e["run"].as<std::string>());
+    const std::string type = e["type"].as<std::string>();
+    if (type == "start") ++open[e["id"].as<long>()], old_ids.insert(e["id"].as<long>());
+    if (type == "end") --open[e["id"].as<long>()];
+  }
+  std::set<long> left_open;
+  for (const auto& [id, n] : open)
+    if (n > 0) left_open.insert(id);
+  ASSERT_FALSE(left_open.empty()) << "the SIGKILL came after every event had ended";
+
+  const pid_t second = Spawn({"--config", WriteFastConfig(dir).string()}, dir / "log2.txt");
+  ASSERT_GT(second, 0);
+  ASSERT_EQ(WaitExit(second, 300), 0) << ReadText(dir / "log2.txt");
+  const std::vector<YAML::Node> all = ReadJsonLines(events);
+  ASSERT_GT(all.size(), before.size());
+  ExpectBalancedEvents(all);
+  std::size_t i = before.size();
+  for (; i < all.size() && all[i]["reason"]; ++i) {
+    EXPECT_EQ(all[i]["type"].as<std::string>(), "end");
+    EXPECT_EQ(all[i]["reason"].as<std::string>(), "restart");
+    EXPECT_EQ(left_open.erase(all[i]["id"].as<long>()), 1u) << "an end for an event that was not open";
+  }
+  EXPECT_TRUE(left_open.empty()) << left_open.size() << " open event(s) got no restart end before the new lines";
+  std::set<std::string> new_runs;
+  long new_starts = 0;
+  for (std::size_t j = before.size(); j < all.size(); ++j) {
+    ASSERT_TRUE(all[j]["run"]);
+    new_runs.insert(all[j]["run"].as<std::string>());
+    if (all[j]["type"].as<std::string>() == "start") {
+      ++new_starts;
+      EXPECT_EQ(old_ids.count(all[j]["id"].as<long>()), 0u) << "id " << all[j]["id"] << " used by both runs";
+    }
+  }
+  EXPECT_GT(new_starts, 0) << "the second run started no event";
+  ASSERT_EQ(new_runs.size(), 1u);
+  EXPECT_EQ(old_runs.count(*new_runs.begin()), 0u) << "the second run reused the first one's run id";
+}
+
+// Event lines that cannot be written are not reported as written, and the
+// daemon's exit says so.
+TEST_F(UmbradProcess, UnwritableEventLogExitsNonzeroAndCountsTheLostLines) {
+  if (!fs::exists("/dev/full")) GTEST_SKIP() << "skipped: no /dev/full";
+  const fs::path dir = testing::ScratchDir("umbrad_full");
+  fs::create_directories(dir / "state" / "demo");
+  fs::create_symlink("/dev/full", dir / "state" / "demo" / "events.jsonl");  // every write: ENOSPC
+  const pid_t pid = Spawn({"--config", WriteFastConfig(dir).string()}, dir / "log.txt");
+  ASSERT_GT(pid, 0);
+  const int rc = WaitExit(pid, 300);
+  const std::string log = ReadText(dir / "log.txt");
+  EXPECT_NE(rc, 0) << log;
+  EXPECT_NE(rc, -1) << log;
+  EXPECT_NE(log.find("never reached"), std::string::npos) << log;
+  EXPECT_EQ(log.find("events written"), std::string::npos) << log;
+  EXPECT_EQ(log.find("event line(s) written to"), std::string::npos) << log;
+}
+
+// SIGHUP with a configuration that validates but names a missing model: the
+// model is loaded before the old pipeline stops, so the running one stays.
+TEST_F(UmbradProcess, SighupWithMissingModelKeepsTheRunningPipeline) {
+  const fs::path dir = testing::ScratchDir("umbrad_sighup_model");
+  const fs::path config = WriteConfig(dir, true);
+  const fs::path status = dir / "state" / "demo" / "status.json";
+  const pid_t pid = Spawn({"--config", config.string()}, dir / "log.txt");
+  ASSERT_GT(pid, 0);
+  ASSERT_TRUE(WaitFor([&] { return fs::exists(status); }, 60)) << ReadText(dir / "log.txt");
+  std::string text = ReadText(config);
+  const std::string missing = (dir / "nonexistent" / "x.model").string();
+  text.replace(text.find(model_.string()), model_.string().size(), missing);
+  std::ofstream(config) << text;
+  kill(pid, SIGHUP);
+  ASSERT_TRUE(WaitFor([&] { return ReadText(dir / "log.txt").find("refused") != std::string::npos; }, 30))
+      << ReadText(dir / "log.txt");
+  EXPECT_EQ(WaitExit(pid, 0.1), -1) << "umbrad exited after SIGHUP with a missing model";
+  const std::string log = ReadText(dir / "log.txt");
+  EXPECT_NE(log.find("x.model"), std::string::npos) << "the message names the model:\n" << log;
+  EXPECT_FALSE(fs::exists(dir / "nonexistent")) << "a reload created the missing model's directory";
+  // Frames keep flowing: the status file keeps being rewritten.
+  const auto before = fs::last_write_time(status);
+  EXPECT_TRUE(WaitFor([&] { return fs::last_write_time(status) != before; }, 5));
+  kill(pid, SIGTERM);
+  EXPECT_EQ(WaitExit(pid, 30), 0) << ReadText(dir / "log.txt");
   ExpectBalancedEvents(ReadJsonLines(dir / "state" / "demo" / "events.jsonl"));
 }
 
