@@ -185,7 +185,7 @@ void ScoreFrames(const std::vector<FrameResult>& results, const std::vector<Trut
                  std::vector<std::optional<double>>* event_az, std::vector<double>* errors, std::vector<double>* solve,
                  std::vector<double>* total) {
   long first_present = -1;
-  std::ofstream csv(csv_path);
+  std::ostringstream csv;  // written atomically at the end, like every other output
   csv << "frame,time_s,kind,gain,excluded_pixels,solve_ms,total_ms,blobs,peak_azimuth_deg,peak_elevation_deg,peak_score,"
          "single_azimuth_deg,single_elevation_deg,single_score,event_id,event_azimuth_deg,event_elevation_deg,"
          "truth_azimuth_deg,truth_elevation_deg,error_deg\n";
@@ -259,7 +259,8 @@ void ScoreFrames(const std::vector<FrameResult>& results, const std::vector<Trut
         << ',' << (t.present ? Num(t.azimuth_deg, 2) : "") << ',' << (t.present ? Num(t.elevation_deg, 2) : "")
         << ',' << Num(err, 2) << '\n';
   }
-  csv.close();
+  const std::string csv_text = csv.str();
+  WriteFileAtomically(csv_path.string(), csv_text.data(), csv_text.size());
 }
 
 // summary.json: the replay's settings and every figure of the summary.

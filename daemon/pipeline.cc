@@ -81,7 +81,8 @@ Model LoadOrBuildModel(const CameraConfig& camera, const std::string& state_dir,
     }
   });
   Model model = BuildModel(std::move(transport), scene);
-  if (!fs::path(path).parent_path().empty()) fs::create_directories(fs::path(path).parent_path());
+  // Only the state directory is ours to create (it exists by now); a
+  // configured model's directory must exist, else SaveModel names it.
   SaveModel(model, path);
   say("model built: " + model.factor_note);
   return WithCameraRegularization(std::move(model), camera, say);

@@ -14,8 +14,9 @@
 #include <cerrno>
 #include <cstdio>
 #include <cstring>
-#include <string>
 
+// Plain C library calls only: without libstdc++ the launcher itself loads in
+// about a millisecond, which is the window a signal can still kill it in.
 int main(int argc, char** argv) {
   (void)argc;
   sigset_t stop_signals;
@@ -25,17 +26,21 @@ int main(int argc, char** argv) {
   sigaddset(&stop_signals, SIGHUP);
   sigprocmask(SIG_BLOCK, &stop_signals, nullptr);
 
+  static const char kName[] = "umbrad-main";
+  char target[PATH_MAX + sizeof kName];
+  std::strcpy(target, kName);
   char self[PATH_MAX];
   const ssize_t n = ::readlink("/proc/self/exe", self, sizeof self - 1);
-  std::string target = "umbrad-main";
   if (n > 0) {
     self[n] = '\0';
-    const std::string path(self);
-    const std::size_t slash = path.rfind('/');
-    target = (slash == std::string::npos ? std::string() : path.substr(0, slash + 1)) + "umbrad-main";
+    char* slash = std::strrchr(self, '/');
+    if (slash) {
+      slash[1] = '\0';
+      std::snprintf(target, sizeof target, "%s%s", self, kName);
+    }
   }
-  ::execv(target.c_str(), argv);
+  ::execv(target, argv);
   const int err = errno;
-  std::fprintf(stderr, "umbrad: cannot run '%s': %s\n", target.c_str(), std::strerror(err));
+  std::fprintf(stderr, "umbrad: cannot run '%s': %s\n", target, std::strerror(err));
   return 1;
 }
