@@ -22,4 +22,8 @@ pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 find_package(Threads REQUIRED)
 umbra_library(umbra_monitoring SRCS mqtt.cc metrics.cc http_server.cc pipeline/monitor_sink.cc
   DEPS umbra_daemon PkgConfig::MOSQUITTO PkgConfig::HTTPLIB Threads::Threads)
-umbra_executable(umbrad SRCS umbrad_main.cc DEPS umbra_daemon umbra_monitoring CLI11::CLI11)
+# The daemon proper, and `umbrad`, a dependency-free launcher that blocks the
+# stop signals across the daemon's slow dynamic loading (umbrad_launcher.cc).
+umbra_executable(umbrad-main SRCS umbrad_main.cc DEPS umbra_daemon umbra_monitoring CLI11::CLI11)
+umbra_executable(umbrad SRCS umbrad_launcher.cc)
+add_dependencies(umbrad umbrad-main)

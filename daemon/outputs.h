@@ -11,6 +11,8 @@
 //                                                          camera_found | rebaseline | camera_moved
 // id                  integer  start, update, end         occluder id, stable from start to end
 // camera              string   always                     camera name from the config
+// run                 string   when known                 this daemon run's id (random, one per
+//                                                          camera start): tells restarts apart
 // frame               integer  always (null = no frame)   frame index the event refers to
 // time                string   always (null = unknown)    wall clock, ISO 8601 UTC with
 //                                                          milliseconds: 2026-06-01T12:00:00.100Z
@@ -29,6 +31,9 @@
 // peak_score          number   end                        highest score over the event
 // peak_azimuth_deg    number   end                        blob centre at the peak score
 // peak_elevation_deg  number   end                        blob centre at the peak score
+// reason              string   end, when not the tracker  why the event ended: "restart" = its
+//                              ending it                  start was left open by a daemon that
+//                                                          stopped without ending it (a crash)
 // message             string   camera_lost, camera_found, human-readable reason
 //                              rebaseline, camera_moved
 // Any number that is not finite is written as null (never NaN/Infinity).
@@ -82,6 +87,8 @@ struct DaemonEvent {
   bool has_region = false;
   double region_u_min = 0, region_v_min = 0, region_u_max = 0, region_v_max = 0, region_u = 0, region_v = 0;
   std::string message;  // camera_lost/found/rebaseline/camera_moved/unexplained_change: human-readable reason
+  std::string run;      // the daemon run's id ("" = not written)
+  std::string reason;   // end only: why it ended when not by the tracker, e.g. "restart" ("" = not written)
 };
 
 // True for start/update/end (the types that carry an occluder).
@@ -102,6 +109,21 @@ std::string IsoTimeUtc(double unix_seconds);
 std::string JsonNumber(double v);
 // A JSON string literal (with quotes), escaped as EventToJson does.
 std::string JsonString(const std::string& s);
+
+// What an existing event log says about one camera, for a daemon starting
+// on it: the highest occluder id it used and the events it left open (a
+// start, maybe updates, no end), each as its last start/update line read
+// back (type, id, camera, run, frame, monotonic_s, directions, sign,
+// score). Events are matched by (run, id). Only a regular file is read; a
+// missing one gives an empty result; lines that are not ours are skipped.
+struct EventLogHistory {
+  long last_id = 0;
+  std::vector<DaemonEvent> open;  // in the order they started
+};
+EventLogHistory ReadEventLogHistory(const std::string& path, const std::string& camera);
+
+// A run id: 16 random hex digits. Thread-safe.
+std::string NewRunId();
 
 // Rate-limited warnings: at most one log line per `interval_s` per key.
 // Thread-safe.
@@ -132,12 +154,16 @@ class RateLimitedLog {
 // unwritten lines in a bounded in-memory queue, logs a rate-limited error and
 // closes the file; every later Append first reopens and retries the queue in
 // order, so nothing already reported is lost while space returns. When the
-// queue is full the oldest queued line is dropped (counted in dropped()).
-// A line cut short by a partial write is completed, never duplicated.
+// queue is full the oldest queued line leaves it for the logger (logged in
+// full at error level, so the journal keeps it) and is counted in dropped().
+// A line cut short by a partial write is completed, never duplicated. On
+// every open, a file whose last byte is not '\n' (a line torn by a crash,
+// not ours to complete) is truncated back to its last '\n' first, logging
+// how many bytes went.
 // Never throws from Append. Thread-safe (one mutex).
 class EventLog {
  public:
-  static constexpr std::size_t kDefaultMaxPending = 10000;
+  static constexpr std::size_t kDefaultMaxPending = 100000;
 
   explicit EventLog(std::string path, bool sync = false, std::size_t max_pending = kDefaultMaxPending);
   ~EventLog();
@@ -156,6 +182,7 @@ class EventLog {
   std::size_t pending() const;  // lines queued, not yet written
   long dropped() const;         // lines lost because the queue was full
   long written() const;         // lines written through since construction
+  long torn_tails_dropped() const;  // torn last lines truncated at an open
   const std::string& path() const { return path_; }
 
  private:
@@ -163,6 +190,8 @@ class EventLog {
   bool EnsureOpenLocked();
   void CloseLocked();
   void ReportErrorLocked(const char* what, int err);
+  void DropTornTail(int fd, off_t size);  // requires mutex_
+
 
   std::string path_;
   bool sync_;
@@ -175,6 +204,7 @@ class EventLog {
   std::size_t front_written_ = 0;  // bytes of queue_.front() already in the file
   long dropped_ = 0;
   long written_ = 0;
+  long torn_tails_dropped_ = 0;
   bool failing_ = false;  // an error was reported and not yet followed by a full flush
   RateLimitedLog rate_;
 };
@@ -243,7 +273,8 @@ class MapStore {
 // Limits for HookRunner.
 struct HookOptions {
   double timeout_s = 10;  // > 0: SIGTERM to the hook's process group after this, SIGKILL 2 s later
-  int max_running = 4;    // >= 1: hooks running at once; further Run()s are dropped
+  int max_running = 4;    // >= 1: hooks running at once; further Run()s wait in a queue
+  int max_queued = 1000;  // >= 0: hooks waiting for a slot; beyond that a Run() is dropped (counted, logged)
   // Empty if valid, else every violation, one per line.
   std::string Check() const;
 };
@@ -259,7 +290,9 @@ struct HookOptions {
 // Every variable is always set; fields that do not apply to the event type
 // (or are not finite) are empty strings. Numbers are written as in the JSON.
 // Run() never blocks on the hook: a background thread reaps the children
-// (waitpid on their pids only, never -1) and enforces the timeout.
+// (waitpid on their pids only, never -1) and enforces the timeout. A Run()
+// while max_running hooks run is queued (first in, first out) and started as
+// soon as one ends; only when max_queued are already waiting is it dropped.
 // The constructor throws std::invalid_argument for bad options. Run() never
 // throws. Thread-safe.
 class HookRunner {
@@ -274,16 +307,17 @@ class HookRunner {
   void Run(const std::vector<std::string>& argv, const DaemonEvent& e);
 
   // started: spawned; failed_to_start: spawn failed (e.g. no such program,
-  // empty argv); timed_out: hit the timeout (SIGTERM sent); dropped: refused
-  // because max_running were running; nonzero_exit: ended with a nonzero
-  // status or a signal, not counting timed-out ones or those killed at
-  // destruction.
+  // empty argv); timed_out: hit the timeout (SIGTERM sent); queued: had to
+  // wait for a slot; dropped: refused because max_queued were waiting, or
+  // still waiting at destruction; nonzero_exit: ended with a nonzero status
+  // or a signal, not counting timed-out ones or those killed at destruction.
   struct Stats {
-    long started = 0, failed_to_start = 0, timed_out = 0, dropped = 0, nonzero_exit = 0;
+    long started = 0, failed_to_start = 0, timed_out = 0, dropped = 0, nonzero_exit = 0, queued = 0;
   };
   Stats stats() const;
   int running() const;
-  // Returns when no hook is running or after max_seconds.
+  int queued() const;  // waiting for a slot now
+  // Returns when no hook is running or queued, or after max_seconds.
   void WaitIdle(double max_seconds);
 
   // The environment entries ("NAME=value") Run adds for `e`, in the order
@@ -300,13 +334,22 @@ class HookRunner {
     bool kill_sent = false;
     bool shutdown_kill = false;  // SIGKILLed by the destructor: not counted as nonzero_exit
   };
+  // A Run() waiting for a slot: everything needed to spawn it later.
+  struct Pending {
+    std::vector<std::string> argv;
+    std::vector<std::string> environment;  // EventEnvironment(e)
+    std::string event_type;                // for log lines
+  };
   void ReaperLoop();
+  void SpawnLocked(const Pending& p);  // requires mutex_; counts started / failed_to_start
+  void StartQueuedLocked();            // requires mutex_: spawns queued hooks while slots are free
 
   HookOptions options_;
   mutable std::mutex mutex_;
   std::condition_variable wake_;      // reaper: children added / stopping
   std::condition_variable idle_;      // WaitIdle: a child ended
   std::vector<Child> children_;
+  std::deque<Pending> queue_;  // oldest first, at most options_.max_queued
   Stats stats_;
   bool stopping_ = false;
   RateLimitedLog rate_;
