@@ -9,7 +9,12 @@
 
 namespace umbra {
 
-inline constexpr std::uint64_t kFnvOffset = 1469598103934665603ull;
+// The standard FNV-1a 64 offset basis (the model file checksum).
+inline constexpr std::uint64_t kFnvOffset = 14695981039346656037ull;
+// A mistyped basis (one digit short) that earlier builds used for every hash.
+// Scene hashes keep it, so that models built before stay up to date; model
+// files whose checksum was made with it still load (with a warning).
+inline constexpr std::uint64_t kLegacyFnvOffset = 1469598103934665603ull;
 
 std::uint64_t Fnv1a64(const void* data, std::size_t size, std::uint64_t state = kFnvOffset);
 // Hash of a whole file's bytes, continuing from `state`. Throws

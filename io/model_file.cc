@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <array>
+#include <cmath>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -9,8 +10,10 @@
 #include <vector>
 
 #include <spdlog/fmt/fmt.h>
+#include <spdlog/spdlog.h>
 
 #include "estimator/conventions.h"
+#include "estimator/limits.h"
 #include "io/atomic_file.h"
 #include "io/hash.h"
 
@@ -200,6 +203,61 @@ void WritePayload(const Model& m, Writer& w) {
   }
 }
 
+// A factor every solve can use: finite, a positive diagonal (LLT) or a unit
+// diagonal with positive pivots (LDLT: what FactorSpd stores for an SPD B),
+// and transpositions that stay inside the matrix (SolveInPlace indexes with
+// them unchecked).
+void CheckFactor(const Factor& f, const Reader& r, int k) {
+  if (!f.L.allFinite()) r.Fail(fmt::format("system {}: the factor L has non-finite entries", k));
+  if (!std::isfinite(f.rcond) || f.rcond < 0) r.Fail(fmt::format("system {}: non-finite or negative rcond", k));
+  const Eigen::Index n = f.L.rows();
+  if (f.kind == FactorKind::kLlt) {
+    for (Eigen::Index i = 0; i < n; ++i)
+      if (!(f.L(i, i) > 0)) r.Fail(fmt::format("system {}: the diagonal of the factor is not positive at {}", k, i));
+    return;
+  }
+  if (!f.d.allFinite()) r.Fail(fmt::format("system {}: the LDLT pivots are non-finite", k));
+  for (Eigen::Index i = 0; i < n; ++i) {
+    if (!(f.d[i] > 0)) r.Fail(fmt::format("system {}: LDLT pivot {} is not positive (B is not SPD)", k, i));
+    if (f.L(i, i) != 1) r.Fail(fmt::format("system {}: the LDLT factor has no unit diagonal at {}", k, i));
+    if (f.transpositions[i] < 0 || f.transpositions[i] >= n)
+      r.Fail(fmt::format("system {}: transposition {} = {} is outside 0..{}", k, i, f.transpositions[i], n - 1));
+  }
+}
+
+// What a checksum cannot vouch for: a file written by a broken build (or
+// forged) with the checksum made to match. Checked after the checksum, before
+// any solve touches the contents.
+void CheckContents(const Model& m, const Reader& r) {
+  const CameraModel& c = m.camera;
+  const std::pair<const char*, double> scalars[] = {
+      {"camera fx", c.fx}, {"camera fy", c.fy}, {"camera cx", c.cx}, {"camera cy", c.cy},
+      {"input gamma", m.input.gamma}, {"input saturation", m.input.saturation},
+      {"regularization lambda_s", m.regularization.lambda_s}, {"regularization lambda_r", m.regularization.lambda_r}};
+  for (const auto& [name, value] : scalars)
+    if (!std::isfinite(value)) r.Fail(fmt::format("{} is non-finite", name));
+  for (double v : c.distortion)
+    if (!std::isfinite(v)) r.Fail("camera distortion has non-finite coefficients");
+  if (!c.camera_from_world_rotation.allFinite()) r.Fail("camera rotation is non-finite");
+  if (!c.camera_from_world_translation.allFinite()) r.Fail("camera translation is non-finite");
+  for (const std::string& problem : c.Check()) r.Fail(problem);
+  const Transport& t = m.transport;
+  for (const Eigen::MatrixXf& a : t.A)
+    if (!a.allFinite()) r.Fail("the transport matrix has non-finite entries");
+  for (std::size_t k = 0; k < m.systems.size(); ++k) {
+    const ChannelSystem& s = m.systems[k];
+    if (!std::isfinite(s.scale) || !(s.scale > 0)) r.Fail(fmt::format("system {}: non-finite or non-positive scale", k));
+    if (!s.B.allFinite()) r.Fail(fmt::format("system {}: B has non-finite entries", k));
+    for (Eigen::Index i = 0; i < s.B.rows(); ++i)
+      if (!(s.B(i, i) > 0)) r.Fail(fmt::format("system {}: the diagonal of B is not positive at {}", k, i));
+    // B is formed symmetric; allow rounding in case a writer symmetrised it differently.
+    const double tolerance = 1e-12 * s.B.cwiseAbs().maxCoeff();
+    if (s.B.rows() > 0 && (s.B - s.B.transpose()).cwiseAbs().maxCoeff() > tolerance)
+      r.Fail(fmt::format("system {}: B is not symmetric", k));
+    CheckFactor(s.factor, r, static_cast<int>(k));
+  }
+}
+
 Model ReadPayload(Reader& r) {
   Model m;
   m.scene_hash = r.String();
@@ -235,6 +293,15 @@ Model ReadPayload(Reader& r) {
   t.image_height = r.Pod<std::int32_t>();
   t.channels = r.Pod<std::int32_t>();
   if (t.channels != 1 && t.channels != 3) r.Fail("transport channel count must be 1 or 3");
+  // Before grid.size() and image_width * image_height are formed (int).
+  if (t.grid.height <= 0 || t.grid.width <= 0 || t.grid.height > limits::kMaxEnvHeight ||
+      t.grid.width > limits::kMaxEnvWidth)
+    r.Fail(fmt::format("env grid {} x {} is outside 1..{} x 1..{}", t.grid.height, t.grid.width,
+                       limits::kMaxEnvHeight, limits::kMaxEnvWidth));
+  if (t.image_width <= 0 || t.image_height <= 0 || t.image_width > limits::kMaxCameraSidePx ||
+      t.image_height > limits::kMaxCameraSidePx)
+    r.Fail(fmt::format("model image size {} x {} is outside 1..{}", t.image_width, t.image_height,
+                       limits::kMaxCameraSidePx));
   t.kept_texels = r.Vector<int>();
   t.kept_pixels = r.Vector<int>();
   t.stats = FromImage(r.Pod<StatsImage>());
@@ -270,8 +337,7 @@ Model ReadPayload(Reader& r) {
     m.systems.push_back(std::move(s));
   }
   if (!r.AtEnd()) r.Fail("unexpected bytes after the last field");
-  for (const Eigen::MatrixXf& a : m.transport.A)
-    if (!a.allFinite()) r.Fail("the transport matrix has non-finite entries");
+  CheckContents(m, r);
   m.DeriveCompactTransport();
   return m;
 }
@@ -339,8 +405,15 @@ Model LoadModel(const std::string& path) {
   std::uint64_t stored;
   in.read(reinterpret_cast<char*>(&stored), 8);
   if (!in) throw ModelFileError("read error in model file '" + path + "'");
-  if (Fnv1a64(payload.data(), payload.size()) != stored)
-    throw ModelFileError("model file '" + path + "' is corrupt: checksum mismatch; rebuild it with `umbra build`");
+  if (Fnv1a64(payload.data(), payload.size()) != stored) {
+    // Builds before the standard offset basis wrote the same layout with the
+    // mistyped one: still accepted, as the same bit-flip protection.
+    if (Fnv1a64(payload.data(), payload.size(), kLegacyFnvOffset) != stored)
+      throw ModelFileError("model file '" + path + "' is corrupt: checksum mismatch; rebuild it with `umbra build`");
+    spdlog::warn("model file '{}' has an old-style checksum (non-standard FNV-1a basis); `umbra build --force` "
+                 "rewrites it",
+                 path);
+  }
   Reader r(payload.data(), payload.size(), path);
   return ReadPayload(r);
 }

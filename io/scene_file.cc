@@ -462,7 +462,7 @@ Scene Loader::Load() {
   const unsigned char version_bytes[4] = {
       static_cast<unsigned char>(version), static_cast<unsigned char>(version >> 8),
       static_cast<unsigned char>(version >> 16), static_cast<unsigned char>(version >> 24)};
-  std::uint64_t hash = Fnv1a64(version_bytes, sizeof(version_bytes));
+  std::uint64_t hash = Fnv1a64(version_bytes, sizeof(version_bytes), kLegacyFnvOffset);  // stable scene hashes
   hash = Fnv1a64(text.data(), text.size(), hash);
   for (const FileReference& ref : references_) {
     try {

@@ -9,6 +9,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <iterator>
 #include <limits>
 #include <random>
@@ -476,6 +477,107 @@ TEST_F(ModelFile, RefusesANonFiniteTransportEntry) {
   const std::string message = LoadError(path);
   EXPECT_TRUE(Contains(message, "non-finite")) << message;
   EXPECT_TRUE(Contains(message, path.string())) << message;
+}
+
+// An LDLT factor whose transpositions point outside the matrix (checksum
+// valid) is refused at load instead of crashing the first solve.
+TEST_F(ModelFile, RefusesOutOfRangeTranspositions) {
+  for (const int bad : {-1, 1 << 20}) {
+    Model m = RealModel();
+    m.systems[0].factor = LdltFactor(m.systems[0].B);
+    m.systems[0].factor.transpositions[2] = bad;
+    const fs::path path = Saved("transpositions.umbra", m);
+    const std::string message = LoadError(path);
+    EXPECT_TRUE(Contains(message, "transposition")) << message;
+    EXPECT_TRUE(Contains(message, path.string())) << message;
+  }
+}
+
+// Every stored floating-point field is checked after the checksum: a NaN or
+// an infinity anywhere is refused naming the field.
+TEST_F(ModelFile, RefusesNonFiniteValuesNamingTheField) {
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  const double inf = std::numeric_limits<double>::infinity();
+  struct Case {
+    std::string expect;
+    std::function<void(Model*)> damage;
+  };
+  const std::vector<Case> cases = {
+      {"B", [&](Model* m) { m->systems[0].B(1, 1) = nan; }},
+      {"fx", [&](Model* m) { m->camera.fx = nan; }},
+      {"cy", [&](Model* m) { m->camera.cy = inf; }},
+      {"distortion", [&](Model* m) { m->camera.distortion[1] = nan; }},
+      {"lambda_s", [&](Model* m) { m->regularization.lambda_s = nan; }},
+      {"lambda_r", [&](Model* m) { m->regularization.lambda_r = inf; }},
+      {"rotation", [&](Model* m) { m->camera.camera_from_world_rotation(0, 1) = nan; }},
+      {"translation", [&](Model* m) { m->camera.camera_from_world_translation(2) = inf; }},
+      {"scale", [&](Model* m) { m->systems[0].scale = nan; }},
+      {"factor", [&](Model* m) { m->systems[0].factor.L(3, 1) = nan; }},
+      {"gamma", [&](Model* m) { m->input.gamma = nan; }},
+      {"rcond", [&](Model* m) { m->systems[0].factor.rcond = nan; }},
+  };
+  for (const Case& c : cases) {
+    Model m = RealModel();
+    c.damage(&m);
+    const fs::path path = Saved("nonfinite.umbra", m);
+    const std::string message = LoadError(path);
+    EXPECT_TRUE(Contains(message, "non-finite")) << c.expect << ": " << message;
+    EXPECT_TRUE(Contains(message, c.expect)) << message;
+    EXPECT_TRUE(Contains(message, path.string())) << message;
+  }
+}
+
+// What no factorisation of an SPD matrix produces: a non-positive pivot, an
+// asymmetric B, a non-positive diagonal of B, an LDLT factor without a unit
+// diagonal, camera intrinsics no camera has.
+TEST_F(ModelFile, RefusesImpossibleFactorsAndSystems) {
+  struct Case {
+    std::string expect;
+    std::function<void(Model*)> damage;
+  };
+  const std::vector<Case> cases = {
+      {"diagonal of the factor", [](Model* m) { m->systems[0].factor.L(4, 4) = 0; }},
+      {"diagonal of the factor", [](Model* m) { m->systems[0].factor.L(0, 0) = -1; }},
+      {"symmetric", [](Model* m) { m->systems[0].B(0, 1) += 1; }},
+      {"diagonal of B", [](Model* m) { m->systems[0].B(2, 2) = -m->systems[0].B(2, 2); }},
+      {"LDLT", [](Model* m) {
+         m->systems[0].factor = LdltFactor(m->systems[0].B);
+         m->systems[0].factor.d[1] = 0;
+       }},
+      {"unit diagonal", [](Model* m) {
+         m->systems[0].factor = LdltFactor(m->systems[0].B);
+         m->systems[0].factor.L(1, 1) = 2;
+       }},
+      {"fx", [](Model* m) { m->camera.fx = -5; }},
+      {"camera width", [](Model* m) { m->camera.width = 0; }},
+      {"image size", [](Model* m) { m->transport.image_width = -3; }},
+  };
+  for (const Case& c : cases) {
+    Model m = RealModel();
+    c.damage(&m);
+    const fs::path path = Saved("impossible.umbra", m);
+    const std::string message = LoadError(path);
+    EXPECT_TRUE(Contains(message, c.expect)) << message;
+    EXPECT_TRUE(Contains(message, path.string())) << message;
+  }
+}
+
+// The checksum is the standard FNV-1a 64 (offset basis 14695981039346656037,
+// whose hash of "a" is af63dc4c8601ec8c); files written with the old,
+// mistyped basis still load.
+TEST_F(ModelFile, ChecksumIsStandardFnv1aAndOldFilesStillLoad) {
+  EXPECT_EQ(Fnv1a64("a", 1), 0xaf63dc4c8601ec8cull);
+  std::vector<char> bytes = ReadBytes(Saved("model.umbra"));
+  std::uint64_t stored;
+  std::memcpy(&stored, bytes.data() + bytes.size() - 8, 8);
+  EXPECT_EQ(stored, Fnv1a64(bytes.data() + kHeaderBytes, bytes.size() - kHeaderBytes - 8, 14695981039346656037ull));
+  const std::uint64_t legacy =
+      Fnv1a64(bytes.data() + kHeaderBytes, bytes.size() - kHeaderBytes - 8, 1469598103934665603ull);
+  std::memcpy(bytes.data() + bytes.size() - 8, &legacy, 8);
+  const fs::path path = dir_ / "legacy.umbra";
+  WriteBytes(path, bytes);
+  const Model got = LoadModel(path.string());
+  EXPECT_EQ(got.kept_texels(), RealModel().kept_texels());
 }
 
 TEST_F(ModelFile, IsUpToDateOnlyForTheSameSceneHash) {
