@@ -3,8 +3,10 @@
 #include <algorithm>
 #include <cmath>
 #include <sstream>
+#include <string>
 
 #include "estimator/conventions.h"
+#include "estimator/limits.h"
 
 namespace umbra {
 
@@ -55,6 +57,23 @@ std::vector<std::string> CameraModel::Check() const {
   const size_t nd = distortion.size();
   if (nd != 0 && nd != 4 && nd != 5 && nd != 8 && nd != 12 && nd != 14)
     errors.push_back("camera distortion must have 4, 5, 8, 12 or 14 coefficients (OpenCV order)");
+  // Bounds (estimator/limits.h): values no camera has, which would otherwise
+  // give rays Embree's float arithmetic cannot trace or garbage undistortion.
+  if (width > limits::kMaxCameraSidePx || height > limits::kMaxCameraSidePx)
+    errors.push_back("camera width and height must be at most " + std::to_string(limits::kMaxCameraSidePx));
+  if (!(fx < limits::kMaxFocalPx) || !(fy < limits::kMaxFocalPx))
+    errors.push_back("camera fx and fy must be below 1e6 px");
+  const double max_offset = limits::kMaxPrincipalPointOffsetImages;
+  if (!(std::abs(cx - width / 2.0) <= max_offset * width) || !(std::abs(cy - height / 2.0) <= max_offset * height))
+    errors.push_back("camera cx and cy must lie within 4 image widths (heights) of the image centre");
+  for (double k : distortion)
+    if (!(std::abs(k) <= limits::kMaxDistortionCoefficient)) {
+      errors.push_back("camera distortion coefficients must be finite and at most 100 in magnitude");
+      break;
+    }
+  if (camera_from_world_rotation.allFinite() && camera_from_world_translation.allFinite() &&
+      !(CenterInWorld().cwiseAbs().maxCoeff() <= limits::kMaxSceneCoordinateM))
+    errors.push_back("camera centre must lie within 1e5 m of the origin in each coordinate (float rays)");
   return errors;
 }
 
@@ -117,6 +136,15 @@ std::vector<std::string> ModelOptions::Check() const {
   std::vector<std::string> errors;
   if (width <= 0 || height <= 0) errors.push_back("model width and height must be positive");
   if (env_height < 2 || env_width < 4) errors.push_back("model env must be at least 2 x 4 texels");
+  if (env_height > limits::kMaxEnvHeight || env_width > limits::kMaxEnvWidth)
+    errors.push_back("model env must be at most 1024 x 2048 texels (height x width)");
+  if (width > limits::kMaxCameraSidePx || height > limits::kMaxCameraSidePx)
+    errors.push_back("model width and height must be at most " + std::to_string(limits::kMaxCameraSidePx));
+  // The dense transport A has one float per (pixel, texel): bound it before a build allocates it.
+  if (width > 0 && height > 0 && env_height > 0 && env_width > 0 &&
+      static_cast<std::int64_t>(width) * height * env_height * env_width > limits::kMaxTransportEntries)
+    errors.push_back("model width x height x env texels must be at most 2^31 (the transport matrix would need "
+                     "more than 8 GiB per channel)");
   if (samples_per_pixel < 1 || samples_per_pixel > 16) errors.push_back("model samples_per_pixel must be in [1, 16]");
   if (samples_per_texel < 1) errors.push_back("model samples_per_texel must be >= 1");
   if (bounces < 0 || bounces > 2) errors.push_back("model bounces must be 0, 1 or 2");
@@ -183,6 +211,10 @@ std::vector<std::string> Scene::Check() const {
     for (const Eigen::Vector3f& p : m.positions)
       if (!p.allFinite()) {
         errors.push_back("surface '" + m.name + "' has a non-finite vertex");
+        break;
+      } else if (!(p.cwiseAbs().maxCoeff() <= limits::kMaxSceneCoordinateM)) {
+        errors.push_back("surface '" + m.name +
+                         "' extends beyond 1e5 m from the origin (placement, size or mesh extent; float rays)");
         break;
       }
   }

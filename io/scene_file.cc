@@ -13,9 +13,11 @@
 #include <opencv2/core.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <spdlog/fmt/fmt.h>
 #include <yaml-cpp/yaml.h>
 
 #include "estimator/conventions.h"
+#include "estimator/limits.h"
 #include "io/hash.h"
 #include "io/mesh_io.h"
 #include "io/strict_yaml.h"
@@ -114,18 +116,35 @@ class Loader {
 void Loader::LoadCamera(const YamlValue& v, CameraModel* camera) {
   const YamlMap m(v, {"width", "height", "fx", "fy", "cx", "cy", "distortion", "rvec", "tvec", "R", "t",
                       "camera_from_world"});
-  camera->width = static_cast<int>(m.Require("width").Integer(1, 1 << 20));
-  camera->height = static_cast<int>(m.Require("height").Integer(1, 1 << 20));
-  camera->fx = m.Require("fx").Number();
-  camera->fy = m.Require("fy").Number();
-  camera->cx = m.Require("cx").Number();
-  camera->cy = m.Require("cy").Number();
+  camera->width = static_cast<int>(m.Require("width").Integer(1, limits::kMaxCameraSidePx));
+  camera->height = static_cast<int>(m.Require("height").Integer(1, limits::kMaxCameraSidePx));
+  // Bounds from estimator/limits.h, checked here to name the key (Scene::Check repeats them).
+  const auto focal = [&](const char* key) {
+    const YamlValue value = m.Require(key);
+    const double f = value.Number();
+    if (f >= limits::kMaxFocalPx) value.Fail(fmt::format("{} px is beyond the 1e6 px any camera has", f));
+    return f;
+  };
+  camera->fx = focal("fx");
+  camera->fy = focal("fy");
+  const auto principal = [&](const char* key, int side) {
+    const YamlValue value = m.Require(key);
+    const double c = value.Number();
+    if (!(std::abs(c - side / 2.0) <= limits::kMaxPrincipalPointOffsetImages * side))
+      value.Fail(fmt::format("{} px is more than 4 image sizes ({} px) from the image centre", c, side));
+    return c;
+  };
+  camera->cx = principal("cx", camera->width);
+  camera->cy = principal("cy", camera->height);
   if (const auto d = m.Get("distortion")) {
     camera->distortion = d->Numbers();
     const size_t n = camera->distortion.size();
     if (n != 4 && n != 5 && n != 8 && n != 12 && n != 14)
       d->Fail("expected 4, 5, 8, 12 or 14 coefficients (OpenCV order k1 k2 p1 p2 [k3 ...]), got " +
               std::to_string(n));
+    for (double k : camera->distortion)
+      if (!(std::abs(k) <= limits::kMaxDistortionCoefficient))
+        d->Fail(fmt::format("coefficient {} is beyond the +-100 any lens has", k));
   }
   const std::string forms = "give exactly one of rvec + tvec, R + t or camera_from_world (world-to-camera)";
   // The extrinsic forms present, in document order of their first key.
@@ -172,18 +191,23 @@ void Loader::LoadCamera(const YamlValue& v, CameraModel* camera) {
     camera->camera_from_world_rotation = svd.matrixU() * svd.matrixV().transpose();
     camera->camera_from_world_translation = t.topRightCorner<3, 1>();
   }
+  // Embree traces float rays: a camera beyond the stated bound trips its ray
+  // validity assertion (an abort) or loses the scene to rounding.
+  if (!(camera->CenterInWorld().cwiseAbs().maxCoeff() <= limits::kMaxSceneCoordinateM))
+    m.Require(form == "rvec" ? "tvec" : form == "R" ? "t" : "camera_from_world")
+        .Fail(fmt::format("puts the camera centre at {:g} m from the origin, beyond the 1e5 m float rays hold",
+                          camera->CenterInWorld().cwiseAbs().maxCoeff()));
 }
 
 void Loader::LoadModel(const YamlValue& v, ModelOptions* model) {
   const YamlMap m(v, {"width", "height", "env", "samples_per_pixel", "samples_per_texel", "bounces",
                       "indirect_samples", "seed", "texel_threshold", "mask"});
-  constexpr long long kBig = 1 << 20;
-  if (const auto e = m.Get("width")) model->width = static_cast<int>(e->Integer(1, kBig));
-  if (const auto e = m.Get("height")) model->height = static_cast<int>(e->Integer(1, kBig));
+  if (const auto e = m.Get("width")) model->width = static_cast<int>(e->Integer(1, limits::kMaxCameraSidePx));
+  if (const auto e = m.Get("height")) model->height = static_cast<int>(e->Integer(1, limits::kMaxCameraSidePx));
   if (const auto e = m.Get("env")) {
     const YamlMap env(*e, {"height", "width"});
-    if (const auto h = env.Get("height")) model->env_height = static_cast<int>(h->Integer(1, kBig));
-    if (const auto w = env.Get("width")) model->env_width = static_cast<int>(w->Integer(1, kBig));
+    if (const auto h = env.Get("height")) model->env_height = static_cast<int>(h->Integer(1, limits::kMaxEnvHeight));
+    if (const auto w = env.Get("width")) model->env_width = static_cast<int>(w->Integer(1, limits::kMaxEnvWidth));
   }
   if (const auto e = m.Get("samples_per_pixel")) model->samples_per_pixel = e->Int();
   if (const auto e = m.Get("samples_per_texel")) model->samples_per_texel = e->Int();
@@ -297,7 +321,10 @@ Mesh Loader::LoadSurface(const YamlValue& v) {
   if (has_plane) {
     const YamlMap m(v, {"plane", "name", "albedo", "observed"});
     const YamlMap plane(m.Require("plane"), {"center", "normal", "size"});
-    const Eigen::Vector3d center = Vector3(plane.Require("center"));
+    const YamlValue center_value = plane.Require("center");
+    const Eigen::Vector3d center = Vector3(center_value);
+    if (!(center.cwiseAbs().maxCoeff() <= limits::kMaxSceneCoordinateM))
+      center_value.Fail("beyond the 1e5 m from the origin that float rays hold");
     const YamlValue normal_value = plane.Require("normal");
     const Eigen::Vector3d normal = Vector3(normal_value);
     if (!(normal.norm() > 0)) normal_value.Fail("the normal must not be zero");
@@ -312,6 +339,8 @@ Mesh Loader::LoadSurface(const YamlValue& v) {
       su = sv = size_value.Number();
     }
     if (!(su > 0 && sv > 0)) size_value.Fail("plane sizes must be positive (metres)");
+    if (!(su <= 2 * limits::kMaxSceneCoordinateM && sv <= 2 * limits::kMaxSceneCoordinateM))
+      size_value.Fail("plane sizes must be at most 2e5 m (float rays hold 1e5 m from the origin)");
     Albedo albedo;
     if (const auto e = m.Get("albedo")) albedo = LoadAlbedo(*e, true, "");
     const std::string name = m.Has("name") ? m.Require("name").String() : "plane";
@@ -348,7 +377,11 @@ Mesh Loader::LoadSurface(const YamlValue& v) {
   } else {
     Eigen::Matrix3d rotation = Eigen::Matrix3d::Identity();
     Eigen::Vector3d scale = Eigen::Vector3d::Ones();
-    if (const auto e = m.Get("translation")) translation = Vector3(*e);
+    if (const auto e = m.Get("translation")) {
+      translation = Vector3(*e);
+      if (!(translation.cwiseAbs().maxCoeff() <= limits::kMaxSceneCoordinateM))
+        e->Fail("beyond the 1e5 m from the origin that float rays hold");
+    }
     if (const auto e = m.Get("rotation")) {
       if (e->node.IsMap()) {
         const YamlMap r(*e, {"axis", "degrees"});

@@ -8,6 +8,9 @@
 #include <iterator>
 #include <string_view>
 
+#include "estimator/limits.h"
+#include "io/bounded_read.h"
+
 namespace umbra {
 
 namespace {
@@ -221,11 +224,19 @@ YamlDocument LoadYamlDocument(const std::string& path, const std::string& what) 
   namespace fs = std::filesystem;
   std::string text;
   std::error_code ec;
-  std::ifstream in(path, std::ios::binary);
-  if (!in || fs::is_directory(path, ec))
-    throw ConfigError(path, 0, "", fs::exists(path, ec) ? "cannot read the " + what : "no such " + what);
-  text.assign(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
-  if (in.bad()) throw ConfigError(path, 0, "", "read error");
+  {
+    std::ifstream in(path, std::ios::binary);
+    if (!in || fs::is_directory(path, ec))
+      throw ConfigError(path, 0, "", fs::exists(path, ec) ? "cannot read the " + what : "no such " + what);
+  }
+  try {
+    // Sized and typed before reading: /dev/zero or a FIFO would never end.
+    text = ReadBoundedFile(path, limits::kMaxYamlFileBytes, what);
+  } catch (const FileLimitError& e) {
+    throw ConfigError(path, 0, "", e.detail());
+  } catch (const std::runtime_error&) {
+    throw ConfigError(path, 0, "", "read error");
+  }
   return ParseYamlDocument(path, std::move(text));
 }
 

@@ -245,6 +245,40 @@ TEST(CameraModel, CheckReportsBadIntrinsicsAndDistortionCounts) {
   EXPECT_FALSE(CameraModel{}.Check().empty());
 }
 
+// The stated bounds (estimator/limits.h): intrinsics no camera has and a
+// camera centre beyond what Embree's float rays can hold.
+TEST(CameraModel, CheckReportsValuesBeyondTheStatedBounds) {
+  const CameraModel good = LookAtCamera(Eigen::Vector3d(1, 1, 1), Eigen::Vector3d(0, 0, 0));
+  ASSERT_TRUE(good.Check().empty()) << Join(good.Check());
+  auto expect = [&](const std::string& needle, const auto& damage) {
+    CameraModel c = good;
+    damage(&c);
+    EXPECT_TRUE(Contains(c.Check(), needle)) << needle << ": " << Join(c.Check());
+  };
+  expect("fx", [](CameraModel* c) { c->fx = 1e300; });
+  expect("fy", [](CameraModel* c) { c->fy = 1e6; });
+  expect("cx", [](CameraModel* c) { c->cx = 1e9; });
+  expect("cy", [](CameraModel* c) { c->cy = -1e5; });
+  expect("distortion", [](CameraModel* c) { c->distortion = {0.1, 1e10, 0, 0}; });
+  expect("centre", [](CameraModel* c) { c->camera_from_world_translation = Eigen::Vector3d(0, 0, 1e20); });
+  expect("width", [](CameraModel* c) { c->width = 1 << 20; });
+}
+
+TEST(Scene, CheckReportsSurfacesBeyondFloatRaysAndOversizedGrids) {
+  Scene scene;
+  scene.camera = LookAtCamera(Eigen::Vector3d(1, 1, 1), Eigen::Vector3d(0, 0, 0));
+  scene.model.width = scene.camera.width;
+  scene.model.height = scene.camera.height;
+  scene.surfaces.push_back(MakePlane({0, 0, 0}, {0, 0, 1}, 10, 10, Albedo{}, "ground"));
+  ASSERT_TRUE(scene.Check().empty()) << Join(scene.Check());
+  Scene far = scene;
+  far.surfaces[0] = MakePlane({0, 0, 0}, {0, 0, 1}, 1e20, 1e20, Albedo{}, "ground");
+  EXPECT_TRUE(Contains(far.Check(), "surface 'ground' extends beyond 1e5 m")) << Join(far.Check());
+  Scene wide = scene;
+  wide.model.env_width = 100000;
+  EXPECT_TRUE(Contains(wide.Check(), "model env must be at most")) << Join(wide.Check());
+}
+
 // A 2 x 2 texture: top row (v = 1) red, green; bottom row (v = 0) blue, white.
 std::shared_ptr<Texture> TwoByTwo() {
   auto t = std::make_shared<Texture>();

@@ -327,6 +327,89 @@ TEST_F(SceneFileTest, SceneCheckErrorsAreReportedWithFileAndSection) {
   EXPECT_NE(what.find(file + ":11: model: model bounces must be 0, 1 or 2"), std::string::npos) << what;
 }
 
+// Coordinates float rays cannot hold (Embree aborted on a camera at 1e20 m;
+// a 1e20 m plane silently vanished) are refused naming the key.
+TEST_F(SceneFileTest, RefusesCoordinatesBeyondWhatFloatRaysHold) {
+  struct Case {
+    std::string from, to, key;
+  };
+  const std::vector<Case> cases = {
+      {"tvec: [0.1, -0.2, 1.5]", "tvec: [0, 0, 1e20]", "camera.tvec"},
+      {"tvec: [0.1, -0.2, 1.5]", "tvec: [0, 0, 1e30]", "camera.tvec"},
+      {"tvec: [0.1, -0.2, 1.5]", "tvec: [0, 2e5, 0]", "camera.tvec"},
+      {"size: [20, 10]", "size: 1e20", "surfaces[1].plane.size"},
+      {"center: [0, 0, 0]", "center: [0, 0, -1e7]", "surfaces[1].plane.center"},
+      {"translation: [1, 2, 3]", "translation: [1, 2, 3e9]", "surfaces[0].translation"},
+      {"scale: [2, 1, 1]", "scale: [2, 1e12, 1]", "surfaces[0]"},  // mesh extent
+  };
+  for (const Case& c : cases) {
+    std::string text = Full();
+    text.replace(text.find(c.from), c.from.size(), c.to);
+    const ConfigError error = ErrorFor(text);
+    EXPECT_EQ(error.key(), c.key) << c.to << ": " << error.what();
+    EXPECT_NE(std::string(error.what()).find((dir_ / "scene.yaml").string()), std::string::npos) << error.what();
+    EXPECT_NE(std::string(error.what()).find("1e5 m"), std::string::npos) << error.what();
+  }
+  // 1e5 m itself is fine.
+  std::string text = Full();
+  text.replace(text.find("translation: [1, 2, 3]"), 22, "translation: [1, 2, 9e4]");
+  EXPECT_NO_THROW(LoadScene(Write(text)));
+}
+
+TEST_F(SceneFileTest, RefusesIntrinsicsNoCameraHasNamingTheKey) {
+  struct Case {
+    std::string from, to, key;
+  };
+  const std::vector<Case> cases = {
+      {"fx: 800.0", "fx: 1e300", "camera.fx"},
+      {"fy: 810.0", "fy: 2e6", "camera.fy"},
+      {"cx: 319.5", "cx: 1e9", "camera.cx"},
+      {"cy: 239.5", "cy: -5000", "camera.cy"},
+      {"distortion: [0.1, -0.05, 0.001, 0.002, 0.01]", "distortion: [0.1, 1e10, 0.001, 0.002, 0.01]",
+       "camera.distortion"},
+  };
+  for (const Case& c : cases) {
+    std::string text = Full();
+    text.replace(text.find(c.from), c.from.size(), c.to);
+    const ConfigError error = ErrorFor(text);
+    EXPECT_EQ(error.key(), c.key) << c.to << ": " << error.what();
+  }
+}
+
+// env 100000 x 16 ran for 84 s and 3.5 GB before bad_alloc.
+TEST_F(SceneFileTest, RefusesAnEnvGridBeyondTheStatedMaximum) {
+  std::string text = Full();
+  text.replace(text.find("env: {height: 16, width: 32}"), 28, "env: {height: 16, width: 100000}");
+  EXPECT_EQ(ErrorFor(text).key(), "model.env.width");
+  text = Full();
+  text.replace(text.find("env: {height: 16, width: 32}"), 28, "env: {height: 100000, width: 32}");
+  EXPECT_EQ(ErrorFor(text).key(), "model.env.height");
+  // Each side within bounds, but texels x pixels beyond what a transport may hold.
+  text = Full();
+  text.replace(text.find("width: 64\n  height: 48"), 22, "width: 4096\n  height: 4096");
+  text.replace(text.find("env: {height: 16, width: 32}"), 28, "env: {height: 64, width: 128}");
+  const std::string what = ErrorFor(text).what();
+  EXPECT_NE(what.find("2^31"), std::string::npos) << what;
+}
+
+// /dev/zero as a scene grew to 4 GB in 8 s; a huge file is refused before reading.
+TEST_F(SceneFileTest, RefusesNonRegularAndOversizedFilesBeforeReading) {
+  try {
+    LoadScene("/dev/zero");
+    ADD_FAILURE() << "/dev/zero loaded";
+  } catch (const ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("/dev/zero: not a regular file"), std::string::npos) << e.what();
+  }
+  const std::string big = Write(Full() + "#" + std::string(17 << 20, 'x') + "\n", "big.yaml");
+  try {
+    LoadScene(big);
+    ADD_FAILURE() << "a 17 MiB scene loaded";
+  } catch (const ConfigError& e) {
+    EXPECT_NE(std::string(e.what()).find("more than the 16.0 MiB allowed"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find(big), std::string::npos) << e.what();
+  }
+}
+
 TEST_F(SceneFileTest, MissingMeshFileIsNamed) {
   const ConfigError error = ErrorFor(Camera(kRvec) + "surfaces:\n  - mesh: nowhere/missing.obj\n");
   const std::string what = error.what();
