@@ -16,6 +16,7 @@
 #include <spdlog/fmt/fmt.h>
 #include <yaml-cpp/yaml.h>
 
+#include "estimator/limits.h"
 #include "io/atomic_file.h"
 #include "io/exr_io.h"
 #include "io/image_io.h"
@@ -68,10 +69,21 @@ void CheckPattern(const YamlValue& value, const std::string& pattern) {
   }
 }
 
+// The shape and the calendar: month 1-12, a day that month has (leap years
+// included), hour 0-23, minute 0-59, second 0-60 (a leap second), offset
+// hours 0-14 and minutes 0-59.
 bool IsIso8601(const std::string& s) {
   static const std::regex re(
-      R"(^\d{4}-\d{2}-\d{2}([T ]\d{2}:\d{2}(:\d{2}(\.\d+)?)?(Z|[+-]\d{2}(:?\d{2})?)?)?$)");
-  return std::regex_match(s, re);
+      R"(^(\d{4})-(\d{2})-(\d{2})([T ](\d{2}):(\d{2})(:(\d{2})(\.\d+)?)?(Z|[+-](\d{2})(:?(\d{2}))?)?)?$)");
+  std::smatch m;
+  if (!std::regex_match(s, m, re)) return false;
+  auto field = [&](int i) { return m[i].matched ? std::stoi(m[i].str()) : 0; };
+  const int year = field(1), month = field(2), day = field(3);
+  if (month < 1 || month > 12 || day < 1) return false;
+  static const int kDays[] = {31, 28, 31, 30, 31, 30, 31, 31, 30, 31, 30, 31};
+  const bool leap = (year % 4 == 0 && year % 100 != 0) || year % 400 == 0;
+  if (day > kDays[month - 1] + (month == 2 && leap ? 1 : 0)) return false;
+  return field(5) <= 23 && field(6) <= 59 && field(8) <= 60 && field(11) <= 14 && field(13) <= 59;
 }
 
 const char* EncodingName(Encoding e) {
@@ -115,7 +127,10 @@ RecordingInfo LoadRecordingYaml(const std::string& yaml_path) {
 
   const YamlValue fps = top.Require("fps");
   info.fps = fps.Number();
-  if (!(info.fps > 0)) fps.Fail("must be > 0");
+  // Beyond these, timestamps (index / fps) overflow or round to 0.
+  if (!(info.fps >= limits::kMinFps && info.fps <= limits::kMaxFps))
+    fps.Fail(fmt::format("must be in [{:g}, {:g}] frames per second, not {:g}", limits::kMinFps, limits::kMaxFps,
+                         info.fps));
   if (const auto e = top.Get("start_time")) {
     info.start_time = e->String();
     if (!IsIso8601(info.start_time))
@@ -129,7 +144,7 @@ RecordingInfo LoadRecordingYaml(const std::string& yaml_path) {
     const YamlValue pattern = frames.Require("pattern");
     info.frame_pattern = pattern.String();
     CheckPattern(pattern, info.frame_pattern);
-    info.frame_count = frames.Require("count").Int(1, INT_MAX);
+    info.frame_count = static_cast<int>(frames.Require("count").Integer(1, limits::kMaxRecordingFrames));
   } else {
     info.video = top.Require("video").String();
   }
@@ -165,10 +180,12 @@ RecordingInfo LoadRecordingYaml(const std::string& yaml_path) {
     out << e->node;
     info.generator_yaml = out.c_str();
   }
-  if (!info.frame_pattern.empty())
-    for (int i = 0; i < info.frame_count; ++i)
-      info.frame_files.push_back((dir / FormatFramePattern(info.frame_pattern, i)).string());
   return info;
+}
+
+std::string RecordingInfo::FramePath(int i) const {
+  if (!frame_files.empty()) return frame_files.at(static_cast<std::size_t>(i));
+  return (fs::path(directory) / FormatFramePattern(frame_pattern, i)).string();
 }
 
 void WriteRecordingYaml(const std::string& yaml_path, const RecordingInfo& info) {
@@ -214,8 +231,9 @@ RecordingReader& RecordingReader::operator=(RecordingReader&&) noexcept = defaul
 RecordingReader::~RecordingReader() = default;
 
 RecordingReader RecordingReader::Open(const std::string& path, double fps_override) {
-  if (fps_override < 0 || !std::isfinite(fps_override))
-    throw std::invalid_argument(fmt::format("frame rate override {} must be > 0", fps_override));
+  if (fps_override != 0 && !(fps_override >= limits::kMinFps && fps_override <= limits::kMaxFps))
+    throw std::invalid_argument(fmt::format("frame rate override {} must be in [{:g}, {:g}]", fps_override,
+                                            limits::kMinFps, limits::kMaxFps));
   RecordingReader reader;
   RecordingInfo& info = reader.info_;
   std::error_code ec;
@@ -230,10 +248,11 @@ RecordingReader RecordingReader::Open(const std::string& path, double fps_overri
   if (!yaml.empty()) {
     info = LoadRecordingYaml(yaml.string());
     if (!info.video.empty()) video_path = (fs::path(info.directory) / info.video).string();
-    for (int i = 0; i < static_cast<int>(info.frame_files.size()); ++i)
-      if (!fs::is_regular_file(info.frame_files[i], ec))
-        throw std::runtime_error(fmt::format("{}: frame {} of {} is missing: '{}'", yaml.string(), i,
-                                             info.frame_count, info.frame_files[i]));
+    // Stops at the first missing frame: a huge `count` with few files fails fast.
+    for (int i = 0; !info.frame_pattern.empty() && i < info.frame_count; ++i)
+      if (const std::string file = info.FramePath(i); !fs::is_regular_file(file, ec))
+        throw std::runtime_error(
+            fmt::format("{}: frame {} of {} is missing: '{}'", yaml.string(), i, info.frame_count, file));
   } else if (fs::is_directory(path, ec)) {
     info.source = RecordingInfo::Source::kImageDirectory;
     info.path = path;
@@ -281,7 +300,7 @@ RecordingReader RecordingReader::Open(const std::string& path, double fps_overri
     info.frame_count = count > 0 ? static_cast<int>(std::lround(count)) : 0;
     if (info.source == RecordingInfo::Source::kVideo) {
       const double fps = reader.video_->capture.get(cv::CAP_PROP_FPS);
-      info.fps = fps > 0 && std::isfinite(fps) ? fps : 0;
+      info.fps = fps >= limits::kMinFps && fps <= limits::kMaxFps ? fps : 0;
     }
   }
   if (fps_override > 0) info.fps = fps_override;
@@ -299,8 +318,8 @@ bool RecordingReader::Next(Frame* frame) {
     name = fmt::format("{}#{}", info_.video, next_);
     ++next_;
   } else {
-    if (next_ >= static_cast<int>(info_.frame_files.size())) return false;
-    name = info_.frame_files[next_];
+    if (next_ >= info_.frame_count) return false;
+    name = info_.FramePath(next_);
     ++next_;  // a bad frame is reported once; the next call moves on
     if (IsExr(name)) {
       const EnvImage exr = ReadExr(name);  // throws naming the file

@@ -34,10 +34,12 @@ struct RecordingInfo {
   Source source = Source::kRecording;
   std::string path;       // what was opened (as given)
   std::string directory;  // the recording directory (or the video's directory); relative names resolve here
-  double fps = 0;         // frames per second, > 0
-  std::string start_time;     // ISO 8601, may be empty (plain directories, videos)
+  double fps = 0;         // frames per second, in [limits::kMinFps, limits::kMaxFps] (estimator/limits.h)
+  std::string start_time;     // ISO 8601 with valid calendar fields, may be empty (plain directories, videos)
   std::string frame_pattern;  // e.g. "frame_%05d.png" (recordings with frames)
-  int frame_count = 0;        // frames (for videos: what the container reports, may be approximate)
+  // Frames (for videos: what the container reports, may be approximate); a
+  // recording.yaml `count` is at most limits::kMaxRecordingFrames.
+  int frame_count = 0;
   std::string video;          // video file name, relative to directory (recordings with video) or the path
   Encoding encoding = Encoding::kSrgb;  // how the frame values are encoded
   double gamma = 2.2;                   // for Encoding::kGamma
@@ -45,7 +47,11 @@ struct RecordingInfo {
   std::string scene;                    // scene file, resolved against directory; empty = not given
   GroundTruthPaths ground_truth;
   std::string generator_yaml;  // the `generator` mapping as YAML text; empty = none
-  std::vector<std::string> frame_files;  // resolved frame paths (patterns and plain directories)
+  std::vector<std::string> frame_files;  // resolved frame paths of plain directories (patterns: FramePath)
+
+  // Frame i's file (pattern or plain directory), 0 <= i < frame_count; made
+  // on demand so that a large count costs no memory up front.
+  std::string FramePath(int i) const;
 };
 
 struct Frame {

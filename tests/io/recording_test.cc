@@ -128,6 +128,71 @@ TEST_F(Recording, MissingFrameIsNamed) {
   }
 }
 
+// `count: 2000000000` grew to 5.6 GB in 30 s (an eager list of frame
+// names): the count is bounded, and a large valid count costs nothing until
+// the first missing frame.
+TEST_F(Recording, FrameCountIsBoundedAndFramesAreListedLazily) {
+  std::ofstream(dir_ / "recording.yaml") << "fps: 30\nframes: {pattern: \"f_%09d.png\", count: 2000000000}\n";
+  try {
+    LoadRecordingYaml((dir_ / "recording.yaml").string());
+    FAIL() << "no error";
+  } catch (const ConfigError& e) {
+    EXPECT_EQ(e.key(), "frames.count");
+    EXPECT_EQ(e.line(), 2);
+  }
+  std::ofstream(dir_ / "recording.yaml") << "fps: 30\nframes: {pattern: \"f_%09d.png\", count: 10000000}\n";
+  WritePng(dir_ / "f_000000000.png", 8, 6, 1);
+  const RecordingInfo info = LoadRecordingYaml((dir_ / "recording.yaml").string());
+  EXPECT_EQ(info.frame_count, 10000000);
+  EXPECT_TRUE(info.frame_files.empty());  // nothing listed up front
+  EXPECT_EQ(fs::path(info.FramePath(12)), dir_ / "f_000000012.png");
+  try {
+    RecordingReader::Open(dir_.string());
+    FAIL() << "no error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_THAT(e.what(), HasSubstr("frame 1 of 10000000 is missing"));
+  }
+}
+
+TEST_F(Recording, FrameRateAndStartTimeAreValidated) {
+  const std::string frames = "frames: {pattern: \"f_%03d.png\", count: 2}\n";
+  for (const char* fps : {"1e-300", "1e308", "0.0009", "20000"}) {
+    std::ofstream(dir_ / "recording.yaml") << "fps: " << fps << "\n" << frames;
+    try {
+      LoadRecordingYaml((dir_ / "recording.yaml").string());
+      ADD_FAILURE() << "fps " << fps << " accepted";
+    } catch (const ConfigError& e) {
+      EXPECT_EQ(e.key(), "fps") << e.what();
+    }
+  }
+  for (const char* time : {"2026-13-45T99:99:99Z", "2026-02-29", "2026-04-31T00:00:00Z", "2026-01-01T24:00:00Z",
+                           "2026-01-01T12:60:00Z", "2026-01-01T12:00:61Z", "2026-01-01T12:00:00+15:00",
+                           "2026-00-10"}) {
+    std::ofstream(dir_ / "recording.yaml") << "fps: 30\nstart_time: \"" << time << "\"\n" << frames;
+    try {
+      LoadRecordingYaml((dir_ / "recording.yaml").string());
+      ADD_FAILURE() << "start_time " << time << " accepted";
+    } catch (const ConfigError& e) {
+      EXPECT_EQ(e.key(), "start_time") << e.what();
+    }
+  }
+  for (const char* time : {"2024-02-29T23:59:60Z", "2000-02-29", "2026-12-31T23:59:59.5+14:00"}) {
+    std::ofstream(dir_ / "recording.yaml") << "fps: 0.001\nstart_time: \"" << time << "\"\n" << frames;
+    EXPECT_NO_THROW(LoadRecordingYaml((dir_ / "recording.yaml").string())) << time;
+  }
+  EXPECT_THROW(RecordingReader::Open(dir_.string(), 1e308), std::invalid_argument);
+}
+
+TEST_F(Recording, NonRegularRecordingYamlIsRefusedBeforeReading) {
+  fs::create_symlink("/dev/zero", dir_ / "recording.yaml");
+  try {
+    RecordingReader::Open(dir_.string());
+    FAIL() << "no error";
+  } catch (const ConfigError& e) {
+    EXPECT_THAT(e.what(), HasSubstr("not a regular file"));
+  }
+}
+
 TEST_F(Recording, PlainDirectorySortsNumericallyAndNeedsFps) {
   WritePng(dir_ / "img10.png", 8, 6, 10);
   WritePng(dir_ / "img9.png", 8, 6, 9);
