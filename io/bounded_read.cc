@@ -31,12 +31,17 @@ std::string ReadBoundedFile(const std::string& path, std::int64_t max_bytes, con
   CheckRegularFileSize(path, max_bytes, what);
   std::ifstream in(path, std::ios::binary);
   if (!in) throw std::runtime_error("cannot read '" + path + "'");
-  std::string text(static_cast<std::size_t>(max_bytes) + 1, '\0');
-  in.read(text.data(), static_cast<std::streamsize>(text.size()));
+  // In chunks, not sized by the limit: most files are a few KiB.
+  std::string text;
+  char chunk[1 << 16];
+  while (in && static_cast<std::int64_t>(text.size()) <= max_bytes) {
+    in.read(chunk, sizeof(chunk));
+    text.append(chunk, static_cast<std::size_t>(in.gcount()));
+  }
   if (in.bad()) throw std::runtime_error("read error in '" + path + "'");
-  text.resize(static_cast<std::size_t>(in.gcount()));
   if (static_cast<std::int64_t>(text.size()) > max_bytes)
-    throw FileLimitError(path, fmt::format("grew beyond the {} allowed for a {} while being read", Size(max_bytes), what));
+    throw FileLimitError(path,
+                         fmt::format("grew beyond the {} allowed for a {} while being read", Size(max_bytes), what));
   return text;
 }
 
