@@ -9,6 +9,7 @@
 #include <spdlog/fmt/fmt.h>
 
 #include "io/atomic_file.h"
+#include "io/image_header.h"
 
 namespace umbra::calibration_internal {
 
@@ -74,6 +75,7 @@ void WritePngAtomically(const std::string& path, const cv::Mat& image) {
 
 cv::Mat ReadImage(const std::string& path) {
   if (!fs::is_regular_file(path)) throw std::runtime_error(path + ": no such file");
+  CheckImageHeaderSize(path, "image");
   cv::Mat image = cv::imread(path, cv::IMREAD_UNCHANGED);
   if (image.empty()) throw std::runtime_error(path + ": cannot read the image");
   return image;

@@ -20,6 +20,7 @@
 #include <system_error>
 
 #include "io/atomic_file.h"
+#include "io/image_header.h"
 
 namespace umbra {
 namespace {
@@ -234,6 +235,7 @@ EnvImage ReadExr(const std::string& path, std::map<std::string, std::string>* at
   std::error_code ec;
   if (!std::filesystem::is_regular_file(path, ec))
     throw std::runtime_error("cannot read EXR '" + path + "': no such file");
+  CheckImageHeaderSize(path, "EXR image");  // before OpenEXR allocates the data window
   try {
     Imf::InputFile file(path.c_str());
     return ReadFromInputFile(file, attributes);

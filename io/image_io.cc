@@ -21,6 +21,7 @@
 
 #include "estimator/conventions.h"
 #include "io/atomic_file.h"
+#include "io/image_header.h"
 
 namespace umbra {
 namespace {
@@ -355,6 +356,8 @@ ModelFrame Prepare(const cv::Mat& image, bool rgb_order, bool is_linear_float, c
   frame.height = model_height;
   frame.channels = linear.channels();
   frame.source = name;
+  frame.native_width = width;
+  frame.native_height = height;
   frame.saturated_native = decoded.saturated;
   frame.invalid_native = decoded.invalid;
   frame.values.resize(static_cast<Eigen::Index>(model_width) * model_height, frame.channels);
@@ -514,6 +517,7 @@ ModelFrame LoadModelFrame(const std::string& path, const CameraModel& camera_nat
   std::error_code ec;
   if (!std::filesystem::is_regular_file(path, ec))
     throw std::runtime_error("cannot read frame '" + path + "': no such file");
+  CheckImageHeaderSize(path, "frame");  // before decoding: a small file may decode to gigabytes
   const std::string extension = Lowercase(std::filesystem::path(path).extension().string());
   if (extension == ".exr") {
     const EnvImage exr = ReadExr(path);

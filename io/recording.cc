@@ -19,6 +19,7 @@
 #include "estimator/limits.h"
 #include "io/atomic_file.h"
 #include "io/exr_io.h"
+#include "io/image_header.h"
 #include "io/image_io.h"
 #include "io/scene_file.h"
 #include "io/strict_yaml.h"
@@ -337,6 +338,7 @@ bool RecordingReader::Next(Frame* frame) {
       linear = true;
     } else {
       if (!fs::is_regular_file(name)) throw std::runtime_error("'" + name + "': frame file is missing");
+      CheckImageHeaderSize(name, "frame");
       image = cv::imread(name, cv::IMREAD_UNCHANGED);
       if (image.empty())
         throw std::runtime_error("'" + name + "': cannot decode the frame (corrupt or unsupported image file)");

@@ -19,6 +19,7 @@
 #include "estimator/conventions.h"
 #include "estimator/limits.h"
 #include "io/hash.h"
+#include "io/image_header.h"
 #include "io/mesh_io.h"
 #include "io/strict_yaml.h"
 
@@ -112,6 +113,15 @@ class Loader {
   std::vector<std::pair<std::string, int>> section_lines_;       // top-level key -> line
   std::vector<std::pair<std::string, int>> surface_name_lines_;  // surface name -> line of its item
 };
+
+// Image dimensions from the header, before decoding (io/image_header.h).
+void CheckImageHeader(const YamlValue& v, const std::string& path, const char* what) {
+  try {
+    CheckImageHeaderSize(path, what);
+  } catch (const std::runtime_error& e) {
+    v.Fail(e.what());
+  }
+}
 
 void Loader::LoadCamera(const YamlValue& v, CameraModel* camera) {
   const YamlMap m(v, {"width", "height", "fx", "fy", "cx", "cy", "distortion", "rvec", "tvec", "R", "t",
@@ -221,6 +231,7 @@ void Loader::LoadModel(const YamlValue& v, ModelOptions* model) {
 
 std::vector<std::uint8_t> Loader::LoadMask(const YamlValue& v, int width, int height) {
   const std::string path = FilePath(v);
+  CheckImageHeader(v, path, "mask");
   const cv::Mat image = cv::imread(path, cv::IMREAD_UNCHANGED);
   if (image.empty()) v.Fail("cannot read the image " + path);
   // Nonzero in any colour channel (alpha ignored) = use the pixel.
@@ -242,6 +253,7 @@ std::vector<std::uint8_t> Loader::LoadMask(const YamlValue& v, int width, int he
 
 std::shared_ptr<const Texture> Loader::LoadTexture(const YamlValue& v, bool srgb) {
   const std::string path = FilePath(v);
+  CheckImageHeader(v, path, "texture");
   const cv::Mat image = cv::imread(path, cv::IMREAD_UNCHANGED);
   if (image.empty()) v.Fail("cannot read the image " + path);
   double full_scale = 0;

@@ -4,6 +4,7 @@
 
 #include <cmath>
 #include <filesystem>
+#include <fstream>
 #include <functional>
 #include <limits>
 #include <opencv2/imgcodecs.hpp>
@@ -14,6 +15,7 @@
 
 #include "estimator/conventions.h"
 #include "estimator/equirect.h"
+#include "io/image_header.h"
 #include "tests/support/test_support.h"
 
 namespace umbra {
@@ -405,6 +407,68 @@ double Power(const EnvImage& image, int channel) {
   for (int r = 0; r < image.height; ++r)
     for (int c = 0; c < image.width; ++c) power += image.at(r, c, channel) * grid.SolidAngle(r);
   return power;
+}
+
+// CRC-32 (PNG chunks), so that a patched IHDR still makes a valid PNG.
+std::uint32_t Crc32(const unsigned char* data, std::size_t size) {
+  std::uint32_t crc = 0xFFFFFFFFu;
+  for (std::size_t i = 0; i < size; ++i) {
+    crc ^= data[i];
+    for (int k = 0; k < 8; ++k) crc = (crc >> 1) ^ (0xEDB88320u & (0u - (crc & 1u)));
+  }
+  return ~crc;
+}
+
+void PutBe32(unsigned char* p, std::uint32_t v) {
+  p[0] = static_cast<unsigned char>(v >> 24);
+  p[1] = static_cast<unsigned char>(v >> 16);
+  p[2] = static_cast<unsigned char>(v >> 8);
+  p[3] = static_cast<unsigned char>(v);
+}
+
+// A small PNG whose IHDR claims 30000 x 30000 (the real one of 937 KB decoded
+// to 8 GB in 19.5 s and was accepted): refused from its header, before decoding.
+TEST_F(ImageIoTest, AnImageWhoseHeaderExceedsTheLimitIsRefusedBeforeDecoding) {
+  std::vector<unsigned char> png;
+  ASSERT_TRUE(cv::imencode(".png", cv::Mat(8, 8, CV_8UC1, cv::Scalar(100)), png));
+  PutBe32(png.data() + 16, 30000);
+  PutBe32(png.data() + 20, 30000);
+  PutBe32(png.data() + 29, Crc32(png.data() + 12, 17));  // CRC over "IHDR" + 13 data bytes
+  const fs::path path = dir_ / "bomb.png";
+  {
+    std::ofstream out(path, std::ios::binary);
+    out.write(reinterpret_cast<const char*>(png.data()), static_cast<std::streamsize>(png.size()));
+  }
+  try {
+    LoadModelFrame(path.string(), MakeCamera(30000, 30000), Input(Encoding::kSrgb), 8, 8);
+    FAIL() << "no error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find(path.string()), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("30000 x 30000 px, beyond the 16384 x 16384"), std::string::npos)
+        << e.what();
+  }
+}
+
+TEST_F(ImageIoTest, HeaderSizesOfEveryKnownFormat) {
+  const cv::Mat grey(30, 40, CV_8UC1, cv::Scalar(7));
+  for (const char* ext : {".png", ".jpg", ".pgm", ".ppm", ".bmp"}) {
+    const fs::path path = dir_ / (std::string("small") + ext);
+    const cv::Mat image = std::string(ext) == ".ppm" || std::string(ext) == ".jpg" ? cv::Mat(30, 40, CV_8UC3) : grey;
+    ASSERT_TRUE(cv::imwrite(path.string(), image)) << ext;
+    const auto size = ReadImageHeaderSize(path.string());
+    ASSERT_TRUE(size.has_value()) << ext;
+    EXPECT_EQ(size->width, 40) << ext;
+    EXPECT_EQ(size->height, 30) << ext;
+  }
+  const fs::path exr = dir_ / "small.exr";
+  WriteFrameExr(exr.string(), Eigen::MatrixXf::Constant(40 * 30, 1, 0.5f), 40, 30, 1);
+  const auto size = ReadImageHeaderSize(exr.string());
+  ASSERT_TRUE(size.has_value());
+  EXPECT_EQ(size->width, 40);
+  EXPECT_EQ(size->height, 30);
+  EXPECT_FALSE(ReadImageHeaderSize((dir_ / "nothing.png").string()).has_value());
+  EXPECT_NO_THROW(CheckImageHeaderSize(exr.string(), "frame"));
+  EXPECT_THROW(CheckImageHeaderSize(exr.string(), "frame", 39), std::runtime_error);
 }
 
 TEST(ResampleEquirect, ConstantMapStaysConstant) {

@@ -1,0 +1,27 @@
+// Image dimensions read from a file's header, before any decoding: a small
+// file that decodes to gigabytes (a 1 MB PNG of 30000 x 30000) is refused at
+// the cost of reading a few hundred bytes. Knows PNG (IHDR), JPEG (SOFn),
+// PNM (P1-P6), BMP and OpenEXR (dataWindow); other formats are left to the
+// decoder's own limits. Thread-safe (no state).
+#pragma once
+
+#include <optional>
+#include <string>
+
+namespace umbra {
+
+struct ImageHeaderSize {
+  long long width = 0;   // pixels
+  long long height = 0;  // pixels
+};
+
+// The size the header states, or nullopt if the format is not one of the
+// above or the header is unreadable (the decoder then reports the problem).
+std::optional<ImageHeaderSize> ReadImageHeaderSize(const std::string& path);
+
+// Throws std::runtime_error "'PATH': image is W x H px, beyond the M x M px
+// allowed (what)" if the header states more than `max_side` pixels on either
+// side (default limits::kMaxImageSidePx). Call before cv::imread / ReadExr.
+void CheckImageHeaderSize(const std::string& path, const std::string& what, long long max_side = 0);
+
+}  // namespace umbra
