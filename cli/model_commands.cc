@@ -43,6 +43,11 @@ using cli_internal::Log;
 using cli_internal::PreviewPathFor;
 namespace fs = std::filesystem;
 
+// A JSON number, or null where printf would write nan / inf (not JSON).
+std::string JsonNumber(double v, const char* format) {
+  return std::isfinite(v) ? fmt::format(fmt::runtime(format), v) : "null";
+}
+
 std::string Bytes(std::size_t n) {
   if (n >= (1u << 20)) return fmt::format("{:.1f} MiB", n / 1048576.0);
   if (n >= 1024) return fmt::format("{:.1f} KiB", n / 1024.0);
@@ -121,17 +126,18 @@ int RunInspect(const std::string& path, bool json) {
         " \"channels\": %d, \"texels\": {\"total\": %d, \"kept\": %d, \"dropped\": %d, \"kept_per_row\": [%s]},\n"
         " \"pixels\": {\"total\": %d, \"kept\": %d, \"masked\": %d, \"missed\": %d, \"partial\": %d, "
         "\"unobserved\": %d},\n"
-        " \"bounce_pass\": %s, \"rays\": %llu, \"build_seconds\": %.3f, \"rays_per_second\": %.4g,\n"
+        " \"bounce_pass\": %s, \"rays\": %llu, \"build_seconds\": %s, \"rays_per_second\": %s,\n"
         " \"lambda_s\": %.6g, \"lambda_r\": %.6g, \"smoothness_pairs\": %d, \"factor\": %s, "
-        "\"condition_estimate\": %.6g,\n"
+        "\"condition_estimate\": %s,\n"
         " \"memory_bytes\": {\"transport\": %zu, \"system\": %zu, \"factor\": %zu, \"index\": %zu, \"total\": %zu}}\n",
         JsonString(path).c_str(), JsonString(model.scene_source).c_str(), JsonString(model.scene_hash).c_str(),
         kConventionsVersion, t.grid.height, t.grid.width, t.image_width, t.image_height, t.channels, st.texels_total,
         st.texels_kept, st.texels_dropped, rows.c_str(), st.pixels_total, st.pixels_kept, st.pixels_masked,
         st.pixels_missed, st.pixels_partial, st.pixels_unobserved, st.bounce_pass ? "true" : "false",
-        static_cast<unsigned long long>(st.rays), st.seconds, st.RaysPerSecond(), model.regularization.lambda_s,
+        static_cast<unsigned long long>(st.rays), JsonNumber(st.seconds, "{:.3f}").c_str(),
+        JsonNumber(st.RaysPerSecond(), "{:.4g}").c_str(), model.regularization.lambda_s,
         model.regularization.lambda_r, SmoothnessEdgeCount(t.grid, t.kept_texels),
-        JsonString(model.factor_note).c_str(), model.ConditionEstimate(),
+        JsonString(model.factor_note).c_str(), JsonNumber(model.ConditionEstimate(), "{:.6g}").c_str(),
         mem.transport_bytes, mem.system_bytes, mem.factor_bytes, mem.index_bytes, mem.Total());
     return 0;
   }
@@ -261,6 +267,14 @@ struct CompareOptions {
 // (mean over channels): RMSE, SSIM, and where each map is most negative.
 int RunCompare(const CompareOptions& o) {
   const EnvImage est = ReadExr(o.estimate), truth = ReadExr(o.truth);
+  // A NaN texel would make every statistic NaN (and --json invalid JSON).
+  for (const auto& [image, path] : {std::pair{&est, &o.estimate}, std::pair{&truth, &o.truth}})
+    for (std::size_t i = 0; i < image->data.size(); ++i)
+      if (!std::isfinite(image->data[i]))
+        throw std::runtime_error(fmt::format("'{}': texel ({}, {}) channel {} is not finite ({}); compare needs finite "
+                                             "maps",
+                                             *path, i / image->channels / image->width,
+                                             i / image->channels % image->width, i % image->channels, image->data[i]));
   if (est.height != truth.height || est.width != truth.width)
     throw std::runtime_error(fmt::format("'{}' is {}x{} but '{}' is {}x{}", o.estimate, est.height, est.width,
                                          o.truth, truth.height, truth.width));
@@ -296,9 +310,10 @@ int RunCompare(const CompareOptions& o) {
   const double angle = AngleBetweenDeg(grid.CenterDirection(me / grid.width, me % grid.width),
                                        grid.CenterDirection(mt / grid.width, mt % grid.width));
   if (o.json) {
-    std::printf("{\"rmse\": %.6g, \"ssim\": %.6f, \"scale\": %.6g, \"min_texel_estimate\": %d, "
-                "\"min_texel_truth\": %d, \"min_angle_deg\": %.3f}\n",
-                rmse, ssim, scale, me, mt, angle);
+    std::printf("{\"rmse\": %s, \"ssim\": %s, \"scale\": %s, \"min_texel_estimate\": %d, "
+                "\"min_texel_truth\": %d, \"min_angle_deg\": %s}\n",
+                JsonNumber(rmse, "{:.6g}").c_str(), JsonNumber(ssim, "{:.6f}").c_str(),
+                JsonNumber(scale, "{:.6g}").c_str(), me, mt, JsonNumber(angle, "{:.3f}").c_str());
   } else {
     std::printf("RMSE %.4g, SSIM %.4f on kept texels%s\n", rmse, ssim,
                 o.fit_scale ? fmt::format(" (estimate scaled by {:.4g})", scale).c_str() : "");

@@ -31,6 +31,10 @@ inline constexpr int kMaxImageSidePx = 16384;
 // Model image and native camera width/height.
 inline constexpr int kMaxCameraSidePx = 16384;
 
+// Largest |linear value| a model-resolution frame pixel may hold (integer
+// encodings give [0, 1]; HDR EXR frames a few hundred at most).
+inline constexpr double kMaxFrameValue = 1e6;
+
 // --- Environment grid (texels) of a model.
 inline constexpr int kMaxEnvHeight = 1024;
 inline constexpr int kMaxEnvWidth = 2048;
@@ -42,8 +46,8 @@ inline constexpr std::int64_t kMaxTransportEntries = std::int64_t{1} << 31;
 // YAML files (scene, recording.yaml, sequence specs, daemon configuration):
 // refused above this size, and refused if not a regular file.
 inline constexpr std::int64_t kMaxYamlFileBytes = 16 << 20;
-// Text data files read whole (truth CSVs, alignment lists).
-inline constexpr std::int64_t kMaxTextFileBytes = 256 << 20;
+// Mesh files (OBJ, PLY, bunny.js), read whole before parsing.
+inline constexpr std::int64_t kMaxMeshFileBytes = std::int64_t{1} << 30;
 
 // --- Recordings.
 inline constexpr long long kMaxRecordingFrames = 10000000;  // `count`

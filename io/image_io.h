@@ -40,6 +40,8 @@ struct ModelFrame {
   int invalid_native = 0;    // native pixels that are non-finite (float input) or masked in the file
   int invalid_model = 0;     // model pixels with valid == 0
   std::string source;        // file path or frame name, for messages
+  int native_width = 0;      // the frame as given (before rescaling to the model), pixels
+  int native_height = 0;
 };
 
 // Reads a frame file and prepares it for the model: PNG/JPEG/TIFF (8 or 16

@@ -3,6 +3,7 @@
 #include <spdlog/fmt/fmt.h>
 
 #include "estimator/conventions.h"
+#include "estimator/limits.h"
 
 namespace umbra {
 
@@ -55,7 +56,37 @@ std::map<std::string, std::string> MapAttributes(const Model& model, const std::
 }
 
 ModelFrame LoadFrameForModel(const Model& model, const std::string& path) {
-  return LoadModelFrame(path, model.camera, model.input, model.transport.image_width, model.transport.image_height);
+  const int width = model.transport.image_width, height = model.transport.image_height;
+  ModelFrame frame = LoadModelFrame(path, model.camera, model.input, width, height);
+  if (frame.native_width < width || frame.native_height < height)
+    throw std::runtime_error(fmt::format("'{}': frame is {}x{}, smaller than the model image {}x{} (the camera is "
+                                         "{}x{})",
+                                         path, frame.native_width, frame.native_height, width, height,
+                                         model.camera.width, model.camera.height));
+  float largest = 0;
+  Eigen::Index largest_at = -1;
+  for (Eigen::Index p = 0; p < frame.values.rows(); ++p) {
+    if (!frame.valid.empty() && !frame.valid[static_cast<std::size_t>(p)]) continue;
+    const float value = frame.values.row(p).cwiseAbs().maxCoeff();
+    if (value > largest) {
+      largest = value;
+      largest_at = p;
+    }
+  }
+  if (largest_at >= 0 && largest > limits::kMaxFrameValue)
+    throw std::runtime_error(fmt::format("'{}': model pixel ({}, {}) has the value {:g}, beyond the {:g} a frame "
+                                         "may hold (linear units)",
+                                         path, largest_at % width, largest_at / width, largest,
+                                         limits::kMaxFrameValue));
+  bool any_positive = false;
+  for (Eigen::Index p = 0; p < frame.values.rows() && !any_positive; ++p)
+    if (frame.valid.empty() || frame.valid[static_cast<std::size_t>(p)])
+      any_positive = frame.values.row(p).maxCoeff() > 0;
+  if (!any_positive)
+    throw std::runtime_error(fmt::format("'{}': no valid pixel has a positive value (the frame is all zero, "
+                                         "negative or invalid): nothing to solve from",
+                                         path));
+  return frame;
 }
 
 }  // namespace umbra

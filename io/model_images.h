@@ -30,7 +30,12 @@ Eigen::MatrixXf ScatterKeptPixels(const Transport& transport, const Eigen::Matri
 // scene hash, env size.
 std::map<std::string, std::string> MapAttributes(const Model& model, const std::string& kind);
 
-// Loads a frame for a model, checking it against the model's camera.
+// Loads a frame for a model, checking it against the model's camera, and
+// refuses (std::runtime_error naming the file) what no solve can use: a frame
+// smaller than the model image (a 1x1 frame has the camera's aspect too), no
+// valid pixel with a positive value (all zero, all negative or all invalid),
+// or a valid pixel beyond limits::kMaxFrameValue (3e38 "converged" to a map
+// of 8.7e36). Non-finite pixels stay excluded per pixel, as in LoadModelFrame.
 ModelFrame LoadFrameForModel(const Model& model, const std::string& path);
 
 }  // namespace umbra

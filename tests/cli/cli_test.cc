@@ -195,6 +195,63 @@ TEST_F(BunnyPipeline, NonFinitePixelsAreExcludedAndOutputsStayFinite) {
   for (float v : ReadExr(diff).data) ASSERT_TRUE(std::isfinite(v));
 }
 
+// Frames no solve can use are refused by diff and estimate alike, naming the
+// file (estimate "converged" on a pixel at 3e38; 1x1, all-zero and
+// all-negative frames were accepted).
+TEST_F(BunnyPipeline, UnusableFramesAreRefusedByDiffAndEstimateNamingTheFile) {
+  if (!ready_) return;
+  const std::string ref = (dir_ / "ref.exr").string();
+  ASSERT_EQ(Umbra({"synth", model_.string(), "--env", park_.string(), "--exposure", "0.5", "-o", ref}), 0);
+  struct Case {
+    std::string name;
+    EnvImage image;
+    std::string expect;
+  };
+  EnvImage tiny = EnvImage::Zeros(1, 1, 3);
+  tiny.data.assign(3, 0.5f);
+  EnvImage zero = EnvImage::Zeros(256, 256, 3);
+  EnvImage negative = EnvImage::Zeros(256, 256, 3);
+  negative.data.assign(negative.data.size(), -0.25f);
+  EnvImage huge = EnvImage::Zeros(256, 256, 3);
+  huge.data.assign(huge.data.size(), 0.3f);
+  huge.data[3 * (100 * 256 + 100)] = 3e38f;
+  const std::vector<Case> cases = {{"tiny.exr", tiny, "smaller than the model image"},
+                                   {"zero.exr", zero, "no valid pixel has a positive value"},
+                                   {"negative.exr", negative, "no valid pixel has a positive value"},
+                                   {"huge.exr", huge, "beyond the 1e+06"}};
+  for (const Case& c : cases) {
+    const std::string path = (dir_ / c.name).string();
+    WriteEnvExr(path, c.image, {});
+    auto [code, out] = UmbraCaptured({"estimate", model_.string(), path, "-o", (dir_ / "e.exr").string()});
+    EXPECT_EQ(code, 1) << c.name << ": " << out;
+    EXPECT_THAT(out, HasSubstr(path));
+    EXPECT_THAT(out, HasSubstr(c.expect));
+    auto [code2, out2] = UmbraCaptured({"diff", model_.string(), ref, path, "-o", (dir_ / "d.exr").string()});
+    EXPECT_EQ(code2, 1) << c.name << ": " << out2;
+    EXPECT_THAT(out2, HasSubstr(path));
+    EXPECT_THAT(out2, HasSubstr(c.expect));
+  }
+}
+
+// NaN texels made compare print "RMSE nan" and invalid JSON.
+TEST_F(BunnyPipeline, CompareRefusesNonFiniteMapsNamingTheFile) {
+  if (!ready_) return;
+  const std::string a = (dir_ / "a.exr").string(), b = (dir_ / "b.exr").string();
+  EnvImage image = EnvImage::Zeros(32, 64, 3);
+  image.data.assign(image.data.size(), 0.25f);
+  WriteEnvExr(a, image, {});
+  image.data[7] = NAN;
+  WriteEnvExr(b, image, {});
+  for (const std::vector<std::string>& args : {std::vector<std::string>{"compare", a, b},
+                                               std::vector<std::string>{"compare", b, a, "--json"}}) {
+    auto [code, out] = UmbraCaptured(args);
+    EXPECT_EQ(code, 1) << out;
+    EXPECT_THAT(out, HasSubstr(b));
+    EXPECT_THAT(out, HasSubstr("not finite"));
+    EXPECT_THAT(out, ::testing::Not(HasSubstr("RMSE nan")));
+  }
+}
+
 TEST_F(BunnyPipeline, CorruptModelsAreRefused) {
   if (!ready_) return;
   std::string bytes;
