@@ -1,5 +1,6 @@
 #include "cli/replay.h"
 
+#include <spdlog/fmt/fmt.h>
 #include <spdlog/spdlog.h>
 #include <yaml-cpp/yaml.h>
 
@@ -18,7 +19,9 @@
 
 #include "daemon/pipeline.h"
 #include "daemon/source.h"
+#include "estimator/limits.h"
 #include "io/atomic_file.h"
+#include "io/bounded_read.h"
 #include "io/recording.h"
 
 namespace umbra {
@@ -33,6 +36,11 @@ double WrapDeg(double a) {
   return a - 180.0;
 }
 
+// A truth value that is not a number, already naming FILE:LINE.
+struct TruthValueError : std::runtime_error {
+  using std::runtime_error::runtime_error;
+};
+
 struct Truth {
   bool known = false;    // a truth file exists for the frame
   bool present = false;  // an occluder is there
@@ -46,17 +54,28 @@ std::vector<Truth> LoadTruth(const std::string& recording_dir, const RecordingIn
     const fs::path p = fs::path(recording_dir) / FormatFramePattern(info.ground_truth.per_frame, static_cast<int>(i));
     if (!fs::exists(p)) continue;
     try {
+      CheckRegularFileSize(p.string(), limits::kMaxYamlFileBytes, "ground truth file");
       const YAML::Node n = YAML::LoadFile(p.string());
       Truth& t = truth[i];
       t.known = true;
       const YAML::Node o = n["occluder"];
       if (o && o.IsMap() && o["azimuth_deg"]) {
         t.present = true;
-        t.azimuth_deg = o["azimuth_deg"].as<double>();
-        t.elevation_deg = o["elevation_centre_deg"] ? o["elevation_centre_deg"].as<double>()
-                                                    : o["elevation_deg"].IsSequence() ? 0.0
-                                                                                      : o["elevation_deg"].as<double>();
+        // A NaN (.nan) or infinite truth value would go into frames.csv as if measured.
+        auto finite = [&](const YAML::Node& node, const char* key) {
+          const double v = node.as<double>();
+          if (!std::isfinite(v))
+            throw TruthValueError(fmt::format("{}:{}: occluder.{}: not a finite number", p.string(),
+                                                 node.Mark().line + 1, key));
+          return v;
+        };
+        t.azimuth_deg = finite(o["azimuth_deg"], "azimuth_deg");
+        t.elevation_deg = o["elevation_centre_deg"]    ? finite(o["elevation_centre_deg"], "elevation_centre_deg")
+                          : o["elevation_deg"].IsSequence() ? 0.0
+                                                            : finite(o["elevation_deg"], "elevation_deg");
       }
+    } catch (const TruthValueError&) {
+      throw;  // already names the file and line
     } catch (const std::exception& e) {
       throw std::runtime_error("ground truth '" + p.string() + "': " + e.what());
     }
@@ -71,6 +90,7 @@ CameraConfig ResolveCamera(const ReplayOptions& o) {
   if (ext == ".yaml" || ext == ".yml") {
     YAML::Node root;
     try {
+      CheckRegularFileSize(o.model_or_config, limits::kMaxYamlFileBytes, "configuration file");
       root = YAML::LoadFile(o.model_or_config);
     } catch (const std::exception& e) {
       throw std::runtime_error("'" + o.model_or_config + "': " + e.what());

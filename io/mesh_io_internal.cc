@@ -18,7 +18,9 @@
 
 #include <Eigen/Geometry>
 
+#include "estimator/limits.h"
 #include "io/atomic_file.h"
+#include "io/bounded_read.h"
 
 namespace umbra::mesh_io_internal {
 
@@ -36,6 +38,12 @@ std::string ReadWholeFile(const std::string& path) {
   std::error_code ec;
   if (!fs::exists(path, ec)) Fail(path, "no such file");
   if (fs::is_directory(path, ec)) Fail(path, "is a directory, not a mesh file");
+  try {
+    // A device or FIFO would never end, a huge file would fill memory: refused before reading.
+    CheckRegularFileSize(path, limits::kMaxMeshFileBytes, "mesh file");
+  } catch (const FileLimitError& e) {
+    Fail(path, e.detail());
+  }
   std::ifstream in(path, std::ios::binary);
   if (!in) Fail(path, std::string("cannot open: ") + std::strerror(errno));
   std::string data((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());

@@ -127,6 +127,15 @@ TEST_F(MeshIoTest, MissingFileAndUnknownExtensionAreErrorsNamingTheFile) {
   EXPECT_NE(error.find(".obj or .ply"), std::string::npos) << error;
 }
 
+// A device (or FIFO) named as a mesh is refused before reading: /dev/zero
+// would fill memory without end.
+TEST_F(MeshIoTest, NonRegularFileIsRefusedBeforeReading) {
+  std::filesystem::create_symlink("/dev/zero", Path("zero.obj"));
+  const std::string error = ErrorOf([&] { ReadMesh(Path("zero.obj")); });
+  EXPECT_NE(error.find(Path("zero.obj")), std::string::npos) << error;
+  EXPECT_NE(error.find("not a regular file"), std::string::npos) << error;
+}
+
 TEST_F(MeshIoTest, PlyAsciiWithQuadUvsAndUnknownElements) {
   WriteFile(Path("ascii.ply"),
             "ply\r\n"
