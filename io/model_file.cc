@@ -246,7 +246,8 @@ void CheckContents(const Model& m, const Reader& r) {
     if (!a.allFinite()) r.Fail("the transport matrix has non-finite entries");
   for (std::size_t k = 0; k < m.systems.size(); ++k) {
     const ChannelSystem& s = m.systems[k];
-    if (!std::isfinite(s.scale) || !(s.scale > 0)) r.Fail(fmt::format("system {}: non-finite or non-positive scale", k));
+    if (!std::isfinite(s.scale) || !(s.scale > 0))
+      r.Fail(fmt::format("system {}: non-finite or non-positive scale", k));
     if (!s.B.allFinite()) r.Fail(fmt::format("system {}: B has non-finite entries", k));
     for (Eigen::Index i = 0; i < s.B.rows(); ++i)
       if (!(s.B(i, i) > 0)) r.Fail(fmt::format("system {}: the diagonal of B is not positive at {}", k, i));
