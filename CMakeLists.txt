@@ -12,11 +12,30 @@ endif()
 # and this project is built on the machine that runs it.
 option(UMBRA_NATIVE "Compile for the building machine's CPU" ON)
 set(CMAKE_CXX_FLAGS_RELEASE "-O2 -DNDEBUG")
+# UMBRA_BUILD_ISA: the extensions -march=native turns on that the start-up
+# check (estimator/isa_check.h) verifies, as __builtin_cpu_supports names.
+set(UMBRA_BUILD_ISA "")
 if(UMBRA_NATIVE)
   add_compile_options(-march=native)
+  execute_process(COMMAND ${CMAKE_CXX_COMPILER} -march=native -dM -E -x c++ /dev/null
+                  OUTPUT_VARIABLE native_macros ERROR_QUIET)
+  set(isa_list "")
+  foreach(isa avx2 fma avx512f)
+    string(TOUPPER ${isa} isa_macro)
+    if(native_macros MATCHES "#define __${isa_macro}__ 1")
+      list(APPEND isa_list ${isa})
+    endif()
+  endforeach()
+  list(JOIN isa_list "," UMBRA_BUILD_ISA)
+  message(STATUS "UMBRA_NATIVE: executables check the CPU for: ${UMBRA_BUILD_ISA}")
 endif()
-# -Wno-(maybe-)uninitialized: GCC 12 false positives (_mm512_undefined_*) inside Eigen's AVX-512 kernels.
-add_compile_options(-Wall -Wextra -Wno-unused-parameter -Wno-maybe-uninitialized -Wno-uninitialized)
+# -Wno-(maybe-)uninitialized: GCC 12 false positives (_mm512_undefined_*) inside Eigen's AVX-512 kernels
+# (clang, used by the fuzz build, has no -Wmaybe-uninitialized).
+if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU")
+  add_compile_options(-Wall -Wextra -Wno-unused-parameter -Wno-maybe-uninitialized -Wno-uninitialized)
+else()
+  add_compile_options(-Wall -Wextra -Wno-unused-parameter -Wno-uninitialized)
+endif()
 # CI builds with -Werror (scripts/setup.sh sets it when CI is set): a new warning fails the run.
 option(UMBRA_WERROR "Treat warnings as errors" OFF)
 if(UMBRA_WERROR)
@@ -25,6 +44,8 @@ endif()
 
 option(UMBRA_BUILD_TESTS "Build the test suite" ON)
 option(UMBRA_BUILD_BENCHMARKS "Build the Google Benchmark targets" ON)
+# Sanitizer builds (scripts/sanitize.sh) run several times slower: every test's timeout is multiplied.
+set(UMBRA_TEST_TIMEOUT_FACTOR 1 CACHE STRING "Factor applied to every test's ctest timeout")
 
 find_package(Eigen3 3.4 REQUIRED NO_MODULE)
 find_package(embree 3 REQUIRED)
@@ -59,11 +80,23 @@ function(umbra_library name)
   target_link_libraries(${name} PUBLIC ${ARG_DEPS})
 endfunction()
 
+# Every executable starts with the ISA check (a constructor in umbra_isa_check).
 function(umbra_executable name)
   cmake_parse_arguments(ARG "" "" "SRCS;DEPS" ${ARGN})
   add_executable(${name} ${ARG_SRCS})
-  target_link_libraries(${name} PRIVATE ${ARG_DEPS})
+  target_link_libraries(${name} PRIVATE ${ARG_DEPS} umbra_isa_check)
 endfunction()
+
+# The start-up ISA check, compiled for baseline x86-64 (the last -march wins)
+# so that it runs on the CPU it is about to reject. An object library: its
+# constructor is linked in although nothing calls it.
+add_library(umbra_isa_check OBJECT estimator/isa_check.cc)
+umbra_layer_include_dir(estimator isa_include_dir)
+target_include_directories(umbra_isa_check PUBLIC ${isa_include_dir})
+target_compile_definitions(umbra_isa_check PRIVATE UMBRA_BUILD_ISA="${UMBRA_BUILD_ISA}")
+if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
+  target_compile_options(umbra_isa_check PRIVATE -march=x86-64 -mtune=generic)
+endif()
 
 # umbra_test(NAME SRCS ... DEPS ... LABEL unit|integration|hardware)
 function(umbra_test name)
@@ -74,6 +107,7 @@ function(umbra_test name)
   if(NOT ARG_TIMEOUT)
     set(ARG_TIMEOUT 600)
   endif()
+  math(EXPR ARG_TIMEOUT "${ARG_TIMEOUT} * ${UMBRA_TEST_TIMEOUT_FACTOR}")
   add_executable(${name} ${ARG_SRCS})
   target_link_libraries(${name} PRIVATE ${ARG_DEPS} umbra_test_support GTest::gtest GTest::gtest_main)
   add_test(NAME ${name} COMMAND ${name})
@@ -91,6 +125,12 @@ add_subdirectory(estimator)
 add_subdirectory(io)
 add_subdirectory(daemon)
 add_subdirectory(cli)
+
+# libFuzzer targets (tests/fuzz/): a clang build of their libraries, scripts/fuzz.sh.
+option(UMBRA_BUILD_FUZZERS "Build the libFuzzer targets (clang; scripts/fuzz.sh)" OFF)
+if(UMBRA_BUILD_FUZZERS)
+  add_subdirectory(tests/fuzz)
+endif()
 
 if(UMBRA_BUILD_TESTS)
   enable_testing()

@@ -3,6 +3,7 @@ target_include_directories(umbra_test_support PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(umbra_test_support PUBLIC GTest::gtest)
 
 umbra_test(conventions_test SRCS estimator/conventions_test.cc DEPS umbra_estimator)
+umbra_test(isa_check_test SRCS estimator/isa_check_test.cc DEPS umbra_isa_check)
 umbra_test(scene_test SRCS estimator/scene_test.cc DEPS umbra_estimator)
 umbra_test(transport_test SRCS estimator/transport_test.cc DEPS umbra_estimator)
 umbra_test(regularizer_test SRCS estimator/regularizer_test.cc DEPS umbra_estimator)
