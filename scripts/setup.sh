@@ -11,7 +11,8 @@ say() { printf '\033[1m[setup]\033[0m %s\n' "$*" >&2; }
 PACKAGES=(cmake ninja-build g++ pkg-config
   libembree-dev libeigen3-dev libopencv-dev libopenexr-dev libspdlog-dev libyaml-cpp-dev libcli11-dev
   libgtest-dev libgmock-dev libbenchmark-dev libtbb-dev libsystemd-dev python3-numpy python3-scipy
-  systemd)  # systemd-analyze verifies the installed unit (tests/daemon/systemd_unit_test.cc)
+  systemd  # systemd-analyze verifies the installed unit (tests/daemon/systemd_unit_test.cc)
+  clang-14 libfuzzer-14-dev libclang-rt-14-dev)  # the fuzz build (scripts/fuzz.sh)
 missing=()
 for p in "${PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
