@@ -24,8 +24,9 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   } catch (const std::exception&) {
     return 0;
   }
+  // Over the input's own file: the text's header comment names the file it was loaded from.
   const std::string again_path = umbra::fuzz::WriteInput(reinterpret_cast<const std::uint8_t*>(described.data()),
-                                                         described.size(), "described.yaml");
+                                                         described.size(), "umbrad.yaml");
   std::string again;
   try {
     again = umbra::DescribeConfig(umbra::LoadDaemonConfig(again_path));
