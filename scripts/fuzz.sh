@@ -54,7 +54,11 @@ run() {
   LSAN_OPTIONS="suppressions=$ROOT/tests/sanitize/lsan.supp:print_suppressions=0" \
   UBSAN_OPTIONS="print_stacktrace=1:halt_on_error=1:suppressions=$ROOT/tests/sanitize/ubsan.supp" \
     "$BUILD/tests/fuzz/fuzz_$t" -max_len="$(max_len "$t")" -timeout=30 -rss_limit_mb=2048 \
-    -print_final_stats=1 -artifact_prefix="$art/" "$@" "$work" "$ROOT/tests/fuzz/corpus/$t" >"$log" 2>&1 || rc=$?
+    -print_final_stats=1 -artifact_prefix="$art/" "$@" "$work" "$ROOT/tests/fuzz/corpus/$t" >"$log" 2>&1 &
+  local pid=$!
+  wait "$pid" || rc=$?
+  # The harness's input directory (tests/fuzz/fuzz_input.h) outlives a crash: remove it here.
+  rm -rf "/dev/shm/umbra-fuzz-$pid" "${TMPDIR:-/tmp}/umbra-fuzz-$pid"
   local execs secs rate
   execs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$log" | tail -1)
   rate=$(sed -n 's/^stat::average_exec_per_sec: *//p' "$log" | tail -1)
