@@ -14,7 +14,8 @@ PACKAGES=(cmake ninja-build g++ pkg-config
   systemd  # systemd-analyze verifies the installed unit (tests/daemon/systemd_unit_test.cc)
   # umbrad's monitoring (docs/MONITORING.md): MQTT client library, the broker and
   # mosquitto_sub that mqtt_test runs, the /metrics HTTP server, promtool for metrics_test
-  mosquitto mosquitto-clients libmosquitto-dev libcpp-httplib-dev prometheus)
+  mosquitto mosquitto-clients libmosquitto-dev libcpp-httplib-dev prometheus
+  clang-14 libfuzzer-14-dev libclang-rt-14-dev)  # the fuzz build (scripts/fuzz.sh)
 missing=()
 for p in "${PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
