@@ -329,8 +329,13 @@ Model ReadPayload(Reader& r) {
     s.factor.kind = static_cast<FactorKind>(kind);
     s.factor.rcond = r.Pod<double>();
     s.factor.L = r.Matrix<Eigen::MatrixXd>();
-    s.factor.d = r.Matrix<Eigen::MatrixXd>();
-    s.factor.transpositions = r.Matrix<Eigen::MatrixXi>();
+    // Vectors are stored as one-column matrices: any other shape is a bad file, not a vector.
+    const Eigen::MatrixXd d = r.Matrix<Eigen::MatrixXd>();
+    const Eigen::MatrixXi transpositions = r.Matrix<Eigen::MatrixXi>();
+    if ((d.size() > 0 && d.cols() != 1) || (transpositions.size() > 0 && transpositions.cols() != 1))
+      r.Fail("LDLT pivots or transpositions are not a column vector");
+    s.factor.d = d.size() > 0 ? Eigen::VectorXd(d.col(0)) : Eigen::VectorXd();
+    s.factor.transpositions = transpositions.size() > 0 ? Eigen::VectorXi(transpositions.col(0)) : Eigen::VectorXi();
     if (s.B.rows() != n || s.B.cols() != n || s.factor.L.rows() != n || s.factor.L.cols() != n)
       r.Fail("system or factor shape does not match the kept texels");
     if (s.factor.kind == FactorKind::kLdlt && (s.factor.d.size() != n || s.factor.transpositions.size() != n))
