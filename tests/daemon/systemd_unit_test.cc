@@ -1,5 +1,6 @@
-// The installed systemd unit: `systemd-analyze verify`
-// passes on an instance of umbrad@.service as `cmake --install` put it
+// The installed systemd unit: `systemd-analyze verify` passes and
+// `systemd-analyze security` rates it at most 1.5 on an instance of
+// umbrad@.service as `cmake --install` put it
 // (scripts/setup.sh installs). Without an installation the test skips
 // locally and fails under CI, like a missing asset.
 #include <cstdio>
@@ -54,6 +55,11 @@ TEST(SystemdUnit, InstalledUnitVerifies) {
   EXPECT_TRUE(fs::exists(fs::path(UMBRA_INSTALL_PREFIX) / "bin/umbrad"));
   EXPECT_NE(text.str().find("Type=notify"), std::string::npos);
   EXPECT_NE(text.str().find("WatchdogSec="), std::string::npos);
+  // The hardening holds: systemd's own exposure score at most 1.5 (--threshold is in tenths).
+  const std::string security =
+      RunShell("systemd-analyze security --offline=true --threshold=15 " + (dir / "umbrad@demo.service").string(), &status);
+  EXPECT_EQ(status, 0) << "exposure above 1.5:\n" << security;
+  EXPECT_NE(security.find("Overall exposure level"), std::string::npos) << security;
 }
 
 }  // namespace
