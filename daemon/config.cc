@@ -72,6 +72,7 @@ std::vector<std::string> UnexplainedOptions::Check() const {
   if (!(max_explained > 0 && max_explained <= 1)) e.push_back("max_explained must be in (0, 1]");
   if (!(region_level > 0) || !std::isfinite(region_level)) e.push_back("region_level must be finite and > 0");
   if (min_region_pixels < 1) e.push_back("min_region_pixels must be >= 1");
+  if (!(min_score > 0) || !std::isfinite(min_score)) e.push_back("min_score must be finite and > 0");
   return e;
 }
 const char* RobustModeName(RobustMode mode) { return NameOf(kRobustModes, mode); }
@@ -255,7 +256,7 @@ void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
     }
   }
   if (const auto e = m.Get("unexplained")) {
-    const YamlMap u(*e, {"enabled", "max_explained", "region_level", "min_region_pixels"});
+    const YamlMap u(*e, {"enabled", "max_explained", "region_level", "min_region_pixels", "min_score"});
     UnexplainedOptions& o = c->unexplained;
     if (const auto x = u.Get("enabled")) o.enabled = x->Boolean();
     if (const auto x = u.Get("max_explained")) {
@@ -264,6 +265,7 @@ void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
     }
     if (const auto x = u.Get("region_level")) o.region_level = Positive(*x);
     if (const auto x = u.Get("min_region_pixels")) o.min_region_pixels = IntAtLeast(*x, 1);
+    if (const auto x = u.Get("min_score")) o.min_score = Positive(*x);
   }
   if (const auto e = m.Get("noise")) {
     const YamlMap nm(*e, {"prior_frames", "forgetting", "clip_sigma", "refresh_every"});
@@ -318,9 +320,10 @@ void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
     if (const auto x = q.Get("max_frames")) c->queue_max_frames = IntAtLeast(*x, 1);
   }
   if (const auto e = m.Get("camera_moved")) {
-    const YamlMap cm(*e, {"check_every", "threshold_px"});
+    const YamlMap cm(*e, {"check_every", "threshold_px", "resume"});
     if (const auto x = cm.Get("check_every")) c->moved_check_every = IntAtLeast(*x, 1);
     if (const auto x = cm.Get("threshold_px")) c->moved_threshold_px = Positive(*x);
+    if (const auto x = cm.Get("resume")) c->moved_resume = x->Boolean();
   }
   if (const auto e = m.Get("mqtt")) {
     const YamlMap q(*e, {"publish_maps"});
@@ -641,6 +644,7 @@ std::string DescribeConfig(const DaemonConfig& config) {
     number("max_explained", c.unexplained.max_explained);
     number("region_level", c.unexplained.region_level);
     integer("min_region_pixels", c.unexplained.min_region_pixels);
+    number("min_score", c.unexplained.min_score);
     out << YAML::EndMap;
     key("noise") << YAML::Flow << YAML::BeginMap;
     number("prior_frames", c.noise.prior_frames);
@@ -679,6 +683,7 @@ std::string DescribeConfig(const DaemonConfig& config) {
     key("camera_moved") << YAML::Flow << YAML::BeginMap;
     integer("check_every", c.moved_check_every);
     number("threshold_px", c.moved_threshold_px);
+    boolean("resume", c.moved_resume);
     out << YAML::EndMap;
     if (config.mqtt.enabled) {
       key("mqtt") << YAML::Flow << YAML::BeginMap;

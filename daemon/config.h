@@ -84,12 +84,17 @@
 //             timeout_s: 10}      # argv lists ([] = none); timeout_s > 0
 //     status: {interval_s: 5}     # > 0
 //     queue: {max_frames: 4}      # >= 1; when full, frames are skipped (counted)
-//     camera_moved: {check_every: 10, threshold_px: 1.0}   # check_every >= 1 frames; threshold_px > 0
-//     unexplained: {enabled: true, max_explained: 0.5, region_level: 10, min_region_pixels: 4}
+//     camera_moved: {check_every: 10, threshold_px: 1.0, resume: true}   # check_every >= 1 frames;
+//                                 #   threshold_px > 0; resume: after a move, rebuild the reference on
+//                                 #   the new view and detect again (false: no occluder events until a
+//                                 #   restart); either way the move is reported and logged again every
+//                                 #   10 minutes while the view is off the model's
+//     unexplained: {enabled: true, max_explained: 0.5, region_level: 10, min_region_pixels: 4, min_score: 10}
 //                                 # the residual test (daemon/pipeline/residual.h): an image region
-//                                 #   (min_region_pixels >= 1 pixels at r^2 / var >= region_level > 0)
-//                                 #   where the map explains less than max_explained in (0, 1] of the
-//                                 #   change is one unexplained_change event, not environment blobs
+//                                 #   (min_region_pixels >= 1 pixels at r^2 / var >= region_level > 0,
+//                                 #   its excess >= min_score > 0 standard deviations) where the map
+//                                 #   explains less than max_explained in (0, 1] of the change is one
+//                                 #   unexplained_change event, not environment blobs
 //   cameras:                      # required, non-empty
 //     - name: front               # required, unique, [A-Za-z0-9_-]+
 //       source: v4l2:/dev/video0  # after merging every camera needs a source; two cameras may
@@ -155,6 +160,10 @@ struct UnexplainedOptions {
   // reaches hundreds.
   double region_level = 10;
   int min_region_pixels = 4;  // pixels at region_level of their own in a region, >= 1
+  // The region's excess (chi2 - n) / sqrt(n (kurtosis - 1)) at least this, > 0:
+  // on 200 noise-only 512-spp path-traced frames the strongest noise regions
+  // reached 7; a 15 cm box in view scored 175.
+  double min_score = 10;
   std::vector<std::string> Check() const;  // every violation; empty = fine
 };
 
@@ -218,6 +227,7 @@ struct CameraConfig {
   int queue_max_frames = 4;
   int moved_check_every = 10;
   double moved_threshold_px = 1.0;
+  bool moved_resume = true;  // `camera_moved.resume`
   // `mqtt.publish_maps` after merging the top-level value with defaults' and this camera's.
   bool mqtt_publish_maps = false;
 

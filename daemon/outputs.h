@@ -8,7 +8,8 @@
 // ---------------------------------------------------------------------------
 // field               type     present                    meaning
 // type                string   always                     start | update | end | camera_lost |
-//                                                          camera_found | rebaseline | camera_moved
+//                                                          camera_found | rebaseline | camera_moved |
+//                                                          unexplained_change
 // id                  integer  start, update, end         occluder id, stable from start to end
 // camera              string   always                     camera name from the config
 // run                 string   when known                 this daemon run's id (random, one per
@@ -34,8 +35,17 @@
 // reason              string   end, when not the tracker  why the event ended: "restart" = its
 //                              ending it                  start was left open by a daemon that
 //                                                          stopped without ending it (a crash)
+// score               number   unexplained_change         the region's residual excess, in standard
+//                                                          deviations of the noise
+// residual_ratio      number   unexplained_change         the region's mean r^2 / var (1 = noise)
+// explained_fraction  number   unexplained_change         how much of the region's change the
+//                                                          environment map explains (< max_explained)
+// region_px           [numbers] unexplained_change        [u_min, v_min, u_max, v_max] native camera
+//                                                          pixels of the strongest region (null = none)
+// region_centroid_px  [numbers] unexplained_change        its residual-weighted centre [u, v]
 // message             string   camera_lost, camera_found, human-readable reason
-//                              rebaseline, camera_moved
+//                              rebaseline, camera_moved,
+//                              unexplained_change
 // Any number that is not finite is written as null (never NaN/Infinity).
 // Consumers must ignore fields they do not know (new ones may be added).
 // ---------------------------------------------------------------------------

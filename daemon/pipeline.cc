@@ -278,6 +278,24 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
   if (shift.moved_now) {
     r.camera_moved = true;
     r.events = track_.EndAll(frame.index, frame.timestamp_s);
+    offset_x_px_ += shift.shift_x_px;
+    offset_y_px_ += shift.shift_y_px;
+    last_offset_reminder_s_ = frame.timestamp_s;
+    ++counters_.camera_moves;
+    if (camera_.moved_resume) {  // a new reference on the new view: detect again rather than go blind
+      r.moved_resumed = true;
+      ResetReference();
+      CollectReference(frame, p, r);
+      return done();
+    }
+  }
+  // While the view is off the model's, say so every 10 minutes (the maps are
+  // made with a model that no longer fits it exactly).
+  if (std::hypot(offset_x_px_, offset_y_px_) >= moved_threshold_px() && frame.timestamp_s - last_offset_reminder_s_ >= 600) {
+    last_offset_reminder_s_ = frame.timestamp_s;
+    Log()->warn("camera '{}': frame {}: the view is still ({:.2f}, {:.2f}) px off the model's since it moved: "
+                "re-align the camera or re-fit the pose (umbra align) and restart",
+                camera_.name, frame.index, offset_x_px_, offset_y_px_);
   }
   const Eigen::MatrixXf& ref = reference_.reference();
   const std::vector<std::uint8_t>& ref_valid = reference_.reference_valid();
@@ -456,10 +474,20 @@ class CameraRunner {
     if (r.rebaselined)
       frame_event("rebaseline",
                   fmt::format("global brightness changed by a factor {:.3f}; the reference is rebuilt", r.gain));
-    if (r.camera_moved) {
+    if (r.camera_moved && r.moved_resumed) {
+      frame_event("camera_moved",
+                  fmt::format("the image moved by ({:.2f}, {:.2f}) px against the reference (threshold {} px); the "
+                              "reference is rebuilt on the new view and detection resumes, with the model off by "
+                              "({:.2f}, {:.2f}) px in all: re-align the camera or re-fit the pose (umbra align)",
+                              r.shift_x, r.shift_y, pipeline_->moved_threshold_px(), pipeline_->offset_x_px(),
+                              pipeline_->offset_y_px()));
+      sink_->OnState(CameraState::kReferencing, View());
+      if (options_.on_status) options_.on_status("camera moved: reference rebuilt on the new view");
+    } else if (r.camera_moved) {
       frame_event("camera_moved",
                   fmt::format("the image moved by ({:.2f}, {:.2f}) px against the reference (threshold {} px); "
-                              "occluder events stop until the camera is re-aligned and umbrad restarted",
+                              "occluder events stop until the camera is re-aligned and umbrad restarted "
+                              "(camera_moved.resume: false)",
                               r.shift_x, r.shift_y, pipeline_->moved_threshold_px()));
       sink_->OnState(CameraState::kCameraMoved, View());
       if (options_.on_status) options_.on_status("camera moved: re-align and restart");

@@ -9,6 +9,8 @@
 //                                 the first frames also estimate each pixel's noise, which
 //                                 event-free frames keep updating
 //   camera moved  camera_moved.h  every check_every frames the image's shift against the
+//                                 reference; a move ends events and (camera_moved.resume)
+//                                 rebuilds the reference on the new view, else
 //                                 reference; beyond the threshold occluder events stop
 //   gain          gain.h          g = median(y / y_ref); |g - 1| beyond rebaseline_fraction
 //                                 is a light switch: events end, the reference restarts
@@ -81,6 +83,9 @@ class CameraPipeline {
   const PipelineCounters& counters() const { return counters_; }
   bool events_open() const { return track_.active(); }
   bool camera_moved() const { return moved_.moved(); }  // no occluder events until ResetReference
+  // The moves' shifts summed since start (native pixels): what the model's alignment is off by.
+  double offset_x_px() const { return offset_x_px_; }
+  double offset_y_px() const { return offset_y_px_; }
   // The shift threshold in use: the configured one, raised by the reference frames' own shift noise.
   double moved_threshold_px() const { return moved_.null().threshold_px > 0 ? moved_.null().threshold_px : camera_.moved_threshold_px; }
   double filter_latency_s() const { return filter_.latency_frames() / fps_; }
@@ -108,6 +113,8 @@ class CameraPipeline {
   Preprocessor preprocess_;
   ReferenceStage reference_;
   CameraMovedCheck moved_;
+  double offset_x_px_ = 0, offset_y_px_ = 0;  // the moves' shifts summed: how far the view is off the model's
+  double last_offset_reminder_s_ = 0;          // frame time of the last "still moved" log line
   GainOptions gain_;
   SolveStage solve_;
   ResidualStage residual_;

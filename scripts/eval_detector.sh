@@ -40,3 +40,4 @@ run defects_static_25 out/demo/demo.model out/eval/defects_static_25
 run defects_static_30 out/demo/demo.model out/eval/defects_static_30
 run walk out/demo/demo.model recordings/demo/walk
 run static out/demo/demo.model recordings/demo/static
+run near_box scenes/eval/near_box.yaml out/eval/near_box

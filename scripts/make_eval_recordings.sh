@@ -6,6 +6,8 @@
 #                      EXR, no sensor noise (Monte Carlo noise only);
 #   distant_walk       5 empty frames, then a distant occluder walking the
 #                      horizon 0-110 deg, one frame per position, same renderer;
+#   near_box           5 empty frames, then a 15 cm box in view 0.45 m behind
+#                      the bunny (a change in the scene: one unexplained_change);
 #   defects_static_25  1000 static 8-bit sRGB frames with shot and read noise,
 #   defects_static_30  1% PRNU, 10 hot pixels and 2% 100 Hz flicker, at 25 and
 #                      30 fps (the flicker beats at 10 Hz against 30 fps).
@@ -29,6 +31,7 @@ render() {  # NAME ARGS...
 PT=(--spp 512 --max-bounces 4 --width 128 --exposure 1.2 --photons-per-unit 0 --read-noise 0 --vignetting 0 --linear)
 render null200 "${PT[@]}" --seed 1000
 render distant_walk "${PT[@]}" --seed 5000
+render near_box "${PT[@]}" --seed 7000
 CAM=(--spp 64 --max-bounces 3 --seed 7 --width 256 --exposure 1.2 --photons-per-unit 2500 --read-noise 0.004
      --vignetting 0 --bits 8 --prnu 0.01 --hot-pixels 10 --flicker-depth 0.02 --flicker-hz 100 --exposure-time 0.004)
 render defects_static_25 "${CAM[@]}"

@@ -31,7 +31,8 @@ struct FrameResult {
   // shift against the reference by phase correlation, native pixels.
   bool shift_checked = false;
   double shift_x = 0, shift_y = 0;
-  bool camera_moved = false;  // this frame found a shift beyond the threshold (occluder events stop)
+  bool camera_moved = false;  // this frame found a shift beyond the threshold (occluder events end)
+  bool moved_resumed = false;  // ... and the reference is rebuilt on the new view (camera_moved.resume)
   Eigen::VectorXd map;                // filtered dx (luminance) at kept texels (empty unless solved)
   // The residual test (daemon/pipeline/residual.h), solved frames.
   bool residual_tested = false;       // the full test (A dx) ran
@@ -45,7 +46,7 @@ struct FrameResult {
 
 struct PipelineCounters {
   long frames_in = 0, frames_solved = 0, frames_reference = 0, frames_invalid = 0, frames_failed = 0;
-  long rebaselines = 0, events_started = 0;
+  long rebaselines = 0, events_started = 0, camera_moves = 0;
   long frames_unexplained = 0, unexplained_changes = 0;  // frames withheld; episodes (events)
 };
 

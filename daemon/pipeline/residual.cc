@@ -125,13 +125,14 @@ ResidualCheck ResidualStage::Test(const Eigen::MatrixXf& dy, const Eigen::Matrix
       }
     if (strong < options_.min_region_pixels || !(chi2_d > 0)) continue;
     const double explained = std::clamp(1.0 - chi2_r / chi2_d, 0.0, 1.0);
-    if (explained >= options_.max_explained) continue;
+    const double score = (chi2_r - n) / std::sqrt(n * std::max(kurtosis_ - 1.0, 1e-6));
+    if (explained >= options_.max_explained || score < options_.min_score) continue;
     check.regions.push_back(g);
     if (chi2_r > best_chi2) {
       best_chi2 = chi2_r;
       check.region_ratio = chi2_r / n;
       check.explained = explained;
-      check.score = (chi2_r - n) / std::sqrt(n * std::max(kurtosis_ - 1.0, 1e-6));
+      check.score = score;
     }
   }
   check.unexplained = !check.regions.empty();

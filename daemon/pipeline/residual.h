@@ -17,7 +17,8 @@
 //   2. Else r = dy - A dx and its regions; a region is unexplained when it
 //      holds at least min_region_pixels pixels with r^2 / var >= region_level
 //      of their own (one firefly or hot pixel the robust clip let through is
-//      not a region) and the map explains less than max_explained of dy
+//      not a region), its excess (below) is at least min_score, and the map
+//      explains less than max_explained of dy
 //      there: explained = 1 - sum r^2 / var / sum dy^2 / var over the used
 //      pixels of its box. A distant occluder's shadow is explained; a box in
 //      view, a leaf on the lens, a camera bump are not.

@@ -189,17 +189,14 @@ TEST_F(DemoReplay, BadFramesAreDroppedNotFatal) {
   EXPECT_EQ(s.reference + s.solved, 13);
 }
 
-// The camera pose shifts by 2 pixels at frame 45:
-// camera_moved within a check interval, and no occluder event after it.
-TEST_F(DemoReplay, ShiftedCameraRaisesCameraMovedAndStopsEvents) {
-  const fs::path rec = testing::ScratchDir("umbrad_moved");
-  constexpr int kShiftAt = 45;
+// The camera pose shifts by 2 pixels from frame 45 of the walk (written to `rec`).
+void WriteShiftedWalk(const fs::path& walk, const fs::path& rec, int shift_at) {
   for (int i = 0; i < 80; ++i) {
     char name[32];
     std::snprintf(name, sizeof name, "frame_%05d.png", i);
-    cv::Mat image = cv::imread((Demo("walk") / name).string(), cv::IMREAD_UNCHANGED);
+    cv::Mat image = cv::imread((walk / name).string(), cv::IMREAD_UNCHANGED);
     ASSERT_FALSE(image.empty()) << name;
-    if (i >= kShiftAt) {
+    if (i >= shift_at) {
       const cv::Mat shift = (cv::Mat_<double>(2, 3) << 1, 0, 2, 0, 1, 0);  // 2 px to the right
       cv::Mat moved;
       cv::warpAffine(image, moved, shift, image.size(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
@@ -207,6 +204,53 @@ TEST_F(DemoReplay, ShiftedCameraRaisesCameraMovedAndStopsEvents) {
     }
     cv::imwrite((rec / name).string(), image);
   }
+}
+
+// The first camera_moved event's frame (-1: none), and its message.
+long FirstMove(const std::vector<YAML::Node>& events, std::string* message) {
+  for (const YAML::Node& e : events)
+    if (e["type"].as<std::string>() == "camera_moved") {
+      *message = e["message"].as<std::string>();
+      return e["frame"].as<long>();
+    }
+  return -1;
+}
+
+// camera_moved.resume false: camera_moved within a check interval, and no occluder event after it.
+TEST_F(DemoReplay, ShiftedCameraRaisesCameraMovedAndStopsEventsWithoutResume) {
+  const fs::path rec = testing::ScratchDir("umbrad_moved");
+  constexpr int kShiftAt = 45;
+  WriteShiftedWalk(Demo("walk"), rec, kShiftAt);
+  const fs::path config = rec / "umbrad.yaml";
+  std::ofstream(config) << "state_dir: " << (rec / "state").string() << "\ndefaults:\n  model: " << model_.string()
+                        << "\n  fps: 25\n  camera_moved: {resume: false}\ncameras:\n  - name: replay\n    source: "
+                        << rec.string() << "\n";
+  ReplayOptions o;
+  o.model_or_config = config.string();
+  o.recording = rec.string();
+  o.output_dir = (rec / "out").string();
+  RunReplay(o);
+  const auto events = ReadJsonLines(rec / "out" / "events.jsonl");
+  std::string message;
+  const long moved_at = FirstMove(events, &message);
+  ASSERT_GE(moved_at, 0) << "no camera_moved event";
+  EXPECT_GE(moved_at, kShiftAt);
+  EXPECT_LE(moved_at, kShiftAt + 10) << "the default check runs every 10 frames";
+  EXPECT_NE(message.find("until the camera is re-aligned"), std::string::npos) << message;
+  for (const YAML::Node& e : events) {
+    if (e["type"].as<std::string>() == "start" || e["type"].as<std::string>() == "update") {
+      EXPECT_LT(e["frame"].as<long>(), moved_at) << "an occluder event after the camera moved";
+    }
+  }
+  ExpectBalancedEvents(events);
+}
+
+// By default a move ends the events, rebuilds the reference on the new view
+// and detection resumes: the walker is reported again after the move.
+TEST_F(DemoReplay, ShiftedCameraRaisesCameraMovedAndResumesOnTheNewView) {
+  const fs::path rec = testing::ScratchDir("umbrad_moved_resume");
+  constexpr int kShiftAt = 45;
+  WriteShiftedWalk(Demo("walk"), rec, kShiftAt);
   ReplayOptions o;
   o.model_or_config = model_.string();
   o.recording = rec.string();
@@ -214,17 +258,19 @@ TEST_F(DemoReplay, ShiftedCameraRaisesCameraMovedAndStopsEvents) {
   o.fps = 25;
   RunReplay(o);
   const auto events = ReadJsonLines(rec / "out" / "events.jsonl");
-  long moved_at = -1;
-  for (const YAML::Node& e : events)
-    if (e["type"].as<std::string>() == "camera_moved" && moved_at < 0) moved_at = e["frame"].as<long>();
+  std::string message;
+  const long moved_at = FirstMove(events, &message);
   ASSERT_GE(moved_at, 0) << "no camera_moved event";
-  EXPECT_GE(moved_at, kShiftAt);
-  EXPECT_LE(moved_at, kShiftAt + 10) << "the default check runs every 10 frames";
+  EXPECT_LE(moved_at, kShiftAt + 10);
+  EXPECT_NE(message.find("detection resumes"), std::string::npos) << message;
+  int moves = 0;
+  long starts_after = 0;
   for (const YAML::Node& e : events) {
-    if (e["type"].as<std::string>() == "start" || e["type"].as<std::string>() == "update") {
-      EXPECT_LT(e["frame"].as<long>(), moved_at) << "an occluder event after the camera moved";
-    }
+    moves += e["type"].as<std::string>() == "camera_moved";
+    if (e["type"].as<std::string>() == "start" && e["frame"].as<long>() > moved_at) ++starts_after;
   }
+  EXPECT_EQ(moves, 1) << "one move, not one per check against the new reference";
+  EXPECT_GE(starts_after, 1) << "no occluder event after the reference was rebuilt: the daemon went blind";
   ExpectBalancedEvents(events);
 }
 
