@@ -22,6 +22,11 @@ mode="${1:-smoke}"
 shift || true
 
 build() {
+  # A build that already has the targets (scripts/sanitize.sh with UMBRA_ASAN_FUZZERS=1): use it as it is.
+  if [[ -n "${UMBRA_FUZZ_PREBUILT:-}" && -x "$BUILD/tests/fuzz/fuzz_scene" ]]; then
+    say "using the fuzz targets already built in $BUILD"
+    return
+  fi
   local flags="-O1 -g -fno-omit-frame-pointer -fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined"
   local args=(-G Ninja -DCMAKE_BUILD_TYPE=Fuzz -DCMAKE_CXX_COMPILER="$CXX_FUZZ"
     "-DCMAKE_CXX_FLAGS_FUZZ=$flags" "-DCMAKE_EXE_LINKER_FLAGS_FUZZ=-fsanitize=address,undefined"

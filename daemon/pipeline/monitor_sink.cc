@@ -110,16 +110,17 @@ void MonitorSink::OnEvent(const DaemonEvent& e) {
   if (IsOccluderEvent(e.type)) {
     latest_azimuth_deg_ = e.azimuth_deg;
     has_azimuth_ = true;
+    const long id = e.id + inner_->id_offset();  // as written: ids go on across restarts
     if (e.type == "end") {
-      open_.erase(e.id);
+      open_.erase(id);
     } else {
-      open_[e.id] = OpenEvent{e.azimuth_deg, e.elevation_deg, e.extent_deg, e.score, e.sign};
+      open_[id] = OpenEvent{e.azimuth_deg, e.elevation_deg, e.extent_deg, e.score, e.sign};
     }
   }
   const double now = NowUnix();
   if (e.type == "start") starts_unix_.push_back(now);
   if (!mqtt_) return;
-  mqtt_->PublishEvent(camera_.name, EventToJson(e));  // the same function the event log wrote the line with
+  mqtt_->PublishEvent(camera_.name, inner_->last_event_line());  // byte for byte the line the event log got
   if (e.type != "update") PublishState(now);
 }
 

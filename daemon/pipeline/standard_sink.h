@@ -41,6 +41,9 @@ class StandardSink final : public EventSink {
   // Lines not in the file: still queued, or pushed out of the queue (only in the log).
   long event_lines_unwritten() const;
   const std::string& run_id() const { return run_id_; }
+  // The last event exactly as it went to the event log (its run id, its id across restarts).
+  const std::string& last_event_line() const { return last_event_; }
+  long id_offset() const { return id_offset_; }  // added to the tracker's ids: they go on across restarts
   long restart_ends() const { return restart_ends_; }  // ends written for the previous run's open events
 
  private:
