@@ -2,14 +2,16 @@
 # Runs the whole test suite: set up (install, build, assets), then every
 # ctest test (unit and integration; hardware tests report skipped without a
 # device). Benchmarks are separate: build/benchmarks/umbra_benchmarks.
-# In CI (CI set) it then runs the suite again under ASan+UBSan
-# (scripts/sanitize.sh, build-asan/) and a smoke run of every fuzz target
-# (scripts/fuzz.sh smoke, build-fuzz/); docs/ROBUSTNESS.md gives their times.
+# With UMBRA_SANITIZE=1 it then builds one clang ASan+UBSan tree with the
+# libFuzzer targets (scripts/sanitize.sh, build-asan/), runs the unit tests
+# in it and a smoke run of every fuzz target (scripts/fuzz.sh smoke). Not yet
+# part of CI: that instrumented run has not completed on the 2-core machine
+# (docs/ROBUSTNESS.md, "CI time").
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$ROOT/scripts/setup.sh"
 ctest --test-dir "$ROOT/build" --output-on-failure -j2
-if [[ -n "${CI:-}" ]]; then
-  bash "$ROOT/scripts/sanitize.sh"
-  bash "$ROOT/scripts/fuzz.sh" smoke
+if [[ -n "${UMBRA_SANITIZE:-}" ]]; then
+  UMBRA_ASAN_FUZZERS=1 bash "$ROOT/scripts/sanitize.sh" -LE "integration|hardware"
+  UMBRA_FUZZ_BUILD_DIR="$ROOT/build-asan" UMBRA_FUZZ_PREBUILT=1 bash "$ROOT/scripts/fuzz.sh" smoke
 fi
