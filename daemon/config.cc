@@ -73,6 +73,7 @@ std::vector<std::string> UnexplainedOptions::Check() const {
   if (!(region_level > 0) || !std::isfinite(region_level)) e.push_back("region_level must be finite and > 0");
   if (min_region_pixels < 1) e.push_back("min_region_pixels must be >= 1");
   if (!(min_score > 0) || !std::isfinite(min_score)) e.push_back("min_score must be finite and > 0");
+  if (min_frames < 1) e.push_back("min_frames must be >= 1");
   return e;
 }
 const char* RobustModeName(RobustMode mode) { return NameOf(kRobustModes, mode); }
@@ -256,7 +257,7 @@ void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
     }
   }
   if (const auto e = m.Get("unexplained")) {
-    const YamlMap u(*e, {"enabled", "max_explained", "region_level", "min_region_pixels", "min_score"});
+    const YamlMap u(*e, {"enabled", "max_explained", "region_level", "min_region_pixels", "min_score", "min_frames"});
     UnexplainedOptions& o = c->unexplained;
     if (const auto x = u.Get("enabled")) o.enabled = x->Boolean();
     if (const auto x = u.Get("max_explained")) {
@@ -266,6 +267,7 @@ void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
     if (const auto x = u.Get("region_level")) o.region_level = Positive(*x);
     if (const auto x = u.Get("min_region_pixels")) o.min_region_pixels = IntAtLeast(*x, 1);
     if (const auto x = u.Get("min_score")) o.min_score = Positive(*x);
+    if (const auto x = u.Get("min_frames")) o.min_frames = IntAtLeast(*x, 1);
   }
   if (const auto e = m.Get("noise")) {
     const YamlMap nm(*e, {"prior_frames", "forgetting", "clip_sigma", "refresh_every"});
@@ -645,6 +647,7 @@ std::string DescribeConfig(const DaemonConfig& config) {
     number("region_level", c.unexplained.region_level);
     integer("min_region_pixels", c.unexplained.min_region_pixels);
     number("min_score", c.unexplained.min_score);
+    integer("min_frames", c.unexplained.min_frames);
     out << YAML::EndMap;
     key("noise") << YAML::Flow << YAML::BeginMap;
     number("prior_frames", c.noise.prior_frames);

@@ -89,7 +89,8 @@
 //                                 #   the new view and detect again (false: no occluder events until a
 //                                 #   restart); either way the move is reported and logged again every
 //                                 #   10 minutes while the view is off the model's
-//     unexplained: {enabled: true, max_explained: 0.5, region_level: 10, min_region_pixels: 4, min_score: 10}
+//     unexplained: {enabled: true, max_explained: 0.5, region_level: 10, min_region_pixels: 4, min_score: 10,
+//                   min_frames: 2}   # min_frames >= 1: unexplained frames in a row before the event
 //                                 # the residual test (daemon/pipeline/residual.h): an image region
 //                                 #   (min_region_pixels >= 1 pixels at r^2 / var >= region_level > 0,
 //                                 #   its excess >= min_score > 0 standard deviations) where the map
@@ -164,6 +165,9 @@ struct UnexplainedOptions {
   // on 200 noise-only 512-spp path-traced frames the strongest noise regions
   // reached 7; a 15 cm box in view scored 175.
   double min_score = 10;
+  // Unexplained frames in a row before the event, >= 1 (their blobs are withheld from the first):
+  // a change in the scene lasts; on null200 one noise cluster (score 11.5) did not come back.
+  int min_frames = 2;
   std::vector<std::string> Check() const;  // every violation; empty = fine
 };
 

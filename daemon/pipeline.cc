@@ -142,6 +142,7 @@ void CameraPipeline::ResetReference() {
   calibration_.Reset();  // a new reference, new null maps (the light or the view changed)
   unexplained_open_ = false;
   explained_run_ = 0;
+  unexplained_run_ = 0;
 }
 
 PipelineView CameraPipeline::View() const {
@@ -196,7 +197,7 @@ void CameraPipeline::FinishReference() {
   if (camera_.reference != ReferencePolicy::kLag) solve_.Fold(reference_.base_valid());
   RefreshVariances();
   const int seeded = calibration_.Seed(reference_, solve_, filter_);
-  if (residual_.MeasureKurtosis(reference_) > 0)
+  if (residual_.MeasureNoise(reference_) > 0)
     Log()->info("camera '{}': residual test: noise kurtosis {:.2f} (3 = Gaussian); an image region where the map "
                 "explains less than {:.0f}% of the change is an unexplained_change",
                 camera_.name, residual_.kurtosis(), 100 * camera_.unexplained.max_explained);
@@ -233,8 +234,11 @@ void CameraPipeline::NoteResidual(const ResidualCheck& check, const SourceFrame&
   if (check.unexplained) {
     ++counters_.frames_unexplained;
     explained_run_ = 0;
+    ++unexplained_run_;
     r.residual_regions = check.regions;
-    if (!unexplained_open_) {
+    // A change in the scene lasts; a cluster of noise does not come back in
+    // the next frame: the event waits for min_frames in a row.
+    if (!unexplained_open_ && unexplained_run_ >= camera_.unexplained.min_frames) {
       unexplained_open_ = true;
       r.unexplained_started = true;
       ++counters_.unexplained_changes;
@@ -242,10 +246,13 @@ void CameraPipeline::NoteResidual(const ResidualCheck& check, const SourceFrame&
                   "strongest at {:.3g} times the noise, {:.0f}% explained): occluder blobs withheld",
                   camera_.name, frame.index, check.regions.size(), check.region_ratio, 100 * check.explained);
     }
-  } else if (unexplained_open_ && ++explained_run_ >= camera_.events.event_gap) {
-    unexplained_open_ = false;
-    Log()->info("camera '{}': frame {}: the unexplained change is over ({} frames explained again)", camera_.name,
-                frame.index, explained_run_);
+  } else {
+    unexplained_run_ = 0;
+    if (unexplained_open_ && ++explained_run_ >= camera_.events.event_gap) {
+      unexplained_open_ = false;
+      Log()->info("camera '{}': frame {}: the unexplained change is over ({} frames explained again)", camera_.name,
+                  frame.index, explained_run_);
+    }
   }
 }
 

@@ -119,6 +119,7 @@ class CameraPipeline {
   SolveStage solve_;
   ResidualStage residual_;
   int explained_run_ = 0;        // solved frames since the last unexplained one
+  int unexplained_run_ = 0;      // unexplained frames in a row
   bool unexplained_open_ = false;  // an unexplained change is going on (ends after events.event_gap explained frames)
   FilterStage filter_;
   CalibrationStage calibration_;

@@ -30,9 +30,10 @@ ResidualStage::ResidualStage(const Model& model, UnexplainedOptions options) : m
 
 void ResidualStage::SetPixelVariance(const Eigen::VectorXd& dy_variance) {
   variance_ = dy_variance.size() == model_->kept_pixels() ? dy_variance : Eigen::VectorXd();
+  scaled_ = tail_factor_.size() == variance_.size() ? Eigen::VectorXd(variance_.cwiseProduct(tail_factor_)) : variance_;
 }
 
-int ResidualStage::MeasureKurtosis(const ReferenceStage& reference) {
+int ResidualStage::MeasureNoise(const ReferenceStage& reference) {
   if (!options_.enabled || variance_.size() == 0) return 0;
   const std::vector<Eigen::MatrixXf>& frames = reference.collected_frames();
   const int k_frames = static_cast<int>(frames.size());
@@ -47,6 +48,13 @@ int ResidualStage::MeasureKurtosis(const ReferenceStage& reference) {
     loo[c] = LeaveOneOutDifferences(column_frames, gains) * static_cast<float>(to_policy);
     if (loo[c].cols() != k_frames) return 0;
   }
+  // Per pixel, the mean square of its differences over its variance: the
+  // variance is a robust (MAD-based) scale, and heavy-tailed noise (Monte
+  // Carlo light sampling on the object) has a mean square several times it.
+  const Transport& t = model_->transport;
+  const int w = t.image_width, h = t.image_height;
+  std::vector<double> square(static_cast<size_t>(w * h), 0.0);
+  std::vector<int> used(static_cast<size_t>(w * h), 0);
   double m2 = 0, m4 = 0;
   long count = 0;
   for (int k = 0; k < k_frames; ++k) {
@@ -54,13 +62,36 @@ int ResidualStage::MeasureKurtosis(const ReferenceStage& reference) {
     for (Eigen::Index c = 0; c < channels; ++c) dy.col(c) = loo[c].col(k);
     const Eigen::VectorXd lum = LuminanceOf(dy);
     for (Eigen::Index i = 0; i < pixels; ++i) {
-      if (!(variance_[i] > 0) || !std::isfinite(lum[i])) continue;
+      const int p = t.kept_pixels[static_cast<size_t>(i)];
+      if (!(variance_[i] > 0) || !std::isfinite(lum[i]) || p < 0 || p >= w * h) continue;
       const double s = lum[i] * lum[i] / variance_[i];
       m2 += s;
       m4 += s * s;
       ++count;
+      square[static_cast<size_t>(p)] += s;
+      ++used[static_cast<size_t>(p)];
     }
   }
+  // Its 3x3 mean (9 pixels x K differences), at least 1, scales each
+  // pixel's variance for this test: where the noise is heavy the region level
+  // rises with it.
+  tail_factor_ = Eigen::VectorXd::Ones(pixels);
+  for (Eigen::Index i = 0; i < pixels; ++i) {
+    const int p = t.kept_pixels[static_cast<size_t>(i)];
+    if (p < 0 || p >= w * h) continue;
+    const int u = p % w, v = p / w;
+    double sum = 0;
+    int n = 0;
+    for (int dv = -1; dv <= 1; ++dv)
+      for (int du = -1; du <= 1; ++du) {
+        const int uu = u + du, vv = v + dv;
+        if (uu < 0 || vv < 0 || uu >= w || vv >= h) continue;
+        sum += square[static_cast<size_t>(vv * w + uu)];
+        n += used[static_cast<size_t>(vv * w + uu)];
+      }
+    if (n > 0) tail_factor_[i] = std::max(1.0, sum / n);
+  }
+  scaled_ = variance_.cwiseProduct(tail_factor_);
   if (count > 0 && m2 > 0) kurtosis_ = std::max(1.0, (m4 / count) / ((m2 / count) * (m2 / count)));
   return k_frames;
 }
@@ -70,25 +101,25 @@ ResidualCheck ResidualStage::Test(const Eigen::MatrixXf& dy, const Eigen::Matrix
   ResidualCheck check;
   const Eigen::Index m = model_->kept_pixels();
   const Transport& t = model_->transport;
-  if (!options_.enabled || variance_.size() != m || dy.rows() != m || static_cast<Eigen::Index>(valid.size()) != m ||
+  if (!options_.enabled || scaled_.size() != m || dy.rows() != m || static_cast<Eigen::Index>(valid.size()) != m ||
       dx.rows() != model_->kept_texels() || dx.cols() != dy.cols())
     return check;
   // Unused pixels as NaN: TestResidual leaves them out.
   Eigen::VectorXd lum = LuminanceOf(dy);
   double chi2_dy = 0;
   for (Eigen::Index i = 0; i < m; ++i) {
-    if (!valid[static_cast<size_t>(i)] || !(variance_[i] > 0) || !std::isfinite(lum[i])) {
+    if (!valid[static_cast<size_t>(i)] || !(scaled_[i] > 0) || !std::isfinite(lum[i])) {
       lum[i] = std::numeric_limits<double>::quiet_NaN();
       continue;
     }
-    chi2_dy += lum[i] * lum[i] / variance_[i];
+    chi2_dy += lum[i] * lum[i] / scaled_[i];
     ++check.pixels_used;
   }
   if (check.pixels_used == 0) return check;
   check.q_dy = chi2_dy / check.pixels_used;
   const Eigen::VectorXd zero = Eigen::VectorXd::Zero(m);
   const ResidualResult dy_regions =
-      TestResidual(lum, zero, variance_, static_cast<double>(m), t.kept_pixels, t.image_width, t.image_height,
+      TestResidual(lum, zero, scaled_, static_cast<double>(m), t.kept_pixels, t.image_width, t.image_height,
                    test_options_);
   if (dy_regions.regions.empty()) return check;  // nothing local changed
 
@@ -99,7 +130,7 @@ ResidualCheck ResidualStage::Test(const Eigen::MatrixXf& dy, const Eigen::Matrix
   for (Eigen::Index c = 0; c < channels; ++c)
     y_hat.col(c).noalias() = t.A[t.A.size() == 1 ? 0 : static_cast<size_t>(c)] * dx.col(c).cast<float>();
   const Eigen::VectorXd lum_hat = LuminanceOf(y_hat);
-  const ResidualResult r = TestResidual(lum, lum_hat, variance_, static_cast<double>(m), t.kept_pixels,
+  const ResidualResult r = TestResidual(lum, lum_hat, scaled_, static_cast<double>(m), t.kept_pixels,
                                         t.image_width, t.image_height, test_options_);
   check.tested = true;
   check.q_r = r.pixels_used > 0 ? r.chi2 / r.pixels_used : 0;
@@ -117,9 +148,9 @@ ResidualCheck ResidualStage::Test(const Eigen::MatrixXf& dy, const Eigen::Matrix
       for (int u = g.u_min; u <= g.u_max; ++u) {
         const int i = index_of[static_cast<size_t>(v * t.image_width + u)];
         if (i < 0) continue;
-        const double rr = (lum[i] - lum_hat[i]) * (lum[i] - lum_hat[i]) / variance_[i];
+        const double rr = (lum[i] - lum_hat[i]) * (lum[i] - lum_hat[i]) / scaled_[i];
         chi2_r += rr;
-        chi2_d += lum[i] * lum[i] / variance_[i];
+        chi2_d += lum[i] * lum[i] / scaled_[i];
         strong += rr >= options_.region_level;
         ++n;
       }

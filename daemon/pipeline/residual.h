@@ -22,6 +22,11 @@
 //      there: explained = 1 - sum r^2 / var / sum dy^2 / var over the used
 //      pixels of its box. A distant occluder's shadow is explained; a box in
 //      view, a leaf on the lens, a camera bump are not.
+// var is Var(dy_i) times the pixel's tail factor: the 3x3 mean of the
+// reference's leave-one-out d^2 / Var(dy_i), at least 1. The per-pixel
+// variance is a robust (MAD) scale, and heavy-tailed noise has a mean square
+// several times it (4.6 times on 512-spp path-traced frames with a 5-frame
+// reference, where the object's pixels were noisiest).
 // Reported: the frame's mean r^2 / var (q_r), the strongest unexplained
 // region, its explained fraction and its excess in standard deviations,
 // (chi2 - n) / sqrt(n (kurtosis - 1)), with the kurtosis of the normalised
@@ -63,9 +68,11 @@ class ResidualStage {
   const UnexplainedOptions& options() const { return options_; }
   // Var(dy_i) per kept pixel (0 = not used: folded or unknown).
   void SetPixelVariance(const Eigen::VectorXd& dy_variance);
-  // The noise's kurtosis from the reference's leave-one-out differences
-  // (scaled as calibrate.cc scales them). Returns the differences used.
-  int MeasureKurtosis(const ReferenceStage& reference);
+  // From the reference's leave-one-out differences (scaled as calibrate.cc
+  // scales them): the noise's kurtosis and each pixel's tail factor (the
+  // 3x3 mean of d^2 / var, at least 1), by which the test scales Var(dy_i).
+  // Returns the differences used (0: factors stay 1).
+  int MeasureNoise(const ReferenceStage& reference);
   // dy: [kept_pixels x C] the solve's cleaned differential frame (SolveOutcome::dy),
   // dx: [kept_texels x C]; valid: this frame's usable pixels.
   ResidualCheck Test(const Eigen::MatrixXf& dy, const Eigen::MatrixXd& dx,
@@ -76,7 +83,9 @@ class ResidualStage {
   const Model* model_;
   UnexplainedOptions options_;
   ResidualTestOptions test_options_;
-  Eigen::VectorXd variance_;  // Var(dy_i), 0 = unused
+  Eigen::VectorXd variance_;     // Var(dy_i), 0 = unused
+  Eigen::VectorXd tail_factor_;  // per pixel, >= 1 (empty until MeasureNoise)
+  Eigen::VectorXd scaled_;       // variance_ times tail_factor_: what the test divides by
   double kurtosis_ = 3;       // of dy_i / sigma_i, measured on the reference (3 until then)
 };
 
