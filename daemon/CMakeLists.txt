@@ -11,15 +11,25 @@ umbra_library(umbra_outputs SRCS logging.cc outputs_internal.cc event_json.cc ev
 umbra_library(umbra_config SRCS config.cc DEPS umbra_io umbra_v4l2)
 
 # The per-camera pipeline and the sources, used by `umbrad` and `umbra replay`.
-umbra_library(umbra_daemon SRCS source.cc pipeline.cc
+umbra_library(umbra_daemon SRCS source.cc ip_source.cc pipeline.cc
   pipeline/capture.cc pipeline/preprocess.cc pipeline/reference.cc pipeline/camera_moved.cc pipeline/gain.cc
   pipeline/solve.cc pipeline/residual.cc pipeline/filter.cc pipeline/calibrate.cc pipeline/detect.cc pipeline/track.cc pipeline/sink.cc pipeline/standard_sink.cc
-  DEPS umbra_io umbra_v4l2 umbra_outputs umbra_config PkgConfig::SYSTEMD)
+  DEPS umbra_io umbra_v4l2 umbra_outputs umbra_config PkgConfig::SYSTEMD opencv_videoio)
 # Monitoring (docs/MONITORING.md): MQTT through libmosquitto, Prometheus /metrics through cpp-httplib.
 pkg_check_modules(MOSQUITTO REQUIRED IMPORTED_TARGET libmosquitto)
 # Debian's cpp-httplib is a compiled library (libcpp-httplib.so), not header-only.
 pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 find_package(Threads REQUIRED)
-umbra_library(umbra_monitoring SRCS mqtt.cc metrics.cc http_server.cc pipeline/monitor_sink.cc
+# The web view's page, script and style sheet, embedded into the binary (daemon/web_assets.h).
+file(GLOB UMBRA_WEB_ASSETS CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/web_assets/*)
+list(SORT UMBRA_WEB_ASSETS)
+string(REPLACE ";" "|" UMBRA_WEB_ASSET_ARG "${UMBRA_WEB_ASSETS}")  # one argument for the script
+add_custom_command(OUTPUT ${CMAKE_CURRENT_BINARY_DIR}/web_assets.cc
+  COMMAND ${CMAKE_COMMAND} -DOUTPUT=${CMAKE_CURRENT_BINARY_DIR}/web_assets.cc "-DFILES=${UMBRA_WEB_ASSET_ARG}"
+          -P ${PROJECT_SOURCE_DIR}/cmake/embed_assets.cmake
+  DEPENDS ${UMBRA_WEB_ASSETS} ${PROJECT_SOURCE_DIR}/cmake/embed_assets.cmake
+  COMMENT "Embedding the web view's assets" VERBATIM)
+umbra_library(umbra_monitoring SRCS mqtt.cc metrics.cc http_server.cc web_view.cc ${CMAKE_CURRENT_BINARY_DIR}/web_assets.cc
+  pipeline/monitor_sink.cc
   DEPS umbra_daemon PkgConfig::MOSQUITTO PkgConfig::HTTPLIB Threads::Threads)
 umbra_executable(umbrad SRCS umbrad_main.cc DEPS umbra_daemon umbra_monitoring CLI11::CLI11)

@@ -94,6 +94,10 @@ V4l2Options CameraConfig::v4l2_options() const {
 
 bool CameraConfig::is_v4l2() const { return source.rfind("v4l2:", 0) == 0; }
 
+bool CameraConfig::is_ip() const {
+  return source.rfind("rtsp://", 0) == 0 || source.rfind("http://", 0) == 0 || source.rfind("https://", 0) == 0;
+}
+
 std::string CameraConfig::v4l2_path() const { return is_v4l2() ? source.substr(5) : std::string(); }
 
 namespace {
@@ -105,7 +109,7 @@ const std::vector<std::string> kCameraKeys = {"scene",     "model",  "source",  
                                               "loop",      "v4l2",   "reconnect", "reference", "gain",
                                               "filter",    "detection", "events", "maps",      "hooks",
                                               "status",    "queue",  "camera_moved", "regularization", "noise",
-                                              "unexplained", "mqtt"};
+                                              "unexplained", "mqtt", "credentials_file"};
 
 // --- value checks (the type checks are strict_yaml's; these add the ranges) ---
 
@@ -135,8 +139,23 @@ std::string Resolve(const fs::path& dir, const std::string& path) {
   return (p.is_absolute() ? p : dir / p).lexically_normal().string();
 }
 
+// A path to a file that must exist now (the daemon reads it at start-up).
+std::string ExistingFile(const YamlValue& v, const fs::path& dir) {
+  const std::string path = Resolve(dir, v.String());
+  std::error_code ec;
+  if (!fs::is_regular_file(path, ec)) v.Fail("no such file: '" + path + "'");
+  return path;
+}
+
+// ExistingFile, or "" for an empty string (the key given as "" = none).
+std::string ExistingFileOrEmpty(const YamlValue& v, const fs::path& dir) {
+  return v.String().empty() ? std::string() : ExistingFile(v, dir);
+}
+
 std::string Source(const YamlValue& v, const fs::path& dir) {
   const std::string s = v.String();
+  for (const char* scheme : {"rtsp://", "http://", "https://"})
+    if (s.rfind(scheme, 0) == 0) return s;  // a URL, not a path
   if (s.rfind(kV4l2Prefix, 0) != 0) return Resolve(dir, s);
   if (s.size() <= 5 || s[5] != '/')
     v.Fail("a V4L2 source is v4l2:DEVICE with an absolute device path (v4l2:/dev/video0), got '" + s + "'");
@@ -176,6 +195,7 @@ void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
   if (const auto e = m.Get("scene")) c->scene = Resolve(dir, e->String());
   if (const auto e = m.Get("model")) c->model = Resolve(dir, e->String());
   if (const auto e = m.Get("source")) c->source = Source(*e, dir);
+  if (const auto e = m.Get("credentials_file")) c->credentials_file = ExistingFileOrEmpty(*e, dir);
   if (const auto e = m.Get("fps")) c->fps = NonNegative(*e);
   if (const auto e = m.Get("realtime")) c->realtime = e->Boolean();
   if (const auto e = m.Get("loop")) c->loop = e->Boolean();
@@ -334,13 +354,6 @@ std::string MaybeEmptyString(const YamlValue& v) {
   return v.String();
 }
 
-// A path to a file that must exist now (the daemon reads it at start-up).
-std::string ExistingFile(const YamlValue& v, const fs::path& dir) {
-  const std::string path = Resolve(dir, v.String());
-  std::error_code ec;
-  if (!fs::is_regular_file(path, ec)) v.Fail("no such file: '" + path + "'");
-  return path;
-}
 
 // The top-level `mqtt:` section.
 MqttConfig ParseMqtt(const YamlValue& value, const fs::path& dir) {
@@ -381,25 +394,38 @@ MqttConfig ParseMqtt(const YamlValue& value, const fs::path& dir) {
   return q;
 }
 
+// A `listen:` value HOST:PORT with a port in [0, 65535].
+void ParseListen(const YamlValue& x, std::string* host, int* port_out) {
+  const std::string text = x.String();
+  const std::size_t colon = text.rfind(':');
+  int port = -1;
+  if (colon != std::string::npos && colon > 0) {
+    const char* first = text.data() + colon + 1;
+    const char* last = text.data() + text.size();
+    const auto [end, ec] = std::from_chars(first, last, port);
+    if (ec != std::errc() || end != last || first == last) port = -1;
+  }
+  if (port < 0 || port > 65535) x.Fail("expected HOST:PORT with a port in [0, 65535], got '" + text + "'");
+  *host = text.substr(0, colon);
+  *port_out = port;
+}
+
 // The top-level `metrics:` section: listen HOST:PORT.
 MetricsConfig ParseMetrics(const YamlValue& value) {
   const YamlMap m(value, {"listen"});
   MetricsConfig c;
   c.enabled = true;
-  if (const auto x = m.Get("listen")) {
-    const std::string text = x->String();
-    const std::size_t colon = text.rfind(':');
-    int port = -1;
-    if (colon != std::string::npos && colon > 0) {
-      const char* first = text.data() + colon + 1;
-      const char* last = text.data() + text.size();
-      const auto [end, ec] = std::from_chars(first, last, port);
-      if (ec != std::errc() || end != last || first == last) port = -1;
-    }
-    if (port < 0 || port > 65535) x->Fail("expected HOST:PORT with a port in [0, 65535], got '" + text + "'");
-    c.host = text.substr(0, colon);
-    c.port = port;
-  }
+  if (const auto x = m.Get("listen")) ParseListen(*x, &c.host, &c.port);
+  return c;
+}
+
+// The top-level `http:` section: listen HOST:PORT and the basic-auth password file.
+HttpConfig ParseHttp(const YamlValue& value, const fs::path& dir) {
+  const YamlMap m(value, {"listen", "password_file"});
+  HttpConfig c;
+  c.enabled = true;
+  if (const auto x = m.Get("listen")) ParseListen(*x, &c.host, &c.port);
+  if (const auto x = m.Get("password_file")) c.password_file = ExistingFileOrEmpty(*x, dir);
   return c;
 }
 
@@ -469,7 +495,7 @@ DaemonConfig LoadDaemonConfig(const std::string& path) {
   const YamlDocument doc = LoadYamlDocument(path, "configuration file");
   if (doc.empty()) throw ConfigError(path, 1, "", "the configuration file is empty (it needs at least cameras:)");
   const fs::path dir = fs::absolute(path).parent_path();
-  const YamlMap top(doc.Root(), {"state_dir", "log_level", "defaults", "cameras", "mqtt", "metrics"});
+  const YamlMap top(doc.Root(), {"state_dir", "log_level", "defaults", "cameras", "mqtt", "metrics", "http"});
 
   DaemonConfig config;
   config.file = path;
@@ -478,6 +504,7 @@ DaemonConfig LoadDaemonConfig(const std::string& path) {
 
   if (const auto e = top.Get("mqtt")) config.mqtt = ParseMqtt(*e, dir);
   if (const auto e = top.Get("metrics")) config.metrics = ParseMetrics(*e);
+  if (const auto e = top.Get("http")) config.http = ParseHttp(*e, dir);
   // A camera's mqtt: overrides the top-level section, which must be there.
   auto check_mqtt = [&](const YamlMap& m) {
     if (m.Has("mqtt") && !config.mqtt.enabled)
@@ -562,6 +589,12 @@ void DescribeMonitoring(const DaemonConfig& config, YAML::Emitter& out) {
     key("listen") << (config.metrics.host + ":" + std::to_string(config.metrics.port));
     out << YAML::EndMap;
   }
+  if (config.http.enabled) {
+    key("http") << YAML::Flow << YAML::BeginMap;
+    key("listen") << (config.http.host + ":" + std::to_string(config.http.port));
+    key("password_file") << YAML::DoubleQuoted << config.http.password_file;
+    out << YAML::EndMap;
+  }
 }
 
 }  // namespace
@@ -591,6 +624,7 @@ std::string DescribeConfig(const DaemonConfig& config) {
     if (!c.scene.empty()) key("scene") << c.scene;
     if (!c.model.empty()) key("model") << c.model;
     key("source") << c.source;
+    if (!c.credentials_file.empty()) key("credentials_file") << c.credentials_file;
     number("fps", c.fps);
     boolean("realtime", c.realtime);
     boolean("loop", c.loop);

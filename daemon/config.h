@@ -24,7 +24,10 @@
 //   defaults:
 //     scene: scene.yaml           # scene and/or model; at least one after merging. With both,
 //     model: demo.model           #   model is the cache to load, or to build from the scene into
-//     source: v4l2:/dev/video0    # v4l2:DEVICE | recording dir | recording.yaml | image dir | video file
+//     source: v4l2:/dev/video0    # v4l2:DEVICE | rtsp://... | http(s)://... (MJPEG; daemon/ip_source.h) |
+//                                 #   recording dir | recording.yaml | image dir | video file
+//     credentials_file: cam.cred  # IP sources: one line user:password put into the URL at open time
+//                                 #   (never logged); must exist; "" = none
 //     fps: 0                      # >= 0; recordings: override the recorded rate (0 = as recorded);
 //                                 #   v4l2: requested rate (0 = the driver's)
 //     realtime: false             # recordings: pace at fps (true) or run as fast as possible
@@ -113,6 +116,10 @@
 //     queue_max: 10000            # >= 1 event lines kept while the broker is unreachable
 //   metrics: {listen: 127.0.0.1:9478}   # top level only; absent = no HTTP server. HOST:PORT, port
 //                                 #   [0, 65535] (0 = any free port, logged): GET /metrics (Prometheus)
+//   http: {listen: 127.0.0.1:8478, password_file: ""}   # top level only; absent = no web view
+//                                 #   (docs/WEB.md). listen as metrics.listen (the same address = one
+//                                 #   server for both); password_file: user:password lines = HTTP
+//                                 #   basic auth, must exist; "" = none
 //
 // Thread-compatible; LoadDaemonConfig reads $STATE_DIRECTORY.
 #pragma once
@@ -163,7 +170,8 @@ struct CameraConfig {
   std::string name;
   std::string scene;   // absolute path or empty
   std::string model;   // absolute path or empty (at least one of scene / model is set)
-  std::string source;  // "v4l2:DEVICE" or an absolute path
+  std::string source;  // "v4l2:DEVICE", an rtsp:// / http(s):// URL, or an absolute path
+  std::string credentials_file;  // IP sources: absolute path of the user:password file, or empty
   std::string state_dir;  // DaemonConfig::state_dir / name
   double fps = 0;
   bool realtime = false, loop = false;
@@ -222,6 +230,7 @@ struct CameraConfig {
   bool mqtt_publish_maps = false;
 
   bool is_v4l2() const;            // source starts with "v4l2:"
+  bool is_ip() const;              // source starts with rtsp://, http:// or https://
   std::string v4l2_path() const;   // "v4l2:/dev/video0" -> "/dev/video0"; "" when not is_v4l2()
   // What V4l2Capture is given: `v4l2` with device = v4l2_path() and fps = fps.
   V4l2Options v4l2_options() const;
@@ -250,6 +259,14 @@ struct MetricsConfig {
   int port = 9478;  // 0 = any free port
 };
 
+// The top-level `http:` section: the web view (daemon/web_view.h).
+struct HttpConfig {
+  bool enabled = false;  // the section is present
+  std::string host = "127.0.0.1";
+  int port = 8478;  // 0 = any free port
+  std::string password_file;  // absolute; empty = no authentication
+};
+
 struct DaemonConfig {
   std::string file;       // the config file as given; empty for ConfigForReplay
   std::string state_dir;  // absolute
@@ -257,6 +274,7 @@ struct DaemonConfig {
   std::vector<CameraConfig> cameras;  // non-empty, names unique, in file order
   MqttConfig mqtt;
   MetricsConfig metrics;
+  HttpConfig http;
 };
 
 // Reads and validates the configuration, including every embedded option

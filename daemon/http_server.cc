@@ -15,6 +15,9 @@ struct HttpServer::Impl {
 };
 
 HttpServer::HttpServer() : impl_(std::make_unique<Impl>()) {
+  // Each open event stream holds a thread of the pool: more than the default
+  // (max(8, cores - 1)) so that a few browser tabs leave room for /metrics.
+  impl_->server.new_task_queue = [] { return new httplib::ThreadPool(16); };
   // SO_REUSEADDR only: cpp-httplib's default adds SO_REUSEPORT, which would let a
   // second daemon share the port silently instead of failing to bind.
   impl_->server.set_socket_options([](socket_t sock) {
@@ -25,17 +28,98 @@ HttpServer::HttpServer() : impl_(std::make_unique<Impl>()) {
 
 HttpServer::~HttpServer() { Stop(); }
 
-void HttpServer::Get(const std::string& path, Handler handler) {
-  // cpp-httplib takes a regular expression: escape the path so it matches exactly.
+namespace {
+
+// cpp-httplib takes a regular expression: escape the path so it matches exactly.
+std::string EscapePath(const std::string& path) {
   std::string pattern;
   for (char c : path) {
     if (std::string("\\^$.|?*+()[]{}").find(c) != std::string::npos) pattern += '\\';
     pattern += c;
   }
-  impl_->server.Get(pattern, [handler = std::move(handler)](const httplib::Request&, httplib::Response& res) {
+  return pattern;
+}
+
+HttpRequest ToRequest(const httplib::Request& req) {
+  HttpRequest r;
+  r.path = req.path;
+  for (std::size_t i = 1; i < req.matches.size(); ++i) r.matches.push_back(req.matches[i].str());
+  for (const auto& [key, value] : req.params) r.params[key] = value;
+  for (const auto& [key, value] : req.headers) r.headers[key] = value;
+  return r;
+}
+
+std::string DecodeBase64(const std::string& in) {
+  static const std::string kAlphabet = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789+/";
+  std::string out;
+  int bits = 0, value = 0;
+  for (char c : in) {
+    if (c == '=') break;
+    const std::size_t d = kAlphabet.find(c);
+    if (d == std::string::npos) return "";  // not base64: no credential matches ""
+    value = (value << 6) | static_cast<int>(d);
+    bits += 6;
+    if (bits >= 8) {
+      bits -= 8;
+      out += static_cast<char>((value >> bits) & 0xff);
+    }
+  }
+  return out;
+}
+
+}  // namespace
+
+void HttpServer::Get(const std::string& path, Handler handler) {
+  impl_->server.Get(EscapePath(path), [handler = std::move(handler)](const httplib::Request&, httplib::Response& res) {
     const HttpResponse r = handler();
     res.status = r.status;
     res.set_content(r.body, r.content_type.c_str());
+  });
+}
+
+void HttpServer::GetPattern(const std::string& pattern, RequestHandler handler) {
+  impl_->server.Get(pattern, [handler = std::move(handler)](const httplib::Request& req, httplib::Response& res) {
+    const HttpResponse r = handler(ToRequest(req));
+    res.status = r.status;
+    res.set_content(r.body, r.content_type.c_str());
+  });
+}
+
+void HttpServer::GetStream(const std::string& path, const std::string& content_type, StreamHandler handler) {
+  impl_->server.Get(EscapePath(path), [handler = std::move(handler), content_type](const httplib::Request& req,
+                                                                                    httplib::Response& res) {
+    // Shared: cpp-httplib may copy the provider; the step (and what it owns) lives until the releaser.
+    auto step = std::make_shared<StreamStep>(handler(ToRequest(req)));
+    res.set_header("Cache-Control", "no-cache");
+    res.set_chunked_content_provider(
+        content_type,
+        [step](std::size_t, httplib::DataSink& sink) {
+          if (!*step) return false;
+          const StreamWrite write = [&sink](const std::string& chunk) {
+            return sink.is_writable() && sink.write(chunk.data(), chunk.size());
+          };
+          if ((*step)(write) && sink.is_writable()) return true;
+          sink.done();
+          return true;
+        },
+        [step](bool) { *step = nullptr; });
+  });
+}
+
+void HttpServer::RequireBasicAuth(std::vector<std::string> credentials, const std::string& realm) {
+  impl_->server.set_pre_routing_handler([credentials = std::move(credentials), realm](const httplib::Request& req,
+                                                                                     httplib::Response& res) {
+    const std::string header = req.get_header_value("Authorization");
+    const std::string prefix = "Basic ";
+    if (header.rfind(prefix, 0) == 0) {
+      const std::string given = DecodeBase64(header.substr(prefix.size()));
+      for (const std::string& c : credentials)
+        if (!given.empty() && given == c) return httplib::Server::HandlerResponse::Unhandled;
+    }
+    res.status = 401;
+    res.set_header("WWW-Authenticate", "Basic realm=\"" + realm + "\", charset=\"UTF-8\"");
+    res.set_content("authentication required\n", "text/plain; charset=utf-8");
+    return httplib::Server::HandlerResponse::Handled;
   });
 }
 

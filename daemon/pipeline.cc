@@ -463,7 +463,10 @@ class CameraRunner {
       sink_->OnState(CameraState::kCameraMoved, View());
       if (options_.on_status) options_.on_status("camera moved: re-align and restart");
     }
-    sink_->OnFrame(r, View());
+    PipelineView view = View();
+    view.image = &f.image;
+    view.image_is_linear_float = f.is_linear_float;
+    sink_->OnFrame(r, view);
   }
 
   // One unexplained_change event: the residual and its strongest region in native pixels.

@@ -10,6 +10,7 @@
 #include <thread>
 
 #include "daemon/config.h"
+#include "daemon/ip_source.h"
 #include "daemon/outputs.h"
 #include "daemon/v4l2_capture.h"
 #include "daemon/v4l2_device.h"
@@ -198,6 +199,7 @@ bool ParseIsoTime(const std::string& text, double* unix_seconds) {
 
 std::unique_ptr<FrameSource> OpenSource(const CameraConfig& camera) {
   if (camera.is_v4l2()) return std::make_unique<V4l2Source>(camera, MakeSystemV4l2Device());
+  if (camera.is_ip()) return OpenIpSource(camera);
   return std::make_unique<RecordingSource>(camera.source, camera.fps, camera.realtime, camera.loop);
 }
 

@@ -66,7 +66,8 @@ class FrameSource {
   virtual const RecordingInfo* recording() const { return nullptr; }
 };
 
-// Opens camera.source: "v4l2:PATH" for a V4L2 device, anything else a
+// Opens camera.source: "v4l2:PATH" for a V4L2 device, an rtsp:// or
+// http(s):// URL for an IP camera (daemon/ip_source.h), anything else a
 // recording path (io/recording.h). Throws std::runtime_error (or
 // ConfigError for a bad recording.yaml) naming the source if it cannot be
 // opened; a V4L2 device that is absent at start-up is an error too (the

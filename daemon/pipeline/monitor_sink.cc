@@ -58,12 +58,30 @@ Monitoring::Monitoring(const DaemonConfig& config) {
       r.body = metrics_.Render();
       return r;
     });
+  }
+  HttpServer* web_server = nullptr;
+  if (config.http.enabled) {
+    std::vector<std::pair<std::string, std::string>> cameras;
+    for (const CameraConfig& c : config.cameras) cameras.emplace_back(c.name, c.state_dir);
+    web_ = std::make_unique<WebView>(std::move(cameras));
+    const bool shared = http_ && config.metrics.host == config.http.host && config.metrics.port == config.http.port;
+    if (!shared) web_http_ = std::make_unique<HttpServer>();
+    web_server = shared ? http_.get() : web_http_.get();
+    web_->Register(web_server, config.http.password_file);
+  }
+  if (http_) {
     http_->Start(config.metrics.host, config.metrics.port);
     Log()->info("metrics: serving http://{}:{}/metrics", config.metrics.host, http_->port());
   }
+  if (web_http_) web_http_->Start(config.http.host, config.http.port);
+  if (web_server)
+    Log()->info("web: serving http://{}:{}/{}", config.http.host, web_server->port(),
+                config.http.password_file.empty() ? "" : " (basic auth)");
 }
 
 Monitoring::~Monitoring() {
+  if (web_) web_->Stop();  // the event streams end, so the servers' threads can be joined
+  if (web_http_) web_http_->Stop();
   if (http_) http_->Stop();
   mqtt_.reset();  // drains and publishes "offline"
 }
@@ -92,7 +110,8 @@ MonitorSink::MonitorSink(const CameraConfig& camera, StandardSink* inner, Monito
     : camera_(camera),
       inner_(inner),
       metrics_(monitoring->metrics().Camera(camera.name)),
-      mqtt_(monitoring->mqtt()) {
+      mqtt_(monitoring->mqtt()),
+      web_(monitoring->web()) {
   if (mqtt_) inner_->mqtt_status = [monitoring] { return monitoring->MqttStatusJson(); };
 }
 
@@ -118,6 +137,7 @@ void MonitorSink::OnEvent(const DaemonEvent& e) {
   }
   const double now = NowUnix();
   if (e.type == "start") starts_unix_.push_back(now);
+  if (web_) web_->AddEvent(EventToJson(e));
   if (!mqtt_) return;
   mqtt_->PublishEvent(camera_.name, EventToJson(e));  // the same function the event log wrote the line with
   if (e.type != "update") PublishState(now);
@@ -156,6 +176,7 @@ void MonitorSink::OnFrame(const FrameResult& r, const PipelineView& view) {
     fps_window_start_ = now;
     fps_frames_ = 0;
   }
+  if (web_) FeedWeb(r, view, now);
   if (!mqtt_) return;
   if (now - last_state_unix_ >= kStateIntervalS) PublishState(now);
   if (camera_.mqtt_publish_maps && r.kind == FrameResult::Kind::kSolved && view.model && r.map.size() > 0 &&
@@ -169,11 +190,33 @@ void MonitorSink::OnState(CameraState state, const PipelineView& view) {
   inner_->OnState(state, view);
   state_ = state;
   metrics_->up = state == CameraState::kCameraLost || state == CameraState::kStopped ? 0 : 1;
+  if (web_) web_->SetStatus(camera_.name, StateJson(NowUnix()));
   if (mqtt_) PublishState(NowUnix());
 }
 
 void MonitorSink::PublishState(double now) {
   last_state_unix_ = now;
+  mqtt_->PublishState(camera_.name, StateJson(now));
+}
+
+void MonitorSink::FeedWeb(const FrameResult& r, const PipelineView& view, double now) {
+  if (now - last_web_status_unix_ >= WebView::kSnapshotIntervalS) {
+    last_web_status_unix_ = now;
+    std::string json = StateJson(now);
+    json.pop_back();  // the closing brace: the web view's fields follow
+    json += ",\"latency_ms\":" + JsonNumber(r.total_ms) + ",\"filter_latency_s\":" + JsonNumber(view.filter_latency_s) + "}";
+    web_->SetStatus(camera_.name, json);
+  }
+  const double steady = WebNowS();
+  if (view.image && web_->WantsFrame(camera_.name, steady))
+    web_->OfferFrame(camera_.name, *view.image, view.image_is_linear_float, steady);
+  if (r.kind == FrameResult::Kind::kSolved && view.model && r.map.size() > 0 && web_->WantsMap(camera_.name, steady)) {
+    const Eigen::MatrixXd kept = r.map;
+    web_->OfferMap(camera_.name, KeptToEnvImage(view.model->transport, kept), steady);
+  }
+}
+
+std::string MonitorSink::StateJson(double now) {
   while (!starts_unix_.empty() && starts_unix_.front() < now - kRateWindowS) starts_unix_.pop_front();
   std::string json = "{\"camera\":" + JsonString(camera_.name);
   json += ",\"state\":" + JsonString(CameraStateName(state_));
@@ -197,7 +240,7 @@ void MonitorSink::PublishState(double now) {
   json += ",\"last_frame_time\":" + (last_frame.empty() ? std::string("null") : JsonString(last_frame));
   json += ",\"frames_solved\":" + std::to_string(frames_solved_);
   json += ",\"updated\":" + JsonString(IsoTimeUtc(now)) + "}";
-  mqtt_->PublishState(camera_.name, json);
+  return json;
 }
 
 void MonitorSink::PublishDiff(const FrameResult& r, const PipelineView& view) {

@@ -1,6 +1,8 @@
 // umbrad's monitoring outputs (docs/MONITORING.md): Monitoring owns the
 // process-wide MQTT publisher (when `mqtt:` is configured), the Prometheus
-// metrics and the HTTP server that serves them (when `metrics:` is); a
+// metrics and the HTTP server that serves them (when `metrics:` is), and
+// the web view (daemon/web_view.h, when `http:` is: on the metrics server
+// when both listen on the same address, else on a server of its own); a
 // MonitorSink per camera wraps the camera's StandardSink (daemon/pipeline/
 // standard_sink.h), forwards every call to it first, then feeds the metrics
 // and MQTT. The event line published is EventToJson of the same event the
@@ -30,6 +32,7 @@
 #include "daemon/mqtt.h"
 #include "daemon/pipeline/sink.h"
 #include "daemon/pipeline/standard_sink.h"
+#include "daemon/web_view.h"
 
 namespace umbra {
 
@@ -47,6 +50,7 @@ class Monitoring {
   MqttPublisher* mqtt() { return mqtt_.get(); }  // null without `mqtt:`
   Metrics& metrics() { return metrics_; }
   int metrics_port() const { return http_ ? http_->port() : 0; }  // 0 without `metrics:`
+  WebView* web() { return web_.get(); }  // null without `http:`
   // The "mqtt" object status.json carries ({"connected", "queue_depth", "dropped"}), "" without MQTT.
   std::string MqttStatusJson() const;
 
@@ -55,7 +59,9 @@ class Monitoring {
 
   Metrics metrics_;
   std::unique_ptr<MqttPublisher> mqtt_;
-  std::unique_ptr<HttpServer> http_;
+  std::unique_ptr<HttpServer> http_;      // metrics:, and the web view when it shares the address
+  std::unique_ptr<WebView> web_;
+  std::unique_ptr<HttpServer> web_http_;  // http: on an address of its own
 };
 
 class MonitorSink final : public EventSink {
@@ -73,12 +79,16 @@ class MonitorSink final : public EventSink {
     int sign = 0;
   };
   void PublishState(double now_unix);
+  std::string StateJson(double now_unix);  // PREFIX/CAMERA/state (see above)
+  // The web view's status (the state object plus latencies) and snapshots; at most every WebView::kSnapshotIntervalS.
+  void FeedWeb(const FrameResult& result, const PipelineView& view, double now_unix);
   void PublishDiff(const FrameResult& result, const PipelineView& view);
 
   CameraConfig camera_;
   StandardSink* inner_;
   CameraMetrics* metrics_;
   MqttPublisher* mqtt_;  // null without MQTT
+  WebView* web_;         // null without the web view
   // Running totals last seen from this run's pipeline (CameraMetrics::AddGrowth).
   long last_in_ = 0, last_solved_ = 0, last_invalid_ = 0, last_skipped_ = 0, last_reconnects_ = 0;
   CameraState state_ = CameraState::kReferencing;
@@ -88,7 +98,7 @@ class MonitorSink final : public EventSink {
   bool has_azimuth_ = false;
   double noise_sigma_ = 0, last_frame_unix_ = 0;
   long frames_solved_ = 0;
-  double last_state_unix_ = 0, last_diff_unix_ = 0;
+  double last_state_unix_ = 0, last_diff_unix_ = 0, last_web_status_unix_ = 0;
   double fps_window_start_ = 0, fps_ = 0;
   long fps_frames_ = 0;
 };

@@ -11,6 +11,10 @@
 #include "daemon/pipeline/frame_result.h"
 #include "estimator/model.h"
 
+namespace cv {
+class Mat;
+}
+
 namespace umbra {
 
 // What a sink may know of the pipeline and the capture side at one moment.
@@ -24,6 +28,10 @@ struct PipelineView {
   double noise_sigma = 0;                     // median per-pixel noise sigma (0 before the reference)
   CalibrationStatus calibration;              // configured / measured per-map false-alarm rate, threshold in use
   long frames_skipped = 0, frames_dropped = 0, reconnects = 0;  // the capture side's, since the start
+  // OnFrame only: the frame as the source delivered it (SourceFrame::image, 8U/16U grey or BGR, or
+  // 32F linear when image_is_linear_float), valid during the call; null elsewhere.
+  const cv::Mat* image = nullptr;
+  bool image_is_linear_float = false;
 };
 
 // The camera's state as the status file names it.
