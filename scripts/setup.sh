@@ -14,7 +14,9 @@ PACKAGES=(cmake ninja-build g++ pkg-config
   systemd  # systemd-analyze verifies the installed unit (tests/daemon/systemd_unit_test.cc)
   # umbrad's monitoring (docs/MONITORING.md): MQTT client library, the broker and
   # mosquitto_sub that mqtt_test runs, the /metrics HTTP server, promtool for metrics_test
-  mosquitto mosquitto-clients libmosquitto-dev libcpp-httplib-dev prometheus)
+  mosquitto mosquitto-clients libmosquitto-dev libcpp-httplib-dev prometheus
+  # the web view and IP cameras (docs/WEB.md): web_test's browser, ip_source_test's RTSP server, the package's lintian
+  chromium chromium-driver python3-selenium gstreamer1.0-rtsp gir1.2-gst-rtsp-server-1.0 python3-gi gstreamer1.0-plugins-good gstreamer1.0-plugins-ugly lintian)
 missing=()
 for p in "${PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")

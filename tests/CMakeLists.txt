@@ -51,6 +51,11 @@ umbra_test(mqtt_test SRCS daemon/mqtt_test.cc DEPS umbra_cli umbra_monitoring LA
 add_dependencies(mqtt_test umbrad)
 umbra_test(metrics_test SRCS daemon/metrics_test.cc DEPS umbra_cli umbra_monitoring LABEL integration TIMEOUT 600)
 add_dependencies(metrics_test umbrad)
+# The web view and IP cameras (docs/WEB.md): umbrad with http:, headless Chromium; a local MJPEG server.
+umbra_test(web_test SRCS daemon/web_test.cc DEPS umbra_cli umbra_monitoring LABEL integration TIMEOUT 300)
+add_dependencies(web_test umbrad)
+umbra_test(ip_source_test SRCS daemon/ip_source_test.cc DEPS umbra_cli umbra_daemon LABEL integration TIMEOUT 300)
+add_dependencies(ip_source_test umbrad)
 umbra_test(systemd_unit_test SRCS daemon/systemd_unit_test.cc DEPS umbra_test_support)
 target_compile_definitions(systemd_unit_test PRIVATE UMBRA_INSTALL_PREFIX="${CMAKE_INSTALL_PREFIX}")
 umbra_test(solvers_test SRCS estimator/solvers_test.cc DEPS umbra_estimator)
