@@ -9,6 +9,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <gtest/gtest.h>
 
+#include "daemon/config.h"
 #include "daemon/ip_source.h"
 #include "tests/daemon/monitoring_test_support.h"
 #include "tests/support/test_support.h"
@@ -97,6 +98,62 @@ TEST(IpSourceMjpeg, CameraLostThenFoundWhenTheServerRestarts) {
   EXPECT_EQ(log.find(password), std::string::npos) << "the password was logged:\n" << log;
   EXPECT_EQ(lines.find(password), std::string::npos) << "the password is in the event log";
   EXPECT_NE(log.find("http://127.0.0.1:" + std::to_string(port) + "/stream"), std::string::npos) << log;
+}
+
+// RTSP (gst-rtsp-server, H.264) read by the FrameSource itself: frames, kLost
+// within the timeout once the server is killed, Reconnect() once it is back.
+TEST(IpSourceRtsp, FramesLossAndReconnect) {
+  UMBRA_REQUIRE_PROGRAM(python, "python3");
+  {
+    // python3-gi and GstRtspServer: without them (outside CI) the case is skipped.
+    const int rc = std::system("/usr/bin/python3 -c \"import gi; gi.require_version('GstRtspServer', '1.0'); "
+                               "from gi.repository import GstRtspServer\" 2>/dev/null");
+    if (rc != 0) {
+      const char* ci = std::getenv("CI");
+      if (ci && *ci) FAIL() << "python3-gi / gir1.2-gst-rtsp-server-1.0 missing and CI is set (scripts/setup.sh)";
+      GTEST_SKIP() << "python3-gi / gir1.2-gst-rtsp-server-1.0 missing (scripts/setup.sh installs them)";
+    }
+  }
+  const fs::path dir = testing::ScratchDir("ip_rtsp");
+  WriteJpegs(dir / "jpeg", 25);
+  const int port = testing::FreePort();
+  ASSERT_GT(port, 0);
+  const std::vector<std::string> server = {"/usr/bin/python3", (testing::SourceDir() / "tests/daemon/rtsp_server.py").string(),
+                                           std::to_string(port), (dir / "jpeg" / "frame_%05d.jpg").string()};
+  pid_t rtsp = testing::SpawnProcess(server, dir / "rtsp.txt");
+  ASSERT_GT(rtsp, 0);
+  ASSERT_TRUE(testing::WaitFor([&] { return ReadAll(dir / "rtsp.txt").find("serving") != std::string::npos; }, 20))
+      << ReadAll(dir / "rtsp.txt");
+  CameraConfig c;
+  c.name = "rtsp";
+  c.source = "rtsp://127.0.0.1:" + std::to_string(port) + "/cam";
+  c.v4l2.timeout_ms = 2000;
+  c.v4l2.reconnect_initial_s = 0.2;
+  c.v4l2.reconnect_max_s = 1;
+  ASSERT_TRUE(c.is_ip());
+  std::unique_ptr<FrameSource> source = OpenSource(c);
+  std::atomic<bool> stop{false};
+  SourceFrame f;
+  int frames = 0;
+  for (int i = 0; i < 50 && frames < 10; ++i)
+    if (source->Next(&f, stop) == SourceStatus::kFrame) ++frames;
+  EXPECT_EQ(frames, 10);
+  EXPECT_EQ(f.image.cols, 256);
+  EXPECT_EQ(f.image.rows, 256);
+  EXPECT_TRUE(source->live());
+  kill(rtsp, SIGKILL);
+  testing::WaitExit(rtsp, 5);
+  const auto t0 = std::chrono::steady_clock::now();
+  SourceStatus s = SourceStatus::kFrame;
+  for (int i = 0; i < 200 && s != SourceStatus::kLost; ++i) s = source->Next(&f, stop);
+  const double lost_after_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_EQ(s, SourceStatus::kLost);
+  EXPECT_LT(lost_after_s, 10) << "the loss took too long to see";
+  rtsp = testing::SpawnProcess(server, dir / "rtsp.txt");
+  EXPECT_TRUE(source->Reconnect(stop));
+  EXPECT_EQ(source->reconnects(), 1);
+  EXPECT_EQ(source->Next(&f, stop), SourceStatus::kFrame);
+  testing::StopProcess(rtsp, 5);
 }
 
 }  // namespace
