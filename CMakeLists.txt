@@ -116,6 +116,10 @@ set(UMBRAD_DOC_DIR ${CMAKE_INSTALL_FULL_DOCDIR})
 configure_file(systemd/umbrad@.service.in ${PROJECT_BINARY_DIR}/systemd/umbrad@.service @ONLY)
 install(TARGETS umbra umbrad RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
 install(FILES ${PROJECT_BINARY_DIR}/systemd/umbrad@.service DESTINATION ${CMAKE_INSTALL_PREFIX}/lib/systemd/system)
-install(FILES systemd/umbrad.example.yaml DESTINATION ${CMAKE_INSTALL_SYSCONFDIR}/umbrad)
+# The full path: with the prefix /usr (the package) it is /etc/umbrad, where the unit looks.
+install(FILES systemd/umbrad.example.yaml DESTINATION ${UMBRAD_CONFIG_DIR})
 install(FILES README.md DESTINATION ${CMAKE_INSTALL_DOCDIR})
 install(FILES systemd/README.md DESTINATION ${CMAKE_INSTALL_DOCDIR} RENAME systemd.md)
+
+# cpack -G DEB: the Debian package (scripts/make_deb.sh).
+include(cmake/packaging.cmake)

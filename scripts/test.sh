@@ -5,4 +5,5 @@
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$ROOT/scripts/setup.sh"
-ctest --test-dir "$ROOT/build" --output-on-failure -j2
+# -LE package: deb_package_test checks a .deb from scripts/make_deb.sh (a separate, slow portable build).
+ctest --test-dir "$ROOT/build" --output-on-failure -j2 -LE package

@@ -88,3 +88,10 @@ umbra_test(albedo_test SRCS estimator/albedo_test.cc DEPS umbra_estimator)
 umbra_test(albedo_cli_test SRCS cli/albedo_cli_test.cc DEPS umbra_cli GTest::gmock LABEL integration)
 umbra_test(report_plots_test SRCS cli/report/plots_test.cc DEPS umbra_cli)
 umbra_test(report_summary_test SRCS cli/report/summary_test.cc DEPS umbra_cli GTest::gmock)
+# The Debian package (cmake/packaging.cmake): checks the .deb that scripts/make_deb.sh
+# left in build-deb/ (or $UMBRA_DEB). Label `package`, left out of scripts/test.sh.
+find_program(UMBRA_DPKG_DEB dpkg-deb)
+if(UMBRA_DPKG_DEB)
+  add_test(NAME deb_package_test COMMAND bash ${PROJECT_SOURCE_DIR}/tests/packaging/deb_test.sh ${PROJECT_SOURCE_DIR}/build-deb)
+  set_tests_properties(deb_package_test PROPERTIES LABELS package TIMEOUT 120)
+endif()

@@ -647,5 +647,45 @@ TEST(ConfigExample, ShippedExampleParses) {
   fs::remove_all(dir);
 }
 
+// http: (the web view) and IP camera sources: URLs are kept as they are (not
+// resolved as paths), credentials_file and password_file must exist, and
+// DescribeConfig keeps them.
+TEST_F(Config, HttpSectionAndIpSources) {
+  Write("viewer:pw\n", "web.passwd");
+  Write("u:p\n", "cam.cred");
+  const DaemonConfig config = Load(
+      "http: {listen: 0.0.0.0:8080, password_file: web.passwd}\n"
+      "cameras:\n  - {name: a, scene: s.yaml, source: \"rtsp://cam.local:554/s\", credentials_file: cam.cred}\n"
+      "  - {name: b, scene: s.yaml, source: \"http://cam/mjpg\"}\n");
+  EXPECT_TRUE(config.http.enabled);
+  EXPECT_EQ(config.http.host, "0.0.0.0");
+  EXPECT_EQ(config.http.port, 8080);
+  EXPECT_EQ(config.http.password_file, (dir_ / "web.passwd").string());
+  EXPECT_EQ(config.cameras[0].source, "rtsp://cam.local:554/s");
+  EXPECT_TRUE(config.cameras[0].is_ip());
+  EXPECT_FALSE(config.cameras[0].is_v4l2());
+  EXPECT_EQ(config.cameras[0].credentials_file, (dir_ / "cam.cred").string());
+  EXPECT_EQ(config.cameras[1].source, "http://cam/mjpg");
+  EXPECT_TRUE(config.cameras[1].credentials_file.empty());
+  const DaemonConfig again = LoadDaemonConfig(Write(DescribeConfig(config), "again.yaml"));
+  EXPECT_EQ(again.http.port, 8080);
+  EXPECT_EQ(again.http.password_file, config.http.password_file);
+  EXPECT_EQ(again.cameras[0].credentials_file, config.cameras[0].credentials_file);
+  EXPECT_EQ(again.cameras[0].source, config.cameras[0].source);
+  // Defaults: loopback, no authentication; absent section = no web view.
+  const DaemonConfig plain = Load("http: {}\ncameras:\n  - {name: a, scene: s.yaml, source: r}\n");
+  EXPECT_EQ(plain.http.host, "127.0.0.1");
+  EXPECT_EQ(plain.http.port, 8478);
+  EXPECT_TRUE(plain.http.password_file.empty());
+  EXPECT_FALSE(Load("cameras:\n  - {name: a, scene: s.yaml, source: r}\n").http.enabled);
+  EXPECT_TRUE(Contains(ErrorOf("http: {listen: nope}\ncameras:\n  - {name: a, scene: s.yaml, source: r}\n").what(),
+                       "http.listen"));
+  EXPECT_TRUE(Contains(ErrorOf("http: {password_file: missing}\ncameras:\n  - {name: a, scene: s.yaml, source: r}\n").what(),
+                       "no such file"));
+  EXPECT_TRUE(Contains(
+      ErrorOf("cameras:\n  - {name: a, scene: s.yaml, source: \"rtsp://c/s\", credentials_file: missing}\n").what(),
+      "credentials_file"));
+}
+
 }  // namespace
 }  // namespace umbra

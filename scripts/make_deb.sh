@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Builds the Debian package umbra_VERSION_ARCH.deb (cmake/packaging.cmake):
+# a portable build (-DUMBRA_NATIVE=OFF, Debian's hardening flags from
+# dpkg-buildflags, no tests or benchmarks) in its own build directory, then
+# cpack -G DEB and lintian on the result.
+#   scripts/make_deb.sh [BUILD_DIR]   (default build-deb; the .deb is left there)
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+BUILD="${1:-$ROOT/build-deb}"
+say() { printf '\033[1m[make_deb]\033[0m %s\n' "$*" >&2; }
+# Hardening (lintian hardening-no-*): Debian's flags, -O2 kept from the project's Release flags.
+CXXFLAGS_DEB="$(dpkg-buildflags --get CPPFLAGS) $(dpkg-buildflags --get CXXFLAGS | sed 's/-O[0-9s]//; s/-g //; s/-ffile-prefix-map=[^ ]*//')"
+LDFLAGS_DEB="$(dpkg-buildflags --get LDFLAGS)"
+launcher=()
+command -v ccache >/dev/null 2>&1 && launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache)
+say "configuring $BUILD (portable, prefix /usr)"
+cmake -S "$ROOT" -B "$BUILD" -G Ninja -DCMAKE_BUILD_TYPE=Release -DUMBRA_NATIVE=OFF \
+  -DUMBRA_BUILD_TESTS=OFF -DUMBRA_BUILD_BENCHMARKS=OFF -DCMAKE_INSTALL_PREFIX=/usr \
+  -DCMAKE_CXX_FLAGS="$CXXFLAGS_DEB" -DCMAKE_EXE_LINKER_FLAGS="$LDFLAGS_DEB" "${launcher[@]}"
+say "building umbra and umbrad"
+cmake --build "$BUILD" -j"${JOBS:-2}"
+say "packaging"
+(cd "$BUILD" && cpack -G DEB)
+deb="$(ls -t "$BUILD"/umbra_*.deb | head -1)"
+say "built $deb"
+if command -v lintian >/dev/null 2>&1; then
+  say "lintian (overrides: packaging/lintian-overrides)"
+  lintian --info "$deb" || say "lintian reported problems (see above)"
+fi
+echo "$deb"
