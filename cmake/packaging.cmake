@@ -25,14 +25,16 @@ set(CPACK_GENERATOR DEB)
 set(CPACK_PACKAGE_NAME umbra)
 set(CPACK_PACKAGE_VERSION ${PROJECT_VERSION})
 set(CPACK_PACKAGE_VENDOR "umbra")
-set(CPACK_PACKAGE_CONTACT "umbra maintainers <umbra@localhost>")
+# Maintainer: give the real one when building a package to hand out (-DUMBRA_DEB_MAINTAINER=...).
+set(UMBRA_DEB_MAINTAINER "umbra maintainers <umbra@example.org>" CACHE STRING "The Debian package's Maintainer")
+set(CPACK_PACKAGE_CONTACT "${UMBRA_DEB_MAINTAINER}")
 set(CPACK_PACKAGE_DESCRIPTION_SUMMARY "occluder monitoring from a single camera's shading")
-set(CPACK_DEBIAN_PACKAGE_DESCRIPTION "occluder monitoring from a single camera's shading
- umbra estimates the change of the lighting around a known scene from one
- camera and reports what blocks or reveals light: umbrad watches cameras
- (V4L2, RTSP, MJPEG over HTTP, recordings) and writes events, with MQTT,
- Prometheus metrics and a live web view; umbra builds models and replays
- recordings.")
+# The extended description; CPack puts the summary above it as the synopsis.
+set(CPACK_PACKAGE_DESCRIPTION "umbra estimates the change of the lighting around a known scene from one
+camera and reports what blocks or reveals light: umbrad watches cameras
+(V4L2, RTSP, MJPEG over HTTP, recordings) and writes events, with MQTT,
+Prometheus metrics and a live web view; umbra builds models and replays
+recordings.")
 set(CPACK_DEBIAN_FILE_NAME DEB-DEFAULT)  # umbra_VERSION_ARCH.deb
 set(CPACK_DEBIAN_PACKAGE_RELEASE "")
 set(CPACK_DEBIAN_PACKAGE_SECTION video)

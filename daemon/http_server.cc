@@ -67,6 +67,14 @@ std::string DecodeBase64(const std::string& in) {
   return out;
 }
 
+// Equal strings, in a time that depends on the lengths only (no early exit on the first difference).
+bool ConstantTimeEqual(const std::string& a, const std::string& b) {
+  if (a.size() != b.size()) return false;
+  unsigned char diff = 0;
+  for (std::size_t i = 0; i < a.size(); ++i) diff |= static_cast<unsigned char>(a[i] ^ b[i]);
+  return diff == 0;
+}
+
 }  // namespace
 
 void HttpServer::Get(const std::string& path, Handler handler) {
@@ -113,8 +121,9 @@ void HttpServer::RequireBasicAuth(std::vector<std::string> credentials, const st
     const std::string prefix = "Basic ";
     if (header.rfind(prefix, 0) == 0) {
       const std::string given = DecodeBase64(header.substr(prefix.size()));
-      for (const std::string& c : credentials)
-        if (!given.empty() && given == c) return httplib::Server::HandlerResponse::Unhandled;
+      bool ok = false;
+      for (const std::string& c : credentials) ok |= !given.empty() && ConstantTimeEqual(given, c);
+      if (ok) return httplib::Server::HandlerResponse::Unhandled;
     }
     res.status = 401;
     res.set_header("WWW-Authenticate", "Basic realm=\"" + realm + "\", charset=\"UTF-8\"");

@@ -1,14 +1,14 @@
 #include "daemon/ip_source.h"
 
+#include <spdlog/spdlog.h>
+
+#include <cctype>
 #include <chrono>
 #include <cstdio>
-#include <cctype>
 #include <fstream>
+#include <opencv2/videoio.hpp>
 #include <stdexcept>
 #include <thread>
-
-#include <opencv2/videoio.hpp>
-#include <spdlog/spdlog.h>
 
 #include "daemon/config.h"
 #include "daemon/outputs.h"
@@ -18,9 +18,7 @@ namespace {
 
 std::shared_ptr<spdlog::logger> Log() { return DaemonLogger(); }
 
-double NowUnix() {
-  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
-}
+double NowUnix() { return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count(); }
 double SteadyS() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
 
 constexpr double kWarnIntervalS = 60;  // repeated warnings (bad frames, failed reopen attempts)
@@ -64,8 +62,12 @@ std::string ReadCredentials(const std::string& path, const std::string& redacted
 class IpSource final : public FrameSource {
  public:
   explicit IpSource(const CameraConfig& c)
-      : url_(c.source), redacted_(RedactUrl(c.source)), fps_(c.fps), timeout_ms_(c.v4l2.timeout_ms),
-        initial_s_(c.v4l2.reconnect_initial_s), max_s_(c.v4l2.reconnect_max_s) {
+      : url_(c.source),
+        redacted_(RedactUrl(c.source)),
+        fps_(c.fps),
+        timeout_ms_(c.v4l2.timeout_ms),
+        initial_s_(c.v4l2.reconnect_initial_s),
+        max_s_(c.v4l2.reconnect_max_s) {
     if (!c.credentials_file.empty()) url_ = UrlWithCredentials(url_, ReadCredentials(c.credentials_file, redacted_));
     Open();
     Log()->info("source '{}': {}", redacted_, Describe());
@@ -109,8 +111,9 @@ class IpSource final : public FrameSource {
   bool Reconnect(const std::atomic<bool>& stop) override {
     double delay_s = initial_s_, last_warn_s = -1e9;
     for (int attempt = 1;; ++attempt) {
-      const auto wake = std::chrono::steady_clock::now() + std::chrono::duration_cast<std::chrono::steady_clock::duration>(
-                                                                 std::chrono::duration<double>(delay_s));
+      const auto wake =
+          std::chrono::steady_clock::now() +
+          std::chrono::duration_cast<std::chrono::steady_clock::duration>(std::chrono::duration<double>(delay_s));
       while (std::chrono::steady_clock::now() < wake) {
         if (stop.load()) return false;
         std::this_thread::sleep_for(std::chrono::milliseconds(50));
@@ -151,7 +154,8 @@ class IpSource final : public FrameSource {
     cv::Mat first;
     if (!capture_.read(first) || first.empty()) {
       capture_.release();
-      throw std::runtime_error("the stream opened but delivered no frame within " + std::to_string(timeout_ms_) + " ms");
+      throw std::runtime_error("the stream opened but delivered no frame within " + std::to_string(timeout_ms_) +
+                               " ms");
     }
     width_ = first.cols;
     height_ = first.rows;

@@ -1,14 +1,14 @@
 #include "daemon/web_view.h"
 
+#include <spdlog/spdlog.h>
+
 #include <chrono>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
-#include <stdexcept>
-
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
-#include <spdlog/spdlog.h>
+#include <stdexcept>
 
 #include "daemon/logging.h"
 #include "daemon/web_assets.h"
@@ -17,9 +17,7 @@
 namespace umbra {
 namespace fs = std::filesystem;
 
-double WebNowS() {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count();
-}
+double WebNowS() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
 
 namespace {
 
@@ -149,7 +147,9 @@ WebView::Camera* WebView::Find(const std::string& name) const {
 
 void WebView::Touch() const { last_request_s_ = WebNowS(); }
 
-bool WebView::client_connected() const { return streams_.load() > 0 || WebNowS() - last_request_s_.load() < kClientIdleS; }
+bool WebView::client_connected() const {
+  return streams_.load() > 0 || WebNowS() - last_request_s_.load() < kClientIdleS;
+}
 
 void WebView::Register(HttpServer* server, const std::string& password_file) {
   if (!password_file.empty()) {
@@ -164,7 +164,8 @@ void WebView::Register(HttpServer* server, const std::string& password_file) {
         throw std::runtime_error("http.password_file '" + password_file + "': a line is not user:password");
       credentials.push_back(line);
     }
-    if (credentials.empty()) throw std::runtime_error("http.password_file '" + password_file + "' holds no user:password");
+    if (credentials.empty())
+      throw std::runtime_error("http.password_file '" + password_file + "' holds no user:password");
     server->RequireBasicAuth(std::move(credentials), "umbrad");
   }
   for (const WebAsset& a : WebAssets()) {
@@ -333,8 +334,8 @@ HttpResponse WebView::Events(const HttpRequest& request) const {
   const std::uint64_t last = LinesAfter(since, &lines);
   std::string body = "{\"next\":" + std::to_string(last) + ",\"events\":[";
   for (std::size_t i = 0; i < lines.size(); ++i)
-    body += (i ? "," : "") + std::string("{\"seq\":") + std::to_string(lines[i].first) + ",\"event\":" +
-            lines[i].second + "}";
+    body += (i ? "," : "") + std::string("{\"seq\":") + std::to_string(lines[i].first) +
+            ",\"event\":" + lines[i].second + "}";
   body += "]}\n";
   HttpResponse r;
   r.content_type = "application/json";

@@ -27,10 +27,9 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <opencv2/core.hpp>
 #include <string>
 #include <vector>
-
-#include <opencv2/core.hpp>
 
 #include "daemon/http_server.h"
 #include "io/exr_io.h"
@@ -76,7 +75,7 @@ class WebView {
  private:
   struct Camera;
   struct Ring {
-    std::uint64_t seq = 0;  // of the last line added
+    std::uint64_t seq = 0;                                     // of the last line added
     std::vector<std::pair<std::uint64_t, std::string>> lines;  // oldest first, at most kRingLines
   };
 

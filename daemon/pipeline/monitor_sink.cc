@@ -204,7 +204,8 @@ void MonitorSink::FeedWeb(const FrameResult& r, const PipelineView& view, double
     last_web_status_unix_ = now;
     std::string json = StateJson(now);
     json.pop_back();  // the closing brace: the web view's fields follow
-    json += ",\"latency_ms\":" + JsonNumber(r.total_ms) + ",\"filter_latency_s\":" + JsonNumber(view.filter_latency_s) + "}";
+    json += ",\"latency_ms\":" + JsonNumber(r.total_ms) +
+            ",\"filter_latency_s\":" + JsonNumber(view.filter_latency_s) + "}";
     web_->SetStatus(camera_.name, json);
   }
   const double steady = WebNowS();

@@ -2,15 +2,16 @@
 // inserted; umbrad on a local MJPEG-over-HTTP camera (mjpeg_server.py serving
 // the walk recording's frames as JPEG, with basic auth) that is killed and
 // restarted mid-run: camera_lost, then camera_found, and the password never logged.
-#include <filesystem>
-#include <fstream>
-#include <string>
+#include "daemon/ip_source.h"
 
-#include <opencv2/imgcodecs.hpp>
 #include <gtest/gtest.h>
 
+#include <filesystem>
+#include <fstream>
+#include <opencv2/imgcodecs.hpp>
+#include <string>
+
 #include "daemon/config.h"
-#include "daemon/ip_source.h"
 #include "tests/daemon/monitoring_test_support.h"
 #include "tests/support/test_support.h"
 
@@ -25,7 +26,8 @@ std::string ReadAll(const fs::path& path) {
 
 TEST(IpSourceUrl, RedactsAndInsertsCredentials) {
   EXPECT_EQ(RedactUrl("rtsp://user:pw@cam.local:554/stream"), "rtsp://***@cam.local:554/stream");
-  EXPECT_EQ(RedactUrl("http://cam.local/mjpg?a=b@c"), "http://cam.local/mjpg?a=b@c") << "an @ after the host is no credential";
+  EXPECT_EQ(RedactUrl("http://cam.local/mjpg?a=b@c"), "http://cam.local/mjpg?a=b@c")
+      << "an @ after the host is no credential";
   EXPECT_EQ(RedactUrl("https://a@b:c@cam/x"), "https://***@cam/x");
   EXPECT_EQ(RedactUrl("rtsp://cam/x"), "rtsp://cam/x");
   EXPECT_EQ(UrlWithCredentials("rtsp://cam:554/s", "admin:p@ss:w/rd"), "rtsp://admin:p%40ss%3Aw%2Frd@cam:554/s");
@@ -40,8 +42,8 @@ void WriteJpegs(const fs::path& dir, int count) {
   for (int i = 0; i < count; ++i) {
     char name[32];
     std::snprintf(name, sizeof(name), "frame_%05d", i);
-    const cv::Mat image = cv::imread((testing::DemoRecording("walk") / (std::string(name) + ".png")).string(),
-                                     cv::IMREAD_UNCHANGED);
+    const cv::Mat image =
+        cv::imread((testing::DemoRecording("walk") / (std::string(name) + ".png")).string(), cv::IMREAD_UNCHANGED);
     ASSERT_FALSE(image.empty()) << name;
     ASSERT_TRUE(cv::imwrite((dir / (std::string(name) + ".jpg")).string(), image, {cv::IMWRITE_JPEG_QUALITY, 95}));
   }
@@ -57,23 +59,30 @@ TEST(IpSourceMjpeg, CameraLostThenFoundWhenTheServerRestarts) {
   ASSERT_GT(port, 0);
   const std::string password = "pa:ss@w0rd";
   std::ofstream(dir / "camera.cred") << "viewer:" << password << "\n";
-  const std::vector<std::string> server = {"/usr/bin/python3", (testing::SourceDir() / "tests/daemon/mjpeg_server.py").string(),
-                                           std::to_string(port), (dir / "jpeg").string(), "25", "viewer:" + password};
+  const std::vector<std::string> server = {"/usr/bin/python3",
+                                           (testing::SourceDir() / "tests/daemon/mjpeg_server.py").string(),
+                                           std::to_string(port),
+                                           (dir / "jpeg").string(),
+                                           "25",
+                                           "viewer:" + password};
   pid_t camera = testing::SpawnProcess(server, dir / "camera.txt");
   ASSERT_GT(camera, 0);
   ASSERT_TRUE(testing::WaitFor([&] { return ReadAll(dir / "camera.txt").find("serving") != std::string::npos; }, 20))
       << ReadAll(dir / "camera.txt");
 
   const fs::path config = dir / "umbrad.yaml";
-  std::ofstream(config) << "state_dir: " << (dir / "state").string() << "\ndefaults:\n  model: " << model.string()
-                        << "\n  v4l2: {timeout_s: 1}\n  reconnect: {initial_s: 0.2, max_s: 1}\n  status: {interval_s: 0.5}\n"
-                        << "cameras:\n  - name: ip\n    source: http://127.0.0.1:" << port << "/stream\n"
-                        << "    credentials_file: " << (dir / "camera.cred").string() << "\n";
-  const pid_t umbrad = testing::SpawnProcess({testing::UmbradBinary().string(), "--config", config.string()}, dir / "log.txt");
+  std::ofstream(config)
+      << "state_dir: " << (dir / "state").string() << "\ndefaults:\n  model: " << model.string()
+      << "\n  v4l2: {timeout_s: 1}\n  reconnect: {initial_s: 0.2, max_s: 1}\n  status: {interval_s: 0.5}\n"
+      << "cameras:\n  - name: ip\n    source: http://127.0.0.1:" << port << "/stream\n"
+      << "    credentials_file: " << (dir / "camera.cred").string() << "\n";
+  const pid_t umbrad =
+      testing::SpawnProcess({testing::UmbradBinary().string(), "--config", config.string()}, dir / "log.txt");
   ASSERT_GT(umbrad, 0);
   const fs::path status = dir / "state" / "ip" / "status.json";
   const fs::path events = dir / "state" / "ip" / "events.jsonl";
-  const bool running = testing::WaitFor([&] { return ReadAll(status).find("\"state\":\"running\"") != std::string::npos; }, 60);
+  const bool running =
+      testing::WaitFor([&] { return ReadAll(status).find("\"state\":\"running\"") != std::string::npos; }, 60);
   bool lost = false, found = false;
   if (running) {
     kill(camera, SIGKILL);
@@ -106,8 +115,9 @@ TEST(IpSourceRtsp, FramesLossAndReconnect) {
   UMBRA_REQUIRE_PROGRAM(python, "python3");
   {
     // python3-gi and GstRtspServer: without them (outside CI) the case is skipped.
-    const int rc = std::system("/usr/bin/python3 -c \"import gi; gi.require_version('GstRtspServer', '1.0'); "
-                               "from gi.repository import GstRtspServer\" 2>/dev/null");
+    const int rc = std::system(
+        "/usr/bin/python3 -c \"import gi; gi.require_version('GstRtspServer', '1.0'); "
+        "from gi.repository import GstRtspServer\" 2>/dev/null");
     if (rc != 0) {
       const char* ci = std::getenv("CI");
       if (ci && *ci) FAIL() << "python3-gi / gir1.2-gst-rtsp-server-1.0 missing and CI is set (scripts/setup.sh)";
@@ -118,7 +128,8 @@ TEST(IpSourceRtsp, FramesLossAndReconnect) {
   WriteJpegs(dir / "jpeg", 25);
   const int port = testing::FreePort();
   ASSERT_GT(port, 0);
-  const std::vector<std::string> server = {"/usr/bin/python3", (testing::SourceDir() / "tests/daemon/rtsp_server.py").string(),
+  const std::vector<std::string> server = {"/usr/bin/python3",
+                                           (testing::SourceDir() / "tests/daemon/rtsp_server.py").string(),
                                            std::to_string(port), (dir / "jpeg" / "frame_%05d.jpg").string()};
   pid_t rtsp = testing::SpawnProcess(server, dir / "rtsp.txt");
   ASSERT_GT(rtsp, 0);

@@ -3,6 +3,7 @@
 // an event that arrived live by SSE (web_test.py); /api/events?since=ID
 // returns exactly the ring's lines after ID; HTTP basic auth refuses a
 // request without the password (401) on a server shared with /metrics.
+#include <gtest/gtest.h>
 #include <httplib.h>
 
 #include <filesystem>
@@ -10,8 +11,6 @@
 #include <regex>
 #include <string>
 #include <vector>
-
-#include <gtest/gtest.h>
 
 #include "tests/daemon/monitoring_test_support.h"
 #include "tests/support/test_support.h"
@@ -53,12 +52,14 @@ TEST(WebView, ChromiumRendersThePageAndEventsArriveLive) {
   const int port = testing::FreePort();
   ASSERT_GT(port, 0);
   const fs::path config = WriteConfig(dir, model, "http: {listen: 127.0.0.1:" + std::to_string(port) + "}\n");
-  const pid_t pid = testing::SpawnProcess({testing::UmbradBinary().string(), "--config", config.string()}, dir / "log.txt");
+  const pid_t pid =
+      testing::SpawnProcess({testing::UmbradBinary().string(), "--config", config.string()}, dir / "log.txt");
   ASSERT_GT(pid, 0);
   const std::string url = "http://127.0.0.1:" + std::to_string(port) + "/";
-  const pid_t browser = testing::SpawnProcess({"/usr/bin/python3", (testing::SourceDir() / "tests/daemon/web_test.py").string(),
-                                               url, "demo", chromium, chromedriver, (dir / "chromium").string()},
-                                              dir / "browser.txt");
+  const pid_t browser =
+      testing::SpawnProcess({"/usr/bin/python3", (testing::SourceDir() / "tests/daemon/web_test.py").string(), url,
+                             "demo", chromium, chromedriver, (dir / "chromium").string()},
+                            dir / "browser.txt");
   ASSERT_GT(browser, 0);
   const int browser_rc = testing::WaitExit(browser, 55);
   if (browser_rc == -1) testing::StopProcess(browser, 5);
@@ -107,7 +108,8 @@ TEST(WebView, BasicAuthRefusesWithoutThePasswordOnASharedServer) {
   const fs::path config = WriteConfig(dir, model,
                                       "metrics: {listen: " + listen + "}\nhttp: {listen: " + listen +
                                           ", password_file: " + (dir / "web.passwd").string() + "}\n");
-  const pid_t pid = testing::SpawnProcess({testing::UmbradBinary().string(), "--config", config.string()}, dir / "log.txt");
+  const pid_t pid =
+      testing::SpawnProcess({testing::UmbradBinary().string(), "--config", config.string()}, dir / "log.txt");
   ASSERT_GT(pid, 0);
   httplib::Client client("127.0.0.1", port);
   const bool up = testing::WaitFor([&] { return static_cast<bool>(client.Get("/")); }, 30);
