@@ -10,7 +10,8 @@ BUILD="${1:-$ROOT/build-deb}"
 say() { printf '\033[1m[make_deb]\033[0m %s\n' "$*" >&2; }
 # Hardening (lintian hardening-no-*): Debian's flags, -O2 kept from the project's Release flags.
 CXXFLAGS_DEB="$(dpkg-buildflags --get CPPFLAGS) $(dpkg-buildflags --get CXXFLAGS | sed 's/-O[0-9s]//; s/-g //; s/-ffile-prefix-map=[^ ]*//')"
-LDFLAGS_DEB="$(dpkg-buildflags --get LDFLAGS)"
+# -z now as well (lintian hardening-no-bindnow): a daemon, resolved at start-up once.
+LDFLAGS_DEB="$(dpkg-buildflags --get LDFLAGS) -Wl,-z,now"
 launcher=()
 command -v ccache >/dev/null 2>&1 && launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache)
 say "configuring $BUILD (portable, prefix /usr)"
