@@ -15,6 +15,8 @@ log_level: info                  # trace | debug | info | warn | error
 # (docs/MONITORING.md). Absent = off. The systemd unit allows loopback only.
 # mqtt: {host: localhost, topic_prefix: umbra, discovery_prefix: homeassistant}
 # metrics: {listen: 127.0.0.1:9478}
+# The live web view (docs/WEB.md): http://127.0.0.1:8478/; password_file = basic auth.
+# http: {listen: 127.0.0.1:8478, password_file: ""}
 
 # Settings shared by every camera; a camera entry may override any of them,
 # key by key (a camera's `detection: {false_alarm: 1.0e-4}` keeps min_texels).
