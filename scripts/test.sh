@@ -10,8 +10,9 @@
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$ROOT/scripts/setup.sh"
-ctest --test-dir "$ROOT/build" --output-on-failure -j2
+# -LE package: deb_package_test checks a .deb from scripts/make_deb.sh (a separate, slow portable build).
+ctest --test-dir "$ROOT/build" --output-on-failure -j2 -LE package
 if [[ -n "${UMBRA_SANITIZE:-}" ]]; then
-  UMBRA_ASAN_FUZZERS=1 bash "$ROOT/scripts/sanitize.sh" -LE "integration|hardware"
+  UMBRA_ASAN_FUZZERS=1 bash "$ROOT/scripts/sanitize.sh" -LE "integration|hardware|package"
   UMBRA_FUZZ_BUILD_DIR="$ROOT/build-asan" UMBRA_FUZZ_PREBUILT=1 bash "$ROOT/scripts/fuzz.sh" smoke
 fi

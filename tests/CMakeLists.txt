@@ -53,6 +53,11 @@ umbra_test(mqtt_test SRCS daemon/mqtt_test.cc DEPS umbra_cli umbra_monitoring LA
 add_dependencies(mqtt_test umbrad)
 umbra_test(metrics_test SRCS daemon/metrics_test.cc DEPS umbra_cli umbra_monitoring LABEL integration TIMEOUT 600)
 add_dependencies(metrics_test umbrad)
+# The web view and IP cameras (docs/WEB.md): umbrad with http:, headless Chromium; a local MJPEG server.
+umbra_test(web_test SRCS daemon/web_test.cc DEPS umbra_cli umbra_monitoring LABEL integration TIMEOUT 300)
+add_dependencies(web_test umbrad)
+umbra_test(ip_source_test SRCS daemon/ip_source_test.cc DEPS umbra_cli umbra_daemon LABEL integration TIMEOUT 300)
+add_dependencies(ip_source_test umbrad)
 umbra_test(systemd_unit_test SRCS daemon/systemd_unit_test.cc DEPS umbra_test_support)
 target_compile_definitions(systemd_unit_test PRIVATE UMBRA_INSTALL_PREFIX="${CMAKE_INSTALL_PREFIX}")
 umbra_test(solvers_test SRCS estimator/solvers_test.cc DEPS umbra_estimator)
@@ -85,3 +90,10 @@ umbra_test(albedo_test SRCS estimator/albedo_test.cc DEPS umbra_estimator)
 umbra_test(albedo_cli_test SRCS cli/albedo_cli_test.cc DEPS umbra_cli GTest::gmock LABEL integration)
 umbra_test(report_plots_test SRCS cli/report/plots_test.cc DEPS umbra_cli)
 umbra_test(report_summary_test SRCS cli/report/summary_test.cc DEPS umbra_cli GTest::gmock)
+# The Debian package (cmake/packaging.cmake): checks the .deb that scripts/make_deb.sh
+# left in build-deb/ (or $UMBRA_DEB). Label `package`, left out of scripts/test.sh.
+find_program(UMBRA_DPKG_DEB dpkg-deb)
+if(UMBRA_DPKG_DEB)
+  add_test(NAME deb_package_test COMMAND bash ${PROJECT_SOURCE_DIR}/tests/packaging/deb_test.sh ${PROJECT_SOURCE_DIR}/build-deb)
+  set_tests_properties(deb_package_test PROPERTIES LABELS package TIMEOUT 120)
+endif()
