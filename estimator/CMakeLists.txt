@@ -1,6 +1,6 @@
 # Pure compute: Eigen, Embree, TBB (and spdlog for its named loggers).
 umbra_library(umbra_estimator
-  SRCS equirect.cc scene.cc embree_scene.cc transport.cc regularizer.cc model.cc progress.cc metrics.cc
+  SRCS equirect.cc scene.cc embree_scene.cc transport.cc transport_geometry.cc transport_reference.cc regularizer.cc model.cc progress.cc metrics.cc
        environment.cc path_tracer.cc sensor.cc detector.cc solvers.cc fixed16.cc event_tracker.cc nelder_mead.cc pose_fit.cc
        pixel_noise.cc robust.cc null_calibration.cc residual_test.cc albedo.cc
   DEPS Eigen3::Eigen embree TBB::tbb spdlog::spdlog)

@@ -39,6 +39,12 @@ class EmbreeScene {
   void Occluded16(const float (*origins)[3], const float (*dirs)[3], const bool* active, int count,
                   bool* occluded) const;
   bool Occluded(const Eigen::Vector3d& origin, const Eigen::Vector3d& dir) const;
+  // Occlusion of n rays sharing one origin (t in (0, inf)), traced as
+  // coherent packets of the widest size the device runs natively (16, 8 or
+  // 4 lanes). dirs[i] need not be normalised; occluded[i] = 1 if blocked.
+  void OccludedFromPoint(const float* origin, const float (*dirs)[3], int n, std::uint8_t* occluded) const;
+  // Lanes of the packets OccludedFromPoint traces (16, 8 or 4).
+  int PacketWidth() const;
 
   // Albedo of a hit, per channel (linear RGB).
   Eigen::Vector3f AlbedoAt(const SurfaceHit& hit) const;

@@ -48,9 +48,13 @@ struct Transport {
   TransportStats stats;
 };
 
-// How the builder queries Embree (results are identical either way; the
-// benchmark compares their speed).
-enum class RayQueries { kPackets16, kSingle };
+// How the builder queries Embree. kPackets16: coherent packets (16, 8 or 4
+// lanes, the widest the CPU runs natively) of one footprint point's rays;
+// kSingle: the same rays one at a time (identical A; the benchmark compares
+// their speed); kReference: the original scalar per-texel builder, kept
+// to check the fast path against (the same rays in the same order, so A
+// agrees up to float rounding).
+enum class RayQueries { kPackets16, kSingle, kReference };
 
 // Builds A for the scene's camera rescaled to the model resolution. Parallel
 // over pixels with TBB; deterministic for a seed whatever the thread count

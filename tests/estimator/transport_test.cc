@@ -219,6 +219,23 @@ TEST(Transport, PacketAndSingleRayQueriesAgree) {
   EXPECT_EQ((packets.A[0] - single.A[0]).cwiseAbs().maxCoeff(), 0.0f);
 }
 
+// The fast builder draws the reference's rays in the reference's order, so
+// A agrees with the original scalar builder up to float rounding.
+TEST(Transport, FastPathMatchesScalarReference) {
+  for (int bounces : {0, 2}) {
+    Scene scene = SphereOnPlane(bounces);
+    scene.model.indirect_samples = 2;
+    const Transport fast = BuildTransport(scene, {}, RayQueries::kPackets16);
+    const Transport reference = BuildTransport(scene, {}, RayQueries::kReference);
+    ASSERT_EQ(fast.kept_pixels, reference.kept_pixels) << "bounces " << bounces;
+    ASSERT_EQ(fast.kept_texels, reference.kept_texels) << "bounces " << bounces;
+    const double max_a = reference.A[0].cwiseAbs().maxCoeff();
+    const double max_diff = (fast.A[0] - reference.A[0]).cwiseAbs().maxCoeff();
+    EXPECT_LE(max_diff, 1e-5 * max_a) << "bounces " << bounces << ": max |dA| " << max_diff << " of max |A| " << max_a;
+    EXPECT_EQ(fast.stats.rays, reference.stats.rays) << "bounces " << bounces;
+  }
+}
+
 TEST(Transport, ColouredAlbedoNeedsThreeChannels) {
   Scene scene = PlaneScene(0.5, 8, 16);
   scene.surfaces[0].albedo.constant = {0.8f, 0.4f, 0.2f};
