@@ -119,7 +119,7 @@ std::vector<std::string> ModelOptions::Check() const {
   if (env_height < 2 || env_width < 4) errors.push_back("model env must be at least 2 x 4 texels");
   if (samples_per_pixel < 1 || samples_per_pixel > 16) errors.push_back("model samples_per_pixel must be in [1, 16]");
   if (samples_per_texel < 1) errors.push_back("model samples_per_texel must be >= 1");
-  if (bounces < 0 || bounces > 2) errors.push_back("model bounces must be 0, 1 or 2");
+  if (bounces < 0 || bounces > 3) errors.push_back("model bounces must be 0, 1, 2 or 3");
   if (indirect_samples < 1) errors.push_back("model indirect_samples must be >= 1");
   if (!(texel_threshold >= 0 && texel_threshold < 1))
     errors.push_back("model texel_threshold must be in [0, 1)");

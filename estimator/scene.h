@@ -86,7 +86,7 @@ struct ModelOptions {
   int env_width = 64;
   int samples_per_pixel = 4;   // stratified sub-pixel surface points, >= 1
   int samples_per_texel = 16;  // stratified jittered directions per texel and pixel, >= 1
-  int bounces = 0;             // 0 = direct only; 1-2 interreflections
+  int bounces = 0;             // 0 = direct only; 1-3 interreflections
   int indirect_samples = 4;    // cosine-sampled continuation paths per sub-pixel point when bounces > 0
   std::uint64_t seed = 1;
   // Texels whose column norm is below texel_threshold * (largest column norm)

@@ -4,6 +4,7 @@
 #include "estimator/transport.h"
 
 #include <cmath>
+#include <cstdio>
 
 #include <gtest/gtest.h>
 #include <tbb/global_control.h>
@@ -192,8 +193,37 @@ TEST(Transport, InterreflectionFurnaceStaysWithinEnergyBounds) {
   for (Eigen::Index i = 0; i < yb.size(); ++i) EXPECT_NEAR(yb[i], 0.8, 0.008);
 }
 
+// Under a uniform sky of unit radiance, the light that arrives after b
+// bounces is the albedo-series term: at most rho^(b+1) (every vertex of
+// albedo rho, every path seeing surfaces only), and each bounce adds less
+// than the one before (rho < 1 and the sky takes its share at every vertex).
+// Per-pixel values are Monte Carlo estimates, so the check is on the mean.
+TEST(Transport, ThreeBouncesConvergeUnderTheAlbedoSeries) {
+  const double rho = 0.8;
+  double mean[4];
+  for (int b = 0; b <= 3; ++b) {
+    Scene scene = SphereOnPlane(b);
+    scene.model.indirect_samples = 16;
+    const Transport t = BuildTransport(scene);
+    ASSERT_EQ(t.stats.bounce_pass, b > 0);
+    const Eigen::VectorXf y = t.A[0].rowwise().sum();
+    mean[b] = y.mean();
+    EXPECT_LE(y.maxCoeff(), rho * 1.12) << b << " bounces: a pixel far above rho * L";
+  }
+  std::printf("mean pixel value by bounces 0..3: %.5f %.5f %.5f %.5f\n", mean[0], mean[1], mean[2], mean[3]);
+  EXPECT_LE(mean[3], rho) << "mean radiance above rho * L";
+  double previous_added = INFINITY;
+  for (int b = 1; b <= 3; ++b) {
+    const double added = mean[b] - mean[b - 1];
+    EXPECT_GT(added, 0) << "bounce " << b << " added no light";
+    EXPECT_LE(added, std::pow(rho, b + 1)) << "bounce " << b << " above the albedo series";
+    EXPECT_LT(added, previous_added) << "bounce " << b << " added more than bounce " << b - 1;
+    previous_added = added;
+  }
+}
+
 TEST(Transport, DeterministicForAnyThreadCount) {
-  Scene scene = SphereOnPlane(1);
+  Scene scene = SphereOnPlane(3);
   Transport one, two;
   {
     tbb::global_control limit(tbb::global_control::max_allowed_parallelism, 1);
@@ -222,7 +252,7 @@ TEST(Transport, PacketAndSingleRayQueriesAgree) {
 // The fast builder draws the reference's rays in the reference's order, so
 // A agrees with the original scalar builder up to float rounding.
 TEST(Transport, FastPathMatchesScalarReference) {
-  for (int bounces : {0, 2}) {
+  for (int bounces : {0, 3}) {
     Scene scene = SphereOnPlane(bounces);
     scene.model.indirect_samples = 2;
     const Transport fast = BuildTransport(scene, {}, RayQueries::kPackets16);

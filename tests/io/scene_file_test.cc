@@ -324,7 +324,7 @@ TEST_F(SceneFileTest, SceneCheckErrorsAreReportedWithFileAndSection) {
   const std::string what = error.what();
   const std::string file = (dir_ / "scene.yaml").string();
   EXPECT_NE(what.find(file + ":1: camera: camera fx and fy must be positive"), std::string::npos) << what;
-  EXPECT_NE(what.find(file + ":11: model: model bounces must be 0, 1 or 2"), std::string::npos) << what;
+  EXPECT_NE(what.find(file + ":11: model: model bounces must be 0, 1, 2 or 3"), std::string::npos) << what;
 }
 
 TEST_F(SceneFileTest, MissingMeshFileIsNamed) {
