@@ -31,8 +31,10 @@ Scene SphereOnPlane(int bounces) {
   return scene;
 }
 
-// Args: interreflection bounces; ray queries (0 = Embree 16-wide packets,
-// 1 = single rays), to show whether packets help.
+// Args: interreflection bounces; ray queries (0 = the fast builder with
+// coherent native-width packets, 1 = the fast builder with single rays,
+// 2 = the original scalar builder kept as the reference), to show what
+// packets and the fast builder each buy.
 void BM_BuildTransport(benchmark::State& state) {
   spdlog::set_level(spdlog::level::warn);  // BuildTransport logs a summary line per build
   const Scene scene = SphereOnPlane(static_cast<int>(state.range(0)));
@@ -40,8 +42,8 @@ void BM_BuildTransport(benchmark::State& state) {
   double builder_seconds = 0;
   int kept_pixels = 0, kept_texels = 0;
   for (auto _ : state) {
-    const Transport t =
-        BuildTransport(scene, {}, state.range(1) == 0 ? RayQueries::kPackets16 : RayQueries::kSingle);
+    const RayQueries queries[] = {RayQueries::kPackets16, RayQueries::kSingle, RayQueries::kReference};
+    const Transport t = BuildTransport(scene, {}, queries[state.range(1)]);
     rays += t.stats.rays;
     pixels += static_cast<std::uint64_t>(t.stats.pixels_total);
     builder_seconds += t.stats.seconds;
@@ -59,11 +61,14 @@ void BM_BuildTransport(benchmark::State& state) {
   state.counters["kept_texels"] = kept_texels;
 }
 BENCHMARK(BM_BuildTransport)
-    ->ArgNames({"bounces", "single_rays"})
+    ->ArgNames({"bounces", "queries"})
     ->Args({0, 0})
     ->Args({0, 1})
+    ->Args({0, 2})
     ->Args({1, 0})
     ->Args({1, 1})
+    ->Args({1, 2})
+    ->Args({3, 0})
     ->UseRealTime()
     ->MinTime(0.2)
     ->Unit(benchmark::kMillisecond);

@@ -71,6 +71,9 @@ TexelGeometry MakeTexelGeometry(const EnvGrid& grid, int row, int col) {
   g.p0 = grid.PhiEdge(col);
   g.p1 = grid.PhiEdge(col + 1);
   g.omega = grid.SolidAngle(row);
+  g.phi_mid = 0.5 * (g.p0 + g.p1);
+  g.sin_mid = std::sin(g.phi_mid);
+  g.cos_mid = std::cos(g.phi_mid);
   const double t[2] = {g.t0, g.t1}, p[2] = {g.p0, g.p1};
   for (int e = 0; e < 2; ++e) {
     g.sin_t[e] = std::sin(t[e]);

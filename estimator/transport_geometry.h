@@ -47,20 +47,40 @@ Eigen::Vector3d SampleCosine(const Eigen::Vector3d& n, double u1, double u2);
 struct TexelGeometry {
   double t0, t1, p0, p1;  // theta and phi edges, radians
   double sin_t[2], cos_t[2], sin_p[2], cos_p[2];  // at the edges
+  double phi_mid, sin_mid, cos_mid;  // mid azimuth of the texel, radians, and its sine and cosine
   double omega;           // steradians
   Eigen::Vector3d w_integral;
 };
 
 TexelGeometry MakeTexelGeometry(const EnvGrid& grid, int row, int col);
 
-// The same direction as EnvGrid::DirectionUniform(row, col, a, b), bit for
-// bit, without recomputing the texel's edge cosines.
+// sin d and cos d for |d| <= pi/4 by their Taylor series to d^17 / d^16
+// (truncation below 3e-18): a few ulp of libm, several times cheaper.
+inline void SinCosSmall(double d, double* sin_d, double* cos_d) {
+  const double d2 = d * d;
+  *sin_d = d * (1 + d2 * (-1.0 / 6 + d2 * (1.0 / 120 + d2 * (-1.0 / 5040 + d2 * (1.0 / 362880 +
+           d2 * (-1.0 / 39916800 + d2 * (1.0 / 6227020800 + d2 * (-1.0 / 1307674368000 +
+           d2 * (1.0 / 355687428096000)))))))));
+  *cos_d = 1 + d2 * (-1.0 / 2 + d2 * (1.0 / 24 + d2 * (-1.0 / 720 + d2 * (1.0 / 40320 +
+           d2 * (-1.0 / 3628800 + d2 * (1.0 / 479001600 + d2 * (-1.0 / 87178291200 +
+           d2 * (1.0 / 20922789888000))))))));
+}
+
+// The direction of EnvGrid::DirectionUniform(row, col, a, b) without its
+// trigonometry: the texel's edge cosines are reused and cos/sin phi come
+// from the angle's offset to the texel's mid azimuth (|offset| <= pi/4 since
+// the env is at least 4 texels wide). Equal to it to a few ulp in double,
+// so the float ray and the weights match it up to float rounding.
 inline Eigen::Vector3d TexelDirection(const TexelGeometry& g, double phi_step, double a, double b) {
   const double c0 = g.cos_t[0], c1 = g.cos_t[1];
   const double cos_theta = c0 + (c1 - c0) * a;
   const double sin_theta = std::sqrt(std::max(0.0, 1.0 - cos_theta * cos_theta));
   const double phi = g.p0 + phi_step * b;
-  return {sin_theta * std::cos(phi), sin_theta * std::sin(phi), cos_theta};
+  double sin_d, cos_d;
+  SinCosSmall(phi - g.phi_mid, &sin_d, &cos_d);
+  const double cos_phi = g.cos_mid * cos_d - g.sin_mid * sin_d;
+  const double sin_phi = g.sin_mid * cos_d + g.cos_mid * sin_d;
+  return {sin_theta * cos_phi, sin_theta * sin_phi, cos_theta};
 }
 
 enum class HorizonClass : std::uint8_t { kAbove, kBelow, kStraddle };
