@@ -52,10 +52,14 @@ struct Scratch {
   // pixels share one normal, so this skips most Classify calls).
   struct Classes {
     Eigen::Vector3d normal;
-    std::vector<HorizonClass> of_texel;
+    int texel_of_normal = -1, texel_of_antinormal = -1;
+    std::uint64_t last_use = 0;
+    std::vector<HorizonClass> of_texel;  // its data() is handed out: entries never move (reserved)
   };
   std::vector<Classes> classes;
-  int next_class_slot = 0;
+  static constexpr size_t kClassSlots = 20;  // > 16 footprint points
+  std::uint64_t clock = 0;
+  Scratch() { classes.reserve(kClassSlots); }
 };
 
 // The builder: the same rays as the reference (transport_reference.cc)
@@ -145,20 +149,36 @@ class FastTracer {
   }
 
  private:
-  // Horizon classes of every texel for normal n (cached in scratch).
+  // Horizon classes of every texel for point p's normal (cached in
+  // scratch). The least recently used slot is replaced, so the slots handed
+  // out for the other points of the same IntegrateTexels call (at most 16,
+  // fewer than the slots) stay valid.
   const HorizonClass* ClassesOf(const SurfacePoint& p, Scratch* scratch) const {
-    for (const Scratch::Classes& entry : scratch->classes)
-      if (entry.normal == p.normal) return entry.of_texel.data();
-    constexpr int kSlots = 8;
-    if (static_cast<int>(scratch->classes.size()) < kSlots) scratch->classes.emplace_back();
-    Scratch::Classes& entry = scratch->classes[scratch->next_class_slot];
-    scratch->next_class_slot = (scratch->next_class_slot + 1) % kSlots;
-    entry.normal = p.normal;
-    entry.of_texel.resize(grid_.size());
+    ++scratch->clock;
+    for (Scratch::Classes& entry : scratch->classes)
+      if (entry.normal == p.normal && entry.texel_of_normal == p.texel_of_normal &&
+          entry.texel_of_antinormal == p.texel_of_antinormal) {
+        entry.last_use = scratch->clock;
+        return entry.of_texel.data();
+      }
+    Scratch::Classes* slot;
+    if (scratch->classes.size() < Scratch::kClassSlots) {
+      slot = &scratch->classes.emplace_back();
+    } else {
+      slot = &*std::min_element(scratch->classes.begin(), scratch->classes.end(),
+                                [](const Scratch::Classes& a, const Scratch::Classes& b) {
+                                  return a.last_use < b.last_use;
+                                });
+    }
+    slot->normal = p.normal;
+    slot->texel_of_normal = p.texel_of_normal;
+    slot->texel_of_antinormal = p.texel_of_antinormal;
+    slot->last_use = scratch->clock;
+    slot->of_texel.resize(grid_.size());
     for (int texel = 0; texel < grid_.size(); ++texel)
-      entry.of_texel[texel] = transport_detail::Classify(texel_geometry_[texel], texel, p.normal, p.texel_of_normal,
+      slot->of_texel[texel] = transport_detail::Classify(texel_geometry_[texel], texel, p.normal, p.texel_of_normal,
                                                          p.texel_of_antinormal);
-    return entry.of_texel.data();
+    return slot->of_texel.data();
   }
 
   // For each of the point_count points and every texel, the estimate of the

@@ -255,6 +255,11 @@ TEST(Transport, FastPathMatchesScalarReference) {
   for (int bounces : {0, 3}) {
     Scene scene = SphereOnPlane(bounces);
     scene.model.indirect_samples = 2;
+    // The benchmark's view and env (benchmarks/transport_benchmark.cc).
+    scene.camera = MakeCamera({0, -0.6, 0.5}, {0, 0, 0.05}, 32, 50);
+    scene.model.width = scene.model.height = 32;
+    scene.model.env_height = 16;
+    scene.model.env_width = 32;
     const Transport fast = BuildTransport(scene, {}, RayQueries::kPackets16);
     const Transport reference = BuildTransport(scene, {}, RayQueries::kReference);
     ASSERT_EQ(fast.kept_pixels, reference.kept_pixels) << "bounces " << bounces;
