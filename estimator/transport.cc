@@ -82,7 +82,8 @@ class FastTracer {
   }
 
   // Fills row `pixel` of every A[c]; see ReferenceTracer::TracePixel.
-  PixelFate TracePixel(int pixel, Scratch* scratch, std::vector<Eigen::MatrixXf>* A, std::uint64_t* rays) const {
+  PixelFate TracePixel(int pixel, Scratch* scratch, std::vector<transport_detail::PixelRows>* A,
+                       std::uint64_t* rays) const {
     const ModelOptions& opt = scene_.model;
     // Each pixel draws from its own stream seeded by (seed, pixel), so results
     // do not depend on how pixels are spread over threads.
@@ -303,7 +304,7 @@ Transport BuildTransport(const Scene& scene, const ProgressCallback& progress_ca
 
   const bool reference = queries == RayQueries::kReference;
   EmbreeScene embree(scene.surfaces);
-  std::vector<Eigen::MatrixXf> full(t.channels, Eigen::MatrixXf::Zero(pixels, texels));
+  std::vector<transport_detail::PixelRows> full(t.channels, transport_detail::PixelRows::Zero(pixels, texels));
   std::vector<PixelFate> fate(pixels);
   std::atomic<std::uint64_t> rays{0};
   Progress progress(pixels, progress_callback);
@@ -344,9 +345,14 @@ Transport BuildTransport(const Scene& scene, const ProgressCallback& progress_ca
                              "(check the camera pose and the mask)");
   t.A.resize(t.channels);
   for (int c = 0; c < t.channels; ++c) {
-    t.A[c].resize(static_cast<Eigen::Index>(t.kept_pixels.size()), texels);
-    for (size_t i = 0; i < t.kept_pixels.size(); ++i) t.A[c].row(static_cast<Eigen::Index>(i)) = full[c].row(t.kept_pixels[i]);
-    full[c] = Eigen::MatrixXf();
+    // Gather the kept rows to the top in place (kept_pixels ascends, so
+    // kept_pixels[i] >= i), then one transposing copy into column-major A.
+    transport_detail::PixelRows& rows = full[c];
+    for (size_t i = 0; i < t.kept_pixels.size(); ++i)
+      if (t.kept_pixels[i] != static_cast<int>(i))
+        rows.row(static_cast<Eigen::Index>(i)) = rows.row(t.kept_pixels[i]);
+    t.A[c] = rows.topRows(static_cast<Eigen::Index>(t.kept_pixels.size()));
+    rows = transport_detail::PixelRows();
   }
   t.kept_texels.resize(texels);
   std::iota(t.kept_texels.begin(), t.kept_texels.end(), 0);

@@ -109,6 +109,10 @@ inline double TexelIntegral(HorizonClass c, const TexelGeometry& g, const Eigen:
 
 enum class PixelFate { kKept, kMasked, kMissed, kPartial, kUnobserved };
 
+// A channel of the transport while it is built: [pixels x texels], one
+// contiguous row per pixel (each pixel writes its own row).
+using PixelRows = Eigen::Matrix<float, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
+
 // The pixel's footprint: its samples_per_pixel stratified sub-pixel points
 // (`camera` at the model resolution), drawn from `rng` first. `points`
 // receives the hits; the fate says whether the pixel is kept. Adds the

@@ -82,7 +82,7 @@ void ReferenceTracer::TraceTexel(int row, int col, const std::vector<std::array<
     integral[k] = TexelIntegral(classes[k], geo, point_of(k).normal, visible_cos[k], total_cos[k], count[k]);
 }
 
-PixelFate ReferenceTracer::TracePixel(int pixel, std::vector<Eigen::MatrixXf>* A, std::uint64_t* rays) const {
+PixelFate ReferenceTracer::TracePixel(int pixel, std::vector<PixelRows>* A, std::uint64_t* rays) const {
   const ModelOptions& opt = scene_.model;
   // Each pixel draws from its own stream seeded by (seed, pixel), so results
   // do not depend on how pixels are spread over threads.

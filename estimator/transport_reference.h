@@ -21,7 +21,7 @@ class ReferenceTracer {
   ReferenceTracer(const Scene& scene, const EmbreeScene& embree, int channels);
   // Fills row `pixel` of every A[c] (full texel set, [pixels x texels]).
   // Adds the rays it traced to *rays. Returns the pixel's fate.
-  PixelFate TracePixel(int pixel, std::vector<Eigen::MatrixXf>* A, std::uint64_t* rays) const;
+  PixelFate TracePixel(int pixel, std::vector<PixelRows>* A, std::uint64_t* rays) const;
 
  private:
   template <typename PointOf>
