@@ -147,7 +147,7 @@ std::vector<std::string> ModelOptions::Check() const {
                      "more than 8 GiB per channel)");
   if (samples_per_pixel < 1 || samples_per_pixel > 16) errors.push_back("model samples_per_pixel must be in [1, 16]");
   if (samples_per_texel < 1) errors.push_back("model samples_per_texel must be >= 1");
-  if (bounces < 0 || bounces > 2) errors.push_back("model bounces must be 0, 1 or 2");
+  if (bounces < 0 || bounces > 3) errors.push_back("model bounces must be 0, 1, 2 or 3");
   if (indirect_samples < 1) errors.push_back("model indirect_samples must be >= 1");
   if (!(texel_threshold >= 0 && texel_threshold < 1))
     errors.push_back("model texel_threshold must be in [0, 1)");
