@@ -10,6 +10,7 @@
 
 #include <algorithm>
 #include <charconv>
+#include <chrono>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
@@ -159,6 +160,10 @@ std::string IsoTimeUtc(double unix_seconds) {
   std::snprintf(buffer, sizeof(buffer), "%04lld-%02u-%02uT%02d:%02d:%02d.%03dZ", year, month, day,
                 second_of_day / 3600, second_of_day / 60 % 60, second_of_day % 60, ms);
   return buffer;
+}
+
+double NowUnix() {
+  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
 }
 
 std::string EventToJson(const DaemonEvent& e) {

@@ -18,7 +18,6 @@ namespace {
 
 std::shared_ptr<spdlog::logger> Log() { return DaemonLogger(); }
 
-double NowUnix() { return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count(); }
 double SteadyS() { return std::chrono::duration<double>(std::chrono::steady_clock::now().time_since_epoch()).count(); }
 
 constexpr double kWarnIntervalS = 60;  // repeated warnings (bad frames, failed reopen attempts)

@@ -113,6 +113,8 @@ std::string EventToJson(const DaemonEvent& e);
 // "2026-06-01T12:00:00.100Z" (UTC, milliseconds rounded to nearest). Returns
 // "" for a non-finite time or one outside years 0..9999.
 std::string IsoTimeUtc(double unix_seconds);
+// Now, seconds since the Unix epoch (the system clock).
+double NowUnix();
 
 // A number as JSON: shortest text that reads back to the same double,
 // "null" if not finite.

@@ -10,6 +10,7 @@
 #include <type_traits>
 #include <variant>
 
+#include "daemon/outputs.h"
 #include "daemon/pipeline/capture.h"
 #include "io/model_file.h"
 #include "io/model_images.h"
@@ -23,10 +24,6 @@ std::shared_ptr<spdlog::logger> Log() { return DaemonLogger(); }
 
 double Ms(std::chrono::steady_clock::time_point since) {
   return std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - since).count();
-}
-
-double NowUnix() {
-  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
 }
 
 }  // namespace

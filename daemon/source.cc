@@ -21,10 +21,6 @@ namespace {
 
 std::shared_ptr<spdlog::logger> Log() { return DaemonLogger(); }
 
-double NowUnix() {
-  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
-}
-
 // Sleeps until `deadline`, in slices that honour `stop`; false if stopped.
 bool SleepUntil(std::chrono::steady_clock::time_point deadline, const std::atomic<bool>& stop) {
   while (std::chrono::steady_clock::now() < deadline) {

@@ -24,27 +24,13 @@ void CalibrationStage::Reset() {
 
 int CalibrationStage::Seed(const ReferenceStage& reference, const SolveStage& solve, const FilterStage& filter) {
   if (!enabled_) return 0;
-  const std::vector<Eigen::MatrixXf>& frames = reference.collected_frames();
-  const int k_frames = static_cast<int>(frames.size());
-  if (k_frames < 2 || !reference.ready()) return 0;
-  const Eigen::Index pixels = frames.front().rows(), channels = frames.front().cols();
-  // LeaveOneOutDifferences gives each difference a fixed reference's live
-  // variance, var (1 + 1/K); the policy's may differ (file, lag: 2 var).
-  const double to_policy = std::sqrt(reference.DifferenceVarianceFactor() / (1.0 + 1.0 / k_frames));
-  const std::vector<double>& gains = reference.pixel_noise().reference_gains();
-  std::vector<Eigen::MatrixXf> loo(static_cast<size_t>(channels));  // per channel [pixels x K]
-  for (Eigen::Index c = 0; c < channels; ++c) {
-    Eigen::MatrixXf column_frames(pixels, k_frames);
-    for (int k = 0; k < k_frames; ++k) column_frames.col(k) = frames[k].col(c);
-    loo[c] = LeaveOneOutDifferences(column_frames, gains) * static_cast<float>(to_policy);
-    if (loo[c].cols() != k_frames) return 0;  // gains of another size: nothing to seed with
-  }
+  const std::vector<Eigen::MatrixXf> loo = reference.LeaveOneOutFrames();
+  if (loo.empty()) return 0;
+  const Eigen::Index pixels = loo.front().rows(), channels = loo.front().cols();
   const Eigen::MatrixXf zero = Eigen::MatrixXf::Zero(pixels, channels);
   const Eigen::VectorXd variance = filter.single_frame_variance();
   int added = 0;
-  for (int k = 0; k < k_frames; ++k) {
-    Eigen::MatrixXf dy(pixels, channels);
-    for (Eigen::Index c = 0; c < channels; ++c) dy.col(c) = loo[c].col(k);
+  for (const Eigen::MatrixXf& dy : loo) {
     std::vector<std::uint8_t> valid = reference.base_valid();
     const SolveOutcome solved = solve.Solve(dy, zero, 0.0f, &valid);
     if (!solved.ok) continue;

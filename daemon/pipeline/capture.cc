@@ -6,13 +6,11 @@
 
 #include <spdlog/spdlog.h>
 
+#include "daemon/outputs.h"
 #include "daemon/logging.h"
 
 namespace umbra {
 namespace {
-double NowUnix() {
-  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
-}
 }  // namespace
 
 FrameQueue::FrameQueue(std::size_t capacity) : capacity_(std::max<std::size_t>(1, capacity)) {}

@@ -19,10 +19,6 @@ namespace {
 
 std::shared_ptr<spdlog::logger> Log() { return DaemonLogger(); }
 
-double NowUnix() {
-  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
-}
-
 constexpr double kStateIntervalS = 1;  // PREFIX/CAMERA/state at most this often, besides changes
 constexpr double kDiffIntervalS = 1;   // PREFIX/CAMERA/diff at most this often
 constexpr double kRateWindowS = 3600;  // events_per_hour counts the starts of the last hour

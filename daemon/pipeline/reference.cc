@@ -8,6 +8,7 @@
 #include <utility>
 
 #include "daemon/pipeline/preprocess.h"
+#include "estimator/null_calibration.h"
 
 namespace umbra {
 
@@ -118,6 +119,25 @@ void ReferenceStage::Reset() {
   luminance_.clear();
   noise_updates_ = 0;
   pixel_noise_ = PixelNoise(kept_pixels_, options_.noise);
+}
+
+std::vector<Eigen::MatrixXf> ReferenceStage::LeaveOneOutFrames() const {
+  const int k_frames = static_cast<int>(frames_.size());
+  if (k_frames < 2 || !ready()) return {};
+  const Eigen::Index pixels = frames_.front().rows(), channels = frames_.front().cols();
+  // LeaveOneOutDifferences gives each difference a fixed reference's live
+  // variance, var (1 + 1/K); the policy's may differ (file, lag: 2 var).
+  const double to_policy = std::sqrt(DifferenceVarianceFactor() / (1.0 + 1.0 / k_frames));
+  const std::vector<double>& gains = pixel_noise_.reference_gains();
+  std::vector<Eigen::MatrixXf> out(static_cast<size_t>(k_frames), Eigen::MatrixXf(pixels, channels));
+  for (Eigen::Index c = 0; c < channels; ++c) {
+    Eigen::MatrixXf column_frames(pixels, k_frames);
+    for (int k = 0; k < k_frames; ++k) column_frames.col(k) = frames_[k].col(c);
+    const Eigen::MatrixXf loo = LeaveOneOutDifferences(column_frames, gains) * static_cast<float>(to_policy);
+    if (loo.cols() != k_frames) return {};  // gains of another size: no differences
+    for (int k = 0; k < k_frames; ++k) out[static_cast<size_t>(k)].col(c) = loo.col(k);
+  }
+  return out;
 }
 
 double ReferenceStage::DifferenceVarianceFactor() const {

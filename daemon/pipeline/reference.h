@@ -87,6 +87,10 @@ class ReferenceStage {
   // The collected frames ([kept_pixels x C] each, in order) once ready(): the
   // null maps of the threshold's calibration are formed from them. Emptied by Reset.
   const std::vector<Eigen::MatrixXf>& collected_frames() const { return frames_; }
+  // The collected frames' leave-one-out differences (estimator/null_calibration.h,
+  // gain-compensated), scaled to this policy's live Var(dy): K frames of
+  // [pixels x C]. Empty with fewer than 2 frames or before ready().
+  std::vector<Eigen::MatrixXf> LeaveOneOutFrames() const;
   long noise_updates() const { return noise_updates_; }  // event-free frames in the noise estimate since the reference
   int collected() const { return collected_; }
   double ema_alpha() const { return ema_alpha_; }

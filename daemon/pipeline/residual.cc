@@ -35,19 +35,10 @@ void ResidualStage::SetPixelVariance(const Eigen::VectorXd& dy_variance) {
 
 int ResidualStage::MeasureNoise(const ReferenceStage& reference) {
   if (!options_.enabled || variance_.size() == 0) return 0;
-  const std::vector<Eigen::MatrixXf>& frames = reference.collected_frames();
-  const int k_frames = static_cast<int>(frames.size());
-  if (k_frames < 2 || !reference.ready()) return 0;
-  const Eigen::Index pixels = frames.front().rows(), channels = frames.front().cols();
-  const double to_policy = std::sqrt(reference.DifferenceVarianceFactor() / (1.0 + 1.0 / k_frames));
-  const std::vector<double>& gains = reference.pixel_noise().reference_gains();
-  std::vector<Eigen::MatrixXf> loo(static_cast<size_t>(channels));
-  for (Eigen::Index c = 0; c < channels; ++c) {
-    Eigen::MatrixXf column_frames(pixels, k_frames);
-    for (int k = 0; k < k_frames; ++k) column_frames.col(k) = frames[k].col(c);
-    loo[c] = LeaveOneOutDifferences(column_frames, gains) * static_cast<float>(to_policy);
-    if (loo[c].cols() != k_frames) return 0;
-  }
+  const std::vector<Eigen::MatrixXf> loo = reference.LeaveOneOutFrames();
+  if (loo.empty()) return 0;
+  const int k_frames = static_cast<int>(loo.size());
+  const Eigen::Index pixels = loo.front().rows();
   // Per pixel, the mean square of its differences over its variance: the
   // variance is a robust (MAD-based) scale, and heavy-tailed noise (Monte
   // Carlo light sampling on the object) has a mean square several times it.
@@ -57,9 +48,7 @@ int ResidualStage::MeasureNoise(const ReferenceStage& reference) {
   std::vector<int> used(static_cast<size_t>(w * h), 0);
   double m2 = 0, m4 = 0;
   long count = 0;
-  for (int k = 0; k < k_frames; ++k) {
-    Eigen::MatrixXf dy(pixels, channels);
-    for (Eigen::Index c = 0; c < channels; ++c) dy.col(c) = loo[c].col(k);
+  for (const Eigen::MatrixXf& dy : loo) {
     const Eigen::VectorXd lum = LuminanceOf(dy);
     for (Eigen::Index i = 0; i < pixels; ++i) {
       const int p = t.kept_pixels[static_cast<size_t>(i)];

@@ -8,6 +8,7 @@
 
 #include <spdlog/spdlog.h>
 
+#include "daemon/outputs.h"
 #include "daemon/logging.h"
 #include "io/exr_io.h"
 #include "io/model_images.h"
@@ -17,10 +18,6 @@ namespace fs = std::filesystem;
 namespace {
 
 std::shared_ptr<spdlog::logger> Log() { return DaemonLogger(); }
-
-double NowUnix() {
-  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
-}
 
 }  // namespace
 
