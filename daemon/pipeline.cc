@@ -229,7 +229,6 @@ void CameraPipeline::NoteResidual(const ResidualCheck& check, const SourceFrame&
   r.residual_score = check.score;
   r.unexplained = check.unexplained;
   if (check.unexplained) {
-    ++counters_.frames_unexplained;
     explained_run_ = 0;
     ++unexplained_run_;
     r.residual_regions = check.regions;
@@ -238,7 +237,6 @@ void CameraPipeline::NoteResidual(const ResidualCheck& check, const SourceFrame&
     if (!unexplained_open_ && unexplained_run_ >= camera_.unexplained.min_frames) {
       unexplained_open_ = true;
       r.unexplained_started = true;
-      ++counters_.unexplained_changes;
       Log()->info("camera '{}': frame {}: a change the environment does not explain ({} image region(s), the "
                   "strongest at {:.3g} times the noise, {:.0f}% explained): occluder blobs withheld",
                   camera_.name, frame.index, check.regions.size(), check.region_ratio, 100 * check.explained);
@@ -285,7 +283,6 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
     offset_x_px_ += shift.shift_x_px;
     offset_y_px_ += shift.shift_y_px;
     last_offset_reminder_s_ = frame.timestamp_s;
-    ++counters_.camera_moves;
     if (camera_.moved_resume) {  // a new reference on the new view: detect again rather than go blind
       r.moved_resumed = true;
       ResetReference();

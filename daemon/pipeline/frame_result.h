@@ -46,8 +46,7 @@ struct FrameResult {
 
 struct PipelineCounters {
   long frames_in = 0, frames_solved = 0, frames_reference = 0, frames_invalid = 0, frames_failed = 0;
-  long rebaselines = 0, events_started = 0, camera_moves = 0;
-  long frames_unexplained = 0, unexplained_changes = 0;  // frames withheld; episodes (events)
+  long rebaselines = 0, events_started = 0;
 };
 
 }  // namespace umbra
