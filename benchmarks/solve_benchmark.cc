@@ -17,6 +17,7 @@
 
 #include "estimator/conventions.h"
 #include "estimator/equirect.h"
+#include "estimator/batched_product.h"
 #include "estimator/model.h"
 #include "estimator/transport.h"
 
@@ -172,6 +173,32 @@ void BM_SolveDifferential(benchmark::State& state) {
   ReportFrameCounters(state, model);
 }
 BENCHMARK(BM_SolveDifferential)->ArgName("channels")->Arg(1)->Arg(3)->UseRealTime()->Unit(benchmark::kMillisecond);
+
+// A^T Y for K frames at once (estimator/batched_product.h, what the batched
+// replay and, at K = 1, the float solve use). Args: K, threads (1 or 2).
+// items_per_second = frames per second of the product alone.
+void BM_ReproducibleProduct(benchmark::State& state) {
+  const Model& model = BenchModel();
+  const Eigen::MatrixXf y = RandomFrame(model.kept_pixels(), static_cast<int>(state.range(0)), 5);
+  const bool parallel = state.range(1) > 1;
+  Eigen::MatrixXd z;
+  for (auto _ : state) {
+    ReproducibleTransposeTimes(model.transport.A[0], y, &z, parallel);
+    benchmark::DoNotOptimize(z.data());
+  }
+  state.SetItemsProcessed(state.iterations() * state.range(0));
+  const double flops = 2.0 * static_cast<double>(model.transport.A[0].size()) * static_cast<double>(state.range(0));
+  state.counters["GFLOPs"] = benchmark::Counter(flops * 1e-9, benchmark::Counter::kIsIterationInvariantRate);
+}
+BENCHMARK(BM_ReproducibleProduct)
+    ->ArgNames({"K", "threads"})
+    ->Args({1, 1})
+    ->Args({8, 1})
+    ->Args({32, 1})
+    ->Args({128, 1})
+    ->Args({128, 2})
+    ->UseRealTime()
+    ->Unit(benchmark::kMillisecond);
 
 // Arg: 0 = the default solve (A^T y at the precision the model's condition
 // picks: float32 for this synthetic model), 1 = without the backward-error

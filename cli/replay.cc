@@ -215,6 +215,7 @@ void ScoreFrames(const std::vector<FrameResult>& results, const std::vector<Trut
     const long i = r.index;
     if (r.kind == FrameResult::Kind::kSolved) {
       ++s->solved;
+      if (r.batched) ++s->batched;
       solve->push_back(r.solve_ms);
       total->push_back(r.total_ms);
     } else if (r.kind == FrameResult::Kind::kReference) {
@@ -294,7 +295,8 @@ void WriteSummaryJson(const ReplayOptions& o, const CameraConfig& camera, const 
   std::ostringstream json;
   json << "{\"recording\": \"" << o.recording << "\", \"camera\": \"" << camera.name << "\", \"filter\": \""
        << FilterKindName(camera.filter.kind) << "\", \"lambda_s\": " << solved_at.lambda_s << ", \"lambda_r\": " << solved_at.lambda_r
-       << ", \"frames\": " << s.frames << ", \"solved\": " << s.solved
+       << ", \"frames\": " << s.frames << ", \"solved\": " << s.solved << ", \"batched\": " << s.batched
+       << ", \"batch_frames\": " << o.batch_frames
        << ", \"reference\": " << s.reference << ", \"invalid\": " << s.invalid << ", \"events\": " << s.events
        << ", \"event_frames\": " << s.event_frames << ", \"truth_frames\": " << s.truth_frames
        << ", \"present_frames\": " << s.present_frames << ", \"detectable_frames\": " << s.detectable_frames
@@ -343,7 +345,10 @@ void WriteSummaryMarkdown(const ReplayOptions& o, const CameraConfig& camera, co
      << s.false_alarm_configured << " / " << Num(s.false_alarm_measured, 4) << " |\n"
      << "| detection threshold in use | abs(z) >= " << Num(s.threshold_z, 2) << " (" << s.threshold_method << ") |\n";
   md << "| filter latency | " << Num(s.filter_latency_s, 2) << " s |\n"
-     << "| solve per frame p50 / p99 | " << Num(s.solve_ms_p50, 2) << " / " << Num(s.solve_ms_p99, 2) << " ms |\n"
+     << "| frames solved in batches of up to " << o.batch_frames << " (`--batch`) | " << s.batched << " of "
+     << s.solved << " |\n"
+     << "| solve per frame p50 / p99 (a batched frame's: checking its batch map applies) | " << Num(s.solve_ms_p50, 2)
+     << " / " << Num(s.solve_ms_p99, 2) << " ms |\n"
      << "| whole frame (preprocess + solve + detect) p50 / p99 | " << Num(s.frame_ms_p50, 2) << " / "
      << Num(s.frame_ms_p99, 2) << " ms |\n"
      << "| replay throughput | " << Num(s.fps, 1) << " frames/s (" << Num(s.seconds, 2) << " s) |\n\n"
@@ -371,6 +376,7 @@ ReplaySummary RunReplay(const ReplayOptions& o) {
   double latency_s = 0;
   {
     RunOptions options;
+    options.batch_frames = o.batch_frames;
     RunCamera(camera, std::move(model), source.get(), &sink, stop, options);
   }
   ReplaySummary s;

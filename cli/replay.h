@@ -32,11 +32,13 @@ struct ReplayOptions {
   double tolerance_deg = 6;
   double fps = 0;               // override the recording's frame rate (needed for plain image folders)
   bool realtime = false;
+  int batch_frames = 64;         // frames solved per batch when not --realtime (1 = frame by frame)
   bool quiet = false;
 };
 
 struct ReplaySummary {
   long frames = 0, solved = 0, invalid = 0, reference = 0;
+  long batched = 0;  // solved frames whose map came from a batch (ReplayOptions::batch_frames)
   long events = 0;  // started events
   long event_frames = 0;   // frames with an open event
   long truth_frames = 0;   // frames with ground truth

@@ -263,10 +263,21 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
     return r;
   };
 
-  // preprocess
+  // preprocess (done already if the frame was prefetched)
   PreparedFrame p;
   std::string why;
-  if (!preprocess_.Prepare(frame, model_, &p, &why)) return Invalid(done(), std::move(why));
+  Prefetched ahead;
+  if (!prefetched_.empty() && prefetched_.front().index == frame.index &&
+      prefetched_.front().timestamp_s == frame.timestamp_s) {
+    ahead = std::move(prefetched_.front());
+    prefetched_.pop_front();
+    p = std::move(ahead.prepared);
+    why = std::move(ahead.why_invalid);
+  } else {
+    prefetched_.clear();  // not the frames Prefetch was given: its preprocessing order no longer holds
+    ahead.usable = preprocess_.Prepare(frame, model_, &p, &why);
+  }
+  if (!ahead.usable) return Invalid(done(), std::move(why));
   // reference (and the noise model)
   if (!reference_.ready()) {
     CollectReference(frame, p, r);
@@ -316,8 +327,10 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
     return done();
   }
   // solve
-  const SolveOutcome solved = solve_.Solve(p.y, ref, gain.applied, &p.valid);
+  const SolveOutcome solved = solve_.Solve(p.y, ref, gain.applied, &p.valid, ahead.solved ? &ahead.solve : nullptr);
   r.solve_ms = solved.solve_ms;
+  r.batched = solved.batched;
+  if (solved.batched) ++counters_.frames_batched;
   r.excluded_pixels = solved.excluded_pixels;
   if (!solved.ok) {
     r.kind = FrameResult::Kind::kFailed;
@@ -366,6 +379,55 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
       reference_.noise_updates() % std::max(1, camera_.noise_refresh_every) == 0)
     RefreshVariances();
   return done();
+}
+
+void CameraPipeline::Prefetch(const std::vector<SourceFrame>& frames) {
+  // Process takes prefetched frames from the front: these follow any still queued.
+  for (const SourceFrame& f : frames) {
+    Prefetched e;
+    e.index = f.index;
+    e.timestamp_s = f.timestamp_s;
+    e.usable = preprocess_.Prepare(f, model_, &e.prepared, &e.why_invalid);
+    prefetched_.push_back(std::move(e));
+  }
+  SolveAhead();
+}
+
+void CameraPipeline::SolveAhead() {
+  // Only a reference that stays put between frames gives right-hand sides
+  // that can be formed ahead; irls reweights per frame from the residual.
+  if (!reference_.ready() || model_.transport.channels != 1 || camera_.robust == RobustMode::kIrls ||
+      (camera_.reference != ReferencePolicy::kFixed && camera_.reference != ReferencePolicy::kFile) || moved_.moved())
+    return;
+  const Eigen::MatrixXf& ref = reference_.reference();
+  const std::vector<std::uint8_t>& ref_valid = reference_.reference_valid();
+  std::vector<Prefetched*> batch;
+  std::vector<Eigen::VectorXf> rhs;
+  for (Prefetched& e : prefetched_) {
+    if (e.solved || !e.usable || e.prepared.y.cols() != 1) continue;
+    std::vector<std::uint8_t> valid = e.prepared.valid;
+    for (size_t i = 0; i < valid.size(); ++i) valid[i] = valid[i] && ref_valid[i];
+    const GainResult gain = MeasureGain(e.prepared.y, ref, valid, gain_);
+    if (gain.rebaseline) break;  // the reference restarts there: later frames are not against this one
+    int clipped = 0;
+    Eigen::MatrixXf dy = solve_.RightHandSide(e.prepared.y, ref, gain.applied, &valid, &clipped);
+    // Frames with unusable pixels go through their own solve (the exact removal).
+    if (!std::all_of(valid.begin(), valid.end(), [](std::uint8_t v) { return v != 0; }) || !dy.allFinite()) continue;
+    batch.push_back(&e);
+    rhs.push_back(dy.col(0));
+  }
+  if (batch.size() < 2) return;  // one frame gains nothing from a batch
+  Eigen::MatrixXf dy(model_.kept_pixels(), static_cast<Eigen::Index>(batch.size()));
+  for (size_t k = 0; k < batch.size(); ++k) dy.col(static_cast<Eigen::Index>(k)) = rhs[k];
+  Eigen::MatrixXd dx;
+  if (!SolveDifferentialBatch(model_, dy, &dx).ok()) return;  // each frame then solves (and reports) on its own
+  for (size_t k = 0; k < batch.size(); ++k) {
+    Prefetched& e = *batch[k];
+    e.solved = true;
+    e.solve.version = solve_.version();
+    e.solve.dy = std::move(rhs[k]);
+    e.solve.dx = dx.col(static_cast<Eigen::Index>(k));
+  }
 }
 
 // ------------------------------------------------------------------ run
@@ -557,14 +619,33 @@ int RunCamera(const CameraConfig& camera, Model model, FrameSource* source, Even
   CaptureCounters counters;
   std::thread capture([&] { RunCapture(source, &queue, &counters, stop, camera.name); });
   CameraRunner runner(camera, &pipeline, source, sink, &counters, options);
+  // A recording as fast as possible: frames in batches (RunOptions::batch_frames).
+  const size_t batch = !source->live() && !camera.realtime ? static_cast<size_t>(std::max(1, options.batch_frames)) : 1;
+  std::vector<SourceFrame> pending;
+  auto flush = [&] {
+    if (pending.empty()) return;
+    if (pending.size() > 1) pipeline.Prefetch(pending);
+    for (const SourceFrame& f : pending) runner.Handle(f);
+    pending.clear();
+  };
   while (true) {
     SourceMessage message;
     if (!queue.Pop(&message, 200)) {
+      flush();  // the source is slow: do not hold frames back
       if (stop.load()) break;
       continue;
     }
+    if (batch > 1) {
+      if (auto* frame = std::get_if<SourceFrame>(&message)) {
+        pending.push_back(std::move(*frame));
+        if (pending.size() >= batch) flush();
+        continue;
+      }
+    }
+    flush();  // a loss, a return or the end comes after the frames before it
     if (!runner.Handle(message)) break;
   }
+  flush();
   queue.Abandon();
   capture.join();
   runner.Finish();

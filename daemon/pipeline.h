@@ -32,6 +32,7 @@
 #pragma once
 
 #include <atomic>
+#include <deque>
 #include <functional>
 #include <string>
 #include <vector>
@@ -72,6 +73,15 @@ class CameraPipeline {
   CameraPipeline& operator=(const CameraPipeline&) = delete;
 
   FrameResult Process(const SourceFrame& frame);
+  // The next frames, to be given to Process in this order next (a recording
+  // replayed as fast as possible): preprocesses them now and, with a fixed
+  // or file reference, solves their maps in one batch
+  // (SolveDifferentialBatch). Process then uses each frame's batch map only
+  // if its right-hand side turned out the same bits with the model
+  // unchanged, so the results are the frame-by-frame path's; a frame that
+  // does not come next, or a changed state (a rebaseline, a moved camera, a
+  // noise refresh that clips differently), falls back to its own solve.
+  void Prefetch(const std::vector<SourceFrame>& frames);
   // Ends every open event (shutdown, camera loss, reconfiguration).
   std::vector<TrackEvent> EndAll(long frame, double time_s);
   // Forgets the reference (camera found again, camera moved): the next frames rebuild it.
@@ -96,6 +106,19 @@ class CameraPipeline {
   PipelineView View() const;
 
  private:
+  // A frame of Prefetch: its preprocessing and, if it was batched, its map.
+  struct Prefetched {
+    long index = 0;
+    double timestamp_s = 0;
+    bool usable = false;
+    PreparedFrame prepared;
+    std::string why_invalid;
+    bool solved = false;
+    BatchedSolve solve;
+  };
+  // Solves the usable prefetched frames' maps in one batch (Prefetch).
+  void SolveAhead();
+
   FrameResult& Invalid(FrameResult& r, std::string why);
   // A frame while the reference is collected; completes it on the last one.
   void CollectReference(const SourceFrame& frame, const PreparedFrame& prepared, FrameResult& r);
@@ -128,6 +151,7 @@ class CameraPipeline {
   double sigma_median_ = 0;
   PipelineCounters counters_;
   std::string last_threshold_method_;  // the calibration's method last logged
+  std::deque<Prefetched> prefetched_;  // Prefetch's frames not yet processed, in order
 };
 
 struct RunOptions {
@@ -136,6 +160,10 @@ struct RunOptions {
   // Called for every good frame (the watchdog) and with status text.
   std::function<void()> on_frame;
   std::function<void(const std::string&)> on_status;
+  // A recording replayed as fast as possible (not live, not paced): frames
+  // go to CameraPipeline::Prefetch this many at a time, their maps solved
+  // in one batch. 1 = frame by frame (what a live camera always gets).
+  int batch_frames = 64;
 };
 
 // Runs one camera until the recording ends or `stop` is raised: a capture

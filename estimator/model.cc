@@ -9,6 +9,7 @@
 #include <spdlog/fmt/fmt.h>
 #include <spdlog/spdlog.h>
 
+#include "estimator/batched_product.h"
 #include "estimator/regularizer.h"
 
 namespace umbra {
@@ -121,11 +122,11 @@ Eigen::MatrixXd TransposeProduct(const Model& model, int system, const Eigen::Re
       return z.cast<double>();
     }
     default: {
-      // One matrix-vector product per column: Eigen's gemm path for a
-      // [N x M] x [M x 3] product is about 2x slower than three gemv here.
-      Eigen::MatrixXf z(A.cols(), y.cols());
-      for (Eigen::Index c = 0; c < y.cols(); ++c) z.col(c).noalias() = A.transpose() * y.col(c);
-      return z.cast<double>();
+      // Each column's rounding is independent of how many there are
+      // (batched_product.h): a batched replay gets this path's maps exactly.
+      Eigen::MatrixXd z;
+      ReproducibleTransposeTimes(A, y, &z, y.cols() > 1);
+      return z;
     }
   }
 }
@@ -425,6 +426,66 @@ SolveStatus SolveDifferential(const Model& model, const Eigen::Ref<const Eigen::
   status.backward_error = backward_error;
   status.refined = refined;
   if (!status.ok()) dx->setZero();
+  return status;
+}
+
+SolveStatus SolveDifferentialBatch(const Model& model, const Eigen::Ref<const Eigen::MatrixXf>& dy,
+                                   Eigen::MatrixXd* dx, const SolveOptions& options) {
+  if (model.transport.channels != 1)
+    return {SolveCode::kBadInput, "SolveDifferentialBatch needs a one-channel transport"};
+  SolveStatus status;
+  std::vector<int> excluded;
+  if (!PrepareRhs(model, dy, {}, &excluded, &status)) return status;
+  if (!excluded.empty())
+    return {SolveCode::kBadInput, fmt::format("a batch frame has {} non-finite pixels", excluded.size())};
+  const ChannelSystem& sys = model.systems[0];
+  const Eigen::MatrixXd rhs = TransposeProduct(model, 0, dy, options.product);
+  Eigen::MatrixXd z = rhs;
+  sys.factor.SolveInPlace(&z);
+  double backward_error = 0;
+  bool refined = false;
+  if (options.check_backward_error && z.allFinite()) {
+    const double b_norm = sys.b_norm > 0 ? sys.b_norm : sys.B.norm();
+    // The frame path's test, column by column: ||r|| / (||B|| ||x|| + ||z||).
+    auto errors = [&](const Eigen::MatrixXd& x, const Eigen::MatrixXd& b, Eigen::MatrixXd* r) {
+      *r = b;
+      r->noalias() -= sys.B.selfadjointView<Eigen::Lower>() * x;
+      Eigen::VectorXd e(x.cols());
+      for (Eigen::Index c = 0; c < x.cols(); ++c) {
+        const double denominator = b_norm * x.col(c).norm() + b.col(c).norm();
+        e[c] = denominator > 0 ? r->col(c).norm() / denominator : 0.0;
+      }
+      return e;
+    };
+    Eigen::MatrixXd r;
+    Eigen::VectorXd error = errors(z, rhs, &r);
+    std::vector<Eigen::Index> refine;
+    for (Eigen::Index c = 0; c < z.cols(); ++c)
+      if (error[c] > options.refine_above) refine.push_back(c);
+    if (!refine.empty()) {
+      Eigen::MatrixXd step(z.rows(), static_cast<Eigen::Index>(refine.size())), x, b;
+      x.resize(z.rows(), step.cols());
+      b.resize(z.rows(), step.cols());
+      for (std::size_t j = 0; j < refine.size(); ++j) step.col(static_cast<Eigen::Index>(j)) = r.col(refine[j]);
+      sys.factor.SolveInPlace(&step);
+      for (std::size_t j = 0; j < refine.size(); ++j) {
+        z.col(refine[j]) += step.col(static_cast<Eigen::Index>(j));
+        x.col(static_cast<Eigen::Index>(j)) = z.col(refine[j]);
+        b.col(static_cast<Eigen::Index>(j)) = rhs.col(refine[j]);
+      }
+      const Eigen::VectorXd after = errors(x, b, &r);
+      for (std::size_t j = 0; j < refine.size(); ++j) error[refine[j]] = after[static_cast<Eigen::Index>(j)];
+      refined = true;
+    }
+    backward_error = error.size() ? error.maxCoeff() : 0.0;
+  }
+  if (!z.allFinite()) {
+    dx->setZero(model.kept_texels(), dy.cols());
+    return {SolveCode::kNotFinite, "the solve produced non-finite values"};
+  }
+  *dx = std::move(z);
+  status.backward_error = backward_error;
+  status.refined = refined;
   return status;
 }
 

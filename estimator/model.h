@@ -177,6 +177,18 @@ SolveStatus SolveDifferential(const Model& model, const Eigen::Ref<const Eigen::
                               const std::vector<std::uint8_t>& valid, Eigen::MatrixXd* dx,
                               const SolveOptions& options = {});
 
+// K frames of a one-channel transport solved in one pass: column k of dy is
+// frame k (one channel, every pixel valid), column k of dx what
+// SolveDifferential(model, dy.col(k), {}, ...) gives for it. The product A^T
+// dy is the same bits column by column (batched_product.h); the triangular
+// solves and the backward-error check run on all columns at once (double:
+// their results differ from one column's by rounding of order 1e-16 times
+// the condition number), refinement decided per column with the same test.
+// Frames with a non-finite pixel are refused (kBadInput): those go through
+// SolveDifferential, which removes the pixels.
+SolveStatus SolveDifferentialBatch(const Model& model, const Eigen::Ref<const Eigen::MatrixXf>& dy,
+                                   Eigen::MatrixXd* dx, const SolveOptions& options = {});
+
 // A^T dy with A converted to double a block of columns at a time (the
 // accumulation ill-conditioned systems need; docs/STABILITY.md).
 Eigen::MatrixXd CorrelateInDouble(const Eigen::MatrixXf& A, const Eigen::Ref<const Eigen::MatrixXf>& dy);

@@ -21,6 +21,7 @@ struct FrameResult {
   double gain = 1;             // fitted g
   int excluded_pixels = 0;
   double solve_ms = 0, total_ms = 0;
+  bool batched = false;  // the map came from a batch solved ahead (its solve is not in solve_ms)
   // The strongest blob of the filtered map (if any) and of the single-frame map (if any).
   std::optional<Blob> filtered_peak, single_peak;
   int blobs = 0;
@@ -47,6 +48,7 @@ struct FrameResult {
 struct PipelineCounters {
   long frames_in = 0, frames_solved = 0, frames_reference = 0, frames_invalid = 0, frames_failed = 0;
   long rebaselines = 0, events_started = 0;
+  long frames_batched = 0;  // solved frames whose map came from a batch (CameraPipeline::Prefetch)
 };
 
 }  // namespace umbra

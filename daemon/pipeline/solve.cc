@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstring>
 #include <utility>
 
 #include <spdlog/spdlog.h>
@@ -42,6 +43,7 @@ SolveStage::SolveStage(Model* model, std::string camera_name, RobustMode robust,
 }
 
 void SolveStage::SetPixelVariance(const Eigen::VectorXd& dy_variance) {
+  // (no new version: the clip it changes shows in the right-hand side's bits)
   if (dy_variance.size() != model_->kept_pixels()) {
     sigma_.resize(0);
     return;
@@ -118,13 +120,14 @@ bool SolveStage::SolveIrls(const Eigen::MatrixXf& dy, const std::vector<std::uin
 }
 
 void SolveStage::Restore() {
+  ++version_;
   if (!original_systems_.empty()) model_->systems = std::move(original_systems_);
   original_systems_.clear();
   folded_.clear();
 }
 
 void SolveStage::Fold(const std::vector<std::uint8_t>& ref_valid) {
-  Restore();
+  Restore();  // (a new version)
   std::vector<int> bad;
   for (size_t i = 0; i < ref_valid.size(); ++i)
     if (!ref_valid[i]) bad.push_back(static_cast<int>(i));
@@ -157,27 +160,45 @@ void SolveStage::Fold(const std::vector<std::uint8_t>& ref_valid) {
                        camera_name_, bad.size(), Ms(start));
 }
 
-SolveOutcome SolveStage::Solve(const Eigen::MatrixXf& y, const Eigen::MatrixXf& reference, float gain,
-                               std::vector<std::uint8_t>* valid) const {
-  SolveOutcome out;
+Eigen::MatrixXf SolveStage::RightHandSide(const Eigen::MatrixXf& y, const Eigen::MatrixXf& reference, float gain,
+                                          std::vector<std::uint8_t>* valid, int* clipped) const {
   Eigen::MatrixXf dy = y - gain * reference;
   for (size_t i = 0; i < folded_.size(); ++i)
     if (folded_[i]) {  // out of the model: contributes nothing, needs no per-frame exclusion
       dy.row(static_cast<Eigen::Index>(i)).setZero();
       (*valid)[i] = 1;
     }
-  Eigen::MatrixXd dx;
+  if (robust_ == RobustMode::kClip) Clip(&dy, *valid, clipped);
+  return dy;
+}
+
+SolveOutcome SolveStage::Solve(const Eigen::MatrixXf& y, const Eigen::MatrixXf& reference, float gain,
+                               std::vector<std::uint8_t>* valid, const BatchedSolve* batched) const {
+  SolveOutcome out;
   const auto start = std::chrono::steady_clock::now();
-  if (robust_ == RobustMode::kClip) Clip(&dy, *valid, &out.clipped_pixels);
-  SolveStatus status = SolveDifferential(*model_, dy, *valid, &dx);
-  if (status.ok() && robust_ == RobustMode::kIrls && sigma_.size() == dy.rows()) {
-    std::string failure;
-    if (!SolveIrls(dy, *valid, &dx, &out.clipped_pixels, &failure)) {
-      out.failure = failure;
-      return out;
+  Eigen::MatrixXf dy = RightHandSide(y, reference, gain, valid, &out.clipped_pixels);
+  Eigen::MatrixXd dx;
+  SolveStatus status;
+  // The batch's map, if it was solved for exactly this right-hand side with
+  // the model as it is now (irls reweights from the residual: never batched).
+  const bool use_batch = batched && robust_ != RobustMode::kIrls && batched->version == version_ && dy.cols() == 1 &&
+                         batched->dy.size() == dy.rows() && batched->dx.size() == model_->kept_texels() &&
+                         std::all_of(valid->begin(), valid->end(), [](std::uint8_t v) { return v != 0; }) &&
+                         std::memcmp(batched->dy.data(), dy.data(), sizeof(float) * static_cast<size_t>(dy.rows())) == 0;
+  if (use_batch) {
+    dx = batched->dx;
+  } else {
+    status = SolveDifferential(*model_, dy, *valid, &dx);
+    if (status.ok() && robust_ == RobustMode::kIrls && sigma_.size() == dy.rows()) {
+      std::string failure;
+      if (!SolveIrls(dy, *valid, &dx, &out.clipped_pixels, &failure)) {
+        out.failure = failure;
+        return out;
+      }
     }
   }
   out.solve_ms = Ms(start);
+  out.batched = use_batch;
   out.excluded_pixels = status.excluded_pixels;
   if (!status.ok() || !dx.allFinite()) {
     out.failure = status.ok() ? "non-finite map" : status.message;

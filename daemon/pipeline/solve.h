@@ -36,10 +36,21 @@ struct SolveOutcome {
   std::string failure;   // !ok: why (the solver's message, or "non-finite map")
   int excluded_pixels = 0;
   int clipped_pixels = 0;  // robust clip: pixel values winsorised; irls: pixels downweighted (last pass)
-  double solve_ms = 0;   // the robust step and SolveDifferential, milliseconds
+  double solve_ms = 0;   // the right-hand side, robust step and SolveDifferential, milliseconds
+  bool batched = false;  // the map came from a batch solved ahead (BatchedSolve)
   Eigen::VectorXd luminance;  // ok: dx as luminance at kept texels (Rec. 709 of 3 channels)
   Eigen::MatrixXd dx;         // ok: [kept_texels x C] per channel
   Eigen::MatrixXf dy;         // ok: [kept_pixels x C] what was solved (after the clip; folded pixels 0)
+};
+
+// A frame solved ahead in a batch (CameraPipeline::Prefetch): the
+// right-hand side it was solved for and the stage's version then. Solve
+// uses dx only if the frame's own right-hand side is the same bits and the
+// stage has not changed since (SolveDifferentialBatch: the same map).
+struct BatchedSolve {
+  std::uint64_t version = 0;
+  Eigen::VectorXf dy;  // [kept_pixels], every pixel valid
+  Eigen::VectorXd dx;  // [kept_texels]
 };
 
 class SolveStage {
@@ -60,8 +71,16 @@ class SolveStage {
   // y, reference: [kept_pixels x C]; *valid: this frame's usable pixels
   // (already combined with the reference's), on return also 1 at folded
   // pixels (they are out of the model); gain: the factor on the reference.
+  // batched: this frame solved ahead (or null): its dx is used when it still applies.
   SolveOutcome Solve(const Eigen::MatrixXf& y, const Eigen::MatrixXf& reference, float gain,
-                     std::vector<std::uint8_t>* valid) const;
+                     std::vector<std::uint8_t>* valid, const BatchedSolve* batched = nullptr) const;
+  // What Solve solves: dy = y - gain reference, folded pixels zeroed (and
+  // marked valid), the robust clip applied; *clipped counts its pixels.
+  Eigen::MatrixXf RightHandSide(const Eigen::MatrixXf& y, const Eigen::MatrixXf& reference, float gain,
+                                std::vector<std::uint8_t>* valid, int* clipped) const;
+  // Changes with every Fold and Restore (the model's systems): a
+  // BatchedSolve made at another version does not apply.
+  std::uint64_t version() const { return version_; }
 
  private:
   void Clip(Eigen::MatrixXf* dy, const std::vector<std::uint8_t>& valid, int* clipped) const;
@@ -76,6 +95,7 @@ class SolveStage {
   std::vector<int> neighbours_;         // [kept_pixels x 8] kept 3x3 neighbours (row-major), -1 = none
   std::vector<std::uint8_t> folded_;
   std::vector<ChannelSystem> original_systems_;  // the unmodified systems while a reduced one is in use
+  std::uint64_t version_ = 0;
 };
 
 }  // namespace umbra

@@ -95,6 +95,57 @@ class DemoReplay : public ::testing::Test {
   static inline bool built_ = false;
 };
 
+// A replay as fast as possible solves its frames in batches
+// (CameraPipeline::Prefetch); its events must be the frame-by-frame path's,
+// the live camera's: same lines, every field but the clock and run id equal.
+TEST_F(DemoReplay, BatchedReplayGivesTheFrameByFrameEvents) {
+  std::vector<std::vector<YAML::Node>> runs;
+  std::vector<ReplaySummary> summaries;
+  for (int batch : {1, 16, 64}) {
+    const fs::path out = testing::ScratchDir("umbrad_batch_" + std::to_string(batch));
+    ReplayOptions o;
+    o.model_or_config = model_.string();
+    o.recording = Demo("walk").string();
+    o.output_dir = out.string();
+    o.batch_frames = batch;
+    summaries.push_back(RunReplay(o));
+    runs.push_back(ReadJsonLines(out / "events.jsonl"));
+  }
+  EXPECT_EQ(summaries[0].batched, 0);
+  // Most frames of a fixed reference reuse their batch map (not all: a frame
+  // with a newly saturated pixel, or whose clip changed with a noise
+  // refresh, solves on its own).
+  EXPECT_GE(summaries[2].batched, summaries[2].solved / 3) << summaries[2].batched << " of " << summaries[2].solved;
+  ASSERT_GE(runs[0].size(), 10u);
+  // Every field equal, numbers to 1e-6 relative (the batch's double solves
+  // round differently from one frame's, about 1e-13 here); "run" is a new id per run.
+  for (size_t r = 1; r < runs.size(); ++r) {
+    ASSERT_EQ(runs[r].size(), runs[0].size()) << "run " << r;
+    for (size_t i = 0; i < runs[0].size(); ++i) {
+      const YAML::Node& want = runs[0][i];
+      const YAML::Node& got = runs[r][i];
+      ASSERT_EQ(got.size(), want.size()) << "run " << r << ", line " << i;
+      for (const auto& kv : want) {
+        const std::string key = kv.first.as<std::string>();
+        if (key == "run") continue;
+        ASSERT_TRUE(got[key]) << "run " << r << ", line " << i << " lacks " << key;
+        if (!kv.second.IsScalar()) {
+          EXPECT_EQ(YAML::Dump(got[key]), YAML::Dump(kv.second)) << "run " << r << ", line " << i << ", " << key;
+          continue;
+        }
+        const std::string a = kv.second.as<std::string>(), b = got[key].as<std::string>();
+        char* end_a = nullptr;
+        char* end_b = nullptr;
+        const double x = std::strtod(a.c_str(), &end_a), y = std::strtod(b.c_str(), &end_b);
+        if (!a.empty() && *end_a == 0 && !b.empty() && *end_b == 0)
+          EXPECT_LE(std::abs(x - y), 1e-6 * std::max(1.0, std::abs(x))) << "run " << r << ", line " << i << ", " << key;
+        else
+          EXPECT_EQ(b, a) << "run " << r << ", line " << i << ", " << key;
+      }
+    }
+  }
+}
+
 // With temporal integration the walking occluder is
 // tracked within 6 degrees on at least 90% of the frames where it is
 // detectable; single-frame maps of the same 8-bit frames, at umbrad's

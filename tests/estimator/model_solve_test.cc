@@ -346,5 +346,35 @@ TEST(SolveDifferential, BadInputIsReportedNotThrown) {
   EXPECT_TRUE(dx.allFinite());
 }
 
+// The batched replay's solve: each column is what the one-frame solve gives
+// (the product the same bits, the double solves within rounding), on an
+// ill-conditioned Lambertian transport where a float product's rounding
+// would show (amplified by the condition number), with refinement on.
+TEST(SolveDifferentialBatch, EachColumnIsTheSingleFrameSolve) {
+  const int m = 1500;  // more than one chunk of the product's rows
+  const Model model = BuildModel(MakeTransport(kGrid, {LambertianMatrix(kGrid, m, 41)}), SceneWith(1e-3, 1e-6));
+  Eigen::MatrixXf dy(m, 7);
+  std::mt19937 rng(5);
+  std::normal_distribution<float> normal(0.0f, 0.01f);
+  for (Eigen::Index k = 0; k < dy.cols(); ++k)
+    for (int i = 0; i < m; ++i) dy(i, k) = normal(rng);
+  SolveOptions options = FloatProducts();
+  options.refine_above = 0;  // refine every column: the refinement path is compared too
+  Eigen::MatrixXd batch;
+  const SolveStatus st = SolveDifferentialBatch(model, dy, &batch, options);
+  ASSERT_TRUE(st.ok()) << st.message;
+  EXPECT_TRUE(st.refined);
+  ASSERT_EQ(batch.cols(), 7);
+  for (Eigen::Index k = 0; k < dy.cols(); ++k) {
+    Eigen::MatrixXd one;
+    ASSERT_TRUE(SolveDifferential(model, dy.col(k), {}, &one, options).ok());
+    EXPECT_LE(RelErr(batch.col(k), one), 1e-10) << "frame " << k;
+  }
+  // One-channel transports only; non-finite pixels are for SolveDifferential.
+  Eigen::MatrixXf bad = dy;
+  bad(3, 2) = std::numeric_limits<float>::quiet_NaN();
+  EXPECT_EQ(SolveDifferentialBatch(model, bad, &batch, options).code, SolveCode::kBadInput);
+}
+
 }  // namespace
 }  // namespace umbra
