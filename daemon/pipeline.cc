@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <filesystem>
 #include <thread>
 #include <type_traits>
@@ -80,7 +81,7 @@ Model LoadOrBuildModel(const CameraConfig& camera, const std::string& state_dir,
   Model model = BuildModel(std::move(transport), scene);
   // Only the state directory is ours to create (it exists by now); a
   // configured model's directory must exist, else SaveModel names it.
-  SaveModel(model, path);
+  model.content_hash = SaveModel(model, path);
   say("model built: " + model.factor_note);
   return WithCameraRegularization(std::move(model), camera, say);
 }
@@ -107,7 +108,18 @@ NullCalibrationOptions CalibrationOptionsOf(const CameraConfig& camera) {
 
 }  // namespace
 
-CameraPipeline::CameraPipeline(const CameraConfig& camera, Model model)
+std::string DefaultCacheDirectory() {
+  if (const char* d = std::getenv("UMBRA_CACHE_DIR")) return d;
+  if (const char* d = std::getenv("CACHE_DIRECTORY"); d && *d) {
+    const std::string all = d;  // systemd may list several, colon-separated: the first
+    return all.substr(0, all.find(':'));
+  }
+  if (const char* d = std::getenv("XDG_CACHE_HOME"); d && *d) return (fs::path(d) / "umbra").string();
+  if (const char* d = std::getenv("HOME"); d && *d) return (fs::path(d) / ".cache" / "umbra").string();
+  return {};
+}
+
+CameraPipeline::CameraPipeline(const CameraConfig& camera, Model model, const std::string& noise_cache_dir)
     : camera_(camera),
       model_(std::move(model)),
       reference_(MakeReferenceStage(camera_, model_)),
@@ -115,13 +127,14 @@ CameraPipeline::CameraPipeline(const CameraConfig& camera, Model model)
       gain_(GainOptions{camera_.gain_compensate, camera_.rebaseline_fraction}),
       solve_(&model_, camera_.name, camera_.robust, camera_.robust_sigma),
       residual_(model_, camera_.unexplained),
-      filter_(model_, camera_.smoothing_deg, camera_.filter),
+      filter_(model_, camera_.smoothing_deg, camera_.filter, noise_cache_dir),
       calibration_(model_.kept_texels(), CalibrationOptionsOf(camera_), camera_.calibrate, camera_.null_guard_frames),
       detect_(model_, camera_.detection),
       track_(camera_.events) {
   if (camera_.fps > 0) fps_ = camera_.fps;
-  Log()->info("camera '{}': noise propagation ready in {:.0f} ms ({:.1f} MB), condition estimate {:.3g}{}",
-              camera_.name, 1000 * filter_.noise().build_seconds(), filter_.noise().bytes() / 1e6, model_.ConditionEstimate(),
+  Log()->info("camera '{}': noise propagation ready in {:.0f} ms ({:.1f} MB, {}), condition estimate {:.3g}{}",
+              camera_.name, 1000 * filter_.noise().build_seconds(), filter_.noise().bytes() / 1e6, filter_.noise_note(),
+              model_.ConditionEstimate(),
               model_.ConditionEstimate() > 1e10 ? " (HIGH: raise regularization.lambda_r)" : "");
   if (model_.ConditionEstimate() > 1e10)
     Log()->warn("camera '{}': model condition estimate {:.3g} exceeds 1e10; maps will be noisy - raise "
@@ -613,7 +626,7 @@ class CameraRunner {
 
 int RunCamera(const CameraConfig& camera, Model model, FrameSource* source, EventSink* sink,
               const std::atomic<bool>& stop, const RunOptions& options) {
-  CameraPipeline pipeline(camera, std::move(model));
+  CameraPipeline pipeline(camera, std::move(model), options.noise_cache_dir);
   pipeline.set_fps(source->fps());
   FrameQueue queue(static_cast<size_t>(std::max(1, camera.queue_max_frames)));
   CaptureCounters counters;

@@ -64,11 +64,17 @@ namespace umbra {
 Model LoadOrBuildModel(const CameraConfig& camera, const std::string& state_dir,
                        const std::function<void(const std::string&)>& progress);
 
+// umbra's cache directory: $UMBRA_CACHE_DIR if set (empty = no cache),
+// else systemd's $CACHE_DIRECTORY (the unit's CacheDirectory=), else
+// $XDG_CACHE_HOME/umbra, else $HOME/.cache/umbra, else none ("").
+std::string DefaultCacheDirectory();
+
 class CameraPipeline {
  public:
   // The model is moved in; the noise propagation is precomputed here (about a
-  // second). Throws (naming the file) if policy file's reference cannot be loaded.
-  CameraPipeline(const CameraConfig& camera, Model model);
+  // second), or read from noise_cache_dir when a start before saved it there
+  // (FilterStage). Throws (naming the file) if policy file's reference cannot be loaded.
+  CameraPipeline(const CameraConfig& camera, Model model, const std::string& noise_cache_dir = {});
   CameraPipeline(const CameraPipeline&) = delete;  // the solve stage points at model_
   CameraPipeline& operator=(const CameraPipeline&) = delete;
 
@@ -164,6 +170,8 @@ struct RunOptions {
   // go to CameraPipeline::Prefetch this many at a time, their maps solved
   // in one batch. 1 = frame by frame (what a live camera always gets).
   int batch_frames = 64;
+  // Where the noise propagation is cached between starts (empty: not cached).
+  std::string noise_cache_dir = DefaultCacheDirectory();
 };
 
 // Runs one camera until the recording ends or `stop` is raised: a capture

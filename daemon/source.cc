@@ -36,6 +36,7 @@ class RecordingSource final : public FrameSource {
   RecordingSource(const std::string& path, double fps_override, bool realtime, bool loop)
       : path_(path), fps_override_(fps_override), realtime_(realtime), loop_(loop),
         reader_(RecordingReader::Open(path, fps_override)) {
+    reader_.set_read_ahead(ReadAhead());
     double start = 0;
     start_unix_ = (!reader_.info().start_time.empty() && ParseIsoTime(reader_.info().start_time, &start)) ? start
                                                                                                          : NowUnix();
@@ -51,6 +52,7 @@ class RecordingSource final : public FrameSource {
         if (!loop_) return SourceStatus::kEnd;
         loop_offset_s_ += reader_.frame_count() / reader_.fps();
         reader_ = RecordingReader::Open(path_, fps_override_);
+        reader_.set_read_ahead(ReadAhead());
         if (!reader_.Next(&f)) return SourceStatus::kEnd;
       }
     } catch (const std::exception& e) {
@@ -91,6 +93,9 @@ class RecordingSource final : public FrameSource {
   std::string path_;
   double fps_override_;
   bool realtime_, loop_;
+  // As fast as possible: decode 16 frames at a time on every core (paced: one at a time).
+  int ReadAhead() const { return realtime_ ? 1 : 16; }
+
   RecordingReader reader_;
   double start_unix_ = 0, loop_offset_s_ = 0;
   long index_ = 0, bad_ = 0;

@@ -23,6 +23,7 @@
 #include <cstddef>
 #include <cstdint>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include <Eigen/Core>
@@ -103,6 +104,9 @@ class TexelNoise {
   // std::invalid_argument if the model has no such channel or its sizes
   // disagree.
   explicit TexelNoise(const Model& model, int channel = 0);
+  // One formed before ([kept_texels x kept_pixels], e.g. read from a cache).
+  TexelNoise(Eigen::MatrixXf gain_squared, double seconds) : gain_squared_(std::move(gain_squared)), seconds_(seconds) {}
+  const Eigen::MatrixXf& gain_squared() const { return gain_squared_; }
   // The same for the map S dx (S: [kept_texels x kept_texels], e.g.
   // SphereSmoothing): (S G)∘(S G), so Variance() is exactly the diagonal of
   // S Cov(dx) S^T, correlations between texels included.

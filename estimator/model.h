@@ -64,6 +64,9 @@ struct Model {
   std::vector<ChannelSystem> systems;  // one per transport channel
   std::string factor_note;             // e.g. "LLT, rcond 3.1e-07"
   int transport_version = kTransportVersion;  // the builder that made A
+  // The model file's checksum when it was loaded or saved (0 = not from a
+  // file): what caches derived from the model are keyed by.
+  std::uint64_t content_hash = 0;
   // transport.A per channel in 16-bit fixed point (estimator/fixed16.h),
   // derived on build and load, not stored in files: the per-frame product
   // A^T dy of well-conditioned models. Empty = the float32 path is used.

@@ -350,7 +350,7 @@ Model ReadPayload(Reader& r) {
 
 }  // namespace
 
-void SaveModel(const Model& model, const std::string& path) {
+std::uint64_t SaveModel(const Model& model, const std::string& path) {
   Writer w;
   WritePayload(model, w);
   const std::vector<char>& payload = w.bytes();
@@ -373,6 +373,7 @@ void SaveModel(const Model& model, const std::string& path) {
   } catch (const std::runtime_error& e) {
     throw ModelFileError(std::string("cannot save model: ") + e.what());
   }
+  return checksum;
 }
 
 Model LoadModel(const std::string& path) {
@@ -421,7 +422,9 @@ Model LoadModel(const std::string& path) {
                  path);
   }
   Reader r(payload.data(), payload.size(), path);
-  return ReadPayload(r);
+  Model model = ReadPayload(r);
+  model.content_hash = stored;
+  return model;
 }
 
 bool ModelIsUpToDate(const std::string& path, const std::string& scene_hash, std::string* reason) {

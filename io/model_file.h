@@ -25,7 +25,7 @@ class ModelFileError : public std::runtime_error {
 };
 
 // Writes atomically (PATH.tmp, then rename). Throws ModelFileError.
-void SaveModel(const Model& model, const std::string& path);
+std::uint64_t SaveModel(const Model& model, const std::string& path);  // returns the file's checksum
 // Throws ModelFileError naming the file and the problem.
 Model LoadModel(const std::string& path);
 // True if `path` holds a loadable model whose scene hash equals `scene_hash`;

@@ -12,6 +12,7 @@
 #include <stdexcept>
 
 #include <opencv2/imgcodecs.hpp>
+#include <tbb/parallel_for.h>
 #include <opencv2/videoio.hpp>
 #include <spdlog/fmt/fmt.h>
 #include <yaml-cpp/yaml.h>
@@ -310,6 +311,43 @@ RecordingReader RecordingReader::Open(const std::string& path, double fps_overri
   return reader;
 }
 
+namespace {
+
+// One frame file (PNG, PGM, ... or EXR); throws naming the file.
+cv::Mat DecodeFrameFile(const std::string& name, bool* linear) {
+  cv::Mat image;
+  *linear = false;
+  if (IsExr(name)) {
+    const EnvImage exr = ReadExr(name);  // throws naming the file
+    if (exr.channels == 1) {
+      image = cv::Mat(exr.height, exr.width, CV_32FC1);
+      std::copy(exr.data.begin(), exr.data.end(), image.ptr<float>(0));
+    } else {
+      image = cv::Mat(exr.height, exr.width, CV_32FC3);
+      for (int r = 0; r < exr.height; ++r) {
+        float* row = image.ptr<float>(r);
+        for (int c = 0; c < exr.width; ++c)
+          for (int ch = 0; ch < 3; ++ch) row[c * 3 + 2 - ch] = exr.at(r, c, ch);  // RGB -> BGR
+      }
+    }
+    *linear = true;
+    return image;
+  }
+  if (!fs::is_regular_file(name)) throw std::runtime_error("'" + name + "': frame file is missing");
+  CheckImageHeaderSize(name, "frame");
+  image = cv::imread(name, cv::IMREAD_UNCHANGED);
+  if (image.empty()) throw std::runtime_error("'" + name + "': cannot decode the frame (corrupt or unsupported image file)");
+  return image;
+}
+
+}  // namespace
+
+struct RecordingReader::Decoded {
+  std::string name, error;
+  cv::Mat image;
+  bool linear = false;
+};
+
 bool RecordingReader::Next(Frame* frame) {
   cv::Mat image;
   std::string name;
@@ -319,30 +357,32 @@ bool RecordingReader::Next(Frame* frame) {
     name = fmt::format("{}#{}", info_.video, next_);
     ++next_;
   } else {
-    if (next_ >= info_.frame_count) return false;
-    name = info_.FramePath(next_);
-    ++next_;  // a bad frame is reported once; the next call moves on
-    if (IsExr(name)) {
-      const EnvImage exr = ReadExr(name);  // throws naming the file
-      if (exr.channels == 1) {
-        image = cv::Mat(exr.height, exr.width, CV_32FC1);
-        std::copy(exr.data.begin(), exr.data.end(), image.ptr<float>(0));
-      } else {
-        image = cv::Mat(exr.height, exr.width, CV_32FC3);
-        for (int r = 0; r < exr.height; ++r) {
-          float* row = image.ptr<float>(r);
-          for (int c = 0; c < exr.width; ++c)
-            for (int ch = 0; ch < 3; ++ch) row[c * 3 + 2 - ch] = exr.at(r, c, ch);  // RGB -> BGR
+    if (ahead_.empty()) {
+      if (next_ >= info_.frame_count) return false;
+      const int count = std::min(read_ahead_, info_.frame_count - next_);
+      std::vector<Decoded> batch(static_cast<size_t>(count));
+      for (int k = 0; k < count; ++k) batch[static_cast<size_t>(k)].name = info_.FramePath(next_ + k);
+      auto decode = [&](size_t k) {
+        try {
+          batch[k].image = DecodeFrameFile(batch[k].name, &batch[k].linear);
+        } catch (const std::exception& e) {
+          batch[k].error = e.what();
         }
+      };
+      if (count == 1) {
+        decode(0);
+      } else {
+        tbb::parallel_for(size_t{0}, batch.size(), decode);
       }
-      linear = true;
-    } else {
-      if (!fs::is_regular_file(name)) throw std::runtime_error("'" + name + "': frame file is missing");
-      CheckImageHeaderSize(name, "frame");
-      image = cv::imread(name, cv::IMREAD_UNCHANGED);
-      if (image.empty())
-        throw std::runtime_error("'" + name + "': cannot decode the frame (corrupt or unsupported image file)");
+      for (Decoded& d : batch) ahead_.push_back(std::move(d));
     }
+    Decoded d = std::move(ahead_.front());
+    ahead_.pop_front();
+    ++next_;  // a bad frame is reported once; the next call moves on
+    if (!d.error.empty()) throw std::runtime_error(d.error);
+    image = std::move(d.image);
+    name = std::move(d.name);
+    linear = d.linear;
   }
   const int index = next_ - 1;
   const cv::Size size = image.size();

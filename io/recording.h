@@ -11,6 +11,7 @@
 // std::runtime_error naming the file. Thread-compatible.
 #pragma once
 
+#include <deque>
 #include <memory>
 #include <string>
 #include <vector>
@@ -96,6 +97,12 @@ class RecordingReader {
   // A frame that fails is skipped by the following call.
   bool Next(Frame* frame);
 
+  // Image files: decode the next n frames together, on TBB's threads
+  // (default 1: one at a time). Frames, errors and their order are as
+  // without it; a replay as fast as possible is then not held to one core's
+  // decoding rate.
+  void set_read_ahead(int n) { read_ahead_ = n < 1 ? 1 : n; }
+
   int frame_count() const { return info_.frame_count; }
   double fps() const { return info_.fps; }
   const RecordingInfo& info() const { return info_; }
@@ -103,8 +110,11 @@ class RecordingReader {
  private:
   RecordingReader();
   struct Video;
+  struct Decoded;  // a frame decoded ahead, or why it could not be
   RecordingInfo info_;
   int next_ = 0;
+  int read_ahead_ = 1;
+  std::deque<Decoded> ahead_;
   cv::Size first_size_;
   std::string first_name_;
   std::unique_ptr<Video> video_;

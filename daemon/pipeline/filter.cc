@@ -1,12 +1,90 @@
 #include "daemon/pipeline/filter.h"
 
+#include <algorithm>
+#include <chrono>
+#include <cstring>
+#include <filesystem>
+#include <system_error>
 #include <utility>
+#include <vector>
+
+#include <spdlog/fmt/fmt.h>
+
+#include "io/matrix_cache.h"
 
 namespace umbra {
+namespace {
+namespace fs = std::filesystem;
 
-FilterStage::FilterStage(const Model& model, double smoothing_deg, const FilterOptions& options)
+constexpr int kCachedFiles = 4;  // noise caches kept per directory (the newest)
+
+// Everything the propagation depends on: the model file's contents, the
+// lambdas its factor was made at, the smoothing, the shapes.
+std::uint64_t NoiseKey(const Model& model, double smoothing_deg) {
+  std::vector<unsigned char> bytes;
+  auto add = [&](const auto& v) {
+    const auto* p = reinterpret_cast<const unsigned char*>(&v);
+    bytes.insert(bytes.end(), p, p + sizeof v);
+  };
+  add(model.content_hash);
+  add(model.regularization.lambda_s);
+  add(model.regularization.lambda_r);
+  add(smoothing_deg);
+  add(static_cast<std::int64_t>(model.kept_texels()));
+  add(static_cast<std::int64_t>(model.kept_pixels()));
+  const char tag[] = "texel-noise-1";  // bump when TexelNoise's formula changes
+  bytes.insert(bytes.end(), tag, tag + sizeof tag);
+  return FastHash64(bytes.data(), bytes.size());
+}
+
+// Keeps the newest kCachedFiles noise caches of the directory.
+void PruneCaches(const fs::path& dir) {
+  std::error_code ec;
+  std::vector<std::pair<fs::file_time_type, fs::path>> files;
+  for (const auto& entry : fs::directory_iterator(dir, ec)) {
+    const std::string name = entry.path().filename().string();
+    if (name.rfind("noise-", 0) == 0 && entry.path().extension() == ".umbracache")
+      files.emplace_back(fs::last_write_time(entry.path(), ec), entry.path());
+  }
+  if (static_cast<int>(files.size()) <= kCachedFiles) return;
+  std::sort(files.begin(), files.end());
+  for (size_t i = 0; i + kCachedFiles < files.size(); ++i) fs::remove(files[i].second, ec);
+}
+
+TexelNoise MakeNoise(const Model& model, const Eigen::SparseMatrix<double>& smoothing, double smoothing_deg,
+                     const std::string& cache_dir, std::string* note) {
+  if (cache_dir.empty() || model.content_hash == 0) {
+    *note = cache_dir.empty() ? "formed (no cache directory)" : "formed (the model is not from a file: not cached)";
+    return TexelNoise(model, smoothing);
+  }
+  const std::uint64_t key = NoiseKey(model, smoothing_deg);
+  const fs::path path = fs::path(cache_dir) / fmt::format("noise-{:016x}.umbracache", key);
+  const auto start = std::chrono::steady_clock::now();
+  Eigen::MatrixXf cached;
+  std::string why;
+  if (ReadMatrixCache(path.string(), key, model.kept_texels(), model.kept_pixels(), &cached, &why)) {
+    *note = "read from " + path.string();
+    return TexelNoise(std::move(cached), std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
+  }
+  TexelNoise noise(model, smoothing);
+  try {
+    std::error_code ec;
+    fs::create_directories(cache_dir, ec);
+    WriteMatrixCache(path.string(), key, noise.gain_squared());
+    PruneCaches(cache_dir);
+    *note = "formed, saved to " + path.string() + " for the next start";
+  } catch (const std::exception& e) {
+    *note = fmt::format("formed (not cached: {})", e.what());
+  }
+  return noise;
+}
+
+}  // namespace
+
+FilterStage::FilterStage(const Model& model, double smoothing_deg, const FilterOptions& options,
+                         const std::string& cache_dir)
     : smoothing_(SphereSmoothing(model.transport.grid, model.transport.kept_texels, smoothing_deg)),
-      noise_(model, smoothing_),
+      noise_(MakeNoise(model, smoothing_, smoothing_deg, cache_dir, &noise_note_)),
       filter_(options) {}
 
 void FilterStage::SetVariances(Eigen::VectorXd var_frame, Eigen::VectorXd var_common) {

@@ -9,6 +9,8 @@
 // thread-safe.
 #pragma once
 
+#include <string>
+
 #include <Eigen/Core>
 #include <Eigen/SparseCore>
 
@@ -19,11 +21,17 @@ namespace umbra {
 
 class FilterStage {
  public:
-  // Builds S and the noise propagation of S dx (about a second at the demo size).
-  FilterStage(const Model& model, double smoothing_deg, const FilterOptions& options);
+  // Builds S and the noise propagation of S dx (about a second at the demo
+  // size). cache_dir (may be empty: none): the propagation is read from
+  // there when a run before saved it for the same model file, lambdas and
+  // smoothing (io/matrix_cache.h), else formed and saved there.
+  FilterStage(const Model& model, double smoothing_deg, const FilterOptions& options,
+              const std::string& cache_dir = {});
 
   // The noise propagation of S dx, for ReferenceStage::TexelVariances.
   const TexelNoise& noise() const { return noise_; }
+  // How the propagation was obtained ("read from CACHE", "formed, saved to CACHE", or why not cached).
+  const std::string& noise_note() const { return noise_note_; }
   // The per-texel variances of one frame's map (ReferenceStage::TexelVariances).
   void SetVariances(Eigen::VectorXd var_frame, Eigen::VectorXd var_common);
   // One solved map (luminance at kept texels). Returns the single-frame S dx.
@@ -38,6 +46,7 @@ class FilterStage {
 
  private:
   Eigen::SparseMatrix<double> smoothing_;  // S (identity at smoothing_deg 0)
+  std::string noise_note_;                 // (before noise_: its constructor sets it)
   TexelNoise noise_;                       // of S dx
   TemporalFilter filter_;
   Eigen::VectorXd var_frame_, var_common_;  // per kept texel

@@ -8,6 +8,7 @@
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+#include <spdlog/fmt/fmt.h>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/videoio.hpp>
 
@@ -250,6 +251,42 @@ TEST_F(Recording, CorruptFramesAreNamed) {
   } catch (const std::runtime_error& e) {
     EXPECT_THAT(e.what(), HasSubstr("f3.exr"));
   }
+}
+
+// Decoding ahead on several threads changes nothing a reader sees: the
+// same frames in the same order, each bad one reported once at its place.
+TEST_F(Recording, ReadAheadKeepsOrderAndErrors) {
+  for (int i = 1; i <= 9; ++i) {
+    if (i == 4 || i == 7) {
+      std::ofstream(dir_ / fmt::format("f{}.png", i)) << "\x89PNG\r\n\x1a\n this is not a png";
+    } else {
+      WritePng(dir_ / fmt::format("f{}.png", i), 8, 6, 100 * i);
+    }
+  }
+  auto read_all = [&](int ahead) {
+    RecordingReader reader = RecordingReader::Open(dir_.string(), 30);
+    reader.set_read_ahead(ahead);
+    std::vector<std::string> seen;
+    while (true) {
+      Frame frame;
+      try {
+        if (!reader.Next(&frame)) break;
+        seen.push_back(fmt::format("{} {} {}", frame.index, fs::path(frame.source).filename().string(),
+                                   frame.image.at<cv::Vec3w>(0, 0)[0]));
+      } catch (const std::runtime_error& e) {
+        seen.push_back(std::string("error ") + (std::string(e.what()).find("f4.png") != std::string::npos ? "f4"
+                                                : std::string(e.what()).find("f7.png") != std::string::npos ? "f7"
+                                                                                                            : "?"));
+      }
+    }
+    return seen;
+  };
+  const std::vector<std::string> one = read_all(1);
+  ASSERT_EQ(one.size(), 9u);
+  EXPECT_EQ(one[3], "error f4");
+  EXPECT_EQ(one[8], "8 f9.png 900");
+  EXPECT_EQ(read_all(4), one);
+  EXPECT_EQ(read_all(16), one);
 }
 
 TEST_F(Recording, VideoFile) {

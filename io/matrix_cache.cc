@@ -1,0 +1,101 @@
+#include "io/matrix_cache.h"
+
+#include <cstring>
+#include <fstream>
+#include <vector>
+
+#include <spdlog/fmt/fmt.h>
+
+#include "io/atomic_file.h"
+
+namespace umbra {
+namespace {
+
+constexpr char kMagic[8] = {'U', 'M', 'B', 'R', 'A', 'M', 'X', 'C'};
+constexpr std::uint32_t kVersion = 1;
+constexpr std::size_t kHeaderBytes = 8 + 4 + 8 + 8 + 8;
+
+inline std::uint64_t Mix(std::uint64_t h, std::uint64_t word) {
+  h ^= word;
+  h *= 0x9E3779B97F4A7C15ull;  // odd: a bijection of h
+  return h ^ (h >> 29);
+}
+
+}  // namespace
+
+std::uint64_t FastHash64(const void* data, std::size_t size) {
+  const auto* bytes = static_cast<const unsigned char*>(data);
+  std::uint64_t lane[4] = {0x243F6A8885A308D3ull, 0x13198A2E03707344ull, 0xA4093822299F31D0ull, 0x082EFA98EC4E6C89ull};
+  std::size_t i = 0;
+  for (; i + 32 <= size; i += 32)
+    for (int l = 0; l < 4; ++l) {
+      std::uint64_t w;
+      std::memcpy(&w, bytes + i + 8 * l, 8);
+      lane[l] = Mix(lane[l], w);
+    }
+  std::uint64_t h = Mix(Mix(Mix(Mix(size, lane[0]), lane[1]), lane[2]), lane[3]);
+  for (; i < size; ++i) h = Mix(h, bytes[i]);
+  return h;
+}
+
+bool ReadMatrixCache(const std::string& path, std::uint64_t key, Eigen::Index rows, Eigen::Index cols,
+                     Eigen::MatrixXf* m, std::string* why) {
+  std::ifstream in(path, std::ios::binary);
+  if (!in) {
+    *why = "no cache file '" + path + "'";
+    return false;
+  }
+  char header[kHeaderBytes];
+  in.read(header, sizeof header);
+  std::uint32_t version = 0;
+  std::uint64_t stored_key = 0;
+  std::int64_t r = 0, c = 0;
+  std::memcpy(&version, header + 8, 4);
+  std::memcpy(&stored_key, header + 12, 8);
+  std::memcpy(&r, header + 20, 8);
+  std::memcpy(&c, header + 28, 8);
+  if (!in || std::memcmp(header, kMagic, 8) != 0 || version != kVersion) {
+    *why = "'" + path + "' is not a cache file of this version";
+    return false;
+  }
+  if (stored_key != key || r != rows || c != cols) {
+    *why = fmt::format("'{}' holds another model, lambdas or smoothing (key {:016x}, {} x {})", path, stored_key, r, c);
+    return false;
+  }
+  Eigen::MatrixXf read(rows, cols);
+  const auto bytes = static_cast<std::streamsize>(sizeof(float) * static_cast<std::size_t>(rows * cols));
+  in.read(reinterpret_cast<char*>(read.data()), bytes);
+  std::uint64_t stored = 0;
+  in.read(reinterpret_cast<char*>(&stored), 8);
+  if (!in || in.peek() != std::char_traits<char>::eof()) {
+    *why = "'" + path + "' is truncated or padded";
+    return false;
+  }
+  std::uint64_t sum = FastHash64(header, sizeof header);
+  sum ^= FastHash64(read.data(), static_cast<std::size_t>(bytes)) * 0xC2B2AE3D27D4EB4Full;
+  if (sum != stored || !read.allFinite()) {
+    *why = "'" + path + "' is corrupt (checksum mismatch)";
+    return false;
+  }
+  *m = std::move(read);
+  return true;
+}
+
+void WriteMatrixCache(const std::string& path, std::uint64_t key, const Eigen::MatrixXf& m) {
+  std::vector<char> file(kHeaderBytes);
+  std::memcpy(file.data(), kMagic, 8);
+  const std::int64_t r = m.rows(), c = m.cols();
+  std::memcpy(file.data() + 8, &kVersion, 4);
+  std::memcpy(file.data() + 12, &key, 8);
+  std::memcpy(file.data() + 20, &r, 8);
+  std::memcpy(file.data() + 28, &c, 8);
+  const std::size_t bytes = sizeof(float) * static_cast<std::size_t>(m.size());
+  std::uint64_t sum = FastHash64(file.data(), kHeaderBytes);
+  sum ^= FastHash64(m.data(), bytes) * 0xC2B2AE3D27D4EB4Full;
+  file.resize(kHeaderBytes + bytes + 8);
+  std::memcpy(file.data() + kHeaderBytes, m.data(), bytes);
+  std::memcpy(file.data() + kHeaderBytes + bytes, &sum, 8);
+  WriteFileAtomically(path, file.data(), file.size());
+}
+
+}  // namespace umbra

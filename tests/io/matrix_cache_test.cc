@@ -1,0 +1,77 @@
+#include "io/matrix_cache.h"
+
+#include <filesystem>
+#include <fstream>
+
+#include <gtest/gtest.h>
+
+#include "tests/support/test_support.h"
+
+namespace umbra {
+namespace {
+namespace fs = std::filesystem;
+
+Eigen::MatrixXf Sample() {
+  Eigen::MatrixXf m(7, 5);
+  for (Eigen::Index j = 0; j < m.cols(); ++j)
+    for (Eigen::Index i = 0; i < m.rows(); ++i) m(i, j) = 0.25f * static_cast<float>(i) - static_cast<float>(j);
+  return m;
+}
+
+TEST(MatrixCache, RoundTrip) {
+  const fs::path path = testing::ScratchDir("matrix_cache") / "m.umbracache";
+  WriteMatrixCache(path.string(), 42, Sample());
+  Eigen::MatrixXf back;
+  std::string why;
+  ASSERT_TRUE(ReadMatrixCache(path.string(), 42, 7, 5, &back, &why)) << why;
+  EXPECT_EQ(back, Sample());
+}
+
+// Another key or shape, a flipped byte, a short file: refused with a
+// reason, the caller recomputes; never a wrong matrix.
+TEST(MatrixCache, RefusesWhatDoesNotMatch) {
+  const fs::path dir = testing::ScratchDir("matrix_cache_bad");
+  const fs::path path = dir / "m.umbracache";
+  WriteMatrixCache(path.string(), 42, Sample());
+  Eigen::MatrixXf back;
+  std::string why;
+  EXPECT_FALSE(ReadMatrixCache(path.string(), 43, 7, 5, &back, &why));
+  EXPECT_NE(why.find("another model"), std::string::npos) << why;
+  EXPECT_FALSE(ReadMatrixCache(path.string(), 42, 5, 7, &back, &why));
+  EXPECT_FALSE(ReadMatrixCache((dir / "missing").string(), 42, 7, 5, &back, &why));
+  EXPECT_EQ(back.size(), 0);
+
+  const auto size = fs::file_size(path);
+  for (std::uintmax_t at : {std::uintmax_t{50}, size - 3}) {  // an entry, the checksum
+    WriteMatrixCache(path.string(), 42, Sample());
+    std::fstream f(path, std::ios::in | std::ios::out | std::ios::binary);
+    f.seekg(static_cast<std::streamoff>(at));
+    char c = 0;
+    f.read(&c, 1);
+    c ^= 0x10;
+    f.seekp(static_cast<std::streamoff>(at));
+    f.write(&c, 1);
+    f.close();
+    EXPECT_FALSE(ReadMatrixCache(path.string(), 42, 7, 5, &back, &why)) << "byte " << at;
+    EXPECT_NE(why.find("corrupt"), std::string::npos) << why;
+  }
+  WriteMatrixCache(path.string(), 42, Sample());
+  fs::resize_file(path, size - 1);
+  EXPECT_FALSE(ReadMatrixCache(path.string(), 42, 7, 5, &back, &why));
+  EXPECT_NE(why.find("truncated"), std::string::npos) << why;
+  EXPECT_EQ(back.size(), 0);
+}
+
+TEST(FastHash64, EveryByteMatters) {
+  std::vector<unsigned char> bytes(103, 7);
+  const std::uint64_t h = FastHash64(bytes.data(), bytes.size());
+  for (size_t i = 0; i < bytes.size(); ++i) {
+    bytes[i] ^= 1;
+    EXPECT_NE(FastHash64(bytes.data(), bytes.size()), h) << "byte " << i;
+    bytes[i] ^= 1;
+  }
+  EXPECT_NE(FastHash64(bytes.data(), bytes.size() - 1), h);
+}
+
+}  // namespace
+}  // namespace umbra
