@@ -209,7 +209,7 @@ void ScoreFrames(const std::vector<FrameResult>& results, const std::vector<Trut
   csv << "frame,time_s,kind,gain,excluded_pixels,solve_ms,total_ms,blobs,peak_azimuth_deg,peak_elevation_deg,peak_score,"
          "single_azimuth_deg,single_elevation_deg,single_score,event_id,event_azimuth_deg,event_elevation_deg,"
          "truth_azimuth_deg,truth_elevation_deg,error_deg,residual_q_dy,residual_q_r,residual_region_ratio,explained,"
-         "unexplained\n";
+         "unexplained,batched\n";
   for (size_t k = 0; k < results.size(); ++k) {
     const FrameResult& r = results[k];
     const long i = r.index;
@@ -282,7 +282,8 @@ void ScoreFrames(const std::vector<FrameResult>& results, const std::vector<Trut
         << ',' << Num(err, 2) << ',' << Num(r.residual_q_dy, 4) << ','
         << (r.residual_tested ? Num(r.residual_q_r, 4) : "") << ','
         << (r.unexplained ? Num(r.residual_region_ratio, 4) : "") << ','
-        << (r.unexplained ? Num(r.residual_explained, 3) : "") << ',' << (r.unexplained ? 1 : 0) << '\n';
+        << (r.unexplained ? Num(r.residual_explained, 3) : "") << ',' << (r.unexplained ? 1 : 0) << ','
+        << (r.batched ? 1 : 0) << '\n';
   }
   const std::string csv_text = csv.str();
   WriteFileAtomically(csv_path.string(), csv_text.data(), csv_text.size());

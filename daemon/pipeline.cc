@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <thread>
 #include <type_traits>
@@ -340,6 +341,20 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
     return done();
   }
   // solve
+  // A prefetched frame whose right-hand side is no longer the one it was
+  // solved for (a noise refresh moved the clip) is solved again in one batch
+  // with the other prefetched frames it affected, not each on its own.
+  if (ahead.usable && !prefetched_.empty() && CanSolveAhead() && p.y.cols() == 1) {
+    std::vector<std::uint8_t> valid = p.valid;
+    int clipped = 0;
+    const Eigen::MatrixXf dy = solve_.RightHandSide(p.y, ref, gain.applied, &valid, &clipped);
+    const bool applies = ahead.solved && ahead.solve.version == solve_.version() &&
+                         std::memcmp(ahead.solve.dy.data(), dy.data(), sizeof(float) * static_cast<size_t>(dy.rows())) == 0;
+    if (!applies && dy.allFinite() && std::all_of(valid.begin(), valid.end(), [](std::uint8_t v) { return v != 0; })) {
+      const Eigen::VectorXf first = dy.col(0);
+      ahead.solved = SolveAhead(&first, &ahead.solve);
+    }
+  }
   const SolveOutcome solved = solve_.Solve(p.y, ref, gain.applied, &p.valid, ahead.solved ? &ahead.solve : nullptr);
   r.solve_ms = solved.solve_ms;
   r.batched = solved.batched;
@@ -406,18 +421,23 @@ void CameraPipeline::Prefetch(const std::vector<SourceFrame>& frames) {
   SolveAhead();
 }
 
-void CameraPipeline::SolveAhead() {
+bool CameraPipeline::CanSolveAhead() const {
   // Only a reference that stays put between frames gives right-hand sides
   // that can be formed ahead; irls reweights per frame from the residual.
-  if (!reference_.ready() || model_.transport.channels != 1 || camera_.robust == RobustMode::kIrls ||
-      (camera_.reference != ReferencePolicy::kFixed && camera_.reference != ReferencePolicy::kFile) || moved_.moved())
-    return;
+  return reference_.ready() && model_.transport.channels == 1 && camera_.robust != RobustMode::kIrls &&
+         (camera_.reference == ReferencePolicy::kFixed || camera_.reference == ReferencePolicy::kFile) &&
+         !moved_.moved();
+}
+
+bool CameraPipeline::SolveAhead(const Eigen::VectorXf* first, BatchedSolve* first_out) {
+  if (!CanSolveAhead()) return false;
   const Eigen::MatrixXf& ref = reference_.reference();
   const std::vector<std::uint8_t>& ref_valid = reference_.reference_valid();
   std::vector<Prefetched*> batch;
   std::vector<Eigen::VectorXf> rhs;
+  if (first) rhs.push_back(*first);
   for (Prefetched& e : prefetched_) {
-    if (e.solved || !e.usable || e.prepared.y.cols() != 1) continue;
+    if (!e.usable || e.prepared.y.cols() != 1) continue;
     std::vector<std::uint8_t> valid = e.prepared.valid;
     for (size_t i = 0; i < valid.size(); ++i) valid[i] = valid[i] && ref_valid[i];
     const GainResult gain = MeasureGain(e.prepared.y, ref, valid, gain_);
@@ -426,21 +446,31 @@ void CameraPipeline::SolveAhead() {
     Eigen::MatrixXf dy = solve_.RightHandSide(e.prepared.y, ref, gain.applied, &valid, &clipped);
     // Frames with unusable pixels go through their own solve (the exact removal).
     if (!std::all_of(valid.begin(), valid.end(), [](std::uint8_t v) { return v != 0; }) || !dy.allFinite()) continue;
+    if (e.solved && e.solve.version == solve_.version() &&
+        std::memcmp(e.solve.dy.data(), dy.data(), sizeof(float) * static_cast<size_t>(dy.rows())) == 0)
+      continue;  // its map still applies
     batch.push_back(&e);
     rhs.push_back(dy.col(0));
   }
-  if (batch.size() < 2) return;  // one frame gains nothing from a batch
-  Eigen::MatrixXf dy(model_.kept_pixels(), static_cast<Eigen::Index>(batch.size()));
-  for (size_t k = 0; k < batch.size(); ++k) dy.col(static_cast<Eigen::Index>(k)) = rhs[k];
+  if (rhs.size() < 2) return false;  // one frame gains nothing from a batch
+  Eigen::MatrixXf dy(model_.kept_pixels(), static_cast<Eigen::Index>(rhs.size()));
+  for (size_t k = 0; k < rhs.size(); ++k) dy.col(static_cast<Eigen::Index>(k)) = rhs[k];
   Eigen::MatrixXd dx;
-  if (!SolveDifferentialBatch(model_, dy, &dx).ok()) return;  // each frame then solves (and reports) on its own
+  if (!SolveDifferentialBatch(model_, dy, &dx).ok()) return false;  // each frame then solves (and reports) on its own
+  const size_t offset = first ? 1 : 0;
+  if (first) {
+    first_out->version = solve_.version();
+    first_out->dy = std::move(rhs[0]);
+    first_out->dx = dx.col(0);
+  }
   for (size_t k = 0; k < batch.size(); ++k) {
     Prefetched& e = *batch[k];
     e.solved = true;
     e.solve.version = solve_.version();
-    e.solve.dy = std::move(rhs[k]);
-    e.solve.dx = dx.col(static_cast<Eigen::Index>(k));
+    e.solve.dy = std::move(rhs[k + offset]);
+    e.solve.dx = dx.col(static_cast<Eigen::Index>(k + offset));
   }
+  return true;
 }
 
 // ------------------------------------------------------------------ run

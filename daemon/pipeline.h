@@ -122,8 +122,13 @@ class CameraPipeline {
     bool solved = false;
     BatchedSolve solve;
   };
-  // Solves the usable prefetched frames' maps in one batch (Prefetch).
-  void SolveAhead();
+  // Solves in one batch `first` (a right-hand side of the frame in hand, if
+  // not null; its map into *first_out) and every prefetched frame whose
+  // right-hand side is not the one its map was solved for (never solved, or
+  // changed since: a noise refresh moved the clip). false: nothing solved.
+  bool SolveAhead(const Eigen::VectorXf* first = nullptr, BatchedSolve* first_out = nullptr);
+  // Whether frames can be solved ahead now (a reference that stays put, one channel, no irls).
+  bool CanSolveAhead() const;
 
   FrameResult& Invalid(FrameResult& r, std::string why);
   // A frame while the reference is collected; completes it on the last one.
