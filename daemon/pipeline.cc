@@ -34,12 +34,24 @@ namespace {
 
 // The camera's lambdas (config.h `regularization`) where they differ from
 // the model's: B re-formed and factored at them (the model file stays as built).
+// The 16-bit copy of A only where the solve will use it (ResolvePrecision:
+// rcond >= kFixed16Rcond): elsewhere it would cost a tenth of a second at
+// every start and half of A's memory for nothing.
+Model WithCompactTransportIfUsed(Model model) {
+  bool used = false;
+  for (const ChannelSystem& s : model.systems) used = used || s.factor.rcond >= kFixed16Rcond;
+  if (used && model.compact_a.empty()) model.DeriveCompactTransport();
+  if (!used) model.compact_a.clear();
+  return model;
+}
+
 Model WithCameraRegularization(Model model, const CameraConfig& camera,
                                const std::function<void(const std::string&)>& say) {
   Regularization reg = model.regularization;
   if (camera.lambda_s >= 0) reg.lambda_s = camera.lambda_s;  // < 0: the model's (`umbra replay --lambdas scene`)
   if (camera.lambda_r >= 0) reg.lambda_r = camera.lambda_r;
-  if (reg.lambda_s == model.regularization.lambda_s && reg.lambda_r == model.regularization.lambda_r) return model;
+  if (reg.lambda_s == model.regularization.lambda_s && reg.lambda_r == model.regularization.lambda_r)
+    return WithCompactTransportIfUsed(std::move(model));
   const auto start = std::chrono::steady_clock::now();
   const Regularization scene = model.regularization;
   model = WithRegularization(std::move(model), reg);  // the config check keeps the lambdas valid
@@ -47,7 +59,7 @@ Model WithCameraRegularization(Model model, const CameraConfig& camera,
                   "refactored in {:.2f} s, {}",
                   reg.lambda_s, reg.lambda_r, scene.lambda_s, scene.lambda_r,
                   std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count(), model.factor_note));
-  return model;
+  return WithCompactTransportIfUsed(std::move(model));
 }
 
 }  // namespace
@@ -62,13 +74,22 @@ Model LoadOrBuildModel(const CameraConfig& camera, const std::string& state_dir,
   if (path.empty()) path = (fs::path(state_dir) / "model.umbramdl").string();
   if (camera.scene.empty()) {
     say("loading model '" + path + "'");
-    return WithCameraRegularization(LoadModel(path), camera, say);
+    return WithCameraRegularization(LoadModel(path, /*derive_compact=*/false), camera, say);
   }
   const Scene scene = LoadScene(camera.scene);
-  std::string reason;
-  if (ModelIsUpToDate(path, scene.hash, &reason)) {
-    say("loading model '" + path + "' (up to date with '" + camera.scene + "')");
-    return WithCameraRegularization(LoadModel(path), camera, say);
+  std::string reason = "no model file yet";
+  if (fs::exists(path)) {
+    // Loaded once: the check of the scene hash is on the model in hand.
+    say("loading model '" + path + "'");
+    try {
+      Model model = LoadModel(path, /*derive_compact=*/false);
+      if (ModelMatchesScene(model, scene.hash, &reason)) {
+        say("model '" + path + "' is up to date with '" + camera.scene + "'");
+        return WithCameraRegularization(std::move(model), camera, say);
+      }
+    } catch (const ModelFileError& e) {
+      reason = e.what();
+    }
   }
   say("building the model of '" + camera.scene + "' into '" + path + "': " + reason);
   int last_decile = -1;

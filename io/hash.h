@@ -1,6 +1,7 @@
-// FNV-1a 64-bit hashing of bytes and files: the scene hash and the model
-// file checksum. Any single changed byte changes the hash (each step is a
-// bijection of the state), which is what corruption detection needs.
+// FNV-1a 64-bit hashing of bytes and files (the scene hash, the model file
+// checksum of format 1) and a faster hash for large payloads. Any single
+// changed byte changes either hash (each step is a bijection of the state),
+// which is what corruption detection needs.
 #pragma once
 
 #include <cstddef>
@@ -9,7 +10,7 @@
 
 namespace umbra {
 
-// The standard FNV-1a 64 offset basis (the model file checksum).
+// The standard FNV-1a 64 offset basis (the model file checksum of format 1).
 inline constexpr std::uint64_t kFnvOffset = 14695981039346656037ull;
 // A mistyped basis (one digit short) that earlier builds used for every hash.
 // Scene hashes keep it, so that models built before stay up to date; model
@@ -17,6 +18,11 @@ inline constexpr std::uint64_t kFnvOffset = 14695981039346656037ull;
 inline constexpr std::uint64_t kLegacyFnvOffset = 1469598103934665603ull;
 
 std::uint64_t Fnv1a64(const void* data, std::size_t size, std::uint64_t state = kFnvOffset);
+// Four interleaved 64-bit multiply-xor lanes over 8-byte words, then the
+// tail bytes: several bytes per cycle where FNV-1a does one per multiply
+// (the model file checksum from format 2, caches). Any single changed byte
+// changes it (every step is a bijection of its lane).
+std::uint64_t FastHash64(const void* data, std::size_t size);
 // Hash of a whole file's bytes, continuing from `state`. Throws
 // std::runtime_error naming the file if it cannot be read.
 std::uint64_t HashFile(const std::string& path, std::uint64_t state = kFnvOffset);

@@ -7,6 +7,7 @@
 #include <spdlog/fmt/fmt.h>
 
 #include "io/atomic_file.h"
+#include "io/hash.h"
 
 namespace umbra {
 namespace {
@@ -15,28 +16,7 @@ constexpr char kMagic[8] = {'U', 'M', 'B', 'R', 'A', 'M', 'X', 'C'};
 constexpr std::uint32_t kVersion = 1;
 constexpr std::size_t kHeaderBytes = 8 + 4 + 8 + 8 + 8;
 
-inline std::uint64_t Mix(std::uint64_t h, std::uint64_t word) {
-  h ^= word;
-  h *= 0x9E3779B97F4A7C15ull;  // odd: a bijection of h
-  return h ^ (h >> 29);
-}
-
 }  // namespace
-
-std::uint64_t FastHash64(const void* data, std::size_t size) {
-  const auto* bytes = static_cast<const unsigned char*>(data);
-  std::uint64_t lane[4] = {0x243F6A8885A308D3ull, 0x13198A2E03707344ull, 0xA4093822299F31D0ull, 0x082EFA98EC4E6C89ull};
-  std::size_t i = 0;
-  for (; i + 32 <= size; i += 32)
-    for (int l = 0; l < 4; ++l) {
-      std::uint64_t w;
-      std::memcpy(&w, bytes + i + 8 * l, 8);
-      lane[l] = Mix(lane[l], w);
-    }
-  std::uint64_t h = Mix(Mix(Mix(Mix(size, lane[0]), lane[1]), lane[2]), lane[3]);
-  for (; i < size; ++i) h = Mix(h, bytes[i]);
-  return h;
-}
 
 bool ReadMatrixCache(const std::string& path, std::uint64_t key, Eigen::Index rows, Eigen::Index cols,
                      Eigen::MatrixXf* m, std::string* why) {

@@ -4,7 +4,7 @@
 //
 // File: "UMBRAMXC", u32 version, u64 key, i64 rows, i64 cols, the entries
 // column-major float32, then a 64-bit checksum of everything before it
-// (FastHash64: a cache is read at every start, so the check must cost
+// (io/hash.h FastHash64: a cache is read at every start, so the check must cost
 // milliseconds, not the model file's byte-wise FNV). Written atomically
 // (io/atomic_file.h): a reader sees the old file or the new one.
 #pragma once
@@ -15,10 +15,6 @@
 #include <Eigen/Core>
 
 namespace umbra {
-
-// Four interleaved 64-bit multiply-xor lanes over 8-byte words, then the
-// tail bytes: about 10 bytes per cycle. Any single changed byte changes it.
-std::uint64_t FastHash64(const void* data, std::size_t size);
 
 // Reads `path` into *m if it holds `key` with the given shape and a good
 // checksum. false with *why set otherwise (missing file, another key or

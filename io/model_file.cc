@@ -259,7 +259,7 @@ void CheckContents(const Model& m, const Reader& r) {
   }
 }
 
-Model ReadPayload(Reader& r) {
+Model ReadPayload(Reader& r, bool derive_compact) {
   Model m;
   m.scene_hash = r.String();
   m.scene_source = r.String();
@@ -344,7 +344,7 @@ Model ReadPayload(Reader& r) {
   }
   if (!r.AtEnd()) r.Fail("unexpected bytes after the last field");
   CheckContents(m, r);
-  m.DeriveCompactTransport();
+  if (derive_compact) m.DeriveCompactTransport();
   return m;
 }
 
@@ -354,7 +354,7 @@ std::uint64_t SaveModel(const Model& model, const std::string& path) {
   Writer w;
   WritePayload(model, w);
   const std::vector<char>& payload = w.bytes();
-  const std::uint64_t checksum = Fnv1a64(payload.data(), payload.size());
+  const std::uint64_t checksum = ModelChecksum(kModelFormatVersion, payload.data(), payload.size());
   std::vector<char> file;
   file.reserve(kHeaderBytes + payload.size() + 8);
   auto append = [&](const void* p, std::size_t n) {
@@ -376,7 +376,12 @@ std::uint64_t SaveModel(const Model& model, const std::string& path) {
   return checksum;
 }
 
-Model LoadModel(const std::string& path) {
+std::uint64_t ModelChecksum(std::uint32_t format_version, const void* payload, std::size_t size) {
+  // Format 1's byte-wise FNV-1a was a sixth of the demo's start-up.
+  return format_version == 1 ? Fnv1a64(payload, size) : FastHash64(payload, size);
+}
+
+Model LoadModel(const std::string& path, bool derive_compact) {
   std::ifstream in(path, std::ios::binary | std::ios::ate);
   if (!in) throw ModelFileError("cannot open model file '" + path + "'");
   const auto file_size = static_cast<std::uint64_t>(in.tellg());
@@ -395,8 +400,8 @@ Model LoadModel(const std::string& path) {
   std::memcpy(&version, header + 8, 4);
   std::memcpy(&conventions, header + 12, 4);
   std::memcpy(&payload_size, header + 16, 8);
-  if (version != kModelFormatVersion)
-    throw ModelFileError(fmt::format("model file '{}' has format version {}, this build reads {}: rebuild it with "
+  if (version != kModelFormatVersion && version != 1)
+    throw ModelFileError(fmt::format("model file '{}' has format version {}, this build reads 1 and {}: rebuild it with "
                                      "`umbra build`",
                                      path, version, kModelFormatVersion));
   if (conventions != static_cast<std::uint32_t>(kConventionsVersion))
@@ -412,7 +417,10 @@ Model LoadModel(const std::string& path) {
   std::uint64_t stored;
   in.read(reinterpret_cast<char*>(&stored), 8);
   if (!in) throw ModelFileError("read error in model file '" + path + "'");
-  if (Fnv1a64(payload.data(), payload.size()) != stored) {
+  if (version != 1) {
+    if (ModelChecksum(version, payload.data(), payload.size()) != stored)
+      throw ModelFileError("model file '" + path + "' is corrupt: checksum mismatch; rebuild it with `umbra build`");
+  } else if (Fnv1a64(payload.data(), payload.size()) != stored) {
     // Builds before the standard offset basis wrote the same layout with the
     // mistyped one: still accepted, as the same bit-flip protection.
     if (Fnv1a64(payload.data(), payload.size(), kLegacyFnvOffset) != stored)
@@ -422,7 +430,7 @@ Model LoadModel(const std::string& path) {
                  path);
   }
   Reader r(payload.data(), payload.size(), path);
-  Model model = ReadPayload(r);
+  Model model = ReadPayload(r, derive_compact);
   model.content_hash = stored;
   return model;
 }
@@ -433,19 +441,22 @@ bool ModelIsUpToDate(const std::string& path, const std::string& scene_hash, std
     return false;
   }
   try {
-    const Model m = LoadModel(path);
-    if (m.transport_version != kTransportVersion) {
-      if (reason)
-        *reason = fmt::format("it was built by transport version {}, this build is version {}", m.transport_version,
-                              kTransportVersion);
-      return false;
-    }
-    if (m.scene_hash != scene_hash) {
-      if (reason) *reason = "the scene or one of its files changed (hash " + m.scene_hash + " -> " + scene_hash + ")";
-      return false;
-    }
+    return ModelMatchesScene(LoadModel(path, /*derive_compact=*/false), scene_hash, reason);
   } catch (const ModelFileError& e) {
     if (reason) *reason = e.what();
+    return false;
+  }
+}
+
+bool ModelMatchesScene(const Model& m, const std::string& scene_hash, std::string* reason) {
+  if (m.transport_version != kTransportVersion) {
+    if (reason)
+      *reason = fmt::format("it was built by transport version {}, this build is version {}", m.transport_version,
+                            kTransportVersion);
+    return false;
+  }
+  if (m.scene_hash != scene_hash) {
+    if (reason) *reason = "the scene or one of its files changed (hash " + m.scene_hash + " -> " + scene_hash + ")";
     return false;
   }
   return true;

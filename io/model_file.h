@@ -17,7 +17,10 @@
 
 namespace umbra {
 
-inline constexpr std::uint32_t kModelFormatVersion = 1;
+// 2: the checksum is FastHash64 (io/hash.h); 1 (still read): FNV-1a.
+inline constexpr std::uint32_t kModelFormatVersion = 2;
+// The trailing checksum of a payload in the given format version (1 or 2).
+std::uint64_t ModelChecksum(std::uint32_t format_version, const void* payload, std::size_t size);
 
 class ModelFileError : public std::runtime_error {
  public:
@@ -27,10 +30,14 @@ class ModelFileError : public std::runtime_error {
 // Writes atomically (PATH.tmp, then rename). Throws ModelFileError.
 std::uint64_t SaveModel(const Model& model, const std::string& path);  // returns the file's checksum
 // Throws ModelFileError naming the file and the problem.
-Model LoadModel(const std::string& path);
+// derive_compact: make the 16-bit copy of A (Model::compact_a) now; a caller
+// that re-regularises first (umbrad) may derive it after, only if used.
+Model LoadModel(const std::string& path, bool derive_compact = true);
 // True if `path` holds a loadable model whose scene hash equals `scene_hash`;
 // `reason` says why not otherwise.
 bool ModelIsUpToDate(const std::string& path, const std::string& scene_hash, std::string* reason);
+// The same test on a model in hand (LoadModel's), so that a caller loads the file once.
+bool ModelMatchesScene(const Model& model, const std::string& scene_hash, std::string* reason);
 
 // Bytes of each stored array, for `umbra inspect`.
 struct ModelMemory {

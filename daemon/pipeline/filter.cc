@@ -10,6 +10,7 @@
 
 #include <spdlog/fmt/fmt.h>
 
+#include "io/hash.h"
 #include "io/matrix_cache.h"
 
 namespace umbra {

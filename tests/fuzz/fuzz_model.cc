@@ -25,7 +25,9 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   if (bytes.size() >= kHeaderBytes + 8) {
     const std::uint64_t payload = bytes.size() - kHeaderBytes - 8;
     std::memcpy(bytes.data() + kHeaderBytes - 8, &payload, 8);
-    const std::uint64_t sum = umbra::Fnv1a64(bytes.data() + kHeaderBytes, payload);
+    std::uint32_t version;
+    std::memcpy(&version, bytes.data() + 8, 4);
+    const std::uint64_t sum = umbra::ModelChecksum(version, bytes.data() + kHeaderBytes, payload);
     std::memcpy(bytes.data() + bytes.size() - 8, &sum, 8);
   }
   const std::string path = umbra::fuzz::WriteInput(bytes.data(), bytes.size(), "model.umbra");

@@ -86,7 +86,9 @@ void WriteBytes(const fs::path& path, const std::vector<char>& bytes) {
 // Recomputes the trailing checksum, so that a patched payload reaches the
 // loader's content checks instead of the checksum check.
 void Rehash(std::vector<char>* bytes) {
-  const std::uint64_t sum = Fnv1a64(bytes->data() + kHeaderBytes, bytes->size() - kHeaderBytes - 8);
+  std::uint32_t version;
+  std::memcpy(&version, bytes->data() + 8, 4);
+  const std::uint64_t sum = ModelChecksum(version, bytes->data() + kHeaderBytes, bytes->size() - kHeaderBytes - 8);
   std::memcpy(bytes->data() + bytes->size() - 8, &sum, 8);
 }
 
@@ -562,15 +564,33 @@ TEST_F(ModelFile, RefusesImpossibleFactorsAndSystems) {
   }
 }
 
-// The checksum is the standard FNV-1a 64 (offset basis 14695981039346656037,
-// whose hash of "a" is af63dc4c8601ec8c); files written with the old,
-// mistyped basis still load.
-TEST_F(ModelFile, ChecksumIsStandardFnv1aAndOldFilesStillLoad) {
+// Format 2's checksum is FastHash64; format 1 files (the standard FNV-1a 64,
+// offset basis 14695981039346656037, whose hash of "a" is af63dc4c8601ec8c,
+// or the old mistyped basis) still load, and a flipped byte in either is
+// caught.
+TEST_F(ModelFile, ChecksumOfBothFormatsAndOldFilesStillLoad) {
   EXPECT_EQ(Fnv1a64("a", 1), 0xaf63dc4c8601ec8cull);
   std::vector<char> bytes = ReadBytes(Saved("model.umbra"));
+  std::uint32_t version;
+  std::memcpy(&version, bytes.data() + 8, 4);
+  EXPECT_EQ(version, 2u);
   std::uint64_t stored;
   std::memcpy(&stored, bytes.data() + bytes.size() - 8, 8);
-  EXPECT_EQ(stored, Fnv1a64(bytes.data() + kHeaderBytes, bytes.size() - kHeaderBytes - 8, 14695981039346656037ull));
+  EXPECT_EQ(stored, FastHash64(bytes.data() + kHeaderBytes, bytes.size() - kHeaderBytes - 8));
+  std::vector<char> flipped = bytes;
+  flipped[kHeaderBytes + 100] ^= 4;
+  WriteBytes(dir_ / "flipped2.umbra", flipped);
+  EXPECT_THROW(LoadModel((dir_ / "flipped2.umbra").string()), ModelFileError);
+  version = 1;  // the same payload as format 1
+  std::memcpy(bytes.data() + 8, &version, 4);
+  const std::uint64_t fnv = Fnv1a64(bytes.data() + kHeaderBytes, bytes.size() - kHeaderBytes - 8, 14695981039346656037ull);
+  std::memcpy(bytes.data() + bytes.size() - 8, &fnv, 8);
+  WriteBytes(dir_ / "format1.umbra", bytes);
+  EXPECT_EQ(LoadModel((dir_ / "format1.umbra").string()).kept_texels(), RealModel().kept_texels());
+  flipped = bytes;
+  flipped[kHeaderBytes + 100] ^= 4;
+  WriteBytes(dir_ / "flipped1.umbra", flipped);
+  EXPECT_THROW(LoadModel((dir_ / "flipped1.umbra").string()), ModelFileError);
   const std::uint64_t legacy =
       Fnv1a64(bytes.data() + kHeaderBytes, bytes.size() - kHeaderBytes - 8, 1469598103934665603ull);
   std::memcpy(bytes.data() + bytes.size() - 8, &legacy, 8);
