@@ -1,3 +1,4 @@
+#include "io/hash.h"
 #include "io/matrix_cache.h"
 
 #include <filesystem>
