@@ -167,6 +167,7 @@ CameraPipeline::CameraPipeline(const CameraConfig& camera, Model model, const st
 std::vector<TrackEvent> CameraPipeline::EndAll(long frame, double time_s) { return track_.EndAll(frame, time_s); }
 
 void CameraPipeline::ResetReference() {
+  ++reference_generation_;
   reference_.Reset();
   filter_.Reset();
   moved_.Reset();
@@ -220,6 +221,7 @@ void CameraPipeline::RefreshVariances() {
 }
 
 void CameraPipeline::FinishReference() {
+  ++reference_generation_;
   moved_.Finish();
   if (const ShiftNull& null = moved_.null(); null.frames > 0)
     Log()->info("camera '{}': camera-moved check: the reference frames' own shifts are {:.3g} px RMS (peak response "
@@ -348,7 +350,10 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
   const std::vector<std::uint8_t>& ref_valid = reference_.reference_valid();
   for (size_t i = 0; i < p.valid.size(); ++i) p.valid[i] = p.valid[i] && ref_valid[i];
   // gain
-  const GainResult gain = MeasureGain(p.y, ref, p.valid, gain_);
+  // (measured already if the frame was solved ahead against this reference: the same inputs)
+  const GainResult gain = ahead.gain_known && ahead.gain_generation == reference_generation_
+                              ? ahead.gain
+                              : MeasureGain(p.y, ref, p.valid, gain_);
   r.gain = gain.gain;
   if (gain.rebaseline) {  // a global light jump, not an occluder: re-baseline
     r.events = track_.EndAll(frame.index, frame.timestamp_s);
@@ -461,7 +466,12 @@ bool CameraPipeline::SolveAhead(const Eigen::VectorXf* first, BatchedSolve* firs
     if (!e.usable || e.prepared.y.cols() != 1) continue;
     std::vector<std::uint8_t> valid = e.prepared.valid;
     for (size_t i = 0; i < valid.size(); ++i) valid[i] = valid[i] && ref_valid[i];
-    const GainResult gain = MeasureGain(e.prepared.y, ref, valid, gain_);
+    if (!e.gain_known || e.gain_generation != reference_generation_) {
+      e.gain = MeasureGain(e.prepared.y, ref, valid, gain_);
+      e.gain_known = true;
+      e.gain_generation = reference_generation_;
+    }
+    const GainResult gain = e.gain;
     if (gain.rebaseline) break;  // the reference restarts there: later frames are not against this one
     int clipped = 0;
     Eigen::MatrixXf dy = solve_.RightHandSide(e.prepared.y, ref, gain.applied, &valid, &clipped);

@@ -121,6 +121,9 @@ class CameraPipeline {
     std::string why_invalid;
     bool solved = false;
     BatchedSolve solve;
+    bool gain_known = false;  // gain measured by SolveAhead against reference generation gain_generation
+    std::uint64_t gain_generation = 0;
+    GainResult gain;
   };
   // Solves in one batch `first` (a right-hand side of the frame in hand, if
   // not null; its map into *first_out) and every prefetched frame whose
@@ -163,6 +166,7 @@ class CameraPipeline {
   PipelineCounters counters_;
   std::string last_threshold_method_;  // the calibration's method last logged
   std::deque<Prefetched> prefetched_;  // Prefetch's frames not yet processed, in order
+  std::uint64_t reference_generation_ = 0;  // a new one whenever the reference is reset or completed
 };
 
 struct RunOptions {
