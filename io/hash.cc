@@ -1,5 +1,6 @@
 #include "io/hash.h"
 
+#include <algorithm>
 #include <cstdio>
 #include <cstring>
 #include <fstream>
@@ -27,19 +28,41 @@ inline std::uint64_t Mix(std::uint64_t h, std::uint64_t word) {
 
 }  // namespace
 
-std::uint64_t FastHash64(const void* data, std::size_t size) {
+void FastHasher::Feed(const void* data, std::size_t size) {
   const auto* bytes = static_cast<const unsigned char*>(data);
-  std::uint64_t lane[4] = {0x243F6A8885A308D3ull, 0x13198A2E03707344ull, 0xA4093822299F31D0ull, 0x082EFA98EC4E6C89ull};
-  std::size_t i = 0;
-  for (; i + 32 <= size; i += 32)
+  total_ += size;
+  auto block = [&](const unsigned char* p) {
     for (int l = 0; l < 4; ++l) {
       std::uint64_t w;
-      std::memcpy(&w, bytes + i + 8 * l, 8);
-      lane[l] = Mix(lane[l], w);
+      std::memcpy(&w, p + 8 * l, 8);
+      lane_[l] = Mix(lane_[l], w);
     }
-  std::uint64_t h = Mix(Mix(Mix(Mix(size, lane[0]), lane[1]), lane[2]), lane[3]);
-  for (; i < size; ++i) h = Mix(h, bytes[i]);
+  };
+  if (pending_size_ > 0) {
+    const std::size_t take = std::min(size, sizeof pending_ - pending_size_);
+    std::memcpy(pending_ + pending_size_, bytes, take);
+    pending_size_ += take;
+    bytes += take;
+    size -= take;
+    if (pending_size_ < sizeof pending_) return;
+    block(pending_);
+    pending_size_ = 0;
+  }
+  for (; size >= 32; bytes += 32, size -= 32) block(bytes);
+  std::memcpy(pending_, bytes, size);
+  pending_size_ = size;
+}
+
+std::uint64_t FastHasher::Digest() const {
+  std::uint64_t h = Mix(Mix(Mix(Mix(total_, lane_[0]), lane_[1]), lane_[2]), lane_[3]);
+  for (std::size_t i = 0; i < pending_size_; ++i) h = Mix(h, pending_[i]);
   return h;
+}
+
+std::uint64_t FastHash64(const void* data, std::size_t size) {
+  FastHasher hasher;
+  hasher.Feed(data, size);
+  return hasher.Digest();
 }
 
 std::uint64_t HashFile(const std::string& path, std::uint64_t state) {

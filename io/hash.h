@@ -23,6 +23,18 @@ std::uint64_t Fnv1a64(const void* data, std::size_t size, std::uint64_t state = 
 // (the model file checksum from format 2, caches). Any single changed byte
 // changes it (every step is a bijection of its lane).
 std::uint64_t FastHash64(const void* data, std::size_t size);
+// FastHash64 of bytes fed in pieces of any size (a file read field by field):
+// Digest() equals FastHash64 of their concatenation.
+class FastHasher {
+ public:
+  void Feed(const void* data, std::size_t size);
+  std::uint64_t Digest() const;
+
+ private:
+  std::uint64_t lane_[4] = {0x243F6A8885A308D3ull, 0x13198A2E03707344ull, 0xA4093822299F31D0ull, 0x082EFA98EC4E6C89ull};
+  unsigned char pending_[32] = {};
+  std::size_t pending_size_ = 0, total_ = 0;
+};
 // Hash of a whole file's bytes, continuing from `state`. Throws
 // std::runtime_error naming the file if it cannot be read.
 std::uint64_t HashFile(const std::string& path, std::uint64_t state = kFnvOffset);

@@ -6,6 +6,7 @@
 #include <cstring>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <type_traits>
 #include <vector>
 
@@ -57,22 +58,26 @@ class Writer {
   std::vector<char> bytes_;
 };
 
+// Reads the payload field by field straight from the file into the model
+// (never the whole payload in memory beside the model it becomes: that
+// doubled the peak memory of a start), each byte fed to the checksum.
 class Reader {
  public:
-  Reader(const char* data, std::size_t size, std::string path) : data_(data), size_(size), path_(std::move(path)) {}
+  using Feed = std::function<void(const void*, std::size_t)>;
+  Reader(std::istream& in, std::size_t size, std::string path, Feed feed)
+      : in_(in), size_(size), path_(std::move(path)), feed_(std::move(feed)) {}
   template <typename T>
   T Pod() {
     T value;
     Need(sizeof(T), "a field");
-    std::memcpy(&value, data_ + pos_, sizeof(T));
-    pos_ += sizeof(T);
+    Read(&value, sizeof(T));
     return value;
   }
   std::string String() {
     const auto n = Pod<std::uint64_t>();
     Need(n, "a string");
-    std::string s(data_ + pos_, n);
-    pos_ += n;
+    std::string s(n, '\0');
+    if (n > 0) Read(s.data(), n);
     return s;
   }
   template <typename T>
@@ -81,8 +86,7 @@ class Reader {
     if (n > size_ / sizeof(T) + 1) Fail("an array claims more elements than the file holds");
     Need(n * sizeof(T), "an array");
     std::vector<T> v(n);
-    if (n > 0) std::memcpy(v.data(), data_ + pos_, n * sizeof(T));
-    pos_ += n * sizeof(T);
+    if (n > 0) Read(v.data(), n * sizeof(T));
     return v;
   }
   template <typename M>
@@ -94,13 +98,20 @@ class Reader {
     const std::size_t bytes = static_cast<std::size_t>(rows * cols) * sizeof(Scalar);
     Need(bytes, "a matrix");
     M m(rows, cols);
-    // Never memcpy into a null data() (empty matrix): that lets the compiler
-    // assume data() != nullptr and drop the null check in Eigen's free.
-    if (bytes > 0) std::memcpy(m.data(), data_ + pos_, bytes);
-    pos_ += bytes;
+    // Never read into a null data() (empty matrix).
+    if (bytes > 0) Read(m.data(), bytes);
     return m;
   }
   bool AtEnd() const { return pos_ == size_; }
+  // The payload's remaining bytes through the checksum (after a field that
+  // could not be parsed: a corrupt file is then named corrupt).
+  void Drain() {
+    std::vector<char> chunk(1 << 20);
+    while (pos_ < size_) {
+      const std::size_t n = std::min(chunk.size(), size_ - pos_);
+      Read(chunk.data(), n);
+    }
+  }
   [[noreturn]] void Fail(const std::string& what) const {
     throw ModelFileError(fmt::format("model file '{}': {} (at payload byte {})", path_, what, pos_));
   }
@@ -109,10 +120,17 @@ class Reader {
   void Need(std::size_t n, const char* what) const {
     if (n > size_ - pos_) Fail(std::string("inconsistent contents: ") + what + " runs past the end of the payload");
   }
-  const char* data_;
+  void Read(void* dst, std::size_t n) {
+    in_.read(static_cast<char*>(dst), static_cast<std::streamsize>(n));
+    if (!in_) throw ModelFileError("read error in model file '" + path_ + "'");
+    feed_(dst, n);
+    pos_ += n;
+  }
+  std::istream& in_;
   std::size_t size_;
   std::size_t pos_ = 0;
   std::string path_;
+  Feed feed_;
 };
 
 // TransportStats is stored as its in-memory image (format version 1), but
@@ -259,7 +277,8 @@ void CheckContents(const Model& m, const Reader& r) {
   }
 }
 
-Model ReadPayload(Reader& r, bool derive_compact) {
+// The fields; CheckContents comes after the checksum (LoadModel).
+Model ReadPayload(Reader& r) {
   Model m;
   m.scene_hash = r.String();
   m.scene_source = r.String();
@@ -343,8 +362,6 @@ Model ReadPayload(Reader& r, bool derive_compact) {
     m.systems.push_back(std::move(s));
   }
   if (!r.AtEnd()) r.Fail("unexpected bytes after the last field");
-  CheckContents(m, r);
-  if (derive_compact) m.DeriveCompactTransport();
   return m;
 }
 
@@ -412,25 +429,39 @@ Model LoadModel(const std::string& path, bool derive_compact) {
     throw ModelFileError(fmt::format("model file '{}' is truncated or padded: the header promises {} payload bytes, "
                                      "the file holds {}",
                                      path, payload_size, file_size - kHeaderBytes - 8));
-  std::vector<char> payload(payload_size);
-  in.read(payload.data(), static_cast<std::streamsize>(payload_size));
+  // Format 1: FNV-1a with the standard basis or (builds before it) the
+  // mistyped one, both accepted as the same bit-flip protection; format 2: FastHash64.
+  FastHasher fast;
+  std::uint64_t fnv = kFnvOffset, fnv_legacy = kLegacyFnvOffset;
+  Reader r(in, static_cast<std::size_t>(payload_size), path, [&](const void* p, std::size_t n) {
+    if (version == 1) {
+      fnv = Fnv1a64(p, n, fnv);
+      fnv_legacy = Fnv1a64(p, n, fnv_legacy);
+    } else {
+      fast.Feed(p, n);
+    }
+  });
+  Model model;
+  std::string parse_error;
+  try {
+    model = ReadPayload(r);
+  } catch (const ModelFileError& e) {
+    parse_error = e.what();
+    r.Drain();  // a bit flip is "corrupt", whatever field it landed in
+  }
   std::uint64_t stored;
   in.read(reinterpret_cast<char*>(&stored), 8);
   if (!in) throw ModelFileError("read error in model file '" + path + "'");
-  if (version != 1) {
-    if (ModelChecksum(version, payload.data(), payload.size()) != stored)
-      throw ModelFileError("model file '" + path + "' is corrupt: checksum mismatch; rebuild it with `umbra build`");
-  } else if (Fnv1a64(payload.data(), payload.size()) != stored) {
-    // Builds before the standard offset basis wrote the same layout with the
-    // mistyped one: still accepted, as the same bit-flip protection.
-    if (Fnv1a64(payload.data(), payload.size(), kLegacyFnvOffset) != stored)
-      throw ModelFileError("model file '" + path + "' is corrupt: checksum mismatch; rebuild it with `umbra build`");
+  const bool standard = version == 1 ? fnv == stored : fast.Digest() == stored;
+  if (!standard && !(version == 1 && fnv_legacy == stored))
+    throw ModelFileError("model file '" + path + "' is corrupt: checksum mismatch; rebuild it with `umbra build`");
+  if (!parse_error.empty()) throw ModelFileError(parse_error);
+  if (!standard)
     spdlog::warn("model file '{}' has an old-style checksum (non-standard FNV-1a basis); `umbra build --force` "
                  "rewrites it",
                  path);
-  }
-  Reader r(payload.data(), payload.size(), path);
-  Model model = ReadPayload(r, derive_compact);
+  CheckContents(model, r);
+  if (derive_compact) model.DeriveCompactTransport();
   model.content_hash = stored;
   return model;
 }
