@@ -1,6 +1,7 @@
 #include "io/hash.h"
 #include "io/matrix_cache.h"
 
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 
@@ -72,6 +73,18 @@ TEST(FastHash64, EveryByteMatters) {
     bytes[i] ^= 1;
   }
   EXPECT_NE(FastHash64(bytes.data(), bytes.size() - 1), h);
+}
+
+// Fed in pieces (the model file's fields), the same digest as in one go.
+TEST(FastHash64, PiecesGiveTheSameDigest) {
+  std::vector<unsigned char> bytes(1000);
+  for (size_t i = 0; i < bytes.size(); ++i) bytes[i] = static_cast<unsigned char>(i * 7 + 3);
+  const std::uint64_t whole = FastHash64(bytes.data(), bytes.size());
+  for (size_t piece : {1, 3, 8, 31, 32, 33, 100, 999}) {
+    FastHasher hasher;
+    for (size_t i = 0; i < bytes.size(); i += piece) hasher.Feed(bytes.data() + i, std::min(piece, bytes.size() - i));
+    EXPECT_EQ(hasher.Digest(), whole) << "pieces of " << piece;
+  }
 }
 
 }  // namespace
