@@ -154,7 +154,9 @@ set(UMBRAD_BIN ${CMAKE_INSTALL_FULL_BINDIR}/umbrad)
 set(UMBRAD_CONFIG_DIR ${CMAKE_INSTALL_FULL_SYSCONFDIR}/umbrad)
 set(UMBRAD_DOC_DIR ${CMAKE_INSTALL_FULL_DOCDIR})
 configure_file(systemd/umbrad@.service.in ${PROJECT_BINARY_DIR}/systemd/umbrad@.service @ONLY)
-install(TARGETS umbra umbrad umbrad-main RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+install(TARGETS umbra umbrad RUNTIME DESTINATION ${CMAKE_INSTALL_BINDIR})
+# The daemon proper, which the launcher umbrad runs (daemon/umbrad_launcher.cc): not a command.
+install(TARGETS umbrad-main RUNTIME DESTINATION ${CMAKE_INSTALL_LIBEXECDIR}/umbra)
 install(FILES ${PROJECT_BINARY_DIR}/systemd/umbrad@.service DESTINATION ${CMAKE_INSTALL_PREFIX}/lib/systemd/system)
 # The full path: with the prefix /usr (the package) it is /etc/umbrad, where the unit looks.
 install(FILES systemd/umbrad.example.yaml DESTINATION ${UMBRAD_CONFIG_DIR})

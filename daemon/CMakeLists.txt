@@ -46,3 +46,7 @@ if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
   target_compile_options(umbrad PRIVATE -march=x86-64 -mtune=generic)
 endif()
 add_dependencies(umbrad umbrad-main)
+# Where `cmake --install` puts umbrad-main (CMakeLists.txt), relative to where it puts umbrad.
+include(GNUInstallDirs)
+file(RELATIVE_PATH UMBRAD_MAIN_DIR ${CMAKE_INSTALL_FULL_BINDIR} ${CMAKE_INSTALL_FULL_LIBEXECDIR}/umbra)
+target_compile_definitions(umbrad PRIVATE UMBRAD_MAIN_DIR="${UMBRAD_MAIN_DIR}")

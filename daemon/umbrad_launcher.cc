@@ -1,6 +1,9 @@
 // umbrad as started by systemd or a shell: a launcher with no library
 // dependencies that blocks SIGTERM, SIGINT and SIGHUP and execs the real
-// daemon, umbrad-main, from the same directory. The daemon links some 250
+// daemon, umbrad-main: installed, it is in LIBEXECDIR/umbra (out of PATH: it
+// is not a command of its own), reached from this binary's directory by
+// UMBRAD_MAIN_DIR (e.g. ../libexec/umbra); in the build tree it sits in the
+// same directory as the launcher, the fallback. The daemon links some 250
 // shared libraries whose loading takes up to a second on a busy machine;
 // a signal in that time would meet the default disposition and kill it.
 // A blocked signal stays pending across execve (same pid, so systemd's
@@ -27,7 +30,8 @@ int main(int argc, char** argv) {
   sigprocmask(SIG_BLOCK, &stop_signals, nullptr);
 
   static const char kName[] = "umbrad-main";
-  char target[PATH_MAX + sizeof kName];
+  static const char kInstalled[] = UMBRAD_MAIN_DIR "/";
+  char target[PATH_MAX + sizeof kInstalled + sizeof kName];
   std::strcpy(target, kName);
   char self[PATH_MAX];
   const ssize_t n = ::readlink("/proc/self/exe", self, sizeof self - 1);
@@ -36,7 +40,8 @@ int main(int argc, char** argv) {
     char* slash = std::strrchr(self, '/');
     if (slash) {
       slash[1] = '\0';
-      std::snprintf(target, sizeof target, "%s%s", self, kName);
+      std::snprintf(target, sizeof target, "%s%s%s", self, kInstalled, kName);
+      if (::access(target, X_OK) != 0) std::snprintf(target, sizeof target, "%s%s", self, kName);
     }
   }
   ::execv(target, argv);
