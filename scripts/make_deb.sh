@@ -2,13 +2,20 @@
 # Builds the Debian package umbra_VERSION_ARCH.deb (cmake/packaging.cmake):
 # a portable build (-DUMBRA_NATIVE=OFF, Debian's hardening flags from
 # dpkg-buildflags, no tests or benchmarks) in its own build directory, then
-# cpack -G DEB and lintian on the result.
+# cpack -G DEB and lintian on the result (UMBRA_DEB_LINTIAN=0: not here; the
+# package test, tests/packaging/deb_test.sh, runs it and fails on what it finds).
 #   scripts/make_deb.sh [BUILD_DIR]   (default build-deb; the .deb is left there)
+#
+# It costs a full release build of the libraries, umbra and umbrad (no tests,
+# no benchmarks): nothing of build/ can be shared, since that one is compiled
+# for this machine's CPU (-march=native) without the hardening flags, so
+# ccache holds none of these objects. Measured (docs/WEB.md, "The Debian
+# package"): cold 13 min of CPU, 6-7 min on two idle cores; warm 14 s.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 BUILD="${1:-$ROOT/build-deb}"
 say() { printf '\033[1m[make_deb]\033[0m %s\n' "$*" >&2; }
-# Hardening (lintian hardening-no-*): Debian's flags, -O2 kept from the project's Release flags.
+# Hardening: Debian's flags; the optimisation (-O2) stays the project's Release one.
 CXXFLAGS_DEB="$(dpkg-buildflags --get CPPFLAGS) $(dpkg-buildflags --get CXXFLAGS | sed 's/-O[0-9s]//; s/-g //; s/-ffile-prefix-map=[^ ]*//')"
 # -z now as well (lintian hardening-no-bindnow): a daemon, resolved at start-up once.
 LDFLAGS_DEB="$(dpkg-buildflags --get LDFLAGS) -Wl,-z,now"
@@ -24,7 +31,7 @@ say "packaging"
 (cd "$BUILD" && cpack -G DEB)
 deb="$(ls -t "$BUILD"/umbra_*.deb | head -1)"
 say "built $deb"
-if command -v lintian >/dev/null 2>&1; then
+if [[ "${UMBRA_DEB_LINTIAN:-1}" != 0 ]] && command -v lintian >/dev/null 2>&1; then
   say "lintian (overrides: packaging/lintian-overrides)"
   lintian --info "$deb" || say "lintian reported problems (see above)"
 fi
