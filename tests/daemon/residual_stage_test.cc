@@ -19,7 +19,7 @@ constexpr double kSigma = 0.01;
 
 class ResidualStageTest : public ::testing::Test {
  protected:
-  ResidualStageTest() : model_(testing::SmallLambertianModel(EnvGrid(8, 16), 4, kWidth, kHeight, 3)) {}
+  ResidualStageTest() : model_(testing::SmallLambertianModel(EnvGrid{8, 16}, 4, kWidth, kHeight, 3)) {}
 
   // Student-t noise (7 dof: kurtosis 6, heavier than the 5.5 measured on
   // path-traced frames) of standard deviation kSigma.
