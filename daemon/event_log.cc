@@ -284,6 +284,12 @@ double NumberValue(const std::string& line, const std::string& key) {
   return end && *end == '\0' ? v : std::numeric_limits<double>::quiet_NaN();
 }
 
+// A whole number in [0, 2^53] (the integers a JSON number holds exactly),
+// as the log writes ids and frame numbers. Anything else is not our line:
+// converting it to long could overflow (undefined), and an id near LONG_MAX
+// would overflow the ids that continue after it.
+bool IsCount(double v) { return v >= 0 && v <= 9007199254740992.0 && v == std::floor(v); }
+
 }  // namespace
 
 EventLogHistory ReadEventLogHistory(const std::string& path, const std::string& camera) {
@@ -300,7 +306,7 @@ EventLogHistory ReadEventLogHistory(const std::string& path, const std::string& 
     const std::string type = TextValue(line, "type");
     if (!IsOccluderEvent(type) || RawValue(line, "camera") != camera_json) continue;
     const double id_value = NumberValue(line, "id");
-    if (!std::isfinite(id_value)) continue;
+    if (!IsCount(id_value)) continue;
     const long id = static_cast<long>(id_value);
     history.last_id = std::max(history.last_id, id);
     const std::pair<std::string, long> key{TextValue(line, "run"), id};
@@ -314,7 +320,7 @@ EventLogHistory ReadEventLogHistory(const std::string& path, const std::string& 
     e.camera = camera;
     e.run = key.first;
     const double frame = NumberValue(line, "frame");
-    e.frame = std::isfinite(frame) ? static_cast<long>(frame) : -1;
+    e.frame = IsCount(frame) ? static_cast<long>(frame) : -1;
     e.monotonic_s = NumberValue(line, "monotonic_s");
     e.azimuth_deg = NumberValue(line, "azimuth_deg");
     e.elevation_deg = NumberValue(line, "elevation_deg");

@@ -225,6 +225,18 @@ void WriteRecordingYaml(const std::string& yaml_path, const RecordingInfo& info)
 
 struct RecordingReader::Video {
   cv::VideoCapture capture;
+
+  // A file through OpenCV's file backends only, in this order. cv::CAP_ANY
+  // would go on to the camera backends with the file name when FFmpeg and
+  // GStreamer cannot read it: gPhoto2 then autodetects cameras, scanning
+  // the USB bus once per camera model it knows (about 2500 scans, and as
+  // many libusb device lists leaked inside libgphoto2; recording_test under
+  // LeakSanitizer found it).
+  bool Open(const std::string& path) {
+    for (const int api : {cv::CAP_FFMPEG, cv::CAP_GSTREAMER, cv::CAP_OPENCV_MJPEG})
+      if (capture.open(path, api) && capture.isOpened()) return true;
+    return false;
+  }
 };
 
 RecordingReader::RecordingReader() = default;
@@ -295,7 +307,7 @@ RecordingReader RecordingReader::Open(const std::string& path, double fps_overri
 
   if (!video_path.empty()) {
     reader.video_ = std::make_unique<Video>();
-    if (!reader.video_->capture.open(video_path) || !reader.video_->capture.isOpened())
+    if (!reader.video_->Open(video_path))
       throw std::runtime_error("'" + video_path + "': cannot open the video (no OpenCV backend decodes it, or "
                                "the file is corrupt)");
     const double count = reader.video_->capture.get(cv::CAP_PROP_FRAME_COUNT);

@@ -215,6 +215,30 @@ TEST_F(EventLogTest, IntactFileIsLeftAlone) {
   EXPECT_EQ(ReadText(path), good);
 }
 
+// A log edited by hand or damaged: ids and frames that are not whole numbers
+// in [0, 2^53] are not ours. Converting 1e300 to long was undefined (UBSan's
+// float-cast-overflow; x86 gave LONG_MIN, an open event with that id), and an
+// id near LONG_MAX made the next run's ids overflow.
+TEST_F(EventLogTest, HistorySkipsIdsAndFramesThatAreNotCounts) {
+  const fs::path path = dir_ / "events.jsonl";
+  auto with = [](const std::string& type, const std::string& id, const std::string& frame) {
+    std::string line = EventToJson(Occluder(type, 1));
+    line.replace(line.find("\"id\":1,"), 7, "\"id\":" + id + ",");
+    line.replace(line.find("\"frame\":1234,"), 13, "\"frame\":" + frame + ",");
+    return line + "\n";
+  };
+  std::ofstream(path, std::ios::binary) << with("start", "7", "12") << with("start", "1e300", "1")
+                                        << with("start", "9.2e18", "1") << with("start", "2.5", "1")
+                                        << with("start", "-3", "1") << with("start", "8", "1e300");
+  const EventLogHistory history = ReadEventLogHistory(path.string(), "porch");
+  EXPECT_EQ(history.last_id, 8);
+  ASSERT_EQ(history.open.size(), 2u);
+  EXPECT_EQ(history.open[0].id, 7);
+  EXPECT_EQ(history.open[0].frame, 12);
+  EXPECT_EQ(history.open[1].id, 8);
+  EXPECT_EQ(history.open[1].frame, -1) << "a frame that is not a count is unknown";
+}
+
 TEST(RateLimitedLog, OneLinePerIntervalPerKeyWithSuppressedCount) {
   RateLimitedLog rate(0.3);
   long suppressed = -1;
