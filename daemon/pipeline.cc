@@ -32,8 +32,6 @@ double Ms(std::chrono::steady_clock::time_point since) {
 
 namespace {
 
-// The camera's lambdas (config.h `regularization`) where they differ from
-// the model's: B re-formed and factored at them (the model file stays as built).
 // The 16-bit copy of A only where the solve will use it (ResolvePrecision:
 // rcond >= kFixed16Rcond): elsewhere it would cost a tenth of a second at
 // every start and half of A's memory for nothing.
@@ -45,6 +43,8 @@ Model WithCompactTransportIfUsed(Model model) {
   return model;
 }
 
+// The camera's lambdas (config.h `regularization`) where they differ from
+// the model's: B re-formed and factored at them (the model file stays as built).
 Model WithCameraRegularization(Model model, const CameraConfig& camera,
                                const std::function<void(const std::string&)>& say) {
   Regularization reg = model.regularization;
