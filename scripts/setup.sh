@@ -17,7 +17,7 @@ PACKAGES=(cmake ninja-build g++ pkg-config ccache
   mosquitto mosquitto-clients libmosquitto-dev libcpp-httplib-dev prometheus
   clang-14 libfuzzer-14-dev libclang-rt-14-dev  # the fuzz build (scripts/fuzz.sh)
   # the web view and IP cameras (docs/WEB.md): web_test's browser, ip_source_test's RTSP server, the package's lintian
-  chromium chromium-driver python3-selenium gstreamer1.0-rtsp gir1.2-gst-rtsp-server-1.0 python3-gi gstreamer1.0-plugins-good gstreamer1.0-plugins-ugly lintian)
+  chromium chromium-driver python3-selenium gstreamer1.0-rtsp gir1.2-gst-rtsp-server-1.0 python3-gi gstreamer1.0-plugins-good gstreamer1.0-plugins-ugly lintian dpkg-dev)
 missing=()
 for p in "${PACKAGES[@]}"; do
   dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
