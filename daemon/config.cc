@@ -258,7 +258,7 @@ void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
   }
   if (const auto e = m.Get("detection")) {
     const YamlMap d(*e, {"false_alarm", "min_texels", "smoothing_deg", "robust", "robust_sigma", "calibrate",
-                         "min_fit_samples", "max_below_bonferroni", "null_guard_frames"});
+                         "min_fit_samples", "max_below_bonferroni", "null_guard_frames", "tail_factors"});
     if (const auto x = d.Get("false_alarm")) {
       c->detection.false_alarm = x->Number();
       if (!(c->detection.false_alarm > 0 && c->detection.false_alarm < 1))
@@ -268,6 +268,7 @@ void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
     if (const auto x = d.Get("robust")) c->robust = ParseEnum(*x, kRobustModes);
     if (const auto x = d.Get("robust_sigma")) c->robust_sigma = Positive(*x);
     if (const auto x = d.Get("calibrate")) c->calibrate = x->Boolean();
+    if (const auto x = d.Get("tail_factors")) c->tail_factors = x->Boolean();
     if (const auto x = d.Get("min_fit_samples")) c->calibration.min_fit_samples = IntAtLeast(*x, 2);
     if (const auto x = d.Get("max_below_bonferroni")) c->calibration.max_below_bonferroni = NonNegative(*x);
     if (const auto x = d.Get("null_guard_frames")) c->null_guard_frames = IntAtLeast(*x, 0);
@@ -671,6 +672,7 @@ std::string DescribeConfig(const DaemonConfig& config) {
     key("robust") << RobustModeName(c.robust);
     number("robust_sigma", c.robust_sigma);
     boolean("calibrate", c.calibrate);
+    boolean("tail_factors", c.tail_factors);
     integer("min_fit_samples", c.calibration.min_fit_samples);
     number("max_below_bonferroni", c.calibration.max_below_bonferroni);
     integer("null_guard_frames", c.null_guard_frames);

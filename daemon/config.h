@@ -70,6 +70,11 @@
 //                                   # is the floor; below it recordings/demo/walk gained side events); null_guard_frames >= 0: a
 //                                   # live frame is a null map only with no event open this many
 //                                   # frames before and after it
+//     detection: {tail_factors: true}  # scale each pixel's variance in the map's propagated variance
+//                                   # by the mean square of the reference's leave-one-out differences
+//                                   # over its robust variance (3x3, >= 1; daemon/pipeline/reference.h
+//                                   # MeasureTailFactors): heavy-tailed noise then gets the map
+//                                   # variance it has
 //     noise: {prior_frames: 4, forgetting: 0.99, clip_sigma: 3, refresh_every: 10}
 //                                 # the per-pixel noise (estimator/pixel_noise.h), from the reference
 //                                 #   frames' luminance: prior_frames >= 0 pseudo-frames of the global
@@ -204,6 +209,7 @@ struct CameraConfig {
   RobustMode robust = RobustMode::kClip;  // `detection.robust`
   double robust_sigma = 4;     // `detection.robust_sigma`: clip / Huber point, in sigma of dy
   bool calibrate = true;       // `detection.calibrate`: the threshold measured on null maps
+  bool tail_factors = true;    // `detection.tail_factors`: measured mean-square factors in the propagated variance
   // `detection.min_fit_samples`, `detection.max_below_bonferroni` (defaults
   // 5 and 0, see the schema); its false_alarm is detection.false_alarm (set
   // at load), the rest the estimator's defaults.

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <limits>
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
@@ -210,7 +211,12 @@ void CameraPipeline::RefreshVariances() {
   for (size_t i = 0; i < folded.size(); ++i)
     if (folded[i]) pixel_var[static_cast<Eigen::Index>(i)] = 0;  // zeroed in every dy
   Eigen::VectorXd var_frame, var_common;
-  reference_.TexelVariances(filter_.noise(), pixel_var, &var_frame, &var_common);
+  // The map's variance from what reaches the solve: the robust per-pixel
+  // variance times its tail factor (measured on the reference's cleaned
+  // differences). The clip and the residual test keep the robust scale.
+  const bool tails = tail_factor_.size() == pixel_var.size();
+  reference_.TexelVariances(filter_.noise(), tails ? Eigen::VectorXd(pixel_var.cwiseProduct(tail_factor_)) : pixel_var,
+                            &var_frame, &var_common);
   filter_.SetVariances(std::move(var_frame), std::move(var_common));
   solve_.SetPixelVariance(pixel_var * reference_.DifferenceVarianceFactor());  // Var(dy_i), for the robust step
   residual_.SetPixelVariance(pixel_var * reference_.DifferenceVarianceFactor());
@@ -229,7 +235,10 @@ void CameraPipeline::FinishReference() {
                 camera_.name, null.rms_shift_px, null.median_response, null.threshold_px);
   // (lag compares with ever-changing frames: its exclusions stay per frame)
   if (camera_.reference != ReferencePolicy::kLag) solve_.Fold(reference_.base_valid());
+  tail_factor_.resize(0);
+  solve_.SetClipBias({});
   RefreshVariances();
+  if (camera_.tail_factors) MeasureTailFactorsOfReference();
   const int seeded = calibration_.Seed(reference_, solve_, filter_);
   if (residual_.MeasureNoise(reference_) > 0)
     Log()->info("camera '{}': residual test: noise kurtosis {:.2f} (3 = Gaussian); an image region where the map "
@@ -244,6 +253,26 @@ void CameraPipeline::FinishReference() {
               reference_.pixel_noise().slope(), reference_.pixel_noise().offset(), sigma_median_, filter_latency_s(),
               cal.threshold_z, cal.method, cal.maps, seeded, cal.configured_false_alarm, cal.measured_false_alarm,
               cal.bonferroni_z);
+}
+
+void CameraPipeline::MeasureTailFactorsOfReference() {
+  Eigen::VectorXd dy_var = reference_.PixelVariance() * reference_.DifferenceVarianceFactor();
+  const std::vector<std::uint8_t>& folded = solve_.folded();
+  for (size_t i = 0; i < folded.size(); ++i)
+    if (folded[i]) dy_var[static_cast<Eigen::Index>(i)] = 0;
+  // The differences as the solve sees them (after its robust clip: an
+  // isolated firefly is clipped, the rest of heavy-tailed noise is not).
+  const std::vector<Eigen::MatrixXf> cleaned = solve_.CalibrateClip(reference_.LeaveOneOutFrames(), reference_.base_valid());
+  const Transport& t = model_.transport;
+  TailFactors tails = MeasureTailFactors(cleaned, t.kept_pixels, t.image_width, t.image_height, dy_var, kTailSignificance);
+  if (tails.differences == 0) return;
+  std::vector<double> f(tails.factor.data(), tails.factor.data() + tails.factor.size());
+  std::sort(f.begin(), f.end());
+  tail_factor_ = std::move(tails.factor);
+  RefreshVariances();
+  Log()->info("camera '{}': the reference's leave-one-out differences have {:.2f}x (median; 90% {:.2f}x, max {:.3g}x) "
+              "the robust per-pixel variance (kurtosis {:.2f}): the map's variance uses them",
+              camera_.name, f[f.size() / 2], f[f.size() * 9 / 10], f.back(), tails.kurtosis);
 }
 
 void CameraPipeline::LogCalibration(long frame) {

@@ -139,6 +139,9 @@ class CameraPipeline {
   void FinishReference();
   // The map's variances from the reference stage's per-pixel noise now (and noise_sigma()).
   void RefreshVariances();
+  // At reference completion (detection.tail_factors): tail_factor_ from the
+  // reference's leave-one-out differences, then RefreshVariances.
+  void MeasureTailFactorsOfReference();
   // The threshold's log line when the calibration's method changed (and every 1000 solved frames).
   void LogCalibration(long frame);
   // The residual test's outcome into r, and the unexplained episode's start and end.
@@ -163,6 +166,9 @@ class CameraPipeline {
   DetectStage detect_;
   TrackStage track_;
   double sigma_median_ = 0;
+  Eigen::VectorXd tail_factor_;  // per kept pixel, >= 1, for the map's variance (empty: none)
+  // Only an excess beyond this many standard errors of the pooled mean square counts.
+  static constexpr double kTailSignificance = 2.0;
   PipelineCounters counters_;
   std::string last_threshold_method_;  // the calibration's method last logged
   std::deque<Prefetched> prefetched_;  // Prefetch's frames not yet processed, in order

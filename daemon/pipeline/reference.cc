@@ -170,4 +170,52 @@ void ReferenceStage::TexelVariances(const TexelNoise& noise, const Eigen::Vector
   }
 }
 
+TailFactors MeasureTailFactors(const std::vector<Eigen::MatrixXf>& loo, const std::vector<int>& kept_pixels,
+                               int image_width, int image_height, const Eigen::VectorXd& dy_variance,
+                               double significance) {
+  const Eigen::Index pixels = static_cast<Eigen::Index>(kept_pixels.size());
+  TailFactors out;
+  out.factor = Eigen::VectorXd::Ones(pixels);
+  const int w = image_width, h = image_height;
+  if (loo.empty() || dy_variance.size() != pixels || w < 1 || h < 1) return out;
+  // Per image pixel: the sum of its samples' d^2 / Var(dy_i) and their number.
+  std::vector<double> square(static_cast<size_t>(w) * h, 0.0);
+  std::vector<int> used(static_cast<size_t>(w) * h, 0);
+  double m2 = 0, m4 = 0;
+  long count = 0;
+  for (const Eigen::MatrixXf& dy : loo) {
+    if (dy.rows() != pixels) continue;
+    const Eigen::VectorXd lum = (dy.cols() == 3 ? Luminance(dy) : Eigen::VectorXf(dy.col(0))).cast<double>();
+    for (Eigen::Index i = 0; i < pixels; ++i) {
+      const int p = kept_pixels[static_cast<size_t>(i)];
+      const double var = dy_variance[i];
+      if (!(var > 0) || !std::isfinite(var) || !std::isfinite(lum[i]) || p < 0 || p >= w * h) continue;
+      const double q = lum[i] * lum[i] / var;
+      m2 += q;
+      m4 += q * q;
+      ++count;
+      square[static_cast<size_t>(p)] += q;
+      ++used[static_cast<size_t>(p)];
+    }
+    ++out.differences;
+  }
+  for (Eigen::Index i = 0; i < pixels; ++i) {
+    const int p = kept_pixels[static_cast<size_t>(i)];
+    if (p < 0 || p >= w * h) continue;
+    const int u = p % w, v = p / w;
+    double sum = 0;
+    int n = 0;
+    for (int dv = -1; dv <= 1; ++dv)
+      for (int du = -1; du <= 1; ++du) {
+        const int uu = u + du, vv = v + dv;
+        if (uu < 0 || vv < 0 || uu >= w || vv >= h) continue;
+        sum += square[static_cast<size_t>(vv * w + uu)];
+        n += used[static_cast<size_t>(vv * w + uu)];
+      }
+    if (n > 0) out.factor[i] = std::max(1.0, sum / n - significance * std::sqrt(2.0 / n));
+  }
+  if (count > 0 && m2 > 0) out.kurtosis = std::max(1.0, (m4 / count) / ((m2 / count) * (m2 / count)));
+  return out;
+}
+
 }  // namespace umbra

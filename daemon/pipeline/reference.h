@@ -116,4 +116,26 @@ class ReferenceStage {
   double ema_alpha_ = 0;
 };
 
+// Heavy-tailed noise (Monte Carlo light sampling, hot and flickering
+// pixels) has a mean square several times the robust (MAD-based) variance
+// the per-pixel model holds. Per kept pixel, the mean of d^2 / dy_variance
+// over the reference's leave-one-out differences (luminance, as
+// LeaveOneOutFrames scales them) and the pixel's kept 3x3 neighbours (9 x K
+// samples) less `significance` times that mean's standard error for
+// Gaussian noise (sqrt(2 / samples)), at least 1: the factor by which
+// Var(dy_i) understates what reaches the solve. With significance > 0 a
+// pixel whose excess is within the sampling scatter keeps factor 1, so that
+// Gaussian noise is not inflated by the scatter of its own estimate. dy_variance: Var(dy_i) per kept pixel (0 or not finite
+// = unused). kurtosis (optional): of d / sigma over every sample used (3 for
+// Gaussian noise; 3 when nothing was used). An empty `loo` or a size
+// mismatch: all ones.
+struct TailFactors {
+  Eigen::VectorXd factor;  // [kept_pixels], >= 1
+  double kurtosis = 3;
+  int differences = 0;     // leave-one-out frames used
+};
+TailFactors MeasureTailFactors(const std::vector<Eigen::MatrixXf>& loo, const std::vector<int>& kept_pixels,
+                               int image_width, int image_height, const Eigen::VectorXd& dy_variance,
+                               double significance = 0.0);
+
 }  // namespace umbra

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <limits>
+#include <utility>
 
 #include "daemon/pipeline/preprocess.h"
 #include "daemon/pipeline/reference.h"
@@ -37,52 +38,12 @@ int ResidualStage::MeasureNoise(const ReferenceStage& reference) {
   if (!options_.enabled || variance_.size() == 0) return 0;
   const std::vector<Eigen::MatrixXf> loo = reference.LeaveOneOutFrames();
   if (loo.empty()) return 0;
-  const int k_frames = static_cast<int>(loo.size());
-  const Eigen::Index pixels = loo.front().rows();
-  // Per pixel, the mean square of its differences over its variance: the
-  // variance is a robust (MAD-based) scale, and heavy-tailed noise (Monte
-  // Carlo light sampling on the object) has a mean square several times it.
   const Transport& t = model_->transport;
-  const int w = t.image_width, h = t.image_height;
-  std::vector<double> square(static_cast<size_t>(w * h), 0.0);
-  std::vector<int> used(static_cast<size_t>(w * h), 0);
-  double m2 = 0, m4 = 0;
-  long count = 0;
-  for (const Eigen::MatrixXf& dy : loo) {
-    const Eigen::VectorXd lum = LuminanceOf(dy);
-    for (Eigen::Index i = 0; i < pixels; ++i) {
-      const int p = t.kept_pixels[static_cast<size_t>(i)];
-      if (!(variance_[i] > 0) || !std::isfinite(lum[i]) || p < 0 || p >= w * h) continue;
-      const double s = lum[i] * lum[i] / variance_[i];
-      m2 += s;
-      m4 += s * s;
-      ++count;
-      square[static_cast<size_t>(p)] += s;
-      ++used[static_cast<size_t>(p)];
-    }
-  }
-  // Its 3x3 mean (9 pixels x K differences), at least 1, scales each
-  // pixel's variance for this test: where the noise is heavy the region level
-  // rises with it.
-  tail_factor_ = Eigen::VectorXd::Ones(pixels);
-  for (Eigen::Index i = 0; i < pixels; ++i) {
-    const int p = t.kept_pixels[static_cast<size_t>(i)];
-    if (p < 0 || p >= w * h) continue;
-    const int u = p % w, v = p / w;
-    double sum = 0;
-    int n = 0;
-    for (int dv = -1; dv <= 1; ++dv)
-      for (int du = -1; du <= 1; ++du) {
-        const int uu = u + du, vv = v + dv;
-        if (uu < 0 || vv < 0 || uu >= w || vv >= h) continue;
-        sum += square[static_cast<size_t>(vv * w + uu)];
-        n += used[static_cast<size_t>(vv * w + uu)];
-      }
-    if (n > 0) tail_factor_[i] = std::max(1.0, sum / n);
-  }
+  TailFactors tails = MeasureTailFactors(loo, t.kept_pixels, t.image_width, t.image_height, variance_);
+  tail_factor_ = std::move(tails.factor);
   scaled_ = variance_.cwiseProduct(tail_factor_);
-  if (count > 0 && m2 > 0) kurtosis_ = std::max(1.0, (m4 / count) / ((m2 / count) * (m2 / count)));
-  return k_frames;
+  kurtosis_ = tails.kurtosis;
+  return tails.differences;
 }
 
 ResidualCheck ResidualStage::Test(const Eigen::MatrixXf& dy, const Eigen::MatrixXd& dx,

@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <utility>
 
 #include <spdlog/spdlog.h>
@@ -160,6 +161,62 @@ void SolveStage::Fold(const std::vector<std::uint8_t>& ref_valid) {
                        camera_name_, bad.size(), Ms(start));
 }
 
+std::vector<Eigen::MatrixXf> SolveStage::CalibrateClip(std::vector<Eigen::MatrixXf> differences,
+                                                       const std::vector<std::uint8_t>& valid) {
+  clip_bias_.resize(0);
+  const Eigen::Index m = model_->kept_pixels();
+  Eigen::VectorXd removed = Eigen::VectorXd::Zero(m);
+  std::vector<int> count(static_cast<size_t>(m), 0);
+  for (Eigen::MatrixXf& dy : differences) {
+    if (dy.rows() != m || valid.size() != static_cast<size_t>(m)) continue;
+    std::vector<std::uint8_t> usable = valid;
+    int clipped = 0;
+    const Eigen::MatrixXf raw = dy;
+    dy = RightHandSide(raw, Eigen::MatrixXf::Zero(raw.rows(), raw.cols()), 0.0f, &usable, &clipped);
+    for (Eigen::Index i = 0; i < m; ++i) {
+      if (!usable[static_cast<size_t>(i)]) {
+        dy.row(i).setConstant(std::numeric_limits<float>::quiet_NaN());
+      } else if (!folded_.empty() && folded_[static_cast<size_t>(i)]) {
+        continue;
+      } else if (raw.row(i).allFinite()) {
+        removed[i] += static_cast<double>((raw.row(i) - dy.row(i)).mean());
+        ++count[static_cast<size_t>(i)];
+      }
+    }
+  }
+  if (robust_ != RobustMode::kClip || differences.empty()) return differences;
+  const Transport& t = model_->transport;
+  const int w = t.image_width, h = t.image_height;
+  std::vector<double> sum(static_cast<size_t>(std::max(0, w * h)), 0.0);
+  std::vector<int> n(sum.size(), 0);
+  for (Eigen::Index i = 0; i < m; ++i) {
+    const int p = t.kept_pixels[static_cast<size_t>(i)];
+    if (p < 0 || p >= w * h) continue;
+    sum[static_cast<size_t>(p)] = removed[i];
+    n[static_cast<size_t>(p)] = count[static_cast<size_t>(i)];
+  }
+  Eigen::VectorXf bias = Eigen::VectorXf::Zero(m);
+  for (Eigen::Index i = 0; i < m; ++i) {
+    const int p = t.kept_pixels[static_cast<size_t>(i)];
+    if (p < 0 || p >= w * h || (!folded_.empty() && folded_[static_cast<size_t>(i)])) continue;
+    const int u = p % w, v = p / w;
+    double s = 0;
+    int c = 0;
+    for (int dv = -1; dv <= 1; ++dv)
+      for (int du = -1; du <= 1; ++du) {
+        const int uu = u + du, vv = v + dv;
+        if (uu < 0 || vv < 0 || uu >= w || vv >= h) continue;
+        s += sum[static_cast<size_t>(vv * w + uu)];
+        c += n[static_cast<size_t>(vv * w + uu)];
+      }
+    bias[i] = c > 0 ? static_cast<float>(-s / c) : 0.0f;  // what the clip removed is > 0 for bright outliers
+  }
+  for (Eigen::MatrixXf& dy : differences)
+    if (dy.rows() == m) dy.colwise() -= bias;
+  clip_bias_ = std::move(bias);
+  return differences;
+}
+
 Eigen::MatrixXf SolveStage::RightHandSide(const Eigen::MatrixXf& y, const Eigen::MatrixXf& reference, float gain,
                                           std::vector<std::uint8_t>* valid, int* clipped) const {
   Eigen::MatrixXf dy = y - gain * reference;
@@ -168,7 +225,14 @@ Eigen::MatrixXf SolveStage::RightHandSide(const Eigen::MatrixXf& y, const Eigen:
       dy.row(static_cast<Eigen::Index>(i)).setZero();
       (*valid)[i] = 1;
     }
-  if (robust_ == RobustMode::kClip) Clip(&dy, *valid, clipped);
+  if (robust_ == RobustMode::kClip) {
+    Clip(&dy, *valid, clipped);
+    if (clip_bias_.size() == dy.rows())
+      for (Eigen::Index i = 0; i < dy.rows(); ++i) {
+        if (!folded_.empty() && folded_[static_cast<size_t>(i)]) continue;
+        dy.row(i).array() -= clip_bias_[i];
+      }
+  }
   return dy;
 }
 

@@ -81,6 +81,20 @@ class SolveStage {
   // Changes with every Fold and Restore (the model's systems): a
   // BatchedSolve made at another version does not apply.
   std::uint64_t version() const { return version_; }
+  // The clip's expected effect per kept pixel (the mean of what it removes
+  // from noise-only differences, measured on the reference's leave-one-out
+  // differences): subtracted after the clip so that clipping a skewed noise
+  // (Monte Carlo light sampling: rare bright samples) adds no mean offset to
+  // the map. Empty: none. Wrong size: ignored.
+  void SetClipBias(Eigen::VectorXf bias) { clip_bias_ = std::move(bias); }
+  // differences: noise-only differential frames [kept_pixels x C] (the
+  // reference's leave-one-out differences); valid: the pixels usable in all.
+  // With the clip on, measures its bias (the mean of what it removes, per
+  // pixel over its kept 3x3 neighbours and all differences) and keeps it
+  // (SetClipBias). Returns the differences as RightHandSide now makes them
+  // (folded pixels zero, clipped, de-biased; unusable pixels NaN).
+  std::vector<Eigen::MatrixXf> CalibrateClip(std::vector<Eigen::MatrixXf> differences,
+                                             const std::vector<std::uint8_t>& valid);
 
  private:
   void Clip(Eigen::MatrixXf* dy, const std::vector<std::uint8_t>& valid, int* clipped) const;
@@ -92,6 +106,7 @@ class SolveStage {
   RobustMode robust_;
   double robust_sigma_;
   Eigen::VectorXf sigma_;               // sqrt(Var(dy_i)); empty = no robust step
+  Eigen::VectorXf clip_bias_;           // SetClipBias (empty: none)
   std::vector<int> neighbours_;         // [kept_pixels x 8] kept 3x3 neighbours (row-major), -1 = none
   std::vector<std::uint8_t> folded_;
   std::vector<ChannelSystem> original_systems_;  // the unmodified systems while a reduced one is in use

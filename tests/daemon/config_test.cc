@@ -247,7 +247,7 @@ TEST_F(Config, UnknownKeysNameFileLineKeyAndTheAllowedOnes) {
     EXPECT_EQ(e.line(), 6) << e.what();
     EXPECT_EQ(e.key(), "cameras[0].detection.false_alarms") << e.what();
     EXPECT_TRUE(Contains(e.what(), "(allowed: false_alarm, min_texels, smoothing_deg, robust, robust_sigma, calibrate, "
-                                   "min_fit_samples, max_below_bonferroni, null_guard_frames)"))
+                                   "min_fit_samples, max_below_bonferroni, null_guard_frames, tail_factors)"))
         << e.what();
   }
 }
@@ -544,7 +544,7 @@ TEST_F(Config, NoiseKeysReachThePipelineOptionsAndRoundTrip) {
   EXPECT_EQ(defaults.calibration.max_below_bonferroni, 0);  // Bonferroni is the floor
   const DaemonConfig detection = Load(camera + "    detection: {false_alarm: 0.01, robust: irls, robust_sigma: 3, "
                                                "calibrate: false, min_fit_samples: 50, max_below_bonferroni: 0, "
-                                               "null_guard_frames: 7}\n");
+                                               "null_guard_frames: 7, tail_factors: false}\n");
   for (const CameraConfig& d : {detection.cameras[0],
                                 LoadDaemonConfig(Write(DescribeConfig(detection), "again2.yaml")).cameras[0]}) {
     EXPECT_EQ(d.robust, RobustMode::kIrls);
@@ -554,7 +554,9 @@ TEST_F(Config, NoiseKeysReachThePipelineOptionsAndRoundTrip) {
     EXPECT_EQ(d.calibration.min_fit_samples, 50);
     EXPECT_EQ(d.calibration.max_below_bonferroni, 0);
     EXPECT_EQ(d.null_guard_frames, 7);
+    EXPECT_FALSE(d.tail_factors);
   }
+  EXPECT_TRUE(defaults.tail_factors);
 }
 
 TEST_F(Config, DescribeConfigRoundTrips) {

@@ -209,5 +209,116 @@ TEST(PipelineRobust, TenHotPixelsNoLongerStartAnEvent) {
   }
 }
 
+// Skewed, heavy-tailed noise as Monte Carlo light sampling gives it: most
+// samples a little dark, now and then a bright one (zero mean; 0.04 of the
+// time a bright one). Lit pixels only; the shadowed third keeps the
+// world's noise.
+Eigen::MatrixXf SkewedFrame(const World& w, std::uint64_t index) {
+  Random rng(index, 9);
+  Eigen::MatrixXf y(w.scene.size(), 1);
+  for (Eigen::Index i = 0; i < y.rows(); ++i) {
+    const bool lit = w.scene[i] >= 0.3;
+    // A bright sample with probability 0.04 of 25 sigma_g, else -1 sigma_g
+    // (mean 0.04 * 25 - 0.96 * 1.0417 = 0), plus a Gaussian of sigma_g.
+    const double s = w.sigma[i];
+    const double spike = rng.Uniform() < 0.04 ? 25.0 : -1.0417;
+    const double noise = lit ? s * (spike + rng.Gaussian()) : s * testing::HeavyNoise(&rng);
+    y(i, 0) = static_cast<float>(w.scene[i] + noise);
+  }
+  return y;
+}
+
+// The reference's leave-one-out differences measure how far each pixel's mean
+// square exceeds its robust variance: the skewed lit pixels several times,
+// Gaussian pixels not at all (the sampling scatter does not count).
+TEST(PipelineTails, TailFactorsMeasureHeavyNoiseAndLeaveGaussianNoiseAlone) {
+  World w = MakeWorld();
+  const int m = w.model.kept_pixels();
+  ReferenceStage skewed(FixedOptions(), m), gaussian(FixedOptions(), m);
+  Random rng(3, 3);
+  for (int k = 0; k < kReference; ++k) {
+    skewed.Collect(SkewedFrame(w, 100 + k), std::vector<std::uint8_t>(m, 1), 10);
+    Eigen::MatrixXf g(m, 1);
+    for (int i = 0; i < m; ++i) g(i, 0) = static_cast<float>(w.scene[i] + w.sigma[i] * rng.Gaussian());
+    gaussian.Collect(g, std::vector<std::uint8_t>(m, 1), 10);
+  }
+  ASSERT_TRUE(skewed.ready() && gaussian.ready());
+  const Transport& t = w.model.transport;
+  auto factors = [&](const ReferenceStage& r) {
+    return MeasureTailFactors(r.LeaveOneOutFrames(), t.kept_pixels, t.image_width, t.image_height,
+                              r.PixelVariance() * r.DifferenceVarianceFactor(), 2.0);
+  };
+  const TailFactors s = factors(skewed), g = factors(gaussian);
+  EXPECT_EQ(s.differences, kReference);
+  double lit_sum = 0;
+  // Lit pixels away from the shadow's edge (the shadow's robust variance,
+  // shrunk towards the global fit, understates its 6x noise: factors > 1
+  // there are right).
+  int lit = 0, gaussian_ones = 0, gaussian_ones_no_margin = 0;
+  const TailFactors g0 = MeasureTailFactors(gaussian.LeaveOneOutFrames(), t.kept_pixels, t.image_width, t.image_height,
+                                            gaussian.PixelVariance() * gaussian.DifferenceVarianceFactor(), 0.0);
+  for (int i = 0; i < m; ++i) {
+    if (w.scene[i] < 0.3 || (i % kSide) <= kSide / 3 + 1) continue;
+    lit_sum += s.factor[i];
+    ++lit;
+    gaussian_ones += g.factor[i] == 1.0 ? 1 : 0;
+    gaussian_ones_no_margin += g0.factor[i] == 1.0 ? 1 : 0;
+  }
+  std::printf("tail factors on %d lit pixels: skewed noise mean %.2f (kurtosis %.1f); Gaussian noise %d at 1 (%d "
+              "without the margin)\n",
+              lit, lit_sum / lit, s.kurtosis, gaussian_ones, gaussian_ones_no_margin);
+  EXPECT_GT(lit_sum / lit, 3.0);  // the mean square is ~25x the robust variance of the -1 / +25 mixture's body
+  EXPECT_GT(s.kurtosis, 10.0);
+  EXPECT_GT(gaussian_ones, 0.8 * lit);  // (the robust variance itself scatters too: 875 measured)
+  // Without the significance margin the Gaussian pixels' scatter lifts many above 1.
+  EXPECT_LT(gaussian_ones_no_margin, 0.7 * lit);
+}
+
+// Clipping skewed noise (bright outliers cut, the dark body kept) leaves a
+// negative mean in every differential frame, which the map adds up over
+// thousands of pixels into a lasting "blocked" blob. CalibrateClip measures
+// that mean on the reference's differences and RightHandSide removes it.
+TEST(PipelineTails, CalibrateClipRemovesTheClipsMeanOffsetOnSkewedNoise) {
+  World w = MakeWorld();
+  const int m = w.model.kept_pixels();
+  Stages stages(&w, RobustMode::kClip);
+  for (int k = 0; k < kReference; ++k)
+    stages.reference.Collect(SkewedFrame(w, 200 + k), std::vector<std::uint8_t>(m, 1), 10);
+  ASSERT_TRUE(stages.reference.ready());
+  stages.Finish();
+  auto mean_dy = [&](int frames) {
+    double sum = 0;
+    long n = 0;
+    for (int f = 0; f < frames; ++f) {
+      std::vector<std::uint8_t> valid(static_cast<size_t>(m), 1);
+      int clipped = 0;
+      const Eigen::MatrixXf dy = stages.solve.RightHandSide(SkewedFrame(w, 5000 + f), stages.reference.reference(), 1.0f,
+                                                            &valid, &clipped);
+      for (int i = 0; i < m; ++i)
+        if (w.scene[i] >= 0.3) sum += dy(i, 0) / w.sigma[i], ++n;
+    }
+    return sum / n;  // in units of the lit pixels' Gaussian sigma
+  };
+  const double before = mean_dy(40);
+  const std::vector<Eigen::MatrixXf> cleaned =
+      stages.solve.CalibrateClip(stages.reference.LeaveOneOutFrames(), stages.reference.base_valid());
+  ASSERT_EQ(static_cast<int>(cleaned.size()), kReference);
+  const double after = mean_dy(40);
+  std::printf("mean of the clipped dy on lit pixels: %.3f sigma before, %.3f after CalibrateClip\n", before, after);
+  EXPECT_LT(before, -0.3);  // the clip's offset is real
+  EXPECT_LT(std::abs(after), 0.3 * std::abs(before));
+  // Without the clip there is nothing to remove.
+  Stages plain(&w, RobustMode::kNone);
+  for (int k = 0; k < kReference; ++k) plain.reference.Collect(SkewedFrame(w, 200 + k), std::vector<std::uint8_t>(m, 1), 10);
+  plain.Finish();
+  const std::vector<Eigen::MatrixXf> raw = plain.solve.CalibrateClip(plain.reference.LeaveOneOutFrames(), plain.reference.base_valid());
+  ASSERT_EQ(static_cast<int>(raw.size()), kReference);
+  std::vector<std::uint8_t> valid(static_cast<size_t>(m), 1);
+  int clipped = 0;
+  const Eigen::MatrixXf y = SkewedFrame(w, 9);
+  EXPECT_EQ(plain.solve.RightHandSide(y, plain.reference.reference(), 1.0f, &valid, &clipped),
+            y - plain.reference.reference());
+}
+
 }  // namespace
 }  // namespace umbra
