@@ -36,8 +36,10 @@ PY
 run null_1e-3 scenes/eval/null_1e-3.yaml out/eval/null200
 run null_1e-2 scenes/eval/null_1e-2.yaml out/eval/null200
 run distant_walk scenes/eval/distant_walk.yaml out/eval/distant_walk
+run distant_walk_wide scenes/eval/distant_walk_wide.yaml out/eval/distant_walk_wide
 run defects_static_25 out/demo/demo.model out/eval/defects_static_25
 run defects_static_30 out/demo/demo.model out/eval/defects_static_30
+run defects_walk_30 out/demo/demo.model out/eval/defects_walk_30
 run walk out/demo/demo.model recordings/demo/walk
 run static out/demo/demo.model recordings/demo/static
 run near_box scenes/eval/near_box.yaml out/eval/near_box

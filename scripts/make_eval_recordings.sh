@@ -6,11 +6,13 @@
 #                      EXR, no sensor noise (Monte Carlo noise only);
 #   distant_walk       5 empty frames, then a distant occluder walking the
 #                      horizon 0-110 deg, one frame per position, same renderer;
+#   distant_walk_wide  the same with a 30 deg wide, 0-45 deg high, opaque occluder;
 #   near_box           5 empty frames, then a 15 cm box in view 0.45 m behind
 #                      the bunny (a change in the scene: one unexplained_change);
 #   defects_static_25  1000 static 8-bit sRGB frames with shot and read noise,
 #   defects_static_30  1% PRNU, 10 hot pixels and 2% 100 Hz flicker, at 25 and
-#                      30 fps (the flicker beats at 10 Hz against 30 fps).
+#                      30 fps (the flicker beats at 10 Hz against 30 fps);
+#   defects_walk_30    the demo walk through that camera at 30 fps.
 # Each is skipped when its recording.yaml exists. On the 2-core machine the
 # path-traced ones take about 7 s a frame when the machine is otherwise idle.
 # Then: bash scripts/eval_detector.sh
@@ -31,8 +33,10 @@ render() {  # NAME ARGS...
 PT=(--spp 512 --max-bounces 4 --width 128 --exposure 1.2 --photons-per-unit 0 --read-noise 0 --vignetting 0 --linear)
 render null200 "${PT[@]}" --seed 1000
 render distant_walk "${PT[@]}" --seed 5000
+render distant_walk_wide "${PT[@]}" --seed 6000
 render near_box "${PT[@]}" --seed 7000
 CAM=(--spp 64 --max-bounces 3 --seed 7 --width 256 --exposure 1.2 --photons-per-unit 2500 --read-noise 0.004
      --vignetting 0 --bits 8 --prnu 0.01 --hot-pixels 10 --flicker-depth 0.02 --flicker-hz 100 --exposure-time 0.004)
 render defects_static_25 "${CAM[@]}"
 render defects_static_30 "${CAM[@]}"
+render defects_walk_30 "${CAM[@]}"

@@ -8,6 +8,7 @@
 #include <utility>
 
 #include "daemon/pipeline/preprocess.h"
+#include "estimator/neighbourhood.h"
 #include "estimator/null_calibration.h"
 
 namespace umbra {
@@ -179,8 +180,7 @@ TailFactors MeasureTailFactors(const std::vector<Eigen::MatrixXf>& loo, const st
   const int w = image_width, h = image_height;
   if (loo.empty() || dy_variance.size() != pixels || w < 1 || h < 1) return out;
   // Per image pixel: the sum of its samples' d^2 / Var(dy_i) and their number.
-  std::vector<double> square(static_cast<size_t>(w) * h, 0.0);
-  std::vector<int> used(static_cast<size_t>(w) * h, 0);
+  std::vector<double> square(static_cast<size_t>(w) * h, 0.0), used(square.size(), 0.0);
   double m2 = 0, m4 = 0;
   long count = 0;
   for (const Eigen::MatrixXf& dy : loo) {
@@ -195,24 +195,18 @@ TailFactors MeasureTailFactors(const std::vector<Eigen::MatrixXf>& loo, const st
       m4 += q * q;
       ++count;
       square[static_cast<size_t>(p)] += q;
-      ++used[static_cast<size_t>(p)];
+      used[static_cast<size_t>(p)] += 1;
     }
     ++out.differences;
   }
+  std::vector<double> square_sum, used_sum;
+  BoxSum3x3(square, used, w, h, &square_sum, &used_sum);
   for (Eigen::Index i = 0; i < pixels; ++i) {
     const int p = kept_pixels[static_cast<size_t>(i)];
     if (p < 0 || p >= w * h) continue;
-    const int u = p % w, v = p / w;
-    double sum = 0;
-    int n = 0;
-    for (int dv = -1; dv <= 1; ++dv)
-      for (int du = -1; du <= 1; ++du) {
-        const int uu = u + du, vv = v + dv;
-        if (uu < 0 || vv < 0 || uu >= w || vv >= h) continue;
-        sum += square[static_cast<size_t>(vv * w + uu)];
-        n += used[static_cast<size_t>(vv * w + uu)];
-      }
-    if (n > 0) out.factor[i] = std::max(1.0, sum / n - significance * std::sqrt(2.0 / n));
+    const double n = used_sum[static_cast<size_t>(p)];
+    if (n > 0)
+      out.factor[i] = std::max(1.0, square_sum[static_cast<size_t>(p)] / n - significance * std::sqrt(2.0 / n));
   }
   if (count > 0 && m2 > 0) out.kurtosis = std::max(1.0, (m4 / count) / ((m2 / count) * (m2 / count)));
   return out;

@@ -11,6 +11,7 @@
 
 #include "daemon/logging.h"
 #include "daemon/pipeline/preprocess.h"
+#include "estimator/neighbourhood.h"
 #include "estimator/robust.h"
 
 namespace umbra {
@@ -187,29 +188,22 @@ std::vector<Eigen::MatrixXf> SolveStage::CalibrateClip(std::vector<Eigen::Matrix
   if (robust_ != RobustMode::kClip || differences.empty()) return differences;
   const Transport& t = model_->transport;
   const int w = t.image_width, h = t.image_height;
-  std::vector<double> sum(static_cast<size_t>(std::max(0, w * h)), 0.0);
-  std::vector<int> n(sum.size(), 0);
+  std::vector<double> sum(static_cast<size_t>(std::max(0, w * h)), 0.0), n(sum.size(), 0.0);
   for (Eigen::Index i = 0; i < m; ++i) {
     const int p = t.kept_pixels[static_cast<size_t>(i)];
     if (p < 0 || p >= w * h) continue;
     sum[static_cast<size_t>(p)] = removed[i];
     n[static_cast<size_t>(p)] = count[static_cast<size_t>(i)];
   }
+  std::vector<double> sum3, n3;
+  BoxSum3x3(sum, n, w, h, &sum3, &n3);
   Eigen::VectorXf bias = Eigen::VectorXf::Zero(m);
   for (Eigen::Index i = 0; i < m; ++i) {
     const int p = t.kept_pixels[static_cast<size_t>(i)];
     if (p < 0 || p >= w * h || (!folded_.empty() && folded_[static_cast<size_t>(i)])) continue;
-    const int u = p % w, v = p / w;
-    double s = 0;
-    int c = 0;
-    for (int dv = -1; dv <= 1; ++dv)
-      for (int du = -1; du <= 1; ++du) {
-        const int uu = u + du, vv = v + dv;
-        if (uu < 0 || vv < 0 || uu >= w || vv >= h) continue;
-        s += sum[static_cast<size_t>(vv * w + uu)];
-        c += n[static_cast<size_t>(vv * w + uu)];
-      }
-    bias[i] = c > 0 ? static_cast<float>(-s / c) : 0.0f;  // what the clip removed is > 0 for bright outliers
+    const double c = n3[static_cast<size_t>(p)];
+    // What the clip removed is > 0 for bright outliers: the offset is its negative.
+    bias[i] = c > 0 ? static_cast<float>(-sum3[static_cast<size_t>(p)] / c) : 0.0f;
   }
   for (Eigen::MatrixXf& dy : differences)
     if (dy.rows() == m) dy.colwise() -= bias;

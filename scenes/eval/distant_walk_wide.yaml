@@ -1,0 +1,15 @@
+# The stronger distant occluder (out/eval/distant_walk_wide: 30 deg wide,
+# 0-45 deg high, opaque) walking the horizon 0-110 deg, one frame per
+# position, after a 5-frame reference; the settings of the false-alarm check.
+state_dir: ../../out/eval/state
+defaults:
+  scene: ../demo/scene.yaml
+  model: ../../out/demo/demo.model
+  reference: {policy: fixed, frames: 5}
+  filter: {kind: none}
+  detection: {false_alarm: 1.0e-3}
+  events: {min_frames: 1}
+  maps: {write: none}
+cameras:
+  - name: distant
+    source: ../../out/eval/distant_walk_wide
