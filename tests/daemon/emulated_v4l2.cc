@@ -85,7 +85,11 @@ EmulatedV4l2Device::EmulatedV4l2Device(EmulatedV4l2Config config) : config_(std:
 
 EmulatedV4l2Device::~EmulatedV4l2Device() = default;
 
-void EmulatedV4l2Device::Log(const std::string& entry) { log_.push_back(entry); }
+void EmulatedV4l2Device::Log(const std::string& entry) {
+  if (config_.max_log_entries == 0) return;
+  if (log_.size() >= config_.max_log_entries) log_.erase(log_.begin(), log_.begin() + static_cast<long>(log_.size() / 2));
+  log_.push_back(entry);
+}
 
 int EmulatedV4l2Device::Fail(int error, const std::string& entry) {
   Log(entry + " -> " + ErrName(error));

@@ -115,6 +115,7 @@ struct EmulatedV4l2Config {
   EmulatedFrameGenerator generator = DefaultEmulatedFrame;
   std::map<std::uint64_t, EmulatedFrameBehaviour> script;
   double start_time_s = 1000.0;  // timestamp of frame 0
+  size_t max_log_entries = SIZE_MAX;  // ioctl_log() keeps the newest this many (a soak's millions of DQBUFs otherwise fill memory)
 };
 
 class EmulatedV4l2Device final : public V4l2Device {

@@ -3,10 +3,19 @@
 // emulated device (tests/daemon/emulated_v4l2.h) fed with frames of the
 // bundled static recording. Expected: camera_lost, then camera_found, then
 // frames solved again against a rebuilt reference; no occluder event.
+#include <algorithm>
 #include <atomic>
+#include <chrono>
+#include <cstdlib>
+#include <cstring>
+#include <fstream>
+#include <memory>
 #include <filesystem>
 #include <string>
 #include <vector>
+
+#include <malloc.h>
+#include <unistd.h>
 
 #include <gtest/gtest.h>
 #include <opencv2/imgcodecs.hpp>
@@ -51,28 +60,37 @@ std::string KindString(const std::vector<FrameResult::Kind>& kinds) {
   return s;
 }
 
-TEST(UmbradV4l2, UnplugAndReplugGiveCameraLostThenFoundAndFramesResume) {
-  UMBRA_REQUIRE_ASSET(bunny, "bunny.ply");
-  const fs::path dir = testing::ScratchDir("umbrad_v4l2");
-  const fs::path model_path = dir / "demo.model";
-  ASSERT_EQ(RunUmbra({"umbra", "build", (testing::SourceDir() / "scenes/demo/scene.yaml").string(), "-o",
-                      model_path.string(), "-q"}),
-            0);
-  // The static recording's frames (256 x 256 8-bit grey), in turn.
-  std::vector<cv::Mat> frames;
+// The demo model, built once per test binary run.
+fs::path DemoModel() {
+  static const fs::path path = [] {
+    const fs::path dir = testing::ScratchDir("umbrad_v4l2");
+    const fs::path model_path = dir / "demo.model";
+    EXPECT_EQ(RunUmbra({"umbra", "build", (testing::SourceDir() / "scenes/demo/scene.yaml").string(), "-o",
+                        model_path.string(), "-q"}),
+              0);
+    return model_path;
+  }();
+  return path;
+}
+
+// A 256 x 256 GREY camera showing the static recording's frames in turn,
+// unplugged instead of delivering each frame in `unplug_at` (open then fails
+// twice before the device is back).
+EmulatedV4l2Config StaticCamera(const std::vector<std::uint64_t>& unplug_at) {
+  auto frames = std::make_shared<std::vector<cv::Mat>>();
   for (int i = 0; i < 30; ++i) {
     char name[32];
     std::snprintf(name, sizeof name, "frame_%05d.png", i);
-    frames.push_back(cv::imread((testing::SourceDir() / "recordings/demo/static" / name).string(),
-                                cv::IMREAD_UNCHANGED));
-    ASSERT_EQ(frames.back().type(), CV_8UC1) << name;
+    frames->push_back(cv::imread((testing::SourceDir() / "recordings/demo/static" / name).string(),
+                                 cv::IMREAD_UNCHANGED));
+    EXPECT_EQ(frames->back().type(), CV_8UC1) << name;
   }
   EmulatedV4l2Config device;
   device.formats = {{V4L2_PIX_FMT_GREY, {{256, 256}}, ""}};
   device.frame_rates = {25};
   device.controls = TypicalUvcControls();
-  device.generator = [&frames](const EmulatedFrameInfo& info) {
-    const cv::Mat& f = frames[info.index % frames.size()];
+  device.generator = [frames](const EmulatedFrameInfo& info) {
+    const cv::Mat& f = (*frames)[info.index % frames->size()];
     std::vector<std::uint8_t> bytes(static_cast<size_t>(info.bytesperline) * info.height, 0);
     for (int v = 0; v < info.height; ++v)
       std::memcpy(bytes.data() + static_cast<size_t>(v) * info.bytesperline, f.ptr(v), info.width);
@@ -81,8 +99,11 @@ TEST(UmbradV4l2, UnplugAndReplugGiveCameraLostThenFoundAndFramesResume) {
   EmulatedFrameBehaviour unplug;
   unplug.unplug = true;
   unplug.replug_after_opens = 2;
-  device.script[25] = unplug;
+  for (std::uint64_t n : unplug_at) device.script[n] = unplug;
+  return device;
+}
 
+CameraConfig EmulatedCameraConfig() {
   CameraConfig camera;
   camera.name = "emulated";
   camera.source = "v4l2:/dev/video0";
@@ -94,8 +115,32 @@ TEST(UmbradV4l2, UnplugAndReplugGiveCameraLostThenFoundAndFramesResume) {
   camera.v4l2.controls = {{"exposure_time_absolute", 0, 150}, {"gain", 0, 0}};
   camera.v4l2.reconnect_initial_s = 0.01;
   camera.v4l2.reconnect_max_s = 0.05;
+  return camera;
+}
+
+// Resident set size of this process, bytes (Linux /proc/self/statm).
+double ResidentBytes() {
+  std::ifstream statm("/proc/self/statm");
+  double pages = 0, resident = 0;
+  statm >> pages >> resident;
+  return resident * static_cast<double>(sysconf(_SC_PAGESIZE));
+}
+
+// Heap bytes in use (glibc mallinfo2: every arena's allocated chunks plus
+// mmapped ones): what a leak grows. The resident size also moves by what the
+// allocator keeps or returns (tens of MB at a time, either way, as large
+// buffers are freed and made again on each new reference).
+double HeapInUseBytes() {
+  const struct mallinfo2 m = mallinfo2();
+  return static_cast<double>(m.uordblks) + static_cast<double>(m.hblkhd);
+}
+
+TEST(UmbradV4l2, UnplugAndReplugGiveCameraLostThenFoundAndFramesResume) {
+  UMBRA_REQUIRE_ASSET(bunny, "bunny.ply");
+  const fs::path model_path = DemoModel();
+  const CameraConfig camera = EmulatedCameraConfig();
   std::unique_ptr<FrameSource> source =
-      OpenV4l2Source(camera, std::make_unique<EmulatedV4l2Device>(device));
+      OpenV4l2Source(camera, std::make_unique<EmulatedV4l2Device>(StaticCamera({25})));
   std::atomic<bool> stop{false};
   CountingSink sink(60, &stop);
   ASSERT_EQ(RunCamera(camera, LoadModel(model_path.string()), source.get(), &sink, stop), 0);
@@ -117,6 +162,104 @@ TEST(UmbradV4l2, UnplugAndReplugGiveCameraLostThenFoundAndFramesResume) {
   // The controls were applied again on the reopened device.
   const std::string describe = source->Describe();
   EXPECT_NE(describe.find("exposure_time_absolute"), std::string::npos) << describe;
+}
+
+// Unplug and replug, again and again (UMBRA_SOAK_CYCLES times, default 3;
+// scripts/soak.sh runs 100): every camera_lost is followed by its
+// camera_found, one reconnect per cycle, no other event, frames solved
+// after the last return, and (from 20 cycles on) the heap in use at
+// comparable moments does not grow from the first half to the second.
+TEST(UmbradV4l2, RepeatedUnplugCyclesEachEndInCameraFound) {
+  UMBRA_REQUIRE_ASSET(bunny, "bunny.ply");
+  const char* env = std::getenv("UMBRA_SOAK_CYCLES");
+  const int cycles = env ? std::max(1, std::atoi(env)) : 3;
+  // Device frames between unplugs: the emulated device is not paced and the
+  // pipeline takes the newest frame, so this leaves it time for a new
+  // reference (10 frames) and frames solved after it in every cycle.
+  constexpr int kPeriod = 5000;
+  std::vector<std::uint64_t> unplug_at;
+  for (int k = 0; k < cycles; ++k) unplug_at.push_back(25 + static_cast<std::uint64_t>(k) * kPeriod);
+  const CameraConfig camera = EmulatedCameraConfig();
+  EmulatedV4l2Config device = StaticCamera(unplug_at);
+  device.max_log_entries = 1000;  // the device's own record of every ioctl is not the daemon's memory
+  std::unique_ptr<FrameSource> source = OpenV4l2Source(camera, std::make_unique<EmulatedV4l2Device>(device));
+  std::atomic<bool> stop{false};
+  // Stops after the last camera_found and some solved frames after it.
+  class CycleSink final : public EventSink {
+   public:
+    CycleSink(int cycles, std::atomic<bool>* stop) : cycles_(cycles), stop_(stop) {}
+    void OnEvent(const DaemonEvent& e) override {
+      types.push_back(e.type);
+      // The heap at each loss after frames were solved on the cycle's own
+      // reference: one state of the pipeline (reference folded), comparable
+      // from cycle to cycle.
+      if (e.type == "camera_lost" && solved_in_cycle.size() > static_cast<size_t>(found) &&
+          solved_in_cycle[static_cast<size_t>(found)] > 0)
+        heap_at_loss.push_back(HeapInUseBytes());
+      if (e.type == "camera_found") {
+        ++found;
+        // Memory after the first return, half way (allocator pools warmed up) and at the end.
+        if (found == 1 || found == std::max(1, cycles_ / 2) || found == cycles_) rss_at_found.push_back(ResidentBytes());
+      }
+    }
+    void OnFrame(const FrameResult& r, const PipelineView&) override {
+      if (r.kind != FrameResult::Kind::kSolved) return;
+      if (solved_in_cycle.size() <= static_cast<size_t>(found)) solved_in_cycle.resize(static_cast<size_t>(found) + 1, 0);
+      ++solved_in_cycle[static_cast<size_t>(found)];
+      if (found == cycles_ && ++solved_after_last_ >= 5) *stop_ = true;
+    }
+    std::vector<int> solved_in_cycle;  // frames solved before the first return, after each
+    std::vector<std::string> types;
+    std::vector<double> rss_at_found, heap_at_loss;
+    int found = 0;
+
+   private:
+    int cycles_;
+    int solved_after_last_ = 0;
+    std::atomic<bool>* stop_;
+  } sink(cycles, &stop);
+  const auto start = std::chrono::steady_clock::now();
+  ASSERT_EQ(RunCamera(camera, LoadModel(DemoModel().string()), source.get(), &sink, stop), 0);
+  const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  ASSERT_EQ(static_cast<int>(sink.types.size()), 2 * cycles);
+  for (int k = 0; k < cycles; ++k) {
+    EXPECT_EQ(sink.types[2 * k], "camera_lost") << "cycle " << k;
+    EXPECT_EQ(sink.types[2 * k + 1], "camera_found") << "cycle " << k;
+  }
+  EXPECT_EQ(source->reconnects(), cycles);
+  // Frames were solved after the last return (the run stops on them); how
+  // many cycles got a new reference and solved frames depends on the
+  // machine's speed (the emulated device is not paced), so it is reported.
+  ASSERT_EQ(static_cast<int>(sink.solved_in_cycle.size()), cycles + 1);
+  EXPECT_GE(sink.solved_in_cycle.back(), 5);
+  const auto cycles_solved = std::count_if(sink.solved_in_cycle.begin() + 1, sink.solved_in_cycle.end(),
+                                           [](int n) { return n > 0; });
+  ASSERT_GE(sink.rss_at_found.size(), 1u);
+  const size_t half = sink.rss_at_found.size() > 2 ? 1 : 0;
+  // Median heap at the comparable losses of the first and of the second half.
+  auto median = [](std::vector<double> v) {
+    std::nth_element(v.begin(), v.begin() + static_cast<long>(v.size() / 2), v.end());
+    return v[v.size() / 2];
+  };
+  const size_t losses = sink.heap_at_loss.size();
+  const double heap_growth_mb =
+      losses >= 4 ? (median({sink.heap_at_loss.begin() + static_cast<long>(losses / 2), sink.heap_at_loss.end()}) -
+                     median({sink.heap_at_loss.begin(), sink.heap_at_loss.begin() + static_cast<long>(losses / 2)})) /
+                        1e6
+                  : 0.0;
+  std::printf("%d unplug cycles in %.1f s (%ld of them with frames solved on a new reference): every camera_lost "
+              "matched by a camera_found; heap in use at those cycles' losses: median %+.2f MB from the first half "
+              "to the second (%zu losses); resident %.1f MB at the first return, %+.1f at half way, %+.1f at the "
+              "last\n",
+              cycles, seconds, static_cast<long>(cycles_solved), heap_growth_mb, losses,
+              sink.rss_at_found.front() / 1e6, (sink.rss_at_found[half] - sink.rss_at_found.front()) / 1e6,
+              (sink.rss_at_found.back() - sink.rss_at_found[half]) / 1e6);
+  // The memory criterion is the soak's (scripts/soak.sh, 100 cycles); a few
+  // cycles are too few to tell a leak from the allocator's working set.
+  if (cycles >= 20) {
+    EXPECT_GE(losses, 8u) << "too few comparable cycles to tell";
+    EXPECT_LT(heap_growth_mb, 1.0) << "heap in use grows with the unplug cycles";
+  }
 }
 
 }  // namespace
