@@ -4,13 +4,14 @@
 #      (default 100) through the daemon's pipeline (umbrad_v4l2_test
 #      RepeatedUnplugCyclesEachEndInCameraFound): every camera_lost matched
 #      by a camera_found, resident memory from half way to the end < 1 MB.
-#   2. replay: recordings/demo/walk looped to FRAMES frames (default 10^6)
-#      through `umbra replay` (batched, no map files), its resident memory
-#      sampled every 2 s, and the per-frame time of the first and last tenth
-#      of the frames compared (frames.csv total_ms).
+#   2. replay: umbrad itself on recordings/demo/walk in a loop (`loop: true`,
+#      as fast as it goes, no map files) until FRAMES frames (default 10^6),
+#      its resident memory and status.json's whole-frame p50/p99 sampled
+#      every 2 s and compared early and late. (`umbra replay` keeps every
+#      frame's record for its summary, about 0.8 KB a frame: not a soak.)
 #   scripts/soak.sh [unplug [CYCLES]] [replay [FRAMES]]    (default: both)
-# After scripts/setup.sh. The replay of 10^6 frames takes about 1.5-2 h on the
-# 2-core machine (it runs at 150-250 frames/s).
+# After scripts/setup.sh. 10^6 frames take about 45 min on the idle 2-core
+# machine (about 390 frames/s).
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 cd "$ROOT"
@@ -30,55 +31,52 @@ unplug() {
 }
 
 replay() {
-  local frames=$1 rec="$OUT/walk$1"
+  local frames=$1
   [[ -f out/demo/demo.model ]] || { mkdir -p out/demo; $U build scenes/demo/scene.yaml -o out/demo/demo.model -q; }
-  if [[ ! -f "$rec/recording.yaml" ]]; then
-    python3 - "$ROOT/recordings/demo/walk" "$rec" "$frames" <<'PY'
-import os, sys
-src, dst, n = sys.argv[1], sys.argv[2], int(sys.argv[3])
-os.makedirs(dst, exist_ok=True)
-for i in range(n):
-    link = os.path.join(dst, "frame_%07d.png" % i)
-    if not os.path.lexists(link):
-        os.symlink(os.path.join(src, "frame_%05d.png" % (i % 175)), link)
-with open(os.path.join(dst, "recording.yaml"), "w") as f:
-    f.write(f"# recordings/demo/walk looped to {n} frames (scripts/soak.sh)\nfps: 25\n"
-            f"start_time: \"2026-06-01T12:00:00Z\"\nframes: {{pattern: \"frame_%07d.png\", count: {n}}}\n"
-            "encoding: srgb\nbit_depth: 8\n")
-PY
-  fi
-  echo "[soak] replay: $frames frames ($(nproc) cores, load $(cut -d' ' -f1-3 /proc/loadavg))"
-  rm -rf "$OUT/replay"
-  $U replay scenes/bench/replay.yaml "$rec" --out "$OUT/replay" > "$OUT/replay.log" 2>&1 &
-  local pid=$! start=$SECONDS
-  : > "$OUT/rss.csv"
+  rm -rf "$OUT/state" && mkdir -p "$OUT/state"
+  cat > "$OUT/umbrad.yaml" <<YAML
+# scripts/soak.sh: umbrad on recordings/demo/walk in a loop, as fast as it goes, no map files
+state_dir: $ROOT/$OUT/state
+defaults:
+  scene: $ROOT/scenes/demo/scene.yaml
+  model: $ROOT/out/demo/demo.model
+  maps: {write: none}
+  status: {interval_s: 1}
+cameras:
+  - name: soak
+    source: $ROOT/recordings/demo/walk
+    realtime: false
+    loop: true
+YAML
+  echo "[soak] replay: umbrad, $frames frames ($(nproc) cores, load $(cut -d' ' -f1-3 /proc/loadavg))"
+  build/daemon/umbrad --config "$OUT/umbrad.yaml" > "$OUT/umbrad.log" 2>&1 &
+  local pid=$! start=$SECONDS stopping=0
+  : > "$OUT/samples.csv"
   while kill -0 "$pid" 2> /dev/null; do
-    rss=$(awk '/^VmRSS/ {print $2}' "/proc/$pid/status" 2> /dev/null || true)
-    [[ -n "$rss" ]] && echo "$((SECONDS - start)),$rss" >> "$OUT/rss.csv"
     sleep 2
+    rss=$(awk '/^VmRSS/ {print $2}' "/proc/$pid/status" 2> /dev/null || true)
+    line=$(python3 -c "import json,sys; s=json.load(open(sys.argv[1])); print(s['frames_in'], s['frame_ms_p50'], s['frame_ms_p99'], s['events'])" \
+      "$OUT/state/soak/status.json" 2> /dev/null || true)
+    [[ -n "$rss" && -n "$line" ]] && echo "$((SECONDS - start)) $rss $line" >> "$OUT/samples.csv"
+    if [[ -n "$line" ]] && ((stopping == 0 && ${line%% *} >= frames)); then kill -TERM "$pid"; stopping=1; fi
   done
-  wait "$pid" || { tail -5 "$OUT/replay.log"; echo "[soak] replay: FAILED"; return 1; }
-  python3 - "$OUT/rss.csv" "$OUT/replay/frames.csv" "$OUT/replay/summary.json" <<'PY'
-import csv, json, sys
-samples = [tuple(map(int, l.split(","))) for l in open(sys.argv[1]) if "," in l]
-rss = [kb / 1024 for _, kb in samples]
-rows = [float(r["total_ms"]) for r in csv.DictReader(open(sys.argv[2])) if r["kind"] == "solved"]
-s = json.load(open(sys.argv[3]))
-def pct(v, q):
-    v = sorted(v)
-    return v[min(len(v) - 1, int(q * len(v)))] if v else float("nan")
-tenth = max(1, len(rows) // 10)
-first, last = rows[:tenth], rows[-tenth:]
-# The trend after the start-up (model load, noise set-up, the first batches): from the first
-# sample past a tenth of the run, and at least 30 s in, to the last.
-duration = samples[-1][0] if samples else 0
-warm = [kb / 1024 for t, kb in samples if t >= max(30, duration / 10)]
-trend = (f"{warm[-1] - warm[0]:+.2f} MB from {max(30, duration // 10)} s to the end ({duration} s)"
-         if len(warm) >= 2 else "the run is too short for a trend")
-print(f"[soak] replay: {s['solved']} frames solved at {s['fps']} frames/s, {s['events']} events; resident memory "
-      f"{max(rss):.1f} MB peak, {trend}; "
-      f"per-frame time p50/p99 {pct(first, .5):.2f}/{pct(first, .99):.2f} ms in the first tenth, "
-      f"{pct(last, .5):.2f}/{pct(last, .99):.2f} ms in the last")
+  wait "$pid" || { tail -5 "$OUT/umbrad.log"; echo "[soak] replay: umbrad exited non-zero"; return 1; }
+  python3 - "$OUT/samples.csv" <<'PY'
+import sys
+rows = [l.split() for l in open(sys.argv[1]) if l.strip()]
+t = [int(r[0]) for r in rows]; rss = [int(r[1]) / 1024 for r in rows]; n = [int(r[2]) for r in rows]
+p50 = [float(r[3]) for r in rows]; p99 = [float(r[4]) for r in rows]; ev = [int(r[5]) for r in rows]
+if len(rows) < 4: sys.exit("[soak] replay: too few samples")
+# After the start-up (model load, noise set-up, allocator pools): from the first sample
+# past a tenth of the run, and at least 30 s in, to the last.
+warm = [i for i in range(len(t)) if t[i] >= max(30, t[-1] / 10)] or list(range(len(t)))
+tenth = max(1, len(warm) // 10)
+head, tail = warm[:tenth], warm[-tenth:]
+mean = lambda v, idx: sum(v[i] for i in idx) / len(idx)
+print(f"[soak] replay: {n[-1]} frames in {t[-1]} s ({n[-1] / max(1, t[-1]):.0f} frames/s), {ev[-1]} event lines; "
+      f"resident memory {rss[warm[0]]:.1f} MB at {t[warm[0]]} s, {rss[-1]:.1f} MB at the end ({rss[-1] - rss[warm[0]]:+.2f} MB), "
+      f"peak {max(rss):.1f} MB; whole-frame time p50/p99 (status.json, recent frames) {mean(p50, head):.2f}/{mean(p99, head):.2f} ms "
+      f"early, {mean(p50, tail):.2f}/{mean(p99, tail):.2f} ms late")
 PY
 }
 

@@ -221,11 +221,7 @@ Eigen::MatrixXf SolveStage::RightHandSide(const Eigen::MatrixXf& y, const Eigen:
     }
   if (robust_ == RobustMode::kClip) {
     Clip(&dy, *valid, clipped);
-    if (clip_bias_.size() == dy.rows())
-      for (Eigen::Index i = 0; i < dy.rows(); ++i) {
-        if (!folded_.empty() && folded_[static_cast<size_t>(i)]) continue;
-        dy.row(i).array() -= clip_bias_[i];
-      }
+    if (clip_bias_.size() == dy.rows()) dy.colwise() -= clip_bias_;  // (0 at folded pixels: they stay 0)
   }
   return dy;
 }
