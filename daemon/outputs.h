@@ -386,8 +386,15 @@ struct StatusSnapshot {
   std::string last_event;  // a line from EventToJson (embedded as an object), or "" (null)
   // The MQTT publisher's {"connected":B,"queue_depth":N,"dropped":N} (embedded as "mqtt"), or "" (no key).
   std::string mqtt_json;
+  // The whole process's memory (all cameras): resident set size, and the heap
+  // in use (glibc mallinfo2: allocated chunks plus mmapped ones; what a leak
+  // grows, where the resident size also moves with what the allocator keeps).
+  double resident_mb = 0, heap_in_use_mb = 0;
   double updated_wall_time = 0;  // seconds since the Unix epoch
 };
+
+// This process's resident set size and heap in use, MB (0 where unknown).
+void ProcessMemory(double* resident_mb, double* heap_in_use_mb);
 
 // The snapshot as a JSON object (keys = the field names, plus "updated" as
 // ISO 8601 UTC); non-finite numbers are null.

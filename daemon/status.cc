@@ -2,6 +2,7 @@
 #include "daemon/outputs.h"
 
 #include <fcntl.h>
+#include <malloc.h>
 #include <signal.h>
 #include <spawn.h>
 #include <sys/stat.h>
@@ -41,6 +42,17 @@ namespace fs = std::filesystem;
 // Status
 // ---------------------------------------------------------------------------
 
+void ProcessMemory(double* resident_mb, double* heap_in_use_mb) {
+  *resident_mb = *heap_in_use_mb = 0;
+  if (std::FILE* f = std::fopen("/proc/self/statm", "r")) {
+    long pages = 0, resident = 0;
+    if (std::fscanf(f, "%ld %ld", &pages, &resident) == 2) *resident_mb = resident * double(sysconf(_SC_PAGESIZE)) / 1e6;
+    std::fclose(f);
+  }
+  const struct mallinfo2 m = mallinfo2();
+  *heap_in_use_mb = (static_cast<double>(m.uordblks) + static_cast<double>(m.hblkhd)) / 1e6;
+}
+
 std::string StatusToJson(const StatusSnapshot& s) {
   JsonObject json;
   json.Str("camera", s.camera)
@@ -66,7 +78,9 @@ std::string StatusToJson(const StatusSnapshot& s) {
       .Num("false_alarm_measured", s.false_alarm_measured)
       .Num("threshold_z", s.threshold_z)
       .Str("threshold_method", s.threshold_method)
-      .Int("null_maps", s.null_maps);
+      .Int("null_maps", s.null_maps)
+      .Num("resident_mb", s.resident_mb)
+      .Num("heap_in_use_mb", s.heap_in_use_mb);
   // last_event is a line EventToJson made: embed it as an object, not a string to decode twice.
   const bool object = s.last_event.size() >= 2 && s.last_event.front() == '{' && s.last_event.back() == '}' &&
                       s.last_event.find('\n') == std::string::npos;

@@ -55,7 +55,7 @@ YAML
   while kill -0 "$pid" 2> /dev/null; do
     sleep 2
     rss=$(awk '/^VmRSS/ {print $2}' "/proc/$pid/status" 2> /dev/null || true)
-    line=$(python3 -c "import json,sys; s=json.load(open(sys.argv[1])); print(s['frames_in'], s['frame_ms_p50'], s['frame_ms_p99'], s['events'])" \
+    line=$(python3 -c "import json,sys; s=json.load(open(sys.argv[1])); print(s['frames_in'], s['frame_ms_p50'], s['frame_ms_p99'], s['events'], s.get('heap_in_use_mb', 0))" \
       "$OUT/state/soak/status.json" 2> /dev/null || true)
     [[ -n "$rss" && -n "$line" ]] && echo "$((SECONDS - start)) $rss $line" >> "$OUT/samples.csv"
     if [[ -n "$line" ]] && ((stopping == 0 && ${line%% *} >= frames)); then kill -TERM "$pid"; stopping=1; fi
@@ -66,6 +66,7 @@ import sys
 rows = [l.split() for l in open(sys.argv[1]) if l.strip()]
 t = [int(r[0]) for r in rows]; rss = [int(r[1]) / 1024 for r in rows]; n = [int(r[2]) for r in rows]
 p50 = [float(r[3]) for r in rows]; p99 = [float(r[4]) for r in rows]; ev = [int(r[5]) for r in rows]
+heap = [float(r[6]) if len(r) > 6 else 0.0 for r in rows]
 if len(rows) < 4: sys.exit("[soak] replay: too few samples")
 # After the start-up (model load, noise set-up, allocator pools): from the first sample
 # past a tenth of the run, and at least 30 s in, to the last.
@@ -75,7 +76,7 @@ head, tail = warm[:tenth], warm[-tenth:]
 mean = lambda v, idx: sum(v[i] for i in idx) / len(idx)
 print(f"[soak] replay: {n[-1]} frames in {t[-1]} s ({n[-1] / max(1, t[-1]):.0f} frames/s), {ev[-1]} event lines; "
       f"resident memory {rss[warm[0]]:.1f} MB at {t[warm[0]]} s, {rss[-1]:.1f} MB at the end ({rss[-1] - rss[warm[0]]:+.2f} MB), "
-      f"peak {max(rss):.1f} MB; whole-frame time p50/p99 (status.json, recent frames) {mean(p50, head):.2f}/{mean(p99, head):.2f} ms "
+      f"peak {max(rss):.1f} MB; heap in use {heap[warm[0]]:.1f} MB -> {heap[-1]:.1f} MB ({heap[-1] - heap[warm[0]]:+.2f}); whole-frame time p50/p99 (status.json, recent frames) {mean(p50, head):.2f}/{mean(p99, head):.2f} ms "
       f"early, {mean(p50, tail):.2f}/{mean(p99, tail):.2f} ms late")
 PY
 }

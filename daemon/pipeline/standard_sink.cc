@@ -188,6 +188,7 @@ void StandardSink::WriteStatus(const PipelineView& view, CameraState state, bool
   s.frame_ms_p50 = frame_ms_.Percentile(50);
   s.frame_ms_p99 = frame_ms_.Percentile(99);
   s.last_event = last_event_;
+  ProcessMemory(&s.resident_mb, &s.heap_in_use_mb);
   if (mqtt_status) s.mqtt_json = mqtt_status();
   s.updated_wall_time = now;
   try {

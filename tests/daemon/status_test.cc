@@ -53,6 +53,8 @@ TEST(Status, WrittenAtomicallyAndParses) {
   s.threshold_z = 5.25;
   s.threshold_method = "empirical";
   s.null_maps = 1500;
+  s.resident_mb = 312.5;
+  s.heap_in_use_mb = 201.25;
   s.last_event = EventToJson(Occluder("start", 7));
   s.updated_wall_time = kJune1Noon;
   WriteStatusJson(path.string(), s);
@@ -73,6 +75,14 @@ TEST(Status, WrittenAtomicallyAndParses) {
   EXPECT_EQ(j["threshold_z"].number, 5.25);
   EXPECT_EQ(j["threshold_method"].text, "empirical");
   EXPECT_EQ(j["null_maps"].number, 1500);
+  EXPECT_EQ(j["resident_mb"].number, 312.5);  // (as given: the sink fills them from ProcessMemory)
+  EXPECT_EQ(j["heap_in_use_mb"].number, 201.25);
+  double resident = 0, heap = 0;
+  ProcessMemory(&resident, &heap);
+  EXPECT_GT(resident, 1.0);  // this test process: MB, not bytes or pages
+  EXPECT_LT(resident, 1e5);
+  EXPECT_GT(heap, 0.0);
+  EXPECT_LE(heap, resident + 1e4);
   EXPECT_EQ(j["updated"].text, "2026-06-01T12:00:00.000Z");
   EXPECT_EQ(j["last_event"].kind, Json::kObject);
   EXPECT_EQ(j["last_event"]["id"].number, 7);
