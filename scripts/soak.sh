@@ -64,6 +64,7 @@ YAML
   python3 - "$OUT/samples.csv" <<'PY'
 import sys
 rows = [l.split() for l in open(sys.argv[1]) if l.strip()]
+rows = [r for r in rows if "None" not in r]  # status.json's null (no frame timed yet)
 t = [int(r[0]) for r in rows]; rss = [int(r[1]) / 1024 for r in rows]; n = [int(r[2]) for r in rows]
 p50 = [float(r[3]) for r in rows]; p99 = [float(r[4]) for r in rows]; ev = [int(r[5]) for r in rows]
 heap = [float(r[6]) if len(r) > 6 else 0.0 for r in rows]
