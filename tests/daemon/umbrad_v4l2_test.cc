@@ -8,20 +8,17 @@
 #include <chrono>
 #include <cstdlib>
 #include <cstring>
-#include <fstream>
-#include <memory>
 #include <filesystem>
+#include <memory>
 #include <string>
 #include <vector>
-
-#include <malloc.h>
-#include <unistd.h>
 
 #include <gtest/gtest.h>
 #include <opencv2/imgcodecs.hpp>
 
 #include "cli/commands.h"
 #include "daemon/config.h"
+#include "daemon/outputs.h"
 #include "daemon/pipeline.h"
 #include "daemon/source.h"
 #include "io/model_file.h"
@@ -118,21 +115,16 @@ CameraConfig EmulatedCameraConfig() {
   return camera;
 }
 
-// Resident set size of this process, bytes (Linux /proc/self/statm).
+// This process's resident size and heap in use, bytes (daemon/outputs.h ProcessMemory).
 double ResidentBytes() {
-  std::ifstream statm("/proc/self/statm");
-  double pages = 0, resident = 0;
-  statm >> pages >> resident;
-  return resident * static_cast<double>(sysconf(_SC_PAGESIZE));
+  double resident_mb = 0, heap_mb = 0;
+  ProcessMemory(&resident_mb, &heap_mb);
+  return resident_mb * 1e6;
 }
-
-// Heap bytes in use (glibc mallinfo2: every arena's allocated chunks plus
-// mmapped ones): what a leak grows. The resident size also moves by what the
-// allocator keeps or returns (tens of MB at a time, either way, as large
-// buffers are freed and made again on each new reference).
 double HeapInUseBytes() {
-  const struct mallinfo2 m = mallinfo2();
-  return static_cast<double>(m.uordblks) + static_cast<double>(m.hblkhd);
+  double resident_mb = 0, heap_mb = 0;
+  ProcessMemory(&resident_mb, &heap_mb);
+  return heap_mb * 1e6;
 }
 
 TEST(UmbradV4l2, UnplugAndReplugGiveCameraLostThenFoundAndFramesResume) {
