@@ -125,9 +125,10 @@ class ReferenceStage {
 // Gaussian noise (sqrt(2 / samples)), at least 1: the factor by which
 // Var(dy_i) understates what reaches the solve. With significance > 0 a
 // pixel whose excess is within the sampling scatter keeps factor 1, so that
-// Gaussian noise is not inflated by the scatter of its own estimate. dy_variance: Var(dy_i) per kept pixel (0 or not finite
-// = unused). kurtosis (optional): of d / sigma over every sample used (3 for
-// Gaussian noise; 3 when nothing was used). An empty `loo` or a size
+// Gaussian noise is not inflated by the scatter of its own estimate.
+// dy_variance: Var(dy_i) per kept pixel (0 or not finite = unused). The
+// result's kurtosis is that of d / sigma over every sample used (3 for
+// Gaussian noise, and when nothing was used). An empty `loo` or a size
 // mismatch: all ones.
 struct TailFactors {
   Eigen::VectorXd factor;  // [kept_pixels], >= 1
