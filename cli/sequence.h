@@ -105,10 +105,6 @@ struct SequenceSpec {
 // Reads and checks a spec; throws ConfigError.
 SequenceSpec LoadSequenceSpec(const std::string& path);
 
-// A capsule (cylinder with hemispherical caps) standing on z = ground_z at
-// (x, y): the walking occluder's mesh, outward winding.
-Mesh MakeCapsule(double x, double y, double ground_z, double height, double radius, const Albedo& albedo,
-                 const std::string& name = "walker");
 
 struct SequenceRunSettings {
   std::string scene, env, spec, output_dir;

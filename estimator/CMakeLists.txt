@@ -3,6 +3,7 @@ umbra_library(umbra_estimator
   SRCS equirect.cc scene.cc embree_scene.cc transport.cc transport_geometry.cc transport_reference.cc regularizer.cc model.cc progress.cc metrics.cc
        environment.cc path_tracer.cc sensor.cc detector.cc solvers.cc fixed16.cc event_tracker.cc nelder_mead.cc pose_fit.cc
        pixel_noise.cc robust.cc null_calibration.cc residual_test.cc neighbourhood.cc albedo.cc batched_product.cc
+       near_field.cc
   DEPS Eigen3::Eigen embree TBB::tbb spdlog::spdlog)
 # One FMA per multiply-add in the reproducible product, in every block shape
 # (the project builds in ISO mode, where GCC contracts nothing); -O3 keeps

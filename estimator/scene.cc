@@ -270,4 +270,42 @@ Mesh MakeSphere(const Eigen::Vector3d& center, double radius, int rings, int seg
   return mesh;
 }
 
+Mesh MakeCapsule(double x, double y, double ground_z, double height, double radius, const Albedo& albedo,
+                 const std::string& name) {
+  constexpr int kSegments = 24, kCapRings = 6;
+  const double top_centre = ground_z + height - radius, bottom_centre = ground_z + radius;
+  // Profile from the top pole down: (z, ring radius); the poles are separate vertices.
+  std::vector<std::pair<double, double>> rings;
+  for (int k = 1; k <= kCapRings; ++k) {
+    const double a = k * kPi / 2 / kCapRings;
+    rings.push_back({top_centre + radius * std::cos(a), radius * std::sin(a)});
+  }
+  for (int k = kCapRings; k >= 1; --k) {
+    const double a = k * kPi / 2 / kCapRings;
+    rings.push_back({bottom_centre - radius * std::cos(a), radius * std::sin(a)});
+  }
+  Mesh mesh;
+  mesh.name = name;
+  mesh.albedo = albedo;
+  mesh.positions.push_back(Eigen::Vector3f(x, y, ground_z + height));  // 0: top pole
+  for (const auto& [z, r] : rings)
+    for (int j = 0; j < kSegments; ++j) {
+      const double phi = 2 * kPi * j / kSegments;
+      mesh.positions.push_back(Eigen::Vector3f(x + r * std::cos(phi), y + r * std::sin(phi), z));
+    }
+  const int bottom = static_cast<int>(mesh.positions.size());
+  mesh.positions.push_back(Eigen::Vector3f(x, y, ground_z));
+  auto at = [&](int ring, int j) { return 1 + ring * kSegments + (j % kSegments); };
+  const int n = static_cast<int>(rings.size());
+  for (int j = 0; j < kSegments; ++j) {
+    mesh.triangles.push_back({0, at(0, j), at(0, j + 1)});
+    for (int i = 0; i + 1 < n; ++i) {
+      mesh.triangles.push_back({at(i, j), at(i + 1, j), at(i + 1, j + 1)});
+      mesh.triangles.push_back({at(i, j), at(i + 1, j + 1), at(i, j + 1)});
+    }
+    mesh.triangles.push_back({at(n - 1, j), bottom, at(n - 1, j + 1)});
+  }
+  return mesh;
+}
+
 }  // namespace umbra

@@ -140,5 +140,10 @@ Mesh MakePlane(const Eigen::Vector3d& center, const Eigen::Vector3d& normal, dou
 // UV sphere (for tests and occluders), outward normals.
 Mesh MakeSphere(const Eigen::Vector3d& center, double radius, int rings, int segments,
                 const Albedo& albedo, const std::string& name = "sphere");
+// A capsule (cylinder with hemispherical caps, `height` overall) standing on
+// z = ground_z at (x, y), outward winding: the walking occluder of rendered
+// sequences and the near-field model's person (estimator/near_field.h).
+Mesh MakeCapsule(double x, double y, double ground_z, double height, double radius, const Albedo& albedo,
+                 const std::string& name = "walker");
 
 }  // namespace umbra

@@ -16,6 +16,7 @@ umbra_test(environment_test SRCS estimator/environment_test.cc DEPS umbra_estima
 umbra_test(path_tracer_test SRCS estimator/path_tracer_test.cc DEPS umbra_estimator opencv_calib3d)
 umbra_test(sensor_test SRCS estimator/sensor_test.cc DEPS umbra_estimator)
 umbra_test(stability_test SRCS estimator/stability_test.cc DEPS umbra_estimator)
+umbra_test(near_field_test SRCS estimator/near_field_test.cc DEPS umbra_estimator)
 umbra_test(mesh_io_test SRCS io/mesh_io_test.cc DEPS umbra_io)
 umbra_test(scene_file_test SRCS io/scene_file_test.cc DEPS umbra_io)
 umbra_test(image_io_test SRCS io/image_io_test.cc DEPS umbra_io)

@@ -1,0 +1,324 @@
+#include "estimator/near_field.h"
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+
+#include <tbb/parallel_for.h>
+
+#include "estimator/conventions.h"
+#include "estimator/embree_scene.h"
+#include "estimator/nelder_mead.h"
+#include "estimator/random.h"
+#include "estimator/transport_geometry.h"
+
+namespace umbra {
+
+namespace {
+
+constexpr double kDeg = kPi / 180;
+
+double WrapDegrees(double a) {
+  a = std::fmod(a, 360.0);
+  return a < 0 ? a + 360 : a;
+}
+
+}  // namespace
+
+std::vector<std::string> NearFieldOptions::Check() const {
+  std::vector<std::string> bad;
+  auto finite_positive = [](double v) { return std::isfinite(v) && v > 0; };
+  if (!finite_positive(height_m) || height_m > 10) bad.push_back("height_m must be in (0, 10]");
+  if (!finite_positive(radius_m) || radius_m > 5 || !(2 * radius_m <= height_m))
+    bad.push_back("radius_m must be in (0, 5] and at most height_m / 2");
+  if (!std::isfinite(ground_z) || std::abs(ground_z) > 1e5) bad.push_back("ground_z must be finite, |ground_z| <= 1e5");
+  if (!finite_positive(min_distance_m) || !(max_distance_m > min_distance_m) || max_distance_m > 1000)
+    bad.push_back("min_distance_m must be > 0 and below max_distance_m <= 1000");
+  if (!std::isfinite(search_half_width_deg) || search_half_width_deg < 0 || search_half_width_deg > 180)
+    bad.push_back("search_half_width_deg must be in [0, 180]");
+  if (!finite_positive(azimuth_step_deg) || azimuth_step_deg > 90) bad.push_back("azimuth_step_deg must be in (0, 90]");
+  if (distance_steps < 1 || distance_steps > 200) bad.push_back("distance_steps must be in [1, 200]");
+  if (!(min_amplitude > 0) || !(max_amplitude >= min_amplitude) || max_amplitude > 100)
+    bad.push_back("min_amplitude must be > 0 and at most max_amplitude <= 100");
+  return bad;
+}
+
+NearFieldModel::NearFieldModel(const Model& model, const Scene& scene, NearFieldOptions options)
+    : model_(model), options_(options), grid_(model.transport.grid) {
+  const std::vector<std::string> bad = options_.Check();
+  if (!bad.empty()) throw std::invalid_argument("near_field options: " + bad.front());
+  const Transport& t = model.transport;
+  if (scene.model.width != t.image_width || scene.model.height != t.image_height ||
+      scene.model.env_height != grid_.height || scene.model.env_width != grid_.width)
+    throw std::invalid_argument("near_field: the scene's model image or env size differs from the model's (" +
+                                scene.source + ")");
+  kept_pixels_ = model.kept_pixels();
+  points_per_pixel_ = std::max(1, scene.model.samples_per_pixel);
+  kept_of_texel_.assign(static_cast<size_t>(grid_.size()), -1);
+  for (size_t n = 0; n < t.kept_texels.size(); ++n) kept_of_texel_[static_cast<size_t>(t.kept_texels[n])] = static_cast<int>(n);
+
+  // The transport's own footprint points: each pixel's stream seeded by
+  // (seed, pixel) and its footprint drawn first, as BuildTransport does.
+  const EmbreeScene embree(scene.surfaces);
+  const CameraModel camera = scene.camera.Rescaled(scene.model.width, scene.model.height);
+  const float nan = std::numeric_limits<float>::quiet_NaN();
+  points_.assign(static_cast<size_t>(kept_pixels_) * points_per_pixel_, Eigen::Vector3f(nan, nan, nan));
+  std::vector<int> missing(static_cast<size_t>(kept_pixels_), 0);
+  tbb::parallel_for(0, kept_pixels_, [&](int i) {
+    const int pixel = t.kept_pixels[static_cast<size_t>(i)];
+    Random rng(scene.model.seed, static_cast<std::uint64_t>(pixel));
+    std::vector<std::array<double, 2>> strata;
+    std::vector<transport_detail::SurfacePoint> points;
+    std::uint64_t rays = 0;
+    transport_detail::TraceFootprint(embree, camera, grid_, scene, t.channels, pixel, rng, &strata, &points, &rays);
+    const int n = std::min<int>(points_per_pixel_, static_cast<int>(points.size()));
+    for (int k = 0; k < n; ++k)
+      points_[static_cast<size_t>(i) * points_per_pixel_ + k] = points[static_cast<size_t>(k)].origin.cast<float>();
+    missing[static_cast<size_t>(i)] = n == 0;
+  });
+  for (int m : missing) pixels_without_points_ += m;
+}
+
+void NearFieldModel::SetEnvironment(const Eigen::MatrixXd& environment) {
+  if (environment.rows() != model_.kept_texels() || environment.cols() < 1 ||
+      (model_.transport.channels > 1 && environment.cols() != model_.transport.channels))
+    throw std::invalid_argument("near_field: environment must be [kept_texels x channels]");
+  environment_ = environment.unaryExpr([](double v) { return std::isfinite(v) && v > 0 ? v : 0.0; });
+}
+
+void NearFieldModel::AccumulateBox(int pixel, int point, double phi0, double half, double cos_top, double cos_bottom,
+                                   double* out) const {
+  (void)point;
+  const int H = grid_.height, W = grid_.width;
+  const double dth = kPi / H, dph = 2 * kPi / W;
+  const double theta_top = std::acos(std::clamp(cos_top, -1.0, 1.0));
+  const double theta_bottom = std::acos(std::clamp(cos_bottom, -1.0, 1.0));
+  const int r0 = std::max(0, static_cast<int>(std::floor(theta_top / dth)));
+  const int r1 = std::min(H - 1, static_cast<int>(std::floor(theta_bottom / dth)));
+  const double a0 = phi0 - half, a1 = phi0 + half;
+  const int j0 = static_cast<int>(std::floor(a0 / dph)), j1 = static_cast<int>(std::floor(a1 / dph));
+  const int C = static_cast<int>(environment_.cols());
+  const int rows = model_.kept_pixels();
+  for (int r = r0; r <= r1; ++r) {
+    const double c_hi = std::cos(r * dth), c_lo = std::cos((r + 1) * dth);
+    const double dcos = std::min(cos_top, c_hi) - std::max(cos_bottom, c_lo);
+    if (dcos <= 0) continue;
+    const double row_fraction = dcos / (dph * (c_hi - c_lo));
+    for (int j = j0; j <= j1; ++j) {
+      const double b = std::min(a1, (j + 1) * dph) - std::max(a0, j * dph);
+      if (b <= 0) continue;
+      const int col = ((j % W) + W) % W;
+      const int kept = kept_of_texel_[static_cast<size_t>(r * W + col)];
+      if (kept < 0) continue;
+      const double f = b * row_fraction;
+      for (int c = 0; c < C; ++c) {
+        const Eigen::MatrixXf& A = model_.transport.A[model_.transport.channels > 1 ? static_cast<size_t>(c) : 0];
+        out[c] += f * A.data()[static_cast<size_t>(kept) * rows + pixel] * environment_(kept, c);
+      }
+    }
+  }
+}
+
+Eigen::MatrixXf NearFieldModel::Predict(double x, double y, int stride) const {
+  const int C = static_cast<int>(std::max<Eigen::Index>(1, environment_.cols()));
+  Eigen::MatrixXf p = Eigen::MatrixXf::Zero(kept_pixels_, C);
+  if (!has_environment()) return p;
+  stride = std::max(1, stride);
+  const double R = options_.radius_m, H = options_.height_m;
+  std::array<double, 3> acc{};
+  for (int i = 0; i < kept_pixels_; i += stride) {
+    acc.fill(0);
+    int used = 0;
+    for (int k = 0; k < points_per_pixel_; ++k) {
+      const Eigen::Vector3f& q = points_[static_cast<size_t>(i) * points_per_pixel_ + k];
+      if (!std::isfinite(q.x())) continue;
+      ++used;
+      const double dx = x - q.x(), dy = y - q.y();
+      const double d = std::hypot(dx, dy);
+      if (!(d > 1.02 * R)) continue;  // the point is inside the capsule's footprint: no such position
+      const double h0 = q.z() - options_.ground_z;
+      // Foot: the capsule's base at the ground, seen from a point h0 above it.
+      const double cos_bottom = -h0 / std::hypot(d, h0);  // cos(theta) = sin(elevation)
+      // Top: the highest point of the top cap (a sphere of radius R at height H - R).
+      const double hc = H - R - h0, L = std::hypot(d, hc);
+      const double sa = hc / L, ca = d / L, sb = std::min(1.0, R / L), cb = std::sqrt(std::max(0.0, 1 - sb * sb));
+      const double cos_top = std::min(1.0, sa * cb + ca * sb);
+      const double phi0 = std::atan2(dy, dx);
+      const double half = std::asin(std::min(1.0, R / d));
+      AccumulateBox(i, k, phi0 < 0 ? phi0 + 2 * kPi : phi0, half, cos_top, cos_bottom, acc.data());
+    }
+    if (used == 0) continue;
+    for (int c = 0; c < C; ++c) p(i, c) = static_cast<float>(-acc[static_cast<size_t>(c)] / used);
+  }
+  return p;
+}
+
+Eigen::MatrixXf NearFieldModel::PredictDistant(double azimuth_deg, double half_width_deg, double top_deg,
+                                               int stride) const {
+  const int C = static_cast<int>(std::max<Eigen::Index>(1, environment_.cols()));
+  Eigen::MatrixXf p = Eigen::MatrixXf::Zero(kept_pixels_, C);
+  if (!has_environment()) return p;
+  (void)stride;  // one box for every pixel: the columns are added whole
+  const int H = grid_.height, W = grid_.width;
+  const double dth = kPi / H, dph = 2 * kPi / W;
+  const double cos_top = std::sin(std::clamp(top_deg, 0.0, 90.0) * kDeg), cos_bottom = 0;
+  const double phi0 = WrapDegrees(azimuth_deg) * kDeg, half = std::clamp(half_width_deg, 0.0, 180.0) * kDeg;
+  const double a0 = phi0 - half, a1 = phi0 + half;
+  const int j0 = static_cast<int>(std::floor(a0 / dph)), j1 = static_cast<int>(std::floor(a1 / dph));
+  for (int r = 0; r < H / 2; ++r) {
+    const double c_hi = std::cos(r * dth), c_lo = std::cos((r + 1) * dth);
+    const double dcos = std::min(cos_top, c_hi) - std::max(cos_bottom, c_lo);
+    if (dcos <= 0) continue;
+    const double row_fraction = dcos / (dph * (c_hi - c_lo));
+    for (int j = j0; j <= j1; ++j) {
+      const double b = std::min(a1, (j + 1) * dph) - std::max(a0, j * dph);
+      if (b <= 0) continue;
+      const int col = ((j % W) + W) % W;
+      const int kept = kept_of_texel_[static_cast<size_t>(r * W + col)];
+      if (kept < 0) continue;
+      const double f = b * row_fraction;
+      for (int c = 0; c < C; ++c) {
+        const Eigen::MatrixXf& A = model_.transport.A[model_.transport.channels > 1 ? static_cast<size_t>(c) : 0];
+        p.col(c) -= static_cast<float>(f * environment_(kept, c)) * A.col(kept);
+      }
+    }
+  }
+  return p;
+}
+
+NearFieldModel::Score NearFieldModel::ScoreOf(const Eigen::MatrixXf& p, const Eigen::MatrixXf& dy,
+                                              const Eigen::VectorXd& w, int stride, double min_amplitude,
+                                              double max_amplitude) const {
+  double num = 0, den = 0;
+  const int C = static_cast<int>(std::min(p.cols(), dy.cols()));
+  for (int i = 0; i < kept_pixels_; i += stride) {
+    const double wi = w[i];
+    if (!(wi > 0)) continue;
+    for (int c = 0; c < C; ++c) {
+      const double pi = p(i, c), di = dy(i, c);
+      if (!std::isfinite(di)) continue;
+      num += pi * wi * di;
+      den += pi * wi * pi;
+    }
+  }
+  // The amplitude a minimising sum w (dy - a p)^2 within its bounds, and the
+  // chi2 it removes, 2 a num - a^2 den (num^2 / den when a is inside them):
+  // z = sqrt of that, negative when even the best amplitude adds chi2.
+  Score s;
+  if (den > 0 && std::isfinite(num) && num > 0) {
+    s.amplitude = std::clamp(num / den, min_amplitude, max_amplitude);
+    const double gain = 2 * s.amplitude * num - s.amplitude * s.amplitude * den;
+    s.z = gain > 0 ? std::sqrt(gain) : -std::sqrt(-gain);
+  }
+  return s;
+}
+
+NearFieldFit NearFieldModel::Fit(const Eigen::MatrixXf& dy, const Eigen::VectorXd& w, double seed_azimuth_deg) const {
+  NearFieldFit fit;
+  if (!has_environment() || dy.rows() != kept_pixels_ || w.size() != kept_pixels_ || !std::isfinite(seed_azimuth_deg))
+    return fit;
+  constexpr int kCoarseStride = 4;
+  const double lo = options_.min_amplitude, hi = options_.max_amplitude;
+  const double seed = WrapDegrees(seed_azimuth_deg);
+  const double span = options_.search_half_width_deg, step = options_.azimuth_step_deg;
+  const int n_az = 1 + 2 * static_cast<int>(std::floor(span / step));
+  const int n_d = options_.distance_steps;
+  const double log_min = std::log(options_.min_distance_m), log_max = std::log(options_.max_distance_m);
+  auto distance_at = [&](int k) { return n_d == 1 ? options_.min_distance_m : std::exp(log_min + (log_max - log_min) * k / (n_d - 1)); };
+  auto azimuth_at = [&](int a) { return seed + (a - (n_az - 1) / 2) * step; };
+
+  // Coarse near grid (every kCoarseStride-th pixel), in parallel over positions.
+  std::vector<Score> coarse(static_cast<size_t>(n_az) * n_d);
+  tbb::parallel_for(0, n_az * n_d, [&](int g) {
+    const double az = azimuth_at(g / n_d) * kDeg, d = distance_at(g % n_d);
+    coarse[static_cast<size_t>(g)] = ScoreOf(Predict(d * std::cos(az), d * std::sin(az), kCoarseStride), dy, w, kCoarseStride, lo, hi);
+  });
+  int best = -1;
+  for (int g = 0; g < n_az * n_d; ++g)
+    if (coarse[static_cast<size_t>(g)].z > 0 && (best < 0 || coarse[static_cast<size_t>(g)].z > coarse[static_cast<size_t>(best)].z))
+      best = g;
+  fit.evaluations = n_az * n_d;
+  // Coarse distant boxes.
+  const std::array<double, 6> halves{2, 3.5, 5, 7.5, 11, 16};
+  const std::array<double, 5> tops{10, 20, 30, 45, 60};
+  const int n_box = n_az * static_cast<int>(halves.size() * tops.size());
+  std::vector<Score> boxes(static_cast<size_t>(n_box));
+  tbb::parallel_for(0, n_box, [&](int g) {
+    const int a = g / static_cast<int>(halves.size() * tops.size()), rest = g % static_cast<int>(halves.size() * tops.size());
+    boxes[static_cast<size_t>(g)] = ScoreOf(
+        PredictDistant(azimuth_at(a), halves[static_cast<size_t>(rest / tops.size())], tops[static_cast<size_t>(rest % tops.size())]), dy, w,
+        kCoarseStride, 0, hi);
+  });
+  fit.evaluations += n_box;
+  int best_box = -1;
+  for (int g = 0; g < n_box; ++g)
+    if (boxes[static_cast<size_t>(g)].z > 0 && (best_box < 0 || boxes[static_cast<size_t>(g)].z > boxes[static_cast<size_t>(best_box)].z))
+      best_box = g;
+
+  // Refinements at every pixel: near in (log d, azimuth), distant in (azimuth, half width, top).
+  if (best_box >= 0) {
+    const int a = best_box / static_cast<int>(halves.size() * tops.size()), rest = best_box % static_cast<int>(halves.size() * tops.size());
+    Eigen::VectorXd x0(3);
+    x0 << azimuth_at(a), halves[static_cast<size_t>(rest / tops.size())], tops[static_cast<size_t>(rest % tops.size())];
+    int evals = 0;
+    const NelderMeadMinimum m = MinimizeNelderMead(
+        [&](const Eigen::VectorXd& v) {
+          ++evals;
+          const Score s = ScoreOf(PredictDistant(v[0], std::clamp(v[1], 0.5, 60.0), std::clamp(v[2], 2.0, 89.0)), dy, w, 1, 0, hi);
+          return -s.z;
+        },
+        x0, 2.0, 0.2, 60);
+    fit.evaluations += evals;
+    fit.z_distant = std::max(0.0, -m.f);
+    fit.distant_azimuth_deg = WrapDegrees(m.x[0]);
+    fit.distant_width_deg = 2 * std::clamp(m.x[1], 0.5, 60.0);
+    fit.distant_top_deg = std::clamp(m.x[2], 2.0, 89.0);
+  }
+  if (best < 0) return fit;
+  const double log_lo = std::log(0.8 * options_.min_distance_m), log_hi = std::log(1.25 * options_.max_distance_m);
+  auto position = [&](const Eigen::VectorXd& v, double* x, double* y) {
+    const double d = std::exp(std::clamp(v[0], log_lo, log_hi)), az = v[1] * kDeg;
+    *x = d * std::cos(az);
+    *y = d * std::sin(az);
+  };
+  Eigen::VectorXd x0(2);
+  x0 << std::log(distance_at(best % n_d)), azimuth_at(best / n_d);
+  // Scale the simplex so one step in log distance weighs like one in azimuth: 0.05 ~ 1.5 degrees.
+  Eigen::VectorXd scaled0(2);
+  scaled0 << x0[0] / 0.05 * 1.5, x0[1];
+  int evals = 0;
+  Score best_score;
+  const NelderMeadMinimum m = MinimizeNelderMead(
+      [&](const Eigen::VectorXd& s) {
+        ++evals;
+        Eigen::VectorXd v(2);
+        v << s[0] * 0.05 / 1.5, s[1];
+        double x, y;
+        position(v, &x, &y);
+        const Score sc = ScoreOf(Predict(x, y, 2), dy, w, 2, lo, hi);
+        return -sc.z;
+      },
+      scaled0, 1.5, 0.1, 50);
+  fit.evaluations += evals;
+  Eigen::VectorXd v(2);
+  v << m.x[0] * 0.05 / 1.5, m.x[1];
+  position(v, &fit.x_m, &fit.y_m);
+  Eigen::MatrixXf p = Predict(fit.x_m, fit.y_m, 1);
+  ++fit.evaluations;
+  best_score = ScoreOf(p, dy, w, 1, lo, hi);
+  if (!(best_score.z > 0)) return fit;
+  fit.ok = true;
+  fit.z_near = best_score.z;
+  fit.amplitude = best_score.amplitude;
+  fit.change = p * static_cast<float>(best_score.amplitude);
+  fit.distance_m = std::hypot(fit.x_m, fit.y_m);
+  fit.azimuth_deg = WrapDegrees(std::atan2(fit.y_m, fit.x_m) / kDeg);
+  fit.elevation_deg = std::atan2(options_.ground_z + options_.height_m / 2, fit.distance_m) / kDeg;
+  fit.width_deg = 2 * std::asin(std::min(1.0, options_.radius_m / fit.distance_m)) / kDeg;
+  fit.log_likelihood_ratio = 0.5 * (fit.z_near * fit.z_near - fit.z_distant * fit.z_distant);
+  return fit;
+}
+
+}  // namespace umbra

@@ -1,0 +1,129 @@
+// Near-field occluders: a person standing a few metres from the watched
+// object is not at infinity. Each surface point sees them in its own
+// direction (parallax), so the distant-light map spreads their shadow over
+// several lobes. This model predicts the change an upright capsule standing
+// on the ground at (x, y) causes in every kept pixel, and fits (x, y) to a
+// differential frame (docs/NEAR_FIELD.md).
+//
+// The model, per kept pixel i with the transport's own footprint points p_k
+// (the same per-pixel random streams as BuildTransport, so the points are
+// the ones A integrated over) and the environment behind the reference x:
+//
+//   dy_i(c) = - 1/K sum_k sum_n A(i, n) x(n) f_k(n; c)
+//
+// f_k(n; c) is the fraction of texel n's solid angle the capsule blocks as
+// seen from p_k: the capsule's silhouette from p_k is taken as the box of
+// azimuths within asin(R / d) of the direction to its axis (d: horizontal
+// distance) and of elevations from its foot to its top (the top cap's
+// highest point), intersected with the texel in (phi, cos theta), which is
+// exact in solid angle for such a box. Assumptions: the ground is z =
+// ground_z, the capsule is upright and outside the camera's view, it is
+// black (its own reflected light is not modelled), and A's light from
+// texel n reaches pixel i through the footprint points as the direct term
+// does (interreflections in A are scaled by the same fraction).
+//
+// Distances and azimuths are measured from the world origin (where the
+// watched object stands), azimuth as in estimator/conventions.h (from +X
+// towards +Y). Thread-safe after construction (const methods).
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "estimator/model.h"
+#include "estimator/scene.h"
+
+namespace umbra {
+
+struct NearFieldOptions {
+  double height_m = 1.75;  // the capsule: a person
+  double radius_m = 0.225;
+  double ground_z = 0;
+  double min_distance_m = 1, max_distance_m = 10;  // search range from the origin
+  double search_half_width_deg = 45;               // coarse search: seed azimuth +- this
+  double azimuth_step_deg = 3;                     // coarse grid step
+  int distance_steps = 14;                         // geometric steps from min to max distance
+  // The near capsule's amplitude (1 = black, as predicted) is bounded, so
+  // that its angular size, and with it its distance, is measured: a person
+  // reflects a little light and the reference's environment is an estimate.
+  double min_amplitude = 0.7, max_amplitude = 1.4;
+  std::vector<std::string> Check() const;          // every violation; empty = fine
+};
+
+// One fitted explanation of a differential frame.
+struct NearFieldFit {
+  bool ok = false;                 // a near position with a positive amplitude was found
+  double x_m = 0, y_m = 0;         // capsule position on the ground
+  double distance_m = 0;           // horizontal distance from the origin
+  double azimuth_deg = 0;          // of the position from the origin, [0, 360)
+  double elevation_deg = 0;        // of the capsule's mid-height from the origin
+  double width_deg = 0;            // angular width seen from the origin
+  double amplitude = 0;            // fitted scale of the predicted change (1 = black capsule, as predicted), bounded
+  double z_near = 0;               // sqrt of the chi2 the fitted change removes (<p, W dy> / sqrt(<p, W p>) unbounded)
+  // The best distant explanation (a dark box of azimuths and elevations at
+  // infinity blocking the same environment, amplitude in (0, max_amplitude]:
+  // any transmission): its score and centre.
+  double z_distant = 0, distant_azimuth_deg = 0, distant_width_deg = 0, distant_top_deg = 0;
+  // log likelihood ratio near vs distant under the Gaussian noise model:
+  // (z_near^2 - z_distant^2) / 2.
+  double log_likelihood_ratio = 0;
+  int evaluations = 0;             // predictions formed
+  Eigen::MatrixXf change;          // amplitude * prediction at the best position, [kept_pixels x C]
+};
+
+class NearFieldModel {
+ public:
+  // Traces the footprint points of every kept pixel of `model` in `scene`
+  // (the scene the model was built from: the caller checks the hash).
+  // Throws std::invalid_argument on bad options or a scene whose model
+  // image does not match the model's.
+  NearFieldModel(const Model& model, const Scene& scene, NearFieldOptions options = {});
+
+  const NearFieldOptions& options() const { return options_; }
+  int kept_pixels() const { return kept_pixels_; }
+  int points_per_pixel() const { return points_per_pixel_; }
+  // Pixels none of whose footprint points hit a surface (none: every kept pixel sees a surface).
+  int pixels_without_points() const { return pixels_without_points_; }
+
+  // The environment behind the reference: [kept_texels x C] (C = the
+  // frames' channels), the absolute estimate of the reference frame. Negative
+  // values are taken as 0.
+  void SetEnvironment(const Eigen::MatrixXd& environment);
+  bool has_environment() const { return environment_.size() > 0; }
+
+  // The predicted change of a black capsule at (x, y): [kept_pixels x C].
+  // Rows of pixels skipped by `stride` (only every stride-th kept pixel is
+  // formed) are 0.
+  Eigen::MatrixXf Predict(double x, double y, int stride = 1) const;
+  // The distant counterpart: a black box of azimuths [az - half, az + half]
+  // and elevations [0, top] at infinity.
+  Eigen::MatrixXf PredictDistant(double azimuth_deg, double half_width_deg, double top_deg, int stride = 1) const;
+
+  // Fits a differential frame dy [kept_pixels x C] with per-pixel inverse
+  // variances w [kept_pixels] (0 = pixel not used): coarse grid over the
+  // ground around seed_azimuth_deg, then a simplex refinement; the same
+  // for the distant box. Needs SetEnvironment (else !ok).
+  NearFieldFit Fit(const Eigen::MatrixXf& dy, const Eigen::VectorXd& w, double seed_azimuth_deg) const;
+
+ private:
+  struct Score {
+    double z = 0, amplitude = 0;
+  };
+  // The fit of dy by a p with the amplitude a in [min_amplitude, max_amplitude].
+  Score ScoreOf(const Eigen::MatrixXf& p, const Eigen::MatrixXf& dy, const Eigen::VectorXd& w, int stride,
+                double min_amplitude, double max_amplitude) const;
+  void AccumulateBox(int pixel, int point, double phi0, double half, double theta_top, double theta_bottom,
+                     double* out) const;
+
+  const Model& model_;
+  NearFieldOptions options_;
+  EnvGrid grid_;
+  int kept_pixels_ = 0, points_per_pixel_ = 0, pixels_without_points_ = 0;
+  std::vector<Eigen::Vector3f> points_;  // [kept_pixels * points_per_pixel], NaN x when the sample missed
+  std::vector<int> kept_of_texel_;       // env texel -> kept column, -1 if pruned
+  Eigen::MatrixXd environment_;          // [kept_texels x C], >= 0
+};
+
+}  // namespace umbra
