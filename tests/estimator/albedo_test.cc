@@ -165,7 +165,8 @@ TEST(Albedo, RefusesFewerThanTwoFrames) {
 TEST(Albedo, RefusesFramesOfTheWrongShape) {
   const Model white = WhiteModel();
   std::vector<AlbedoFrame> frames = Frames(white, TrueAlbedo(white.kept_pixels()), Lightings(2, white.kept_texels()));
-  frames[1].y = frames[1].y.topRows(10);
+  // .eval(): assigning a block of y to y itself frees y before the block is read (ASan: heap-use-after-free).
+  frames[1].y = frames[1].y.topRows(10).eval();
   EXPECT_THROW(EstimateAlbedo(white, frames), std::invalid_argument);
 }
 
