@@ -27,6 +27,19 @@
 #include "io/atomic_file.h"
 #include "daemon/outputs_internal.h"
 
+// Under AddressSanitizer malloc is ASan's allocator, which glibc's mallinfo2 never sees (it reports 0):
+// the heap in use is then ASan's own count.
+#if defined(__SANITIZE_ADDRESS__)
+#define UMBRA_ASAN_HEAP 1
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define UMBRA_ASAN_HEAP 1
+#endif
+#endif
+#ifdef UMBRA_ASAN_HEAP
+#include <sanitizer/allocator_interface.h>
+#endif
+
 namespace umbra {
 
 using outputs_internal::HasEndFields;
@@ -49,8 +62,12 @@ void ProcessMemory(double* resident_mb, double* heap_in_use_mb) {
     if (std::fscanf(f, "%ld %ld", &pages, &resident) == 2) *resident_mb = resident * double(sysconf(_SC_PAGESIZE)) / 1e6;
     std::fclose(f);
   }
+#ifdef UMBRA_ASAN_HEAP
+  *heap_in_use_mb = static_cast<double>(__sanitizer_get_current_allocated_bytes()) / 1e6;
+#else
   const struct mallinfo2 m = mallinfo2();
   *heap_in_use_mb = (static_cast<double>(m.uordblks) + static_cast<double>(m.hblkhd)) / 1e6;
+#endif
 }
 
 std::string StatusToJson(const StatusSnapshot& s) {
