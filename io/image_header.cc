@@ -112,12 +112,54 @@ std::optional<ImageHeaderSize> ReadImageHeaderSize(const std::string& path) {
   return std::nullopt;
 }
 
+namespace {
+
+// OpenEXR 3.1 allocates (and zeroes) the size an attribute states before it
+// reads the value: a 500-byte file whose string attribute claims 2 GB costs
+// 2 GB and seconds before the read fails (the frame fuzz target found it). No
+// attribute of a well-formed file is longer than the rest of the file, so
+// every header (all parts of a multi-part file) is walked and checked first.
+// A header cut short is left to OpenEXR, which reports it.
+void CheckExrAttributeSizes(const std::string& path, const std::string& what) {
+  std::ifstream in(path, std::ios::binary | std::ios::ate);
+  if (!in) return;
+  const long long file_size = static_cast<long long>(in.tellg());
+  unsigned char head[8];
+  in.seekg(0);
+  if (!in.read(reinterpret_cast<char*>(head), 8)) return;
+  if (!(head[0] == 0x76 && head[1] == 0x2F && head[2] == 0x31 && head[3] == 0x01)) return;
+  const bool multipart = (head[5] & 0x10) != 0;  // version flags: bit 12 of the little-endian int32
+  for (int part = 0; part < 10000; ++part) {
+    int attributes = 0;
+    for (;; ++attributes) {
+      std::string name, type;
+      std::getline(in, name, '\0');
+      if (!in) return;
+      if (name.empty()) break;  // end of this header
+      std::getline(in, type, '\0');
+      unsigned char size_bytes[4];
+      if (!in.read(reinterpret_cast<char*>(size_bytes), 4)) return;
+      const long long size = Le32(size_bytes);
+      const long long left = file_size - static_cast<long long>(in.tellg());
+      if (size < 0 || size > left)
+        throw std::runtime_error(fmt::format("'{}': the {}'s header attribute '{}' ({}) states {} bytes, more than "
+                                             "the {} left in the file",
+                                             path, what, name, type, size, left));
+      in.seekg(size, std::ios::cur);
+    }
+    if (!multipart || attributes == 0) return;  // single part, or the empty header that ends the list
+  }
+}
+
+}  // namespace
+
 void CheckImageHeaderSize(const std::string& path, const std::string& what, long long max_side) {
   if (max_side <= 0) max_side = limits::kMaxImageSidePx;
   const std::optional<ImageHeaderSize> size = ReadImageHeaderSize(path);
   if (size && (size->width > max_side || size->height > max_side))
     throw std::runtime_error(fmt::format("'{}': the {} is {} x {} px, beyond the {} x {} px allowed", path, what,
                                          size->width, size->height, max_side, max_side));
+  CheckExrAttributeSizes(path, what);
 }
 
 }  // namespace umbra

@@ -22,6 +22,8 @@ std::optional<ImageHeaderSize> ReadImageHeaderSize(const std::string& path);
 // Throws std::runtime_error "'PATH': image is W x H px, beyond the M x M px
 // allowed (what)" if the header states more than `max_side` pixels on either
 // side (default limits::kMaxImageSidePx). Call before cv::imread / ReadExr.
+// For OpenEXR it also throws if a header attribute states more bytes than the
+// rest of the file holds (OpenEXR would allocate that size before reading).
 void CheckImageHeaderSize(const std::string& path, const std::string& what, long long max_side = 0);
 
 }  // namespace umbra

@@ -152,6 +152,30 @@ TEST(ExrIo, TruncatedFileIsAnErrorNamingTheFile) {
   fs::remove_all(dir);
 }
 
+// A string attribute that claims 2^31 - 1 bytes in a file of a few hundred:
+// OpenEXR would allocate and zero 2 GB before finding the file short (the
+// frame fuzz target's slow inputs). Refused from the header walk, naming the
+// attribute.
+TEST(ExrIo, AttributeLongerThanTheFileIsRefusedBeforeOpenExrReadsIt) {
+  const fs::path dir = testing::ScratchDir("exr_attribute_size");
+  const fs::path good = dir / "good.exr";
+  WriteEnvExr(good.string(), Ramp(4, 8, 3), {});
+  const std::vector<char> bytes = ReadBytes(good);
+  const fs::path bad = dir / "huge_attribute.exr";
+  {
+    std::ofstream out(bad, std::ios::binary);
+    out.write(bytes.data(), 8);  // magic and version
+    static const char kAttribute[] = "comments\0string\0\xff\xff\xff\x7f";  // size 2147483647
+    out.write(kAttribute, sizeof(kAttribute) - 1);
+    out.write(bytes.data() + 8, static_cast<std::streamsize>(bytes.size() - 8));
+  }
+  const std::string error = ErrorOf([&] { ReadExr(bad.string()); });
+  EXPECT_NE(error.find("huge_attribute.exr"), std::string::npos) << error;
+  EXPECT_NE(error.find("'comments' (string) states 2147483647 bytes"), std::string::npos) << error;
+  EXPECT_NO_THROW(ReadExr(good.string()));
+  fs::remove_all(dir);
+}
+
 TEST(ExrIo, GarbageAndMissingFilesAreErrors) {
   const fs::path dir = testing::ScratchDir("exr_garbage");
   const fs::path garbage = dir / "garbage.exr";
