@@ -13,6 +13,7 @@
 #include <string>
 
 #include "estimator/scene.h"
+#include "io/image_header.h"
 #include "io/image_io.h"
 #include "tests/fuzz/fuzz_input.h"
 
@@ -29,11 +30,22 @@ umbra::CameraModel Camera() {
 
 }  // namespace
 
+// The harness's own size bound, tighter than production's: 256 px a side.
+// The production reader refuses more than limits::kMaxImageSidePx (16384) a
+// side from the header before decoding, but every square frame below that is
+// decoded, linearised, undistorted and area-averaged in full, which under
+// ASan takes seconds for a few Mpixel: with the 16 Mpixel cap the target ran
+// at 3 exec/s. At 256 x 256 every code path is still reached (the camera is
+// 64 x 64, so a larger square frame still takes the rescaling path); what is
+// given up is only the cost of large frames, not a parser branch.
+constexpr long long kHarnessMaxSide = 256;
+
 extern "C" int LLVMFuzzerInitialize(int*, char***) {
-  // Known, separately handled bug: a header claiming a huge image makes the
-  // decoder allocate gigabytes (libFuzzer's rss limit stops the run). OpenCV's
-  // own cap, lowered to 16 Mpixel, turns that into a read error here.
-  setenv("OPENCV_IO_MAX_IMAGE_PIXELS", "16777216", 0);
+  // For the formats ReadImageHeaderSize does not know (OpenCV also detects
+  // TIFF, WebP, JPEG 2000, Radiance HDR, Sun raster... from the content):
+  // OpenCV's own pixel cap, read once at the first decode, set to the same
+  // 256 x 256, so that such a file is a read error instead of a long decode.
+  setenv("OPENCV_IO_MAX_IMAGE_PIXELS", "65536", 0);
   return 0;
 }
 
@@ -50,6 +62,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     input.mono = (data[size - 1] & 4) != 0;
   }
   try {
+    // Same header check as LoadModelFrame's, with the harness bound (throws past it).
+    umbra::CheckImageHeaderSize(path, "frame", kHarnessMaxSide);
     (void)umbra::LoadModelFrame(path, camera, input, 16, 16);
   } catch (const std::exception&) {
   }
