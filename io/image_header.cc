@@ -1,11 +1,15 @@
 #include "io/image_header.h"
 
+#include <algorithm>
 #include <array>
 #include <cctype>
 #include <cstdint>
 #include <cstring>
 #include <fstream>
+#include <istream>
 #include <stdexcept>
+#include <string>
+#include <utility>
 #include <vector>
 
 #include <spdlog/fmt/fmt.h>
@@ -66,28 +70,122 @@ std::optional<ImageHeaderSize> Pnm(std::ifstream& in) {
   return ImageHeaderSize{values[0], values[1]};
 }
 
-// OpenEXR: magic, version, then attributes (name\0 type\0 int32 size, value)
-// up to an empty name; dataWindow is box2i (xmin ymin xmax ymax).
-std::optional<ImageHeaderSize> Exr(std::ifstream& in) {
-  in.seekg(8);
-  for (int attributes = 0; attributes < 1000 && in; ++attributes) {
-    std::string name, type;
-    std::getline(in, name, '\0');
-    if (!in || name.empty()) return std::nullopt;
-    std::getline(in, type, '\0');
-    unsigned char size_bytes[4];
-    if (!in.read(reinterpret_cast<char*>(size_bytes), 4)) return std::nullopt;
-    const std::int32_t size = Le32(size_bytes);
-    if (size < 0) return std::nullopt;
-    if (name == "dataWindow" && type == "box2i" && size == 16) {
-      unsigned char box[16];
-      if (!in.read(reinterpret_cast<char*>(box), 16)) return std::nullopt;
-      const long long xmin = Le32(box), ymin = Le32(box + 4), xmax = Le32(box + 8), ymax = Le32(box + 12);
-      return ImageHeaderSize{xmax - xmin + 1, ymax - ymin + 1};
-    }
-    in.seekg(size, std::ios::cur);
+// OpenEXR: magic, version, then per part a header of attributes (name\0
+// type\0 int32 size, value) up to an empty name; a multi-part file (version
+// flag bit 12) ends its list of headers with an empty header.
+//
+// The walk consumes each value the way OpenEXR 3.1's Header::readFrom does,
+// which is not always `size` bytes: every known type reads its own layout
+// (a box2i 16 bytes, a chlist up to its empty channel name, a preview
+// 8 + 4 w h bytes) and only string, vectors, the ID manifest and unknown
+// types read `size`. Following `size` instead would put the walk out of step
+// with the library on a hostile file, and then the checks below would be
+// made on other bytes than OpenEXR reads. Those checks: OpenEXR allocates
+// (a string also zeroes) what a value states before reading it, so a
+// 500-byte file claiming a 2 GB attribute cost 2 GB and seconds (the frame
+// fuzz target found it): a value stating more than the rest of the file is
+// refused here. A header cut short is left to OpenEXR, which reports it.
+struct ExrWalk {
+  std::optional<ImageHeaderSize> data_window;  // of the first part
+  std::string problem;                         // non-empty: refuse the file
+};
+
+long long FixedExrValueSize(const std::string& type) {
+  static const std::pair<const char*, int> kSizes[] = {
+      {"box2i", 16},   {"box2f", 16}, {"chromaticities", 32}, {"compression", 1}, {"deepImageState", 1},
+      {"double", 8},   {"envmap", 1}, {"float", 4},           {"int", 4},         {"keycode", 28},
+      {"lineOrder", 1}, {"m33d", 72}, {"m33f", 36},           {"m44d", 128},      {"m44f", 64},
+      {"rational", 8}, {"tiledesc", 9}, {"timecode", 8},      {"v2d", 16},        {"v2f", 8},
+      {"v2i", 8},      {"v3d", 24},   {"v3f", 12},            {"v3i", 12}};
+  for (const auto& [name, size] : kSizes)
+    if (type == name) return size;
+  return -1;  // read by its stated size (string, stringvector, floatvector, idmanifest, unknown types)
+}
+
+// A name as OpenEXR reads it: at most 255 characters and a NUL.
+bool ReadExrName(std::istream& in, std::string* name) {
+  name->clear();
+  for (int c; (c = in.get()) != EOF;) {
+    if (c == 0) return true;
+    if (name->size() == 255) return false;
+    name->push_back(static_cast<char>(c));
   }
-  return std::nullopt;
+  return false;
+}
+
+ExrWalk WalkExr(std::istream& in, long long file_size) {
+  ExrWalk walk;
+  unsigned char head[8];
+  in.seekg(0);
+  if (!in.read(reinterpret_cast<char*>(head), 8)) return walk;
+  const bool multipart = (head[5] & 0x10) != 0;  // version flags: bit 12 of the little-endian int32
+  const auto left = [&] { return file_size - static_cast<long long>(in.tellg()); };
+  const auto too_long = [&](const std::string& name, const std::string& type, long long bytes) {
+    walk.problem = fmt::format("header attribute '{}' ({}) states {} bytes, more than the {} left in the file", name,
+                               type, bytes, left());
+  };
+  for (int part = 0; part < 100000; ++part) {
+    int attributes = 0;
+    for (;; ++attributes) {
+      std::string name, type;
+      if (!ReadExrName(in, &name)) return walk;
+      if (name.empty()) break;  // end of this header
+      if (!ReadExrName(in, &type)) return walk;
+      unsigned char bytes[8];
+      if (!in.read(reinterpret_cast<char*>(bytes), 4)) return walk;
+      const long long size = Le32(bytes);
+      if (size < 0) return walk;  // OpenEXR refuses it
+      const long long fixed = FixedExrValueSize(type);
+      if (fixed >= 0) {
+        if (fixed > left()) return walk;  // cut short
+        if (part == 0 && name == "dataWindow" && type == "box2i") {
+          unsigned char box[16];
+          in.read(reinterpret_cast<char*>(box), 16);
+          const long long xmin = Le32(box), ymin = Le32(box + 4), xmax = Le32(box + 8), ymax = Le32(box + 12);
+          walk.data_window = ImageHeaderSize{xmax - xmin + 1, ymax - ymin + 1};
+        } else {
+          in.seekg(fixed, std::ios::cur);
+        }
+      } else if (type == "chlist") {
+        for (std::string channel;;) {  // name, then type, pLinear, 3 reserved, xSampling, ySampling
+          if (!ReadExrName(in, &channel)) return walk;
+          if (channel.empty()) break;
+          if (16 > left()) return walk;
+          in.seekg(16, std::ios::cur);
+        }
+      } else if (type == "preview") {
+        if (!in.read(reinterpret_cast<char*>(bytes), 8)) return walk;
+        // Width and height (read as unsigned here: a negative one would be a huge allocation), then 4
+        // bytes a pixel, allocated before they are read. w h < 2^64; compared without forming 4 w h.
+        const unsigned long long width = static_cast<std::uint32_t>(Le32(bytes));
+        const unsigned long long height = static_cast<std::uint32_t>(Le32(bytes + 4));
+        const unsigned long long room = static_cast<unsigned long long>(std::max(0LL, left())) / 4;
+        if (width != 0 && height > room / width) {
+          walk.problem = fmt::format("header attribute '{}' (preview) states {} x {} pixels, more than the {} bytes "
+                                     "left in the file",
+                                     name, width, height, left());
+          return walk;
+        }
+        in.seekg(static_cast<long long>(4 * width * height), std::ios::cur);
+      } else {
+        if (size > left()) {
+          too_long(name, type, size);
+          return walk;
+        }
+        in.seekg(size, std::ios::cur);
+      }
+      if (!in) return walk;
+    }
+    if (!multipart || attributes == 0) return walk;  // single part, or the empty header that ends the list
+  }
+  return walk;
+}
+
+ExrWalk WalkExrFile(const std::string& path) {
+  std::ifstream in(path, std::ios::binary | std::ios::ate);
+  if (!in) return {};
+  const long long file_size = static_cast<long long>(in.tellg());
+  return WalkExr(in, file_size);
 }
 
 }  // namespace
@@ -108,50 +206,10 @@ std::optional<ImageHeaderSize> ReadImageHeaderSize(const std::string& path) {
     const long long height = Le32(head.data() + 22);
     return ImageHeaderSize{Le32(head.data() + 18), height < 0 ? -height : height};
   }
-  if (got >= 4 && head[0] == 0x76 && head[1] == 0x2F && head[2] == 0x31 && head[3] == 0x01) return Exr(in);
+  if (got >= 4 && head[0] == 0x76 && head[1] == 0x2F && head[2] == 0x31 && head[3] == 0x01)
+    return WalkExrFile(path).data_window;
   return std::nullopt;
 }
-
-namespace {
-
-// OpenEXR 3.1 allocates (and zeroes) the size an attribute states before it
-// reads the value: a 500-byte file whose string attribute claims 2 GB costs
-// 2 GB and seconds before the read fails (the frame fuzz target found it). No
-// attribute of a well-formed file is longer than the rest of the file, so
-// every header (all parts of a multi-part file) is walked and checked first.
-// A header cut short is left to OpenEXR, which reports it.
-void CheckExrAttributeSizes(const std::string& path, const std::string& what) {
-  std::ifstream in(path, std::ios::binary | std::ios::ate);
-  if (!in) return;
-  const long long file_size = static_cast<long long>(in.tellg());
-  unsigned char head[8];
-  in.seekg(0);
-  if (!in.read(reinterpret_cast<char*>(head), 8)) return;
-  if (!(head[0] == 0x76 && head[1] == 0x2F && head[2] == 0x31 && head[3] == 0x01)) return;
-  const bool multipart = (head[5] & 0x10) != 0;  // version flags: bit 12 of the little-endian int32
-  for (int part = 0; part < 10000; ++part) {
-    int attributes = 0;
-    for (;; ++attributes) {
-      std::string name, type;
-      std::getline(in, name, '\0');
-      if (!in) return;
-      if (name.empty()) break;  // end of this header
-      std::getline(in, type, '\0');
-      unsigned char size_bytes[4];
-      if (!in.read(reinterpret_cast<char*>(size_bytes), 4)) return;
-      const long long size = Le32(size_bytes);
-      const long long left = file_size - static_cast<long long>(in.tellg());
-      if (size < 0 || size > left)
-        throw std::runtime_error(fmt::format("'{}': the {}'s header attribute '{}' ({}) states {} bytes, more than "
-                                             "the {} left in the file",
-                                             path, what, name, type, size, left));
-      in.seekg(size, std::ios::cur);
-    }
-    if (!multipart || attributes == 0) return;  // single part, or the empty header that ends the list
-  }
-}
-
-}  // namespace
 
 void CheckImageHeaderSize(const std::string& path, const std::string& what, long long max_side) {
   if (max_side <= 0) max_side = limits::kMaxImageSidePx;
@@ -159,7 +217,13 @@ void CheckImageHeaderSize(const std::string& path, const std::string& what, long
   if (size && (size->width > max_side || size->height > max_side))
     throw std::runtime_error(fmt::format("'{}': the {} is {} x {} px, beyond the {} x {} px allowed", path, what,
                                          size->width, size->height, max_side, max_side));
-  CheckExrAttributeSizes(path, what);
+  static const unsigned char kExr[4] = {0x76, 0x2F, 0x31, 0x01};
+  unsigned char magic[4] = {};
+  std::ifstream(path, std::ios::binary).read(reinterpret_cast<char*>(magic), 4);
+  if (std::memcmp(magic, kExr, 4) == 0) {
+    const ExrWalk walk = WalkExrFile(path);
+    if (!walk.problem.empty()) throw std::runtime_error(fmt::format("'{}': the {}'s {}", path, what, walk.problem));
+  }
 }
 
 }  // namespace umbra

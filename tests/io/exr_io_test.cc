@@ -173,6 +173,21 @@ TEST(ExrIo, AttributeLongerThanTheFileIsRefusedBeforeOpenExrReadsIt) {
   EXPECT_NE(error.find("huge_attribute.exr"), std::string::npos) << error;
   EXPECT_NE(error.find("'comments' (string) states 2147483647 bytes"), std::string::npos) << error;
   EXPECT_NO_THROW(ReadExr(good.string()));
+  // The same attribute behind a channel list whose stated size is one byte short: OpenEXR reads a chlist up
+  // to its empty channel name, whatever its size says, so the walk must too (the fuzz target's second input).
+  const fs::path hidden = dir / "hidden_attribute.exr";
+  {
+    std::ofstream out(hidden, std::ios::binary);
+    out.write(bytes.data(), 8);
+    static const char kChannels[] = "channels\0chlist\0\x12\0\0\0"  // states 18 bytes, holds 19
+                                    "R\0\x02\0\0\0\0\0\0\0\x01\0\0\0\x01\0\0\0\0";
+    out.write(kChannels, sizeof(kChannels) - 1);
+    static const char kAttribute[] = "comments\0string\0\xff\xff\xff\x7f";
+    out.write(kAttribute, sizeof(kAttribute) - 1);
+    out.write(bytes.data() + 8, static_cast<std::streamsize>(bytes.size() - 8));
+  }
+  const std::string hidden_error = ErrorOf([&] { ReadExr(hidden.string()); });
+  EXPECT_NE(hidden_error.find("'comments' (string) states 2147483647 bytes"), std::string::npos) << hidden_error;
   fs::remove_all(dir);
 }
 
