@@ -15,7 +15,11 @@
 #include "daemon/config.h"
 #include "daemon/pipeline.h"
 #include "cli/replay.h"
+#include "estimator/near_field.h"
+#include "estimator/random.h"
+#include "io/exr_io.h"
 #include "io/model_file.h"
+#include "io/model_images.h"
 #include "io/recording.h"
 #include "io/scene_file.h"
 
@@ -110,6 +114,34 @@ void BM_ReplayWalk(benchmark::State& state) {
   state.SetLabel("umbra replay of recordings/demo/walk: decode + pipeline + event log + maps");
 }
 BENCHMARK(BM_ReplayWalk)->Unit(benchmark::kSecond)->Iterations(1)->UseRealTime();
+
+// The near-field fit of one event frame (docs/NEAR_FIELD.md) on the demo
+// model: a capsule's predicted change at 2.6 m plus Gaussian noise at the
+// walk's level (sigma 0.005), the environment the bundled truth_env.exr
+// (the fit's cost does not depend on what it finds), seeded 10 degrees off.
+// Both cores (the fit's grids and its two simplex starts run on TBB).
+void BM_NearFieldFit(benchmark::State& state) {
+  spdlog::set_level(spdlog::level::warn);
+  const Model model = LoadModel(DemoModelPath());
+  const Scene scene = LoadScene((SourceDir() / "scenes/demo/scene.yaml").string());
+  NearFieldModel near(model, scene);
+  const Eigen::MatrixXd x = EnvImageToKept(model.transport, ReadExr((SourceDir() / "recordings/demo/truth_env.exr").string()));
+  near.SetEnvironment((0.2126 * x.col(0) + 0.7152 * x.col(1) + 0.0722 * x.col(2)) * 2.4);
+  Eigen::MatrixXf dy = near.Predict(2.5, 0.7);
+  Random rng(1, 1);
+  for (int i = 0; i < dy.rows(); ++i) dy(i, 0) += static_cast<float>(0.005 * rng.Gaussian());
+  const Eigen::VectorXd w = Eigen::VectorXd::Constant(dy.rows(), 1 / (0.005 * 0.005));
+  NearFieldFit fit;
+  for (auto _ : state) {
+    fit = near.Fit(dy, w, 25.6);
+    benchmark::DoNotOptimize(fit.z_near);
+  }
+  state.counters["predictions"] = fit.evaluations;
+  state.counters["distance_m"] = fit.distance_m;
+  state.counters["azimuth_deg"] = fit.azimuth_deg;
+  state.SetLabel("near-field fit, 128x128 model image x 4 footprint points, 32x64 env, truth (2.5, 0.7) m: 2.60 m, 15.6 deg");
+}
+BENCHMARK(BM_NearFieldFit)->Unit(benchmark::kMillisecond)->UseRealTime();
 
 }  // namespace
 }  // namespace umbra

@@ -19,6 +19,7 @@
 
 #include "daemon/pipeline.h"
 #include "daemon/source.h"
+#include "estimator/conventions.h"
 #include "estimator/limits.h"
 #include "io/atomic_file.h"
 #include "io/bounded_read.h"
@@ -45,6 +46,8 @@ struct Truth {
   bool known = false;    // a truth file exists for the frame
   bool present = false;  // an occluder is there
   double azimuth_deg = 0, elevation_deg = 0;
+  bool has_position = false;  // a walking occluder's ground position (occluder.position_m)
+  double x_m = 0, y_m = 0;
 };
 
 std::vector<Truth> LoadTruth(const std::string& recording_dir, const RecordingInfo& info, long frames) {
@@ -73,6 +76,11 @@ std::vector<Truth> LoadTruth(const std::string& recording_dir, const RecordingIn
         t.elevation_deg = o["elevation_centre_deg"]    ? finite(o["elevation_centre_deg"], "elevation_centre_deg")
                           : o["elevation_deg"].IsSequence() ? 0.0
                                                             : finite(o["elevation_deg"], "elevation_deg");
+        if (const YAML::Node pos = o["position_m"]; pos && pos.IsSequence() && pos.size() >= 2) {
+          t.has_position = true;
+          t.x_m = finite(pos[0], "position_m");
+          t.y_m = finite(pos[1], "position_m");
+        }
       }
     } catch (const TruthValueError&) {
       throw;  // already names the file and line
@@ -143,10 +151,49 @@ std::string Num(double v, int precision = 3) {
   return s.str();
 }
 
+// The ground seen from above (+X right, +Y up, the origin a cross): the
+// truth's path (green) and the near fits (red: taken as near; grey: fitted,
+// not taken), into the panel at (x0, 0) of side `side` pixels.
+void DrawGroundPanel(cv::Mat* img, int x0, int side, const std::vector<FrameResult>& results,
+                     const std::vector<Truth>& truth) {
+  double reach = 3;
+  for (const FrameResult& r : results)
+    if (r.near_fitted) reach = std::max(reach, std::hypot(r.near_x_m, r.near_y_m));
+  for (const Truth& t : truth)
+    if (t.has_position) reach = std::max(reach, std::hypot(t.x_m, t.y_m));
+  reach = std::min(reach * 1.1, 15.0);
+  const int margin = 30, span = side - 2 * margin;
+  auto P = [&](double x, double y) {
+    return cv::Point(x0 + margin + static_cast<int>(span * (0.5 + 0.5 * std::clamp(x / reach, -1.0, 1.0))),
+                     margin + static_cast<int>(span * (0.5 - 0.5 * std::clamp(y / reach, -1.0, 1.0))));
+  };
+  cv::rectangle(*img, P(-reach, reach), P(reach, -reach), cv::Scalar(200, 200, 200), 1);
+  for (int m = 1; m <= static_cast<int>(reach); ++m)
+    cv::circle(*img, P(0, 0), static_cast<int>(span * 0.5 * m / reach), cv::Scalar(235, 235, 235), 1);
+  cv::line(*img, P(-0.15 * reach, 0), P(0.15 * reach, 0), cv::Scalar(120, 120, 120), 1);
+  cv::line(*img, P(0, -0.15 * reach), P(0, 0.15 * reach), cv::Scalar(120, 120, 120), 1);
+  for (const Truth& t : truth)
+    if (t.present && t.has_position) cv::circle(*img, P(t.x_m, t.y_m), 2, cv::Scalar(0, 140, 0), -1);
+  for (const FrameResult& r : results)
+    if (r.near_fitted)
+      cv::circle(*img, P(r.near_x_m, r.near_y_m), r.near ? 3 : 2,
+                 r.near ? cv::Scalar(0, 0, 220) : cv::Scalar(170, 170, 170), -1);
+  cv::putText(*img, "ground from above, rings 1 m: green = truth, red = near fit taken, grey = not taken",
+              {x0 + 5, 18}, cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(0, 0, 0), 1);
+  cv::putText(*img, "+X", {x0 + side - margin + 3, margin + span / 2 + 4}, cv::FONT_HERSHEY_SIMPLEX, 0.4,
+              cv::Scalar(80, 80, 80), 1);
+  cv::putText(*img, "+Y", {x0 + margin + span / 2 - 8, margin - 4}, cv::FONT_HERSHEY_SIMPLEX, 0.4,
+              cv::Scalar(80, 80, 80), 1);
+}
+
 void DrawTracking(const std::string& path, const std::vector<FrameResult>& results, const std::vector<Truth>& truth,
                   const std::vector<std::optional<double>>& event_az, double tolerance) {
   const int w = 900, h = 420, left = 60, right = 20, top = 30, bottom = 50;
-  cv::Mat img(h, w, CV_8UC3, cv::Scalar(255, 255, 255));
+  // A top-down panel beside the azimuth plot when there is anything on the ground to show.
+  const bool ground = std::any_of(results.begin(), results.end(), [](const FrameResult& r) { return r.near_fitted; }) ||
+                      std::any_of(truth.begin(), truth.end(), [](const Truth& t) { return t.has_position; });
+  cv::Mat img(h, ground ? w + h : w, CV_8UC3, cv::Scalar(255, 255, 255));
+  if (ground) DrawGroundPanel(&img, w, h, results, truth);
   const long n = static_cast<long>(results.size());
   auto X = [&](long i) { return left + static_cast<int>((w - left - right) * (n > 1 ? double(i) / (n - 1) : 0.5)); };
   auto Y = [&](double az) { return top + static_cast<int>((h - top - bottom) * (180.0 - WrapDeg(az)) / 360.0); };
@@ -203,13 +250,15 @@ void KeepOldEventLog(const std::string& out) {
 void ScoreFrames(const std::vector<FrameResult>& results, const std::vector<Truth>& truth, long settle,
                  double tolerance_deg, const fs::path& csv_path, ReplaySummary* s,
                  std::vector<std::optional<double>>* event_az, std::vector<double>* errors, std::vector<double>* solve,
-                 std::vector<double>* total) {
+                 std::vector<double>* total, std::vector<double>* near_distance_errors,
+                 std::vector<double>* near_azimuth_errors) {
   long first_present = -1;
   std::ostringstream csv;  // written atomically at the end, like every other output
   csv << "frame,time_s,kind,gain,excluded_pixels,solve_ms,total_ms,blobs,peak_azimuth_deg,peak_elevation_deg,peak_score,"
          "single_azimuth_deg,single_elevation_deg,single_score,event_id,event_azimuth_deg,event_elevation_deg,"
          "truth_azimuth_deg,truth_elevation_deg,error_deg,residual_q_dy,residual_q_r,residual_region_ratio,explained,"
-         "unexplained,batched\n";
+         "unexplained,batched,near_fitted,near,near_x_m,near_y_m,near_distance_m,near_azimuth_deg,near_z,"
+         "near_z_distant,near_log_lr,near_amplitude,near_ms\n";
   for (size_t k = 0; k < results.size(); ++k) {
     const FrameResult& r = results[k];
     const long i = r.index;
@@ -254,6 +303,14 @@ void ScoreFrames(const std::vector<FrameResult>& results, const std::vector<Trut
         if (best) ++s->false_alarm_frames;
       }
     }
+    if (r.near) {
+      ++s->near_frames;
+      if (t.present && t.has_position) {
+        const double d = std::hypot(t.x_m, t.y_m);
+        if (d > 0) near_distance_errors->push_back(100 * std::fabs(r.near_distance_m - d) / d);
+        near_azimuth_errors->push_back(std::fabs(WrapDeg(r.near_azimuth_deg - std::atan2(t.y_m, t.x_m) * 180 / kPi)));
+      }
+    }
     const bool detectable = t.present && first_present >= 0 && i - first_present >= settle &&
                             r.kind == FrameResult::Kind::kSolved;
     double err = std::numeric_limits<double>::quiet_NaN();
@@ -283,7 +340,14 @@ void ScoreFrames(const std::vector<FrameResult>& results, const std::vector<Trut
         << (r.residual_tested ? Num(r.residual_q_r, 4) : "") << ','
         << (r.unexplained ? Num(r.residual_region_ratio, 4) : "") << ','
         << (r.unexplained ? Num(r.residual_explained, 3) : "") << ',' << (r.unexplained ? 1 : 0) << ','
-        << (r.batched ? 1 : 0) << '\n';
+        << (r.batched ? 1 : 0) << ',' << (r.near_fitted ? 1 : 0) << ',' << (r.near ? 1 : 0);
+    if (r.near_fitted) {
+      csv << ',' << Num(r.near_x_m, 3) << ',' << Num(r.near_y_m, 3) << ',' << Num(r.near_distance_m, 3) << ','
+          << Num(r.near_azimuth_deg, 2) << ',' << Num(r.near_z, 2) << ',' << Num(r.near_z_distant, 2) << ','
+          << Num(r.near_log_lr, 2) << ',' << Num(r.near_amplitude, 3) << ',' << Num(r.near_ms, 1) << '\n';
+    } else {
+      csv << ",,,,,,,,,\n";
+    }
   }
   const std::string csv_text = csv.str();
   WriteFileAtomically(csv_path.string(), csv_text.data(), csv_text.size());
@@ -311,7 +375,10 @@ void WriteSummaryJson(const ReplayOptions& o, const CameraConfig& camera, const 
        << ", \"filter_latency_s\": " << Num(s.filter_latency_s, 3) << ", \"solve_ms_p50\": " << Num(s.solve_ms_p50)
        << ", \"solve_ms_p99\": " << Num(s.solve_ms_p99) << ", \"frame_ms_p50\": " << Num(s.frame_ms_p50)
        << ", \"frame_ms_p99\": " << Num(s.frame_ms_p99) << ", \"seconds\": " << Num(s.seconds)
-       << ", \"fps\": " << Num(s.fps, 1) << "}\n";
+       << ", \"fps\": " << Num(s.fps, 1) << ", \"near_frames\": " << s.near_frames
+       << ", \"near_truth_frames\": " << s.near_truth_frames
+       << ", \"median_near_distance_error_pct\": " << Num(s.median_near_distance_error_pct, 2)
+       << ", \"median_near_azimuth_error_deg\": " << Num(s.median_near_azimuth_error_deg, 3) << "}\n";
   const std::string js = json.str();
   WriteFileAtomically((fs::path(out) / "summary.json").string(), js.data(), js.size());
 }
@@ -329,6 +396,7 @@ void WriteSummaryMarkdown(const ReplayOptions& o, const CameraConfig& camera, co
      << "| frames (solved / reference / invalid) | " << s.frames << " (" << s.solved << " / " << s.reference << " / "
      << s.invalid << ") |\n"
      << "| events started | " << s.events << " |\n";
+  if (s.near_frames > 0) md << "| frames taken as near (near_field) | " << s.near_frames << " |\n";
   if (s.truth_frames > 0) {
     md << "| frames with the occluder present / detectable | " << s.present_frames << " / " << s.detectable_frames
        << " |\n"
@@ -340,6 +408,9 @@ void WriteSummaryMarkdown(const ReplayOptions& o, const CameraConfig& camera, co
        << "| frames without occluder / with an event open | " << s.absent_frames << " / " << s.false_alarm_frames
        << " |\n"
        << "| events started without an occluder (false alarms) | " << s.false_alarm_events << " |\n";
+    if (s.near_truth_frames > 0)
+      md << "| near frames with a truth position: median distance / azimuth error | " << s.near_truth_frames << ": "
+         << Num(s.median_near_distance_error_pct, 1) << " % / " << Num(s.median_near_azimuth_error_deg, 2) << " deg |\n";
   }
   md << "| regularization | lambda_s " << solved_at.lambda_s << ", lambda_r " << solved_at.lambda_r << " |\n";
   md << "| false alarms per map: configured / measured on " << s.null_maps << " null maps | "
@@ -399,9 +470,12 @@ ReplaySummary RunReplay(const ReplayOptions& o) {
   const long settle = camera.events.min_frames + static_cast<long>(std::ceil(latency_s * fps));
 
   std::vector<std::optional<double>> event_az(results.size());
-  std::vector<double> errors, solve, total;
+  std::vector<double> errors, solve, total, near_distance_errors, near_azimuth_errors;
   ScoreFrames(results, truth, settle, o.tolerance_deg, fs::path(out) / "frames.csv", &s, &event_az, &errors, &solve,
-              &total);
+              &total, &near_distance_errors, &near_azimuth_errors);
+  s.near_truth_frames = static_cast<long>(near_distance_errors.size());
+  s.median_near_distance_error_pct = Percentile(near_distance_errors, 50);
+  s.median_near_azimuth_error_deg = Percentile(near_azimuth_errors, 50);
   s.tracked_fraction = s.detectable_frames ? double(s.tracked_frames) / s.detectable_frames : 0;
   s.single_localised_fraction = s.detectable_frames ? double(s.single_localised_frames) / s.detectable_frames : 0;
   s.median_error_deg = Percentile(errors, 50);

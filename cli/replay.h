@@ -58,6 +58,11 @@ struct ReplaySummary {
   int null_maps = 0;
   double solve_ms_p50 = 0, solve_ms_p99 = 0, frame_ms_p50 = 0, frame_ms_p99 = 0;
   double seconds = 0, fps = 0;  // wall time of the replay and frames per second
+  // near_field: frames taken as near, those with a truth position (a
+  // walking occluder), and their median distance error (percent of the
+  // true horizontal distance from the origin) and azimuth error.
+  long near_frames = 0, near_truth_frames = 0;
+  double median_near_distance_error_pct = 0, median_near_azimuth_error_deg = 0;
 };
 
 // Runs the replay and writes DIR. Throws on a bad model, config or recording.

@@ -67,6 +67,12 @@ const char* ReferencePolicyName(ReferencePolicy policy) { return NameOf(kReferen
 const char* MapsWriteName(MapsWrite write) { return NameOf(kMapsWrites, write); }
 const char* FilterKindName(FilterOptions::Kind kind) { return NameOf(kFilterKinds, kind); }
 const char* LogLevelName(LogLevel level) { return NameOf(kLogLevels, level); }
+std::vector<std::string> NearFieldConfig::Check() const {
+  std::vector<std::string> e = model.Check();
+  if (!(min_log_lr > 0) || !std::isfinite(min_log_lr)) e.push_back("min_log_lr must be finite and > 0");
+  if (!(environment_scale > 0) || !std::isfinite(environment_scale)) e.push_back("environment_scale must be finite and > 0");
+  return e;
+}
 std::vector<std::string> UnexplainedOptions::Check() const {
   std::vector<std::string> e;
   if (!(max_explained > 0 && max_explained <= 1)) e.push_back("max_explained must be in (0, 1]");
@@ -111,7 +117,7 @@ const std::vector<std::string> kCameraKeys = {"scene",     "model",  "source",  
                                               "loop",      "v4l2",   "reconnect", "reference", "gain",
                                               "filter",    "detection", "events", "maps",      "hooks",
                                               "status",    "queue",  "camera_moved", "regularization", "noise",
-                                              "unexplained", "mqtt", "credentials_file"};
+                                              "unexplained", "near_field", "mqtt", "credentials_file"};
 
 // --- value checks (the type checks are strict_yaml's; these add the ranges) ---
 
@@ -290,6 +296,21 @@ void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
     if (const auto x = u.Get("min_score")) o.min_score = Positive(*x);
     if (const auto x = u.Get("min_frames")) o.min_frames = IntAtLeast(*x, 1);
   }
+  if (const auto e = m.Get("near_field")) {
+    const YamlMap u(*e, {"enabled", "height_m", "radius_m", "min_distance_m", "max_distance_m", "min_log_lr",
+                         "min_amplitude", "max_amplitude", "environment", "environment_scale"});
+    NearFieldConfig& o = c->near_field;
+    if (const auto x = u.Get("enabled")) o.enabled = x->Boolean();
+    if (const auto x = u.Get("height_m")) o.model.height_m = Positive(*x);
+    if (const auto x = u.Get("radius_m")) o.model.radius_m = Positive(*x);
+    if (const auto x = u.Get("min_distance_m")) o.model.min_distance_m = Positive(*x);
+    if (const auto x = u.Get("max_distance_m")) o.model.max_distance_m = Positive(*x);
+    if (const auto x = u.Get("min_log_lr")) o.min_log_lr = Positive(*x);
+    if (const auto x = u.Get("min_amplitude")) o.model.min_amplitude = Positive(*x);
+    if (const auto x = u.Get("max_amplitude")) o.model.max_amplitude = Positive(*x);
+    if (const auto x = u.Get("environment")) o.environment = ExistingFile(*x, dir);
+    if (const auto x = u.Get("environment_scale")) o.environment_scale = Positive(*x);
+  }
   if (const auto e = m.Get("noise")) {
     const YamlMap nm(*e, {"prior_frames", "forgetting", "clip_sigma", "refresh_every"});
     if (const auto x = nm.Get("prior_frames")) c->noise.prior_frames = NonNegative(*x);
@@ -308,7 +329,8 @@ void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
       e->FailAtKey("lambda_s and lambda_r are both 0: the system would be singular wherever A is");
   }
   if (const auto e = m.Get("events")) {
-    const YamlMap ev(*e, {"min_frames", "event_gap", "gate_deg"});
+    const YamlMap ev(*e, {"min_frames", "event_gap", "gate_deg", "near_gate_m"});
+    if (const auto x = ev.Get("near_gate_m")) c->events.near_gate_m = Positive(*x);
     if (const auto x = ev.Get("min_frames")) c->events.min_frames = IntAtLeast(*x, 1);
     // event_gap 0 would end every event on the frame it starts: refused here,
     // as the tracker refuses it, rather than at run time.
@@ -470,6 +492,7 @@ void CheckMerged(const YamlValue& item, const CameraConfig& c) {
   check("noise", c.noise.Check());
   check("detection", c.calibration.Check());
   check("unexplained", c.unexplained.Check());
+  check("near_field", c.near_field.Check());
   if (c.is_v4l2()) check("v4l2", c.v4l2_options().Check());
 }
 
@@ -685,6 +708,18 @@ std::string DescribeConfig(const DaemonConfig& config) {
     number("min_score", c.unexplained.min_score);
     integer("min_frames", c.unexplained.min_frames);
     out << YAML::EndMap;
+    key("near_field") << YAML::Flow << YAML::BeginMap;
+    boolean("enabled", c.near_field.enabled);
+    number("height_m", c.near_field.model.height_m);
+    number("radius_m", c.near_field.model.radius_m);
+    number("min_distance_m", c.near_field.model.min_distance_m);
+    number("max_distance_m", c.near_field.model.max_distance_m);
+    number("min_log_lr", c.near_field.min_log_lr);
+    number("min_amplitude", c.near_field.model.min_amplitude);
+    number("max_amplitude", c.near_field.model.max_amplitude);
+    if (!c.near_field.environment.empty()) key("environment") << c.near_field.environment;
+    number("environment_scale", c.near_field.environment_scale);
+    out << YAML::EndMap;
     key("noise") << YAML::Flow << YAML::BeginMap;
     number("prior_frames", c.noise.prior_frames);
     number("forgetting", c.noise.forgetting);
@@ -699,6 +734,7 @@ std::string DescribeConfig(const DaemonConfig& config) {
     integer("min_frames", c.events.min_frames);
     integer("event_gap", c.events.event_gap);
     number("gate_deg", c.events.gate_deg);
+    number("near_gate_m", c.events.near_gate_m);
     out << YAML::EndMap;
     key("maps") << YAML::Flow << YAML::BeginMap;
     key("write") << MapsWriteName(c.maps_write);

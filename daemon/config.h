@@ -84,8 +84,9 @@
 //                                 #   winsorises an update at that many sigma; refresh_every >= 1:
 //                                 #   event-free frames between re-propagations of the variances to
 //                                 #   the map (each about a third of a frame's solve)
-//     events: {min_frames: 3, event_gap: 5, gate_deg: 25}   # min_frames >= 1, event_gap >= 1 (frames
-//                                 #   without a match that end an event), gate_deg in (0, 180]
+//     events: {min_frames: 3, event_gap: 5, gate_deg: 25, near_gate_m: 1}   # min_frames >= 1, event_gap >= 1
+//                                 #   (frames without a match that end an event), gate_deg in (0, 180],
+//                                 #   near_gate_m > 0: two near blobs this close on the ground match
 //     maps: {write: events, every: 10, max_files: 2000, max_bytes: 1073741824}
 //                                 # none|all|every|events; every, max_files, max_bytes >= 1
 //     hooks: {on_start: [/usr/bin/notify, --x], on_end: [], on_camera_lost: [], on_camera_found: [],
@@ -104,6 +105,21 @@
 //                                 #   its excess >= min_score > 0 standard deviations) where the map
 //                                 #   explains less than max_explained in (0, 1] of the change is one
 //                                 #   unexplained_change event, not environment blobs
+//     near_field: {enabled: false, height_m: 1.75, radius_m: 0.225, min_distance_m: 1, max_distance_m: 10,
+//                  min_log_lr: 10, min_amplitude: 0.7, max_amplitude: 1.4, environment: sky.exr,
+//                  environment_scale: 1}
+//                                 # near occluders (estimator/near_field.h, docs/NEAR_FIELD.md): on a
+//                                 #   frame with a blocked blob, a capsule (a person: height_m, radius_m)
+//                                 #   standing on the ground min_distance_m..max_distance_m from the
+//                                 #   origin is fitted; if it beats the best distant explanation by a
+//                                 #   log likelihood ratio >= min_log_lr and scores at least the map's
+//                                 #   threshold, the frame reports one `kind: near` blob with its
+//                                 #   position, and only the distant blobs the near change leaves.
+//                                 #   Needs the camera's scene (its geometry) and a one-channel model.
+//                                 #   environment (optional): an EXR of the sky at the model's env size,
+//                                 #   in the model's units, times environment_scale, used instead of the
+//                                 #   reference's absolute estimate. Experimental, off by default
+//                                 #   (docs/NEAR_FIELD.md: what it does not meet yet)
 //   cameras:                      # required, non-empty
 //     - name: front               # required, unique, [A-Za-z0-9_-]+
 //       source: v4l2:/dev/video0  # after merging every camera needs a source; two cameras may
@@ -141,6 +157,7 @@
 
 #include "daemon/v4l2_capture.h"
 #include "estimator/detector.h"
+#include "estimator/near_field.h"
 #include "estimator/null_calibration.h"
 #include "estimator/pixel_noise.h"
 #include "io/config_error.h"
@@ -183,6 +200,24 @@ struct UnexplainedOptions {
   std::vector<std::string> Check() const;  // every violation; empty = fine
 };
 
+// `near_field:` near occluders (estimator/near_field.h).
+struct NearFieldConfig {
+  // Off by default: on the bundled walk it does not yet meet its targets
+  // and costs about a second per fitted frame (docs/NEAR_FIELD.md).
+  bool enabled = false;
+  NearFieldOptions model;
+  // The near explanation must beat the distant one by this log likelihood
+  // ratio, > 0 (docs/NEAR_FIELD.md has what composited distant occluders reach).
+  double min_log_lr = 10;
+  // The environment behind the occluder: empty = the reference's absolute
+  // estimate (at each reference completion); else an EXR at the model's env
+  // resolution in the model's units (radiance that produces this image
+  // value), times environment_scale (> 0): a survey of the site's sky.
+  std::string environment;
+  double environment_scale = 1;
+  std::vector<std::string> Check() const;  // every violation; empty = fine
+};
+
 // One camera's settings after merging defaults; units in the names. See the schema above.
 struct CameraConfig {
   std::string name;
@@ -221,6 +256,7 @@ struct CameraConfig {
   }();
   int null_guard_frames = 25;  // `detection.null_guard_frames`
   UnexplainedOptions unexplained;  // `unexplained:`
+  NearFieldConfig near_field;      // `near_field:`
   PixelNoiseOptions noise;     // `noise:` prior_frames, forgetting, clip_sigma
   int noise_refresh_every = 10;  // `noise.refresh_every`: event-free frames between variance re-propagations, >= 1
   // The solve's lambdas (`regularization: {lambda_s, lambda_r}`), used

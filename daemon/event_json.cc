@@ -189,6 +189,13 @@ std::string EventToJson(const DaemonEvent& e) {
       json.Null("sign");
     }
     json.Num("score", e.score);
+    json.Str("kind", e.near ? "near" : "distant");
+    if (e.near) {
+      json.Num("distance_m", e.distance_m)
+          .Raw("position_m", "[" + JsonNumber(e.position_x_m) + "," + JsonNumber(e.position_y_m) + "]");
+    } else {
+      json.Null("distance_m").Null("position_m");
+    }
   }
   if (HasEndFields(e.type)) {
     json.Num("duration_s", e.duration_s)

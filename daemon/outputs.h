@@ -28,6 +28,12 @@
 //                                                          reference) | "revealed" (light added);
 //                                                          null if undetermined
 // score               number   start, update, end         detection score (noise-normalised) now
+// kind                string   start, update, end         "near": an occluder standing on the ground a
+//                                                          few metres away (estimator/near_field.h),
+//                                                          "distant": a change of the environment
+// distance_m          number   start, update, end         near: horizontal distance from the scene's
+//                                                          origin, metres; null when distant
+// position_m          [x, y]   start, update, end         near: ground position, metres; null when distant
 // duration_s          number   end                        seconds from start to end
 // peak_score          number   end                        highest score over the event
 // peak_azimuth_deg    number   end                        blob centre at the peak score
@@ -86,6 +92,9 @@ struct DaemonEvent {
   double azimuth_deg = 0, elevation_deg = 0, extent_deg = 0;
   int sign = 0;
   double score = 0;
+  // Near occluder (kind "near"): ground position and horizontal distance from the origin, metres.
+  bool near = false;
+  double distance_m = 0, position_x_m = 0, position_y_m = 0;
   // End only.
   double duration_s = 0, peak_score = 0;
   double peak_azimuth_deg = 0, peak_elevation_deg = 0;

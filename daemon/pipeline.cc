@@ -14,6 +14,7 @@
 
 #include "daemon/outputs.h"
 #include "daemon/pipeline/capture.h"
+#include "estimator/conventions.h"
 #include "io/model_file.h"
 #include "io/model_images.h"
 #include "io/scene_file.h"
@@ -162,6 +163,134 @@ CameraPipeline::CameraPipeline(const CameraConfig& camera, Model model, const st
     Log()->warn("camera '{}': model condition estimate {:.3g} exceeds 1e10; maps will be noisy - raise "
                 "regularization.lambda_r in the scene",
                 camera_.name, model_.ConditionEstimate());
+  SetUpNearField();
+}
+
+void CameraPipeline::SetUpNearField() {
+  if (!camera_.near_field.enabled) return;
+  auto off = [&](const std::string& why) {
+    Log()->info("camera '{}': near field off: {} (near_field.enabled: false silences this)", camera_.name, why);
+  };
+  if (camera_.scene.empty()) return off("no scene is configured (its geometry is needed)");
+  if (model_.transport.channels != 1) return off("the model has colour channels (one-channel models only)");
+  const auto start = std::chrono::steady_clock::now();
+  try {
+    const Scene scene = LoadScene(camera_.scene);
+    std::string reason;
+    if (!ModelMatchesScene(model_, scene.hash, &reason)) return off("the model is not the scene's: " + reason);
+    near_ = std::make_unique<NearFieldModel>(model_, scene, camera_.near_field.model);
+    if (!camera_.near_field.environment.empty()) {
+      const EnvImage image = ReadExr(camera_.near_field.environment);
+      if (image.height != model_.transport.grid.height || image.width != model_.transport.grid.width)
+        throw std::runtime_error("near_field.environment '" + camera_.near_field.environment + "' is " +
+                                 std::to_string(image.width) + " x " + std::to_string(image.height) +
+                                 ", the model's env is " + std::to_string(model_.transport.grid.width) + " x " +
+                                 std::to_string(model_.transport.grid.height));
+      Eigen::MatrixXd x = EnvImageToKept(model_.transport, image);
+      if (x.cols() == 3) x = (kLuminanceR * x.col(0) + kLuminanceG * x.col(1) + kLuminanceB * x.col(2)).eval();
+      if (!x.allFinite() || x.minCoeff() < 0)
+        throw std::runtime_error("near_field.environment '" + camera_.near_field.environment +
+                                 "' has negative or non-finite texels");
+      near_->SetEnvironment(x.leftCols(1) * camera_.near_field.environment_scale);
+      near_environment_fixed_ = true;
+    }
+  } catch (const std::exception& e) {
+    near_.reset();
+    return off(std::string("the scene could not be used: ") + e.what());
+  }
+  Log()->info("camera '{}': near field: capsule {:g} m x {:g} m, {:g}-{:g} m from the origin, {} footprint points "
+              "per pixel traced in {:.0f} ms",
+              camera_.name, camera_.near_field.model.height_m, 2 * camera_.near_field.model.radius_m,
+              camera_.near_field.model.min_distance_m, camera_.near_field.model.max_distance_m,
+              near_->points_per_pixel(), Ms(start));
+}
+
+void CameraPipeline::NearFieldOfReference() {
+  if (!near_ || near_environment_fixed_) return;
+  // The environment behind the reference: its absolute estimate (x >= 0), as `umbra estimate` makes it.
+  const auto start = std::chrono::steady_clock::now();
+  NonNegativeOptions options;
+  options.max_iterations = 500;
+  NonNegativeReport report;
+  Eigen::MatrixXd x;
+  const SolveStatus status =
+      EstimateNonNegative(model_, reference_.reference(), reference_.reference_valid(), options, &x, &report);
+  if (!status.ok() || !x.allFinite()) {
+    Log()->warn("camera '{}': near field: the reference's environment could not be estimated ({}): no near fits "
+                "until the next reference",
+                camera_.name, status.message);
+    near_->SetEnvironment(Eigen::MatrixXd::Zero(model_.kept_texels(), 1));
+    return;
+  }
+  near_->SetEnvironment(x);
+  Log()->info("camera '{}': near field: environment behind the reference estimated in {:.0f} ms ({} iterations{})",
+              camera_.name, Ms(start), report.iterations, report.converged ? "" : ", not converged");
+}
+
+void CameraPipeline::ApplyNearField(const SourceFrame& frame, const SolveOutcome& solved,
+                                    const std::vector<std::uint8_t>& valid, const std::vector<Blob>& single,
+                                    double threshold_z, const Eigen::VectorXd& variance, std::vector<Blob>* blobs,
+                                    FrameResult& r) {
+  if (!near_ || near_weight_.size() != model_.kept_pixels() || solved.dy.cols() != 1) return;
+  // Seeds: the strongest blocked blob of the frame, and where a near occluder was last seen.
+  std::vector<double> seeds;
+  const Blob* strongest = nullptr;
+  for (const std::vector<Blob>* list : {static_cast<const std::vector<Blob>*>(blobs), &single})
+    for (const Blob& b : *list)
+      if (b.sign < 0 && (!strongest || b.score > strongest->score)) strongest = &b;
+  if (frame.index - last_near_frame_ <= camera_.events.event_gap) seeds.push_back(last_near_azimuth_deg_);
+  if (strongest && (seeds.empty() || AngularDistanceDeg(seeds[0], 0, strongest->azimuth_deg, 0) > 20))
+    seeds.push_back(strongest->azimuth_deg);
+  if (seeds.empty()) return;
+  const auto start = std::chrono::steady_clock::now();
+  Eigen::VectorXd w = near_weight_;
+  for (size_t i = 0; i < valid.size(); ++i)
+    if (!valid[i]) w[static_cast<Eigen::Index>(i)] = 0;
+  NearFieldFit fit;
+  for (double seed : seeds) {
+    // With gain compensation, g y_ref absorbed part of the change: the fit leaves a multiple of y_ref free.
+    NearFieldFit f = near_->Fit(solved.dy, w, seed, camera_.gain_compensate ? &reference_.reference() : nullptr);
+    if (f.ok && (!fit.ok || f.z_near > fit.z_near)) fit = std::move(f);
+  }
+  r.near_fitted = true;
+  r.near_x_m = fit.x_m;
+  r.near_y_m = fit.y_m;
+  r.near_distance_m = fit.distance_m;
+  r.near_azimuth_deg = fit.azimuth_deg;
+  r.near_z = fit.z_near;
+  r.near_z_distant = fit.z_distant;
+  r.near_log_lr = fit.log_likelihood_ratio;
+  r.near_amplitude = fit.amplitude;
+  if (fit.ok && fit.z_near >= threshold_z && fit.log_likelihood_ratio >= camera_.near_field.min_log_lr) {
+    r.near = true;
+    last_near_frame_ = frame.index;
+    last_near_azimuth_deg_ = fit.azimuth_deg;
+    // The distant blobs the near change leaves: the filtered map minus the
+    // (smoothed) map of the fitted change.
+    Eigen::MatrixXf change = fit.change;
+    const std::vector<std::uint8_t>& folded = solve_.folded();
+    for (size_t i = 0; i < folded.size(); ++i)
+      if (folded[i]) change.row(static_cast<Eigen::Index>(i)).setZero();
+    Eigen::MatrixXd dx;
+    std::vector<Blob> left;
+    if (SolveDifferential(model_, change, valid, &dx).ok() && dx.allFinite())
+      left = detect_.Detect(Eigen::VectorXd(filter_.mean() - filter_.Smooth(dx.col(0))), variance, threshold_z);
+    Blob nb;
+    nb.near = true;
+    nb.sign = -1;
+    nb.azimuth_deg = fit.azimuth_deg;
+    nb.elevation_deg = fit.elevation_deg;
+    nb.extent_deg = fit.width_deg;
+    nb.score = fit.z_near;
+    nb.sum_z = -fit.z_near;
+    nb.x_m = fit.x_m;
+    nb.y_m = fit.y_m;
+    nb.distance_m = fit.distance_m;
+    nb.near_log_lr = fit.log_likelihood_ratio;
+    blobs->assign(1, nb);
+    blobs->insert(blobs->end(), left.begin(), left.end());
+  }
+  r.near_ms = Ms(start);
 }
 
 std::vector<TrackEvent> CameraPipeline::EndAll(long frame, double time_s) { return track_.EndAll(frame, time_s); }
@@ -219,6 +348,13 @@ void CameraPipeline::RefreshVariances() {
   filter_.SetVariances(std::move(var_frame), std::move(var_common));
   solve_.SetPixelVariance(pixel_var * reference_.DifferenceVarianceFactor());  // Var(dy_i), for the robust step
   residual_.SetPixelVariance(pixel_var * reference_.DifferenceVarianceFactor());
+  if (near_) {
+    near_weight_ = Eigen::VectorXd::Zero(pixel_var.size());
+    for (Eigen::Index i = 0; i < pixel_var.size(); ++i) {
+      const double v = pixel_var[i] * reference_.DifferenceVarianceFactor() * (tails ? tail_factor_[i] : 1.0);
+      if (v > 0 && std::isfinite(v)) near_weight_[i] = 1 / v;
+    }
+  }
   std::vector<double> sig(pixel_var.size());
   for (Eigen::Index i = 0; i < pixel_var.size(); ++i) sig[i] = std::sqrt(std::max(0.0, pixel_var[i]));
   std::nth_element(sig.begin(), sig.begin() + sig.size() / 2, sig.end());
@@ -239,6 +375,7 @@ void CameraPipeline::FinishReference() {
   RefreshVariances();
   if (camera_.tail_factors) MeasureTailFactorsOfReference();
   const int seeded = calibration_.Seed(reference_, solve_, filter_);
+  NearFieldOfReference();
   if (residual_.MeasureNoise(reference_) > 0)
     Log()->info("camera '{}': residual test: noise kurtosis {:.2f} (3 = Gaussian); an image region where the map "
                 "explains less than {:.0f}% of the change is an unexplained_change",
@@ -433,6 +570,8 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
   if (r.unexplained) {  // not the environment: no occluder blobs from this frame
     blobs.clear();
     single.clear();
+  } else {
+    ApplyNearField(frame, solved, p.valid, single, threshold_z, variance, &blobs, r);
   }
   const bool open_before = track_.active();
   r.blobs = static_cast<int>(blobs.size());

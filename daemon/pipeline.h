@@ -33,6 +33,7 @@
 
 #include <atomic>
 #include <deque>
+#include <memory>
 #include <functional>
 #include <string>
 #include <vector>
@@ -54,6 +55,7 @@
 #include "daemon/pipeline/track.h"
 #include "daemon/source.h"
 #include "estimator/model.h"
+#include "estimator/near_field.h"
 
 namespace umbra {
 
@@ -146,6 +148,16 @@ class CameraPipeline {
   void LogCalibration(long frame);
   // The residual test's outcome into r, and the unexplained episode's start and end.
   void NoteResidual(const ResidualCheck& check, const SourceFrame& frame, FrameResult& r);
+  // near_field: the model of the camera's scene (constructor; off, with the
+  // reason logged, without a scene, with another scene hash or a colour
+  // model), its environment at each reference completion, and the fit of a
+  // frame with a blocked blob: if it is accepted, *blobs becomes the near
+  // blob followed by the blobs of the filtered map minus the near change's.
+  void SetUpNearField();
+  void NearFieldOfReference();
+  void ApplyNearField(const SourceFrame& frame, const SolveOutcome& solved, const std::vector<std::uint8_t>& valid,
+                      const std::vector<Blob>& single, double threshold_z, const Eigen::VectorXd& variance,
+                      std::vector<Blob>* blobs, FrameResult& r);
 
   CameraConfig camera_;
   Model model_;
@@ -166,6 +178,11 @@ class CameraPipeline {
   DetectStage detect_;
   TrackStage track_;
   double sigma_median_ = 0;
+  std::unique_ptr<NearFieldModel> near_;  // null: near_field off
+  bool near_environment_fixed_ = false;   // near_field.environment given: not re-estimated per reference
+  Eigen::VectorXd near_weight_;           // per kept pixel 1 / Var(dy_i) (with its tail factor), 0 = unused
+  long last_near_frame_ = -1000000;       // the last frame accepted as near, and its azimuth
+  double last_near_azimuth_deg_ = 0;
   Eigen::VectorXd tail_factor_;  // per kept pixel, >= 1, for the map's variance (empty: none)
   // Only an excess beyond this many standard errors of the pooled mean square counts.
   static constexpr double kTailSignificance = 2.0;

@@ -212,6 +212,13 @@ struct Blob {
   int texels = 0;
   double solid_angle_sr = 0;                   // sum of member texels' solid angles
   int peak_texel = -1;                         // env texel index (row * W + col) of the peak
+  // A near occluder (estimator/near_field.h): its position on the ground and
+  // horizontal distance from the origin, metres, and the log likelihood
+  // ratio of the near explanation against the best distant one. The
+  // direction fields then hold the position's azimuth and the occluder's
+  // mid-height elevation seen from the origin.
+  bool near = false;
+  double x_m = 0, y_m = 0, distance_m = 0, near_log_lr = 0;
 };
 
 struct DetectionOptions {
@@ -241,6 +248,10 @@ struct TrackerOptions {
   int min_frames = 3;    // consecutive matched frames before an event starts, >= 1
   int event_gap = 5;     // consecutive frames without a match that end an event, >= 1
   double gate_deg = 25;  // largest centroid move between matched frames, degrees, > 0
+  // Two near blobs (Blob::near) also match when their ground positions are
+  // within this many metres (a person walking past moves more degrees than
+  // metres when close), > 0.
+  double near_gate_m = 1.0;
   std::vector<std::string> Check() const;  // every violation; empty = fine
 };
 
@@ -262,7 +273,7 @@ const char* TrackEventTypeName(TrackEvent::Type type);  // "start", "update", "e
 // Events with new/update/end semantics and stable, increasing ids: a
 // candidate becomes an event (kStart) after min_frames consecutive frames
 // with a matching blob (same sign, centroid within gate_deg of the track's
-// last position), emits kUpdate on each further matched frame, ends (kEnd)
+// last position; near blobs also within near_gate_m on the ground), emits kUpdate on each further matched frame, ends (kEnd)
 // after event_gap consecutive frames without a match. Greedy matching by
 // angular distance over all (track, blob) pairs, one blob per track; blobs
 // left over start candidates. Frames are counted in calls to Update. Only

@@ -29,6 +29,8 @@ std::vector<std::string> TrackerOptions::Check() const {
   std::vector<std::string> errors;
   if (min_frames < 1) errors.push_back(fmt::format("min_frames must be >= 1 (is {})", min_frames));
   if (event_gap < 1) errors.push_back(fmt::format("event_gap must be >= 1 (is {})", event_gap));
+  if (!(std::isfinite(near_gate_m) && near_gate_m > 0))
+    errors.push_back(fmt::format("near_gate_m must be a positive number of metres (is {})", near_gate_m));
   if (!(std::isfinite(gate_deg) && gate_deg > 0))
     errors.push_back(fmt::format("gate_deg must be a positive number of degrees (is {})", gate_deg));
   return errors;
@@ -91,8 +93,13 @@ std::vector<TrackEvent> EventTracker::Update(long frame, double time_s, const st
     for (int b : usable) {
       const Track& track = tracks_[t];
       if (blobs[b].sign != track.sign) continue;
-      const double d = AngularDistanceDeg(track.last.azimuth_deg, track.last.elevation_deg, blobs[b].azimuth_deg,
-                                          blobs[b].elevation_deg);
+      double d = AngularDistanceDeg(track.last.azimuth_deg, track.last.elevation_deg, blobs[b].azimuth_deg,
+                                    blobs[b].elevation_deg);
+      if (track.last.near && blobs[b].near) {
+        // On the ground: a move of near_gate_m counts as one of gate_deg.
+        const double m = std::hypot(track.last.x_m - blobs[b].x_m, track.last.y_m - blobs[b].y_m);
+        if (m <= options_.near_gate_m) d = std::min(d, m / options_.near_gate_m * options_.gate_deg);
+      }
       if (d <= options_.gate_deg) pairs.push_back({d, track.order, t, b});
     }
   std::sort(pairs.begin(), pairs.end(), [](const Pair& a, const Pair& b) {

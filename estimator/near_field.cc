@@ -121,7 +121,7 @@ void NearFieldModel::AccumulateBox(int pixel, int point, double phi0, double hal
   }
 }
 
-Eigen::MatrixXf NearFieldModel::Predict(double x, double y, int stride) const {
+Eigen::MatrixXf NearFieldModel::Predict(double x, double y, int stride, int points) const {
   const int C = static_cast<int>(std::max<Eigen::Index>(1, environment_.cols()));
   Eigen::MatrixXf p = Eigen::MatrixXf::Zero(kept_pixels_, C);
   if (!has_environment()) return p;
@@ -131,7 +131,8 @@ Eigen::MatrixXf NearFieldModel::Predict(double x, double y, int stride) const {
   for (int i = 0; i < kept_pixels_; i += stride) {
     acc.fill(0);
     int used = 0;
-    for (int k = 0; k < points_per_pixel_; ++k) {
+    const int K = points > 0 ? std::min(points, points_per_pixel_) : points_per_pixel_;
+    for (int k = 0; k < K; ++k) {
       const Eigen::Vector3f& q = points_[static_cast<size_t>(i) * points_per_pixel_ + k];
       if (!std::isfinite(q.x())) continue;
       ++used;
@@ -160,7 +161,7 @@ Eigen::MatrixXf NearFieldModel::PredictDistant(double azimuth_deg, double half_w
   const int C = static_cast<int>(std::max<Eigen::Index>(1, environment_.cols()));
   Eigen::MatrixXf p = Eigen::MatrixXf::Zero(kept_pixels_, C);
   if (!has_environment()) return p;
-  (void)stride;  // one box for every pixel: the columns are added whole
+  stride = std::max(1, stride);
   const int H = grid_.height, W = grid_.width;
   const double dth = kPi / H, dph = 2 * kPi / W;
   const double cos_top = std::sin(std::clamp(top_deg, 0.0, 90.0) * kDeg), cos_bottom = 0;
@@ -181,7 +182,13 @@ Eigen::MatrixXf NearFieldModel::PredictDistant(double azimuth_deg, double half_w
       const double f = b * row_fraction;
       for (int c = 0; c < C; ++c) {
         const Eigen::MatrixXf& A = model_.transport.A[model_.transport.channels > 1 ? static_cast<size_t>(c) : 0];
-        p.col(c) -= static_cast<float>(f * environment_(kept, c)) * A.col(kept);
+        const float g = static_cast<float>(f * environment_(kept, c));
+        if (stride == 1) {
+          p.col(c) -= g * A.col(kept);
+        } else {
+          const float* a = A.data() + static_cast<size_t>(kept) * kept_pixels_;
+          for (int i = 0; i < kept_pixels_; i += stride) p(i, c) -= g * a[i];
+        }
       }
     }
   }
@@ -190,8 +197,8 @@ Eigen::MatrixXf NearFieldModel::PredictDistant(double azimuth_deg, double half_w
 
 NearFieldModel::Score NearFieldModel::ScoreOf(const Eigen::MatrixXf& p, const Eigen::MatrixXf& dy,
                                               const Eigen::VectorXd& w, int stride, double min_amplitude,
-                                              double max_amplitude) const {
-  double num = 0, den = 0;
+                                              double max_amplitude, const Eigen::MatrixXf* r) const {
+  double num = 0, den = 0, pr = 0, rr = 0, rd = 0;
   const int C = static_cast<int>(std::min(p.cols(), dy.cols()));
   for (int i = 0; i < kept_pixels_; i += stride) {
     const double wi = w[i];
@@ -201,7 +208,20 @@ NearFieldModel::Score NearFieldModel::ScoreOf(const Eigen::MatrixXf& p, const Ei
       if (!std::isfinite(di)) continue;
       num += pi * wi * di;
       den += pi * wi * pi;
+      if (r) {
+        const double ri = (*r)(i, c);
+        pr += pi * wi * ri;
+        rr += ri * wi * ri;
+        rd += ri * wi * di;
+      }
     }
+  }
+  // The gain direction profiled out: p and dy minus their projections on r.
+  double gain = 0;
+  if (r && rr > 0) {
+    gain = pr / rr;
+    num -= pr * rd / rr;
+    den -= pr * pr / rr;
   }
   // The amplitude a minimising sum w (dy - a p)^2 within its bounds, and the
   // chi2 it removes, 2 a num - a^2 den (num^2 / den when a is inside them):
@@ -209,17 +229,28 @@ NearFieldModel::Score NearFieldModel::ScoreOf(const Eigen::MatrixXf& p, const Ei
   Score s;
   if (den > 0 && std::isfinite(num) && num > 0) {
     s.amplitude = std::clamp(num / den, min_amplitude, max_amplitude);
-    const double gain = 2 * s.amplitude * num - s.amplitude * s.amplitude * den;
-    s.z = gain > 0 ? std::sqrt(gain) : -std::sqrt(-gain);
+    const double removed = 2 * s.amplitude * num - s.amplitude * s.amplitude * den;
+    s.z = removed > 0 ? std::sqrt(removed) : -std::sqrt(-removed);
+    s.gain = gain;
   }
   return s;
 }
 
-NearFieldFit NearFieldModel::Fit(const Eigen::MatrixXf& dy, const Eigen::VectorXd& w, double seed_azimuth_deg) const {
+NearFieldFit NearFieldModel::Fit(const Eigen::MatrixXf& dy, const Eigen::VectorXd& w, double seed_azimuth_deg,
+                                 const Eigen::MatrixXf* gain_direction) const {
   NearFieldFit fit;
   if (!has_environment() || dy.rows() != kept_pixels_ || w.size() != kept_pixels_ || !std::isfinite(seed_azimuth_deg))
     return fit;
-  constexpr int kCoarseStride = 4;
+  const Eigen::MatrixXf* r =
+      gain_direction && gain_direction->rows() == dy.rows() && gain_direction->cols() == dy.cols() && gain_direction->allFinite()
+          ? gain_direction
+          : nullptr;
+  // The schedule (docs/NEAR_FIELD.md has its cost): coarse grids on every
+  // kCoarseStride-th pixel (at least 2048 of them) with one footprint point,
+  // the simplex on every kRefineStride-th (at least 4096) with two, the
+  // final change at every pixel with all.
+  const int kCoarseStride = std::clamp(kept_pixels_ / 2048, 1, 8);
+  const int kRefineStride = std::clamp(kept_pixels_ / 4096, 1, 4);
   const double lo = options_.min_amplitude, hi = options_.max_amplitude;
   const double seed = WrapDegrees(seed_azimuth_deg);
   const double span = options_.search_half_width_deg, step = options_.azimuth_step_deg;
@@ -233,7 +264,8 @@ NearFieldFit NearFieldModel::Fit(const Eigen::MatrixXf& dy, const Eigen::VectorX
   std::vector<Score> coarse(static_cast<size_t>(n_az) * n_d);
   tbb::parallel_for(0, n_az * n_d, [&](int g) {
     const double az = azimuth_at(g / n_d) * kDeg, d = distance_at(g % n_d);
-    coarse[static_cast<size_t>(g)] = ScoreOf(Predict(d * std::cos(az), d * std::sin(az), kCoarseStride), dy, w, kCoarseStride, lo, hi);
+    coarse[static_cast<size_t>(g)] =
+        ScoreOf(Predict(d * std::cos(az), d * std::sin(az), kCoarseStride, 1), dy, w, kCoarseStride, lo, hi, r);
   });
   int best = -1;
   for (int g = 0; g < n_az * n_d; ++g)
@@ -248,8 +280,9 @@ NearFieldFit NearFieldModel::Fit(const Eigen::MatrixXf& dy, const Eigen::VectorX
   tbb::parallel_for(0, n_box, [&](int g) {
     const int a = g / static_cast<int>(halves.size() * tops.size()), rest = g % static_cast<int>(halves.size() * tops.size());
     boxes[static_cast<size_t>(g)] = ScoreOf(
-        PredictDistant(azimuth_at(a), halves[static_cast<size_t>(rest / tops.size())], tops[static_cast<size_t>(rest % tops.size())]), dy, w,
-        kCoarseStride, 0, hi);
+        PredictDistant(azimuth_at(a), halves[static_cast<size_t>(rest / tops.size())], tops[static_cast<size_t>(rest % tops.size())],
+                       kCoarseStride),
+        dy, w, kCoarseStride, 0, hi, r);
   });
   fit.evaluations += n_box;
   int best_box = -1;
@@ -266,12 +299,17 @@ NearFieldFit NearFieldModel::Fit(const Eigen::MatrixXf& dy, const Eigen::VectorX
     const NelderMeadMinimum m = MinimizeNelderMead(
         [&](const Eigen::VectorXd& v) {
           ++evals;
-          const Score s = ScoreOf(PredictDistant(v[0], std::clamp(v[1], 0.5, 60.0), std::clamp(v[2], 2.0, 89.0)), dy, w, 1, 0, hi);
+          const Score s = ScoreOf(
+              PredictDistant(v[0], std::clamp(v[1], 0.5, 60.0), std::clamp(v[2], 2.0, 89.0), kRefineStride), dy, w,
+              kRefineStride, 0, hi, r);
           return -s.z;
         },
-        x0, 2.0, 0.2, 60);
+        x0, 2.0, 0.2, 40);
     fit.evaluations += evals;
-    fit.z_distant = std::max(0.0, -m.f);
+    // Its score at every pixel, comparable with the near one's below.
+    fit.z_distant = std::max(
+        0.0, ScoreOf(PredictDistant(m.x[0], std::clamp(m.x[1], 0.5, 60.0), std::clamp(m.x[2], 2.0, 89.0)), dy, w, 1, 0, hi, r).z);
+    ++fit.evaluations;
     fit.distant_azimuth_deg = WrapDegrees(m.x[0]);
     fit.distant_width_deg = 2 * std::clamp(m.x[1], 0.5, 60.0);
     fit.distant_top_deg = std::clamp(m.x[2], 2.0, 89.0);
@@ -283,36 +321,52 @@ NearFieldFit NearFieldModel::Fit(const Eigen::MatrixXf& dy, const Eigen::VectorX
     *x = d * std::cos(az);
     *y = d * std::sin(az);
   };
-  Eigen::VectorXd x0(2);
-  x0 << std::log(distance_at(best % n_d)), azimuth_at(best / n_d);
-  // Scale the simplex so one step in log distance weighs like one in azimuth: 0.05 ~ 1.5 degrees.
-  Eigen::VectorXd scaled0(2);
-  scaled0 << x0[0] / 0.05 * 1.5, x0[1];
-  int evals = 0;
+  // The simplex from the best coarse position and from the best one at
+  // least three azimuth steps from it (the score is often flat along the
+  // size-distance ridge and can have a second ridge), in parallel.
+  int second = -1;
+  for (int g = 0; g < n_az * n_d; ++g)
+    if (coarse[static_cast<size_t>(g)].z > 0 && std::abs(g / n_d - best / n_d) >= 3 &&
+        (second < 0 || coarse[static_cast<size_t>(g)].z > coarse[static_cast<size_t>(second)].z))
+      second = g;
+  const std::vector<int> starts = second >= 0 ? std::vector<int>{best, second} : std::vector<int>{best};
+  std::vector<NelderMeadMinimum> minima(starts.size());
+  std::vector<int> evals(starts.size(), 0);
+  tbb::parallel_for(0, static_cast<int>(starts.size()), [&](int s) {
+    // Scaled so one step in log distance weighs like one in azimuth: 0.05 ~ 1.5 degrees.
+    Eigen::VectorXd scaled0(2);
+    scaled0 << std::log(distance_at(starts[static_cast<size_t>(s)] % n_d)) / 0.05 * 1.5,
+        azimuth_at(starts[static_cast<size_t>(s)] / n_d);
+    minima[static_cast<size_t>(s)] = MinimizeNelderMead(
+        [&](const Eigen::VectorXd& u) {
+          ++evals[static_cast<size_t>(s)];
+          Eigen::VectorXd v(2);
+          v << u[0] * 0.05 / 1.5, u[1];
+          double x, y;
+          position(v, &x, &y);
+          return -ScoreOf(Predict(x, y, kRefineStride, 2), dy, w, kRefineStride, lo, hi, r).z;
+        },
+        scaled0, 1.5, 0.1, 40);
+  });
+  size_t pick = 0;
+  for (size_t s = 0; s < minima.size(); ++s) {
+    fit.evaluations += evals[s];
+    if (minima[s].f < minima[pick].f) pick = s;
+  }
+  const NelderMeadMinimum& m = minima[pick];
   Score best_score;
-  const NelderMeadMinimum m = MinimizeNelderMead(
-      [&](const Eigen::VectorXd& s) {
-        ++evals;
-        Eigen::VectorXd v(2);
-        v << s[0] * 0.05 / 1.5, s[1];
-        double x, y;
-        position(v, &x, &y);
-        const Score sc = ScoreOf(Predict(x, y, 2), dy, w, 2, lo, hi);
-        return -sc.z;
-      },
-      scaled0, 1.5, 0.1, 50);
-  fit.evaluations += evals;
   Eigen::VectorXd v(2);
   v << m.x[0] * 0.05 / 1.5, m.x[1];
   position(v, &fit.x_m, &fit.y_m);
   Eigen::MatrixXf p = Predict(fit.x_m, fit.y_m, 1);
   ++fit.evaluations;
-  best_score = ScoreOf(p, dy, w, 1, lo, hi);
+  best_score = ScoreOf(p, dy, w, 1, lo, hi, r);
   if (!(best_score.z > 0)) return fit;
   fit.ok = true;
   fit.z_near = best_score.z;
   fit.amplitude = best_score.amplitude;
   fit.change = p * static_cast<float>(best_score.amplitude);
+  if (r) fit.change -= *r * static_cast<float>(best_score.amplitude * best_score.gain);
   fit.distance_m = std::hypot(fit.x_m, fit.y_m);
   fit.azimuth_deg = WrapDegrees(std::atan2(fit.y_m, fit.x_m) / kDeg);
   fit.elevation_deg = std::atan2(options_.ground_z + options_.height_m / 2, fit.distance_m) / kDeg;

@@ -42,9 +42,9 @@ struct NearFieldOptions {
   double radius_m = 0.225;
   double ground_z = 0;
   double min_distance_m = 1, max_distance_m = 10;  // search range from the origin
-  double search_half_width_deg = 45;               // coarse search: seed azimuth +- this
-  double azimuth_step_deg = 3;                     // coarse grid step
-  int distance_steps = 14;                         // geometric steps from min to max distance
+  double search_half_width_deg = 30;               // coarse search: seed azimuth +- this
+  double azimuth_step_deg = 4;                     // coarse grid step
+  int distance_steps = 10;                         // geometric steps from min to max distance
   // The near capsule's amplitude (1 = black, as predicted) is bounded, so
   // that its angular size, and with it its distance, is measured: a person
   // reflects a little light and the reference's environment is an estimate.
@@ -95,8 +95,9 @@ class NearFieldModel {
 
   // The predicted change of a black capsule at (x, y): [kept_pixels x C].
   // Rows of pixels skipped by `stride` (only every stride-th kept pixel is
-  // formed) are 0.
-  Eigen::MatrixXf Predict(double x, double y, int stride = 1) const;
+  // formed) are 0; `points` > 0 uses only that many footprint points per
+  // pixel (the search's cheap passes), 0 all of them.
+  Eigen::MatrixXf Predict(double x, double y, int stride = 1, int points = 0) const;
   // The distant counterpart: a black box of azimuths [az - half, az + half]
   // and elevations [0, top] at infinity.
   Eigen::MatrixXf PredictDistant(double azimuth_deg, double half_width_deg, double top_deg, int stride = 1) const;
@@ -105,15 +106,22 @@ class NearFieldModel {
   // variances w [kept_pixels] (0 = pixel not used): coarse grid over the
   // ground around seed_azimuth_deg, then a simplex refinement; the same
   // for the distant box. Needs SetEnvironment (else !ok).
-  NearFieldFit Fit(const Eigen::MatrixXf& dy, const Eigen::VectorXd& w, double seed_azimuth_deg) const;
+  // gain_direction (may be null): the reference frame [kept_pixels x C]
+  // when dy = y - g y_ref with a fitted gain g. An occluder that dims every
+  // pixel is then partly taken out of dy by g, so both explanations are
+  // fitted with a free multiple of y_ref beside them (profiled out); the
+  // returned change includes that multiple.
+  NearFieldFit Fit(const Eigen::MatrixXf& dy, const Eigen::VectorXd& w, double seed_azimuth_deg,
+                   const Eigen::MatrixXf* gain_direction = nullptr) const;
 
  private:
   struct Score {
     double z = 0, amplitude = 0;
+    double gain = 0;  // the multiple of the gain direction profiled out, per unit amplitude
   };
   // The fit of dy by a p with the amplitude a in [min_amplitude, max_amplitude].
   Score ScoreOf(const Eigen::MatrixXf& p, const Eigen::MatrixXf& dy, const Eigen::VectorXd& w, int stride,
-                double min_amplitude, double max_amplitude) const;
+                double min_amplitude, double max_amplitude, const Eigen::MatrixXf* r) const;
   void AccumulateBox(int pixel, int point, double phi0, double half, double theta_top, double theta_bottom,
                      double* out) const;
 

@@ -43,6 +43,13 @@ struct FrameResult {
   // The strongest unexplained region: mean r^2 / var, fraction of dy explained, excess in standard deviations.
   double residual_region_ratio = 0, residual_explained = 1, residual_score = 0;
   std::vector<ResidualRegion> residual_regions;       // model image pixels, strongest first
+  // The near-field fit (estimator/near_field.h), on frames with a blocked
+  // blob (or a near occluder seen in the last event_gap frames): fitted,
+  // accepted as near (the frame's occluder blob is then the near one), and
+  // the fit's position, scores and cost.
+  bool near_fitted = false, near = false;
+  double near_x_m = 0, near_y_m = 0, near_distance_m = 0, near_azimuth_deg = 0;
+  double near_z = 0, near_z_distant = 0, near_log_lr = 0, near_amplitude = 0, near_ms = 0;
 };
 
 struct PipelineCounters {

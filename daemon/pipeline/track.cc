@@ -21,6 +21,10 @@ DaemonEvent ToDaemonEvent(const TrackEvent& e, const std::string& camera, double
   d.extent_deg = e.blob.extent_deg;
   d.sign = e.blob.sign;
   d.score = e.blob.score;
+  d.near = e.blob.near;
+  d.distance_m = e.blob.distance_m;
+  d.position_x_m = e.blob.x_m;
+  d.position_y_m = e.blob.y_m;
   if (e.type == TrackEvent::Type::kEnd) {
     d.duration_s = e.duration_s;
     d.peak_score = e.peak_score;

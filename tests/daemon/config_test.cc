@@ -559,6 +559,31 @@ TEST_F(Config, NoiseKeysReachThePipelineOptionsAndRoundTrip) {
   EXPECT_TRUE(defaults.tail_factors);
 }
 
+TEST_F(Config, NearFieldKeysRoundTripAndAreChecked) {
+  const std::string camera = "cameras:\n  - name: a\n    source: /dev/null\n    model: m.model\n";
+  const CameraConfig defaults = Load(camera).cameras[0];
+  EXPECT_FALSE(defaults.near_field.enabled);  // experimental (docs/NEAR_FIELD.md)
+  EXPECT_EQ(defaults.events.near_gate_m, 1.0);
+  const DaemonConfig near = Load(camera + "    near_field: {enabled: true, height_m: 1.6, radius_m: 0.2, min_distance_m: 1.5, "
+                                          "max_distance_m: 8, min_log_lr: 20, min_amplitude: 0.8, max_amplitude: 1.2}\n"
+                                          "    events: {near_gate_m: 0.5}\n");
+  for (const CameraConfig& d : {near.cameras[0], LoadDaemonConfig(Write(DescribeConfig(near), "near.yaml")).cameras[0]}) {
+    EXPECT_TRUE(d.near_field.enabled);
+    EXPECT_EQ(d.near_field.model.height_m, 1.6);
+    EXPECT_EQ(d.near_field.model.radius_m, 0.2);
+    EXPECT_EQ(d.near_field.model.min_distance_m, 1.5);
+    EXPECT_EQ(d.near_field.model.max_distance_m, 8);
+    EXPECT_EQ(d.near_field.min_log_lr, 20);
+    EXPECT_EQ(d.near_field.model.min_amplitude, 0.8);
+    EXPECT_EQ(d.near_field.model.max_amplitude, 1.2);
+    EXPECT_EQ(d.events.near_gate_m, 0.5);
+  }
+  // Ranges: a capsule wider than tall, a search range the wrong way round, an unknown key.
+  EXPECT_THROW(Load(camera + "    near_field: {radius_m: 1.0}\n"), ConfigError);
+  EXPECT_THROW(Load(camera + "    near_field: {min_distance_m: 5, max_distance_m: 2}\n"), ConfigError);
+  EXPECT_THROW(Load(camera + "    near_field: {spread: 1}\n"), ConfigError);
+}
+
 TEST_F(Config, DescribeConfigRoundTrips) {
   const DaemonConfig first = Load(kFull);
   const std::string text = DescribeConfig(first);

@@ -56,6 +56,25 @@ TEST(EventJson, StartHasOccluderFieldsOnly) {
   for (const char* absent : {"duration_s", "peak_score", "peak_azimuth_deg", "peak_elevation_deg", "message"})
     EXPECT_FALSE(j.Has(absent)) << absent;
   EXPECT_EQ(j.keys.front(), "type");
+  // A distant occluder: no position.
+  EXPECT_EQ(j["kind"].text, "distant");
+  EXPECT_EQ(j["distance_m"].kind, Json::kNull);
+  EXPECT_EQ(j["position_m"].kind, Json::kNull);
+}
+
+TEST(EventJson, NearOccluderHasItsGroundPosition) {
+  DaemonEvent e = Occluder("update", 3);
+  e.near = true;
+  e.distance_m = 2.75;
+  e.position_x_m = 2.5;
+  e.position_y_m = -1.25;
+  const Json j = ParseOrFail(EventToJson(e));
+  EXPECT_EQ(j["kind"].text, "near");
+  EXPECT_EQ(j["distance_m"].number, 2.75);
+  ASSERT_EQ(j["position_m"].kind, Json::kArray);
+  ASSERT_EQ(j["position_m"].items.size(), 2u);
+  EXPECT_EQ(j["position_m"].items[0].number, 2.5);
+  EXPECT_EQ(j["position_m"].items[1].number, -1.25);
 }
 
 TEST(EventJson, UpdateRevealedAndUnknownSign) {

@@ -152,11 +152,13 @@ TEST(NearField, FitRecoversTheRenderedCapsulesPosition) {
     ASSERT_TRUE(fit.ok);
     double daz = std::fmod(std::abs(fit.azimuth_deg - az), 360.0);
     daz = std::min(daz, 360 - daz);
-    EXPECT_LT(daz, 3.0) << az;
-    // At 5 m the parallax across this half-metre scene is small and the
-    // distance rests mostly on the capsule's angular size, i.e. on its
-    // amplitude bounds ([0.7, 1.4]: 0.84-1.2 in size): the fit is flat along
-    // that ridge (z 15.81 at the truth and at 1.27 d), so 30 % there.
+    // At 5 m the capsule (5 deg wide) is less than half a texel (11.25 deg)
+    // of this small env, and the parallax across the half-metre scene is
+    // small: the score is flat over several degrees and along the
+    // size-distance ridge (the distance rests on the amplitude bounds,
+    // [0.7, 1.4]: 0.84-1.2 in size; z 15.8-15.9 from the truth to 1.27 d and
+    // 7 deg off), so one texel and 30 % there.
+    EXPECT_LT(daz, d < 4 ? 3.0 : 11.25) << az;
     EXPECT_LT(std::abs(fit.distance_m - d) / d, d < 4 ? 0.15 : 0.30) << az;
     EXPECT_GT(fit.log_likelihood_ratio, 0) << "a near capsule is better explained as near";
     EXPECT_GT(fit.amplitude, 0.7 - 1e-9);

@@ -1,0 +1,17 @@
+# near_field on (estimated environment): the composited distant occluder must stay `distant`.
+# A distant occluder walking the horizon 0-110 deg, one frame per position
+# (out/eval/distant_walk), after a 5-frame reference; the same harsh settings
+# as the false-alarm check.
+state_dir: ../../out/eval/state_near
+defaults:
+  scene: ../demo/scene.yaml
+  model: ../../out/demo/demo.model
+  reference: {policy: fixed, frames: 5}
+  filter: {kind: none}
+  detection: {false_alarm: 1.0e-3}
+  events: {min_frames: 1}
+  maps: {write: none}
+  near_field: {enabled: true}
+cameras:
+  - name: distant
+    source: ../../out/eval/distant_walk

@@ -1,0 +1,58 @@
+#!/usr/bin/env bash
+# The near-field model's figures (docs/NEAR_FIELD.md): replays the bundled
+# walk and the composited distant occluders (scripts/make_eval_recordings.sh)
+# with near_field on, with the reference's estimated environment and with
+# the surveyed sky, and prints per run: events started, how many fitted
+# frames were taken as near, the median azimuth and distance errors of the
+# near frames against the truth, and the fit's cost per fitted frame.
+# Results go to out/eval/replay/near_NAME/.
+set -euo pipefail
+ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+cd "$ROOT"
+U="${UMBRA:-build/cli/umbra}"
+OUT=out/eval/replay
+mkdir -p "$OUT"
+run() {  # NAME CONFIG RECORDING
+  local name=$1 config=$2 rec=$3
+  if [[ ! -f "$rec/recording.yaml" ]]; then echo "$name: $rec missing (bash scripts/make_eval_recordings.sh)"; return; fi
+  rm -rf "${OUT:?}/$name"
+  "$U" replay "$config" "$rec" --out "$OUT/$name" > "$OUT/$name.log" 2>&1 || { echo "$name: replay failed, see $OUT/$name.log"; return; }
+  python3 - "$name" "$OUT/$name" "$rec" <<'PY'
+import csv, json, math, re, statistics, sys
+name, d, rec = sys.argv[1:4]
+s = json.load(open(d + "/summary.json"))
+starts = sum(1 for line in open(d + "/events.jsonl") if json.loads(line)["type"] == "start")
+def truth(frame):
+    try:
+        text = open(f"{rec}/truth/frame_{frame:05d}.yaml").read()
+    except OSError:
+        return None
+    m = re.search(r"position_m: \[([-\d.e+]+), ([-\d.e+]+)", text)
+    return (float(m.group(1)), float(m.group(2))) if m else None
+fitted = near = 0
+az_err, dist_err, cost = [], [], []
+for r in csv.DictReader(open(d + "/frames.csv")):
+    if r["near_fitted"] != "1":
+        continue
+    fitted += 1
+    cost.append(float(r["near_ms"]))
+    if r["near"] != "1":
+        continue
+    near += 1
+    p = truth(int(r["frame"]))
+    if p:
+        az = math.degrees(math.atan2(p[1], p[0])) % 360
+        az_err.append(abs((float(r["near_azimuth_deg"]) - az + 180) % 360 - 180))
+        dist_err.append(abs(float(r["near_distance_m"]) - math.hypot(*p)) / math.hypot(*p))
+med = lambda v, f: (f % statistics.median(v)) if v else "-"
+print(f"{name}: {starts} events; {near} of {fitted} fitted frames near; near azimuth error median "
+      f"{med(az_err, '%.2f')} deg, distance error median {med([100 * e for e in dist_err], '%.0f')} %; "
+      f"fit {med(cost, '%.0f')} ms per fitted frame; tracked {s['tracked_frames']}/{s['detectable_frames']}")
+PY
+}
+run near_walk scenes/eval/near_walk.yaml recordings/demo/walk
+run near_walk_survey scenes/eval/near_walk_survey.yaml recordings/demo/walk
+run near_distant_walk scenes/eval/near_distant_walk.yaml out/eval/distant_walk
+run near_distant_walk_survey scenes/eval/near_distant_walk_survey.yaml out/eval/distant_walk
+run near_distant_walk_wide scenes/eval/near_distant_walk_wide.yaml out/eval/distant_walk_wide
+run near_distant_walk_wide_survey scenes/eval/near_distant_walk_wide_survey.yaml out/eval/distant_walk_wide
