@@ -106,7 +106,8 @@ class Reader {
   // The payload's remaining bytes through the checksum (after a field that
   // could not be parsed: a corrupt file is then named corrupt).
   void Drain() {
-    std::vector<char> chunk(1 << 20);
+    // At most what is left: a zeroed 1 MB buffer for every rejected input was the model fuzz target's main cost.
+    std::vector<char> chunk(std::min<std::size_t>(1 << 20, size_ - pos_));
     while (pos_ < size_) {
       const std::size_t n = std::min(chunk.size(), size_ - pos_);
       Read(chunk.data(), n);
