@@ -26,6 +26,10 @@ Fixed16Matrix::Fixed16Matrix(const Eigen::MatrixXf& a)
     const float largest = a.col(j).cwiseAbs().maxCoeff();
     if (!(largest > 0)) continue;  // an all-zero column stays zero
     const float scale = largest / 32767.0f;
+    // A column whose largest entry is below ~4.6e-41 (a denormal) has a scale that underflows to 0: 1 / 0 is
+    // infinite, 0 * inf a NaN and its cast to int16 undefined (a model file the fuzz target made). Such a
+    // column is below float's resolution for any scale: it is stored as zero, like an all-zero one.
+    if (!(scale > 0)) continue;
     const double inverse = 1.0 / static_cast<double>(scale);
     std::int16_t* column = data_.data() + j * stride_;
     double carry = 0;  // |carry| <= 1/2: the clamp only bites at |v| > 32767.5

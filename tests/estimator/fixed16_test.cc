@@ -174,6 +174,21 @@ TEST(Fixed16Matrix, ZeroColumnsAndEmptyMatrices) {
   EXPECT_GT(q.bytes(), 0u);
 }
 
+// A column whose largest entry is a denormal so small that largest / 32767
+// underflows to 0 (UBSan: NaN cast to int16 before the fix) is stored as zero.
+TEST(Fixed16Matrix, ColumnsTooSmallForAScaleAreZero) {
+  Eigen::MatrixXf a = Eigen::MatrixXf::Ones(20, 3);
+  a.col(1).setConstant(1e-44f);
+  a(4, 1) = 0.0f;
+  const Fixed16Matrix q(a);
+  Eigen::MatrixXf z;
+  q.TransposeTimes(Eigen::VectorXf::Ones(20), &z);
+  EXPECT_FLOAT_EQ(z(0, 0), 20.0f);
+  EXPECT_EQ(z(1, 0), 0.0f);
+  EXPECT_FLOAT_EQ(z(2, 0), 20.0f);
+  EXPECT_TRUE(std::isfinite(q.relative_error()));
+}
+
 TEST(Fixed16Matrix, BadInputThrowsNamingTheProblem) {
   Eigen::MatrixXf a = Eigen::MatrixXf::Ones(4, 2);
   a(2, 1) = std::numeric_limits<float>::quiet_NaN();

@@ -481,6 +481,20 @@ TEST_F(ModelFile, RefusesANonFiniteTransportEntry) {
   EXPECT_TRUE(Contains(message, path.string())) << message;
 }
 
+// A transport column whose entries are all below ~4.6e-41 (finite, so
+// accepted): the fixed-point copy made on load had a zero scale and cast NaN
+// to int16 (UBSan; found by the model fuzz target). It loads, that column zero.
+TEST_F(ModelFile, LoadsATransportColumnTooSmallForFixedPoint) {
+  Model m = RealModel();
+  m.transport.A[0].col(2).setConstant(1e-44f);
+  m.transport.A[0](0, 2) = 0.0f;
+  const fs::path path = dir_ / "denormal.umbra";
+  SaveModel(m, path.string());
+  const Model loaded = LoadModel(path.string());
+  ASSERT_EQ(loaded.compact_a.size(), loaded.transport.A.size());
+  EXPECT_TRUE(std::isfinite(loaded.compact_a[0].relative_error()));
+}
+
 // An LDLT factor whose transpositions point outside the matrix (checksum
 // valid) is refused at load instead of crashing the first solve.
 TEST_F(ModelFile, RefusesOutOfRangeTranspositions) {
