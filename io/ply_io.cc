@@ -330,6 +330,9 @@ MeshData ReadPly(const std::string& path) {
       if (uv[0] >= 0) mesh.uvs.reserve(capped(element.count));
     }
     values.assign(element.properties.size(), 0.0);
+    // An element without properties holds no bytes, whatever its count: looping over a count of 3e12
+    // reading nothing was a hang (the ply fuzz target's timeout).
+    if (element.properties.empty()) continue;
     for (std::uint64_t i = 0; i < element.count; ++i) {
       body.SetContext(element.name, i, element.count);
       for (int k = 0; k < static_cast<int>(element.properties.size()); ++k) {

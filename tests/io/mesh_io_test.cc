@@ -168,6 +168,29 @@ TEST_F(MeshIoTest, PlyAsciiWithQuadUvsAndUnknownElements) {
   EXPECT_EQ(mesh.uvs[2], Eigen::Vector2f(1, 1));
 }
 
+// An element with no properties and a huge count holds no data: it is
+// skipped at once (it spun through 3e12 empty iterations: a fuzz timeout).
+TEST_F(MeshIoTest, PlyElementWithoutPropertiesIsSkippedWhateverItsCount) {
+  for (const char* format : {"ascii", "binary_big_endian"}) {
+    std::string ply = std::string("ply\nformat ") + format +
+                      " 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+                      "element empty 3111111111111\n"
+                      "element face 1\nproperty list uchar int vertex_indices\nend_header\n";
+    if (std::string(format) == "ascii") {
+      ply += "0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n";
+    } else {
+      for (float v : {0.f, 0.f, 0.f, 1.f, 0.f, 0.f, 0.f, 1.f, 0.f}) Put(&ply, v, false);
+      ply += '\3';
+      for (int i : {0, 1, 2}) Put(&ply, i, false);
+    }
+    WriteFile(Path("empty_element.ply"), ply);
+    const MeshData mesh = ReadMesh(Path("empty_element.ply"));
+    EXPECT_EQ(mesh.positions.size(), 3u) << format;
+    ASSERT_EQ(mesh.triangles.size(), 1u) << format;
+    EXPECT_EQ(mesh.triangles[0], Eigen::Vector3i(0, 1, 2)) << format;
+  }
+}
+
 TEST_F(MeshIoTest, PlyAsciiBadIndexNamesFileLineAndFace) {
   WriteFile(Path("bad.ply"),
             "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
