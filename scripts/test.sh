@@ -6,11 +6,15 @@
 # (scripts/make_deb.sh: its own portable release build, build-deb/) and runs
 # the package test on it (deb_package_test: contents, control data, lintian,
 # systemd-analyze verify); locally, run those two lines by hand.
-# With UMBRA_SANITIZE=1 it then builds one clang ASan+UBSan tree with the
-# libFuzzer targets (scripts/sanitize.sh, build-asan/), runs the unit tests
-# in it and a smoke run of every fuzz target (scripts/fuzz.sh smoke). Not yet
-# part of CI: that instrumented run has not completed on the 2-core machine
-# (docs/ROBUSTNESS.md, "CI time").
+# Then, with CI set (or UMBRA_SANITIZE=1 locally), the instrumented run: one
+# clang-14 ASan+UBSan tree, build-asan/ (scripts/sanitize.sh), in which only
+# the unit tests' executables and the libFuzzer targets are built
+# (UMBRA_ASAN_SELECTED_ONLY: the same ctest selection for the build and the
+# run, so nothing is "Not Run"); it runs every test not labelled
+# integration, hardware or package, but for the two slowest under ASan
+# (named below), under ASan+UBSan+LeakSanitizer, then a smoke run of every
+# fuzz target on that build (scripts/fuzz.sh smoke). Any report fails the
+# script, and so CI. Contents and measured times: docs/ROBUSTNESS.md, "CI time".
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$ROOT/scripts/setup.sh"
@@ -23,7 +27,12 @@ if [[ -n "${CI:-}" ]]; then
   UMBRA_DEB_LINTIAN=0 bash "$ROOT/scripts/make_deb.sh"
   ctest --test-dir "$ROOT/build" --output-on-failure -L package
 fi
-if [[ -n "${UMBRA_SANITIZE:-}" ]]; then
-  UMBRA_ASAN_FUZZERS=1 bash "$ROOT/scripts/sanitize.sh" -LE "integration|hardware|package"
+if [[ -n "${CI:-}" || -n "${UMBRA_SANITIZE:-}" ]]; then
+  # Left to the normal run above, to keep this part within the CI budget (docs/ROBUSTNESS.md, "CI time"):
+  # the integration tests, and alignment_test and calibration_test, which path-trace 384 x 384 frames and
+  # took 9.5 and 13 min under ASan on the loaded 2-core machine (15 s each normally; both passed).
+  # `scripts/sanitize.sh` without arguments builds and runs every test.
+  UMBRA_ASAN_FUZZERS=1 UMBRA_ASAN_SELECTED_ONLY=1 bash "$ROOT/scripts/sanitize.sh" \
+    -LE "integration|hardware|package" -E "^(alignment_test|calibration_test)$"
   UMBRA_FUZZ_BUILD_DIR="$ROOT/build-asan" UMBRA_FUZZ_PREBUILT=1 bash "$ROOT/scripts/fuzz.sh" smoke
 fi
