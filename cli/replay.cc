@@ -178,11 +178,12 @@ void DrawGroundPanel(cv::Mat* img, int x0, int side, const std::vector<FrameResu
     if (r.near_fitted)
       cv::circle(*img, P(r.near_x_m, r.near_y_m), r.near ? 3 : 2,
                  r.near ? cv::Scalar(0, 0, 220) : cv::Scalar(170, 170, 170), -1);
-  cv::putText(*img, "ground from above, rings 1 m: green = truth, red = near fit taken, grey = not taken",
-              {x0 + 5, 18}, cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(0, 0, 0), 1);
+  cv::putText(*img, "ground from above, rings 1 m", {x0 + 5, 18}, cv::FONT_HERSHEY_SIMPLEX, 0.45, cv::Scalar(0, 0, 0), 1);
+  cv::putText(*img, "green = truth, red = near fit taken, grey = not taken", {x0 + 5, side - 8},
+              cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(0, 0, 0), 1);
   cv::putText(*img, "+X", {x0 + side - margin + 3, margin + span / 2 + 4}, cv::FONT_HERSHEY_SIMPLEX, 0.4,
               cv::Scalar(80, 80, 80), 1);
-  cv::putText(*img, "+Y", {x0 + margin + span / 2 - 8, margin - 4}, cv::FONT_HERSHEY_SIMPLEX, 0.4,
+  cv::putText(*img, "+Y", {x0 + margin + span / 2 + 4, margin + 12}, cv::FONT_HERSHEY_SIMPLEX, 0.4,
               cv::Scalar(80, 80, 80), 1);
 }
 

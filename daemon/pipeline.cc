@@ -230,7 +230,7 @@ void CameraPipeline::NearFieldOfReference() {
 void CameraPipeline::ApplyNearField(const SourceFrame& frame, const SolveOutcome& solved,
                                     const std::vector<std::uint8_t>& valid, const std::vector<Blob>& single,
                                     double threshold_z, const Eigen::VectorXd& variance, std::vector<Blob>* blobs,
-                                    FrameResult& r) {
+                                    FrameResult& r, NearChange* accepted) {
   if (!near_ || near_weight_.size() != model_.kept_pixels() || solved.dy.cols() != 1) return;
   // Seeds: the strongest blocked blob of the frame, and where a near occluder was last seen.
   std::vector<double> seeds;
@@ -273,8 +273,19 @@ void CameraPipeline::ApplyNearField(const SourceFrame& frame, const SolveOutcome
       if (folded[i]) change.row(static_cast<Eigen::Index>(i)).setZero();
     Eigen::MatrixXd dx;
     std::vector<Blob> left;
-    if (SolveDifferential(model_, change, valid, &dx).ok() && dx.allFinite())
-      left = detect_.Detect(Eigen::VectorXd(filter_.mean() - filter_.Smooth(dx.col(0))), variance, threshold_z);
+    if (SolveDifferential(model_, change, valid, &dx).ok() && dx.allFinite()) {
+      // What is left is tested against the noise plus the near model's own
+      // error: kNearModelError of its map per texel and of its RMS
+      // everywhere (the prediction was 6-18 % off path-traced capsules:
+      // near_field_test), so a strong near change leaves no spray of blobs.
+      const Eigen::VectorXd m = filter_.Smooth(dx.col(0));
+      const double floor = kNearModelError * kNearModelError * m.squaredNorm() / std::max<Eigen::Index>(1, m.size());
+      const Eigen::VectorXd left_variance =
+          variance + (kNearModelError * kNearModelError) * m.cwiseAbs2() + Eigen::VectorXd::Constant(m.size(), floor);
+      left = detect_.Detect(Eigen::VectorXd(filter_.mean() - m), left_variance, threshold_z);
+      accepted->dy = change;
+      accepted->dx = dx;
+    }
     Blob nb;
     nb.near = true;
     nb.sign = -1;
@@ -558,8 +569,7 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
     return done();
   }
   // residual: does the map explain the change?
-  const ResidualCheck residual = residual_.Test(solved.dy, solved.dx, p.valid);
-  NoteResidual(residual, frame, r);
+  ResidualCheck residual = residual_.Test(solved.dy, solved.dx, p.valid);
   // filter, detect, track
   const Eigen::VectorXd single_map = filter_.Update(solved.luminance);
   const double threshold_z = calibration_.Threshold();
@@ -567,12 +577,29 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
   const Eigen::VectorXd variance = filter_.variance();
   std::vector<Blob> blobs = detect_.Detect(filter_.mean(), variance, threshold_z);
   std::vector<Blob> single = detect_.Detect(single_map, filter_.single_frame_variance(), threshold_z);
+  // A near occluder (near_field): its shadow crossing the view is a change
+  // the distant map cannot explain; if the near change explains what the
+  // map left, the frame is explained.
+  const long last_near_before = last_near_frame_;
+  const double last_near_azimuth_before = last_near_azimuth_deg_;
+  NearChange near_change;
+  ApplyNearField(frame, solved, p.valid, single, threshold_z, variance, &blobs, r, &near_change);
+  if (r.near && residual.unexplained && near_change.dx.size() > 0) {
+    const ResidualCheck rest =
+        residual_.Test(Eigen::MatrixXf(solved.dy - near_change.dy), Eigen::MatrixXd(solved.dx - near_change.dx), p.valid);
+    if (!rest.unexplained) residual = rest;
+  }
+  NoteResidual(residual, frame, r);
   if (r.unexplained) {  // not the environment: no occluder blobs from this frame
     blobs.clear();
     single.clear();
-  } else {
-    ApplyNearField(frame, solved, p.valid, single, threshold_z, variance, &blobs, r);
+    if (r.near) {  // nor a near occluder: the fit is kept in r for the record only
+      r.near = false;
+      last_near_frame_ = last_near_before;
+      last_near_azimuth_deg_ = last_near_azimuth_before;
+    }
   }
+
   const bool open_before = track_.active();
   r.blobs = static_cast<int>(blobs.size());
   if (!blobs.empty()) r.filtered_peak = blobs.front();

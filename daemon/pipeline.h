@@ -153,11 +153,16 @@ class CameraPipeline {
   // model), its environment at each reference completion, and the fit of a
   // frame with a blocked blob: if it is accepted, *blobs becomes the near
   // blob followed by the blobs of the filtered map minus the near change's.
+  // *accepted receives the accepted near change and its map (empty otherwise).
+  struct NearChange {
+    Eigen::MatrixXf dy;  // [kept_pixels x 1], folded pixels 0
+    Eigen::MatrixXd dx;  // its distant map, [kept_texels x 1]
+  };
   void SetUpNearField();
   void NearFieldOfReference();
   void ApplyNearField(const SourceFrame& frame, const SolveOutcome& solved, const std::vector<std::uint8_t>& valid,
                       const std::vector<Blob>& single, double threshold_z, const Eigen::VectorXd& variance,
-                      std::vector<Blob>* blobs, FrameResult& r);
+                      std::vector<Blob>* blobs, FrameResult& r, NearChange* accepted);
 
   CameraConfig camera_;
   Model model_;
@@ -181,6 +186,7 @@ class CameraPipeline {
   std::unique_ptr<NearFieldModel> near_;  // null: near_field off
   bool near_environment_fixed_ = false;   // near_field.environment given: not re-estimated per reference
   Eigen::VectorXd near_weight_;           // per kept pixel 1 / Var(dy_i) (with its tail factor), 0 = unused
+  static constexpr double kNearModelError = 0.2;  // relative error of a near change's prediction (ApplyNearField)
   long last_near_frame_ = -1000000;       // the last frame accepted as near, and its azimuth
   double last_near_azimuth_deg_ = 0;
   Eigen::VectorXd tail_factor_;  // per kept pixel, >= 1, for the map's variance (empty: none)

@@ -56,3 +56,33 @@ run near_distant_walk scenes/eval/near_distant_walk.yaml out/eval/distant_walk
 run near_distant_walk_survey scenes/eval/near_distant_walk_survey.yaml out/eval/distant_walk
 run near_distant_walk_wide scenes/eval/near_distant_walk_wide.yaml out/eval/distant_walk_wide
 run near_distant_walk_wide_survey scenes/eval/near_distant_walk_wide_survey.yaml out/eval/distant_walk_wide
+# The walking people at 2, 3 and 5 m (one frame per position after a
+# 5-frame reference: the distant-walk settings), each with the estimated
+# environment and with the surveyed sky; their configs are written here.
+mkdir -p out/eval/replay/configs
+for kind in sun away; do
+  for d in 2 3 5; do
+    name="near_${kind}_${d}m"
+    for env in estimated survey; do
+      config="out/eval/replay/configs/${name}_${env}.yaml"
+      extra=""
+      if [[ $env == survey ]]; then extra=", environment: $ROOT/recordings/demo/truth_env.exr, environment_scale: 2.4"; fi
+      cat > "$config" <<YAML
+state_dir: $ROOT/out/eval/state_near
+defaults:
+  scene: $ROOT/scenes/demo/scene.yaml
+  model: $ROOT/out/demo/demo.model
+  reference: {policy: fixed, frames: 5}
+  filter: {kind: none}
+  detection: {false_alarm: 1.0e-3}
+  events: {min_frames: 1}
+  maps: {write: none}
+  near_field: {enabled: true$extra}
+cameras:
+  - name: near
+    source: $ROOT/out/eval/$name
+YAML
+      run "${name}_${env}" "$config" "out/eval/$name"
+    done
+  done
+done

@@ -12,7 +12,10 @@
 #   defects_static_25  1000 static 8-bit sRGB frames with shot and read noise,
 #   defects_static_30  1% PRNU, 10 hot pixels and 2% 100 Hz flicker, at 25 and
 #                      30 fps (the flicker beats at 10 Hz against 30 fps);
-#   defects_walk_30    the demo walk through that camera at 30 fps.
+#   defects_walk_30    the demo walk through that camera at 30 fps;
+#   near_{sun,away}_{2,3,5}m  a person (capsule) walking past at 2, 3 and 5 m,
+#                      across the low sun and away from it, 5 empty frames then
+#                      one frame per position, the path-traced settings above.
 # Each is skipped when its recording.yaml exists. On the 2-core machine the
 # path-traced ones take about 7 s a frame when the machine is otherwise idle.
 # Then: bash scripts/eval_detector.sh
@@ -35,6 +38,13 @@ render null200 "${PT[@]}" --seed 1000
 render distant_walk "${PT[@]}" --seed 5000
 render distant_walk_wide "${PT[@]}" --seed 6000
 render near_box "${PT[@]}" --seed 7000
+seed=8000
+for kind in sun away; do
+  for d in 2 3 5; do
+    render "near_${kind}_${d}m" "${PT[@]}" --seed "$seed"
+    seed=$((seed + 100))
+  done
+done
 CAM=(--spp 64 --max-bounces 3 --seed 7 --width 256 --exposure 1.2 --photons-per-unit 2500 --read-noise 0.004
      --vignetting 0 --bits 8 --prnu 0.01 --hot-pixels 10 --flicker-depth 0.02 --flicker-hz 100 --exposure-time 0.004)
 render defects_static_25 "${CAM[@]}"

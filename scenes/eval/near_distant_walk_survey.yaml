@@ -8,7 +8,9 @@ defaults:
   model: ../../out/demo/demo.model
   reference: {policy: fixed, frames: 5}
   filter: {kind: none}
-  detection: {false_alarm: 1.0e-3}
+  # A loose threshold, so that the fit runs on the occluder frames (their change is at z 3.7-5.7,
+  # below the 1e-3 threshold): how it classifies is the question, not whether an event starts.
+  detection: {false_alarm: 0.5}
   events: {min_frames: 1}
   maps: {write: none}
   near_field: {enabled: true, environment: ../../recordings/demo/truth_env.exr, environment_scale: 2.4}
