@@ -211,8 +211,38 @@ std::optional<ImageHeaderSize> ReadImageHeaderSize(const std::string& path) {
   return std::nullopt;
 }
 
+namespace {
+
+// The formats the project reads, by their magic. cv::imread picks its decoder
+// from the content, and OpenCV also decodes DICOM, WebP, JPEG 2000, Radiance
+// HDR, Sun raster, PFM, PAM...: some allocate what the file states before
+// reading it (GDCM's DICOM reader, a 161-byte file with an element of 2 GB:
+// the frame fuzz target's out-of-memory), and none is checked above.
+bool SupportedImageFormat(const std::string& path) {
+  unsigned char m[8] = {};
+  std::ifstream in(path, std::ios::binary);
+  in.read(reinterpret_cast<char*>(m), 8);
+  const std::streamsize got = in.gcount();
+  static const unsigned char kPng[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1A, '\n'};
+  if (got >= 8 && std::memcmp(m, kPng, 8) == 0) return true;
+  if (got >= 2 && m[0] == 0xFF && m[1] == 0xD8) return true;                    // JPEG
+  if (got >= 2 && m[0] == 'P' && m[1] >= '1' && m[1] <= '6') return true;     // PNM
+  if (got >= 2 && m[0] == 'B' && m[1] == 'M') return true;                     // BMP
+  if (got >= 4 && m[0] == 0x76 && m[1] == 0x2F && m[2] == 0x31 && m[3] == 0x01) return true;  // OpenEXR
+  // TIFF (recordings may be .tif): no header check here; OpenCV's and libtiff's own limits apply.
+  if (got >= 4 && ((m[0] == 'I' && m[1] == 'I' && m[2] == 42 && m[3] == 0) ||
+                   (m[0] == 'M' && m[1] == 'M' && m[2] == 0 && m[3] == 42)))
+    return true;
+  return false;
+}
+
+}  // namespace
+
 void CheckImageHeaderSize(const std::string& path, const std::string& what, long long max_side) {
   if (max_side <= 0) max_side = limits::kMaxImageSidePx;
+  if (!SupportedImageFormat(path))
+    throw std::runtime_error(fmt::format("'{}': the {} is not a PNG, JPEG, PNM (P1-P6), BMP, TIFF or OpenEXR file",
+                                         path, what));
   const std::optional<ImageHeaderSize> size = ReadImageHeaderSize(path);
   if (size && (size->width > max_side || size->height > max_side))
     throw std::runtime_error(fmt::format("'{}': the {} is {} x {} px, beyond the {} x {} px allowed", path, what,

@@ -23,7 +23,9 @@ std::optional<ImageHeaderSize> ReadImageHeaderSize(const std::string& path);
 // allowed (what)" if the header states more than `max_side` pixels on either
 // side (default limits::kMaxImageSidePx). Call before cv::imread / ReadExr.
 // For OpenEXR it also throws if a header attribute states more bytes than the
-// rest of the file holds (OpenEXR would allocate that size before reading).
+// rest of the file holds (OpenEXR would allocate that size before reading),
+// and for any file that is not PNG, JPEG, PNM (P1-P6), BMP, TIFF or OpenEXR
+// by its magic (OpenCV would pick another decoder from the content).
 void CheckImageHeaderSize(const std::string& path, const std::string& what, long long max_side = 0);
 
 }  // namespace umbra

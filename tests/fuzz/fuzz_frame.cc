@@ -41,8 +41,8 @@ umbra::CameraModel Camera() {
 constexpr long long kHarnessMaxSide = 256;
 
 extern "C" int LLVMFuzzerInitialize(int*, char***) {
-  // For the formats ReadImageHeaderSize does not know (OpenCV also detects
-  // TIFF, WebP, JPEG 2000, Radiance HDR, Sun raster... from the content):
+  // For TIFF, the one format the reader accepts without a header check
+  // (CheckImageHeaderSize refuses DICOM, WebP, JPEG 2000... by their magic):
   // OpenCV's own pixel cap, read once at the first decode, set to the same
   // 256 x 256, so that such a file is a read error instead of a long decode.
   setenv("OPENCV_IO_MAX_IMAGE_PIXELS", "65536", 0);

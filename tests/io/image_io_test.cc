@@ -449,6 +449,33 @@ TEST_F(ImageIoTest, AnImageWhoseHeaderExceedsTheLimitIsRefusedBeforeDecoding) {
   }
 }
 
+// OpenCV picks its decoder from the content: a "frame" that is DICOM (the
+// preamble and "DICM" at byte 128) went to GDCM, which allocates an element's
+// stated length (2 GB from 161 bytes: the frame fuzz target). Formats other
+// than the ones the project reads are refused before decoding, naming them.
+TEST_F(ImageIoTest, OtherFormatsThanTheProjectsAreRefusedBeforeDecoding) {
+  std::string dicom(128, '\0');
+  dicom += "DICM";
+  dicom += std::string("\x02\x00\x10\x00OB\x00\x00\xff\xff\xff\x7f", 12);
+  const fs::path path = dir_ / "frame.png";
+  {
+    std::ofstream out(path, std::ios::binary);
+    out.write(dicom.data(), static_cast<std::streamsize>(dicom.size()));
+  }
+  try {
+    LoadModelFrame(path.string(), MakeCamera(64, 64), Input(Encoding::kSrgb), 8, 8);
+    FAIL() << "no error";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find(path.string()), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("is not a PNG, JPEG, PNM (P1-P6), BMP, TIFF or OpenEXR file"),
+              std::string::npos)
+        << e.what();
+  }
+  const cv::Mat tiff(8, 8, CV_8UC1, cv::Scalar(9));
+  ASSERT_TRUE(cv::imwrite((dir_ / "frame.tif").string(), tiff));
+  EXPECT_NO_THROW(CheckImageHeaderSize((dir_ / "frame.tif").string(), "frame"));
+}
+
 TEST_F(ImageIoTest, HeaderSizesOfEveryKnownFormat) {
   const cv::Mat grey(30, 40, CV_8UC1, cv::Scalar(7));
   for (const char* ext : {".png", ".jpg", ".pgm", ".ppm", ".bmp"}) {
