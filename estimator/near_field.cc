@@ -57,6 +57,9 @@ NearFieldModel::NearFieldModel(const Model& model, const Scene& scene, NearField
   kept_pixels_ = model.kept_pixels();
   points_per_pixel_ = std::max(1, scene.model.samples_per_pixel);
   kept_of_texel_.assign(static_cast<size_t>(grid_.size()), -1);
+  for (int r = 0; r <= grid_.height; ++r) cos_edge_.push_back(std::cos(r * kPi / grid_.height));
+  for (int c = 0; c < 3; ++c)
+    channel_a_.push_back(t.A[t.channels > 1 ? std::min<size_t>(static_cast<size_t>(c), t.A.size() - 1) : 0].data());
   for (size_t n = 0; n < t.kept_texels.size(); ++n) kept_of_texel_[static_cast<size_t>(t.kept_texels[n])] = static_cast<int>(n);
 
   // The transport's own footprint points: each pixel's stream seeded by
@@ -102,21 +105,19 @@ void NearFieldModel::AccumulateBox(int pixel, int point, double phi0, double hal
   const int C = static_cast<int>(environment_.cols());
   const int rows = model_.kept_pixels();
   for (int r = r0; r <= r1; ++r) {
-    const double c_hi = std::cos(r * dth), c_lo = std::cos((r + 1) * dth);
+    const double c_hi = cos_edge_[static_cast<size_t>(r)], c_lo = cos_edge_[static_cast<size_t>(r) + 1];
     const double dcos = std::min(cos_top, c_hi) - std::max(cos_bottom, c_lo);
     if (dcos <= 0) continue;
     const double row_fraction = dcos / (dph * (c_hi - c_lo));
     for (int j = j0; j <= j1; ++j) {
       const double b = std::min(a1, (j + 1) * dph) - std::max(a0, j * dph);
       if (b <= 0) continue;
-      const int col = ((j % W) + W) % W;
+      const int col = j < 0 ? j + W : j >= W ? j - W : j;  // |j| < 2 W: the box is at most 180 deg wide
       const int kept = kept_of_texel_[static_cast<size_t>(r * W + col)];
       if (kept < 0) continue;
       const double f = b * row_fraction;
-      for (int c = 0; c < C; ++c) {
-        const Eigen::MatrixXf& A = model_.transport.A[model_.transport.channels > 1 ? static_cast<size_t>(c) : 0];
-        out[c] += f * A.data()[static_cast<size_t>(kept) * rows + pixel] * environment_(kept, c);
-      }
+      for (int c = 0; c < C; ++c)
+        out[c] += f * channel_a_[static_cast<size_t>(c)][static_cast<size_t>(kept) * rows + pixel] * environment_(kept, c);
     }
   }
 }
@@ -137,13 +138,13 @@ Eigen::MatrixXf NearFieldModel::Predict(double x, double y, int stride, int poin
       if (!std::isfinite(q.x())) continue;
       ++used;
       const double dx = x - q.x(), dy = y - q.y();
-      const double d = std::hypot(dx, dy);
+      const double d = std::sqrt(dx * dx + dy * dy);
       if (!(d > 1.02 * R)) continue;  // the point is inside the capsule's footprint: no such position
       const double h0 = q.z() - options_.ground_z;
       // Foot: the capsule's base at the ground, seen from a point h0 above it.
-      const double cos_bottom = -h0 / std::hypot(d, h0);  // cos(theta) = sin(elevation)
+      const double cos_bottom = -h0 / std::sqrt(d * d + h0 * h0);  // cos(theta) = sin(elevation)
       // Top: the highest point of the top cap (a sphere of radius R at height H - R).
-      const double hc = H - R - h0, L = std::hypot(d, hc);
+      const double hc = H - R - h0, L = std::sqrt(d * d + hc * hc);
       const double sa = hc / L, ca = d / L, sb = std::min(1.0, R / L), cb = std::sqrt(std::max(0.0, 1 - sb * sb));
       const double cos_top = std::min(1.0, sa * cb + ca * sb);
       const double phi0 = std::atan2(dy, dx);
@@ -163,13 +164,13 @@ Eigen::MatrixXf NearFieldModel::PredictDistant(double azimuth_deg, double half_w
   if (!has_environment()) return p;
   stride = std::max(1, stride);
   const int H = grid_.height, W = grid_.width;
-  const double dth = kPi / H, dph = 2 * kPi / W;
+  const double dph = 2 * kPi / W;
   const double cos_top = std::sin(std::clamp(top_deg, 0.0, 90.0) * kDeg), cos_bottom = 0;
   const double phi0 = WrapDegrees(azimuth_deg) * kDeg, half = std::clamp(half_width_deg, 0.0, 180.0) * kDeg;
   const double a0 = phi0 - half, a1 = phi0 + half;
   const int j0 = static_cast<int>(std::floor(a0 / dph)), j1 = static_cast<int>(std::floor(a1 / dph));
   for (int r = 0; r < H / 2; ++r) {
-    const double c_hi = std::cos(r * dth), c_lo = std::cos((r + 1) * dth);
+    const double c_hi = cos_edge_[static_cast<size_t>(r)], c_lo = cos_edge_[static_cast<size_t>(r) + 1];
     const double dcos = std::min(cos_top, c_hi) - std::max(cos_bottom, c_lo);
     if (dcos <= 0) continue;
     const double row_fraction = dcos / (dph * (c_hi - c_lo));

@@ -131,6 +131,8 @@ class NearFieldModel {
   int kept_pixels_ = 0, points_per_pixel_ = 0, pixels_without_points_ = 0;
   std::vector<Eigen::Vector3f> points_;  // [kept_pixels * points_per_pixel], NaN x when the sample missed
   std::vector<int> kept_of_texel_;       // env texel -> kept column, -1 if pruned
+  std::vector<double> cos_edge_;         // cos of the rows' polar edges, [env height + 1]
+  std::vector<const float*> channel_a_;  // A's data per frame channel (the one channel of a grey model for all)
   Eigen::MatrixXd environment_;          // [kept_texels x C], >= 0
 };
 

@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # The near-field model's figures (docs/NEAR_FIELD.md): replays the bundled
-# walk and the composited distant occluders (scripts/make_eval_recordings.sh)
+# walk, the walking people, the composited distant occluders and the box in
+# view (scripts/make_eval_recordings.sh)
 # with near_field on, with the reference's estimated environment and with
 # the surveyed sky, and prints per run: events started, how many fitted
 # frames were taken as near, the median azimuth and distance errors of the
@@ -21,7 +22,8 @@ run() {  # NAME CONFIG RECORDING
 import csv, json, math, re, statistics, sys
 name, d, rec = sys.argv[1:4]
 s = json.load(open(d + "/summary.json"))
-starts = sum(1 for line in open(d + "/events.jsonl") if json.loads(line)["type"] == "start")
+types = [json.loads(line)["type"] for line in open(d + "/events.jsonl")]
+starts, unexplained = types.count("start"), types.count("unexplained_change")
 def truth(frame):
     try:
         text = open(f"{rec}/truth/frame_{frame:05d}.yaml").read()
@@ -45,7 +47,7 @@ for r in csv.DictReader(open(d + "/frames.csv")):
         az_err.append(abs((float(r["near_azimuth_deg"]) - az + 180) % 360 - 180))
         dist_err.append(abs(float(r["near_distance_m"]) - math.hypot(*p)) / math.hypot(*p))
 med = lambda v, f: (f % statistics.median(v)) if v else "-"
-print(f"{name}: {starts} events; {near} of {fitted} fitted frames near; near azimuth error median "
+print(f"{name}: {starts} events, {unexplained} unexplained_change; {near} of {fitted} fitted frames near; near azimuth error median "
       f"{med(az_err, '%.2f')} deg, distance error median {med([100 * e for e in dist_err], '%.0f')} %; "
       f"fit {med(cost, '%.0f')} ms per fitted frame; tracked {s['tracked_frames']}/{s['detectable_frames']}")
 PY
@@ -56,6 +58,7 @@ run near_distant_walk scenes/eval/near_distant_walk.yaml out/eval/distant_walk
 run near_distant_walk_survey scenes/eval/near_distant_walk_survey.yaml out/eval/distant_walk
 run near_distant_walk_wide scenes/eval/near_distant_walk_wide.yaml out/eval/distant_walk_wide
 run near_distant_walk_wide_survey scenes/eval/near_distant_walk_wide_survey.yaml out/eval/distant_walk_wide
+run near_near_box scenes/eval/near_near_box.yaml out/eval/near_box
 # The walking people at 2, 3 and 5 m (one frame per position after a
 # 5-frame reference: the distant-walk settings), each with the estimated
 # environment and with the surveyed sky; their configs are written here.
