@@ -8,6 +8,8 @@
 #include <iterator>
 #include <string_view>
 
+#include <spdlog/fmt/fmt.h>
+
 #include "estimator/limits.h"
 #include "io/bounded_read.h"
 
@@ -87,6 +89,11 @@ bool YamlValue::Boolean() const {
 
 std::string YamlValue::String() const {
   if (!node.IsScalar() || node.Scalar().empty()) Fail("expected a string, got " + DescribeYaml(node));
+  // No control characters but tab and newline: a lone carriage return stays in a plain scalar (at the end of
+  // a file, say), names a path no one meant, and did not survive DescribeConfig's round trip (config fuzz target).
+  for (const char c : node.Scalar())
+    if ((static_cast<unsigned char>(c) < 0x20 && c != '\t' && c != '\n') || c == 0x7f)
+      Fail(fmt::format("a string may not hold control character 0x{:02X}", static_cast<unsigned char>(c)));
   return node.Scalar();
 }
 

@@ -61,7 +61,7 @@ struct YamlValue {
   int Int(int lo = INT_MIN, int hi = INT_MAX) const { return static_cast<int>(Integer(lo, hi)); }
   // true / false (also the YAML 1.1 spellings yes/no/on/off).
   bool Boolean() const;
-  // A non-empty scalar, quoted or not.
+  // A non-empty scalar, quoted or not, without control characters (tab and newline allowed).
   std::string String() const;
   // One of `allowed` ("expected one of a, b, c; got 'x'").
   std::string Enum(const std::vector<std::string>& allowed) const;

@@ -305,6 +305,17 @@ TEST_F(Config, WrongTypesAreRefused) {
   }
 }
 
+// A carriage return at the very end of the file stayed in the plain scalar
+// ("r\r": a source no one meant) and DescribeConfig's text lost it on the way
+// back (the config fuzz target). Control characters are refused, naming the key.
+TEST_F(Config, ControlCharactersInStringsAreRefused) {
+  const ConfigError e = ErrorOf("cameras:\n  - name: a\n    scene: s.yaml\n    source: ../r\r");
+  EXPECT_EQ(e.key(), "cameras[0].source") << e.what();
+  EXPECT_TRUE(Contains(e.what(), "control character 0x0D")) << e.what();
+  const ConfigError quoted = ErrorOf("cameras:\n  - {name: \"a\\x1b[31m\", scene: s.yaml, source: r}\n");
+  EXPECT_EQ(quoted.key(), "cameras[0].name") << quoted.what();
+}
+
 TEST_F(Config, OutOfRangeValuesAreRefused) {
   const std::string camera = "cameras:\n  - name: a\n    scene: s.yaml\n    source: r\n";
   struct Case {
