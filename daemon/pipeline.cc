@@ -227,21 +227,19 @@ void CameraPipeline::NearFieldOfReference() {
               camera_.name, Ms(start), report.iterations, report.converged ? "" : ", not converged");
 }
 
-void CameraPipeline::ApplyNearField(const SourceFrame& frame, const SolveOutcome& solved,
-                                    const std::vector<std::uint8_t>& valid, const std::vector<Blob>& single,
-                                    double threshold_z, const Eigen::VectorXd& variance, std::vector<Blob>* blobs,
-                                    FrameResult& r, NearChange* accepted) {
-  if (!near_ || near_weight_.size() != model_.kept_pixels() || solved.dy.cols() != 1) return;
-  // Seeds: the strongest blocked blob of the frame, and where a near occluder was last seen.
+bool CameraPipeline::ApplyNearField(const SourceFrame& frame, const SolveOutcome& solved,
+                                    const std::vector<std::uint8_t>& valid, const std::vector<Blob>& seed_blobs,
+                                    double threshold_z, FrameResult& r, NearChange* accepted) {
+  if (!near_ || near_weight_.size() != model_.kept_pixels() || solved.dy.cols() != 1) return false;
+  // Seeds: the strongest blocked blob, and where a near occluder was last seen.
   std::vector<double> seeds;
   const Blob* strongest = nullptr;
-  for (const std::vector<Blob>* list : {static_cast<const std::vector<Blob>*>(blobs), &single})
-    for (const Blob& b : *list)
-      if (b.sign < 0 && (!strongest || b.score > strongest->score)) strongest = &b;
+  for (const Blob& b : seed_blobs)
+    if (b.sign < 0 && (!strongest || b.score > strongest->score)) strongest = &b;
   if (frame.index - last_near_frame_ <= camera_.events.event_gap) seeds.push_back(last_near_azimuth_deg_);
   if (strongest && (seeds.empty() || AngularDistanceDeg(seeds[0], 0, strongest->azimuth_deg, 0) > 20))
     seeds.push_back(strongest->azimuth_deg);
-  if (seeds.empty()) return;
+  if (seeds.empty()) return false;
   const auto start = std::chrono::steady_clock::now();
   Eigen::VectorXd w = near_weight_;
   for (size_t i = 0; i < valid.size(); ++i)
@@ -261,32 +259,22 @@ void CameraPipeline::ApplyNearField(const SourceFrame& frame, const SolveOutcome
   r.near_z_distant = fit.z_distant;
   r.near_log_lr = fit.log_likelihood_ratio;
   r.near_amplitude = fit.amplitude;
-  if (fit.ok && fit.z_near >= threshold_z && fit.log_likelihood_ratio >= camera_.near_field.min_log_lr) {
-    r.near = true;
-    last_near_frame_ = frame.index;
-    last_near_azimuth_deg_ = fit.azimuth_deg;
-    // The distant blobs the near change leaves: the filtered map minus the
-    // (smoothed) map of the fitted change.
-    Eigen::MatrixXf change = fit.change;
-    const std::vector<std::uint8_t>& folded = solve_.folded();
-    for (size_t i = 0; i < folded.size(); ++i)
-      if (folded[i]) change.row(static_cast<Eigen::Index>(i)).setZero();
-    Eigen::MatrixXd dx;
-    std::vector<Blob> left;
-    if (SolveDifferential(model_, change, valid, &dx).ok() && dx.allFinite()) {
-      // What is left is tested against the noise plus the near model's own
-      // error: kNearModelError of its map per texel and of its RMS
-      // everywhere (the prediction was 6-18 % off path-traced capsules:
-      // near_field_test), so a strong near change leaves no spray of blobs.
-      const Eigen::VectorXd m = filter_.Smooth(dx.col(0));
-      const double floor = kNearModelError * kNearModelError * m.squaredNorm() / std::max<Eigen::Index>(1, m.size());
-      const Eigen::VectorXd left_variance =
-          variance + (kNearModelError * kNearModelError) * m.cwiseAbs2() + Eigen::VectorXd::Constant(m.size(), floor);
-      left = detect_.Detect(Eigen::VectorXd(filter_.mean() - m), left_variance, threshold_z);
-      accepted->dy = change;
-      accepted->dx = dx;
-    }
-    Blob nb;
+  r.near_ms = Ms(start);
+  if (!(fit.ok && fit.z_near >= threshold_z && fit.log_likelihood_ratio >= camera_.near_field.min_log_lr)) return false;
+  // The change's own distant map: the filter integrates only what it leaves.
+  Eigen::MatrixXf change = fit.change;
+  const std::vector<std::uint8_t>& folded = solve_.folded();
+  for (size_t i = 0; i < folded.size(); ++i)
+    if (folded[i]) change.row(static_cast<Eigen::Index>(i)).setZero();
+  Eigen::MatrixXd dx;
+  if (!SolveDifferential(model_, change, valid, &dx).ok() || !dx.allFinite()) return false;
+  r.near = true;
+  last_near_frame_ = frame.index;
+  last_near_azimuth_deg_ = fit.azimuth_deg;
+  accepted->dy = std::move(change);
+  accepted->dx = std::move(dx);
+  {
+    Blob& nb = accepted->blob;
     nb.near = true;
     nb.sign = -1;
     nb.azimuth_deg = fit.azimuth_deg;
@@ -298,10 +286,9 @@ void CameraPipeline::ApplyNearField(const SourceFrame& frame, const SolveOutcome
     nb.y_m = fit.y_m;
     nb.distance_m = fit.distance_m;
     nb.near_log_lr = fit.log_likelihood_ratio;
-    blobs->assign(1, nb);
-    blobs->insert(blobs->end(), left.begin(), left.end());
   }
   r.near_ms = Ms(start);
+  return true;
 }
 
 std::vector<TrackEvent> CameraPipeline::EndAll(long frame, double time_s) { return track_.EndAll(frame, time_s); }
@@ -570,36 +557,64 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
   }
   // residual: does the map explain the change?
   ResidualCheck residual = residual_.Test(solved.dy, solved.dx, p.valid);
-  // filter, detect, track
-  const Eigen::VectorXd single_map = filter_.Update(solved.luminance);
+  // near field, filter, detect, track
   const double threshold_z = calibration_.Threshold();
   r.threshold_z = threshold_z;
-  const Eigen::VectorXd variance = filter_.variance();
-  std::vector<Blob> blobs = detect_.Detect(filter_.mean(), variance, threshold_z);
+  const Eigen::VectorXd single_map = filter_.Smooth(solved.luminance);  // what filter_.Update returns
   std::vector<Blob> single = detect_.Detect(single_map, filter_.single_frame_variance(), threshold_z);
-  // A near occluder (near_field): its shadow crossing the view is a change
-  // the distant map cannot explain; if the near change explains what the
-  // map left, the frame is explained.
+  // A near occluder (near_field), fitted before the temporal filter, seeded
+  // by this frame's single map and the filtered map as of the last frame:
+  // if accepted, the filter integrates only what the near change leaves,
+  // the frame's occluder blob is the near one, and its shadow crossing the
+  // view (a change the distant map cannot explain) does not make the frame
+  // unexplained if the near change explains it.
   const long last_near_before = last_near_frame_;
   const double last_near_azimuth_before = last_near_azimuth_deg_;
   NearChange near_change;
-  ApplyNearField(frame, solved, p.valid, single, threshold_z, variance, &blobs, r, &near_change);
-  if (r.near && residual.unexplained && near_change.dx.size() > 0) {
+  bool near_accepted = false;
+  if (near_) {
+    std::vector<Blob> seeds = detect_.Detect(filter_.mean(), filter_.variance(), threshold_z);
+    seeds.insert(seeds.end(), single.begin(), single.end());
+    near_accepted = ApplyNearField(frame, solved, p.valid, seeds, threshold_z, r, &near_change);
+  }
+  if (near_accepted && residual.unexplained) {
     const ResidualCheck rest =
         residual_.Test(Eigen::MatrixXf(solved.dy - near_change.dy), Eigen::MatrixXd(solved.dx - near_change.dx), p.valid);
     if (!rest.unexplained) residual = rest;
   }
   NoteResidual(residual, frame, r);
-  if (r.unexplained) {  // not the environment: no occluder blobs from this frame
-    blobs.clear();
-    single.clear();
-    if (r.near) {  // nor a near occluder: the fit is kept in r for the record only
-      r.near = false;
-      last_near_frame_ = last_near_before;
-      last_near_azimuth_deg_ = last_near_azimuth_before;
-    }
+  if (r.unexplained && near_accepted) {  // nor a near occluder: the fit is kept in r for the record only
+    near_accepted = false;
+    r.near = false;
+    last_near_frame_ = last_near_before;
+    last_near_azimuth_deg_ = last_near_azimuth_before;
   }
-
+  Eigen::VectorXd near_map;  // S dx of the near change
+  if (near_accepted) {
+    near_map = filter_.Smooth(near_change.dx.col(0));
+    filter_.Update(Eigen::VectorXd(solved.luminance - near_change.dx.col(0)));
+  } else if (!r.unexplained || !near_) {
+    filter_.Update(solved.luminance);
+  }  // (near_field: an unexplained frame is not the environment; the temporal filter holds)
+  const Eigen::VectorXd variance = filter_.variance();
+  std::vector<Blob> blobs;
+  if (r.unexplained) {  // not the environment: no occluder blobs from this frame
+    single.clear();
+  } else if (near_accepted) {
+    // What is left is tested against the noise plus the near model's own
+    // error: kNearModelError of its map per texel and of its RMS everywhere
+    // (the prediction was 6-18 % off path-traced capsules: near_field_test),
+    // so a strong near change leaves no spray of blobs.
+    const double e2 = kNearModelError * kNearModelError;
+    const double floor = e2 * near_map.squaredNorm() / std::max<Eigen::Index>(1, near_map.size());
+    blobs = detect_.Detect(filter_.mean(),
+                           Eigen::VectorXd(variance + e2 * near_map.cwiseAbs2() +
+                                           Eigen::VectorXd::Constant(near_map.size(), floor)),
+                           threshold_z);
+    blobs.insert(blobs.begin(), near_change.blob);
+  } else {
+    blobs = detect_.Detect(filter_.mean(), variance, threshold_z);
+  }
   const bool open_before = track_.active();
   r.blobs = static_cast<int>(blobs.size());
   if (!blobs.empty()) r.filtered_peak = blobs.front();

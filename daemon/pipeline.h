@@ -151,18 +151,20 @@ class CameraPipeline {
   // near_field: the model of the camera's scene (constructor; off, with the
   // reason logged, without a scene, with another scene hash or a colour
   // model), its environment at each reference completion, and the fit of a
-  // frame with a blocked blob: if it is accepted, *blobs becomes the near
-  // blob followed by the blobs of the filtered map minus the near change's.
-  // *accepted receives the accepted near change and its map (empty otherwise).
+  // frame (Process: an accepted near change is taken out of what the
+  // temporal filter integrates, and its blob leads the frame's blobs).
   struct NearChange {
     Eigen::MatrixXf dy;  // [kept_pixels x 1], folded pixels 0
     Eigen::MatrixXd dx;  // its distant map, [kept_texels x 1]
+    Blob blob;           // the near blob
   };
   void SetUpNearField();
   void NearFieldOfReference();
-  void ApplyNearField(const SourceFrame& frame, const SolveOutcome& solved, const std::vector<std::uint8_t>& valid,
-                      const std::vector<Blob>& single, double threshold_z, const Eigen::VectorXd& variance,
-                      std::vector<Blob>* blobs, FrameResult& r, NearChange* accepted);
+  // Fits the frame if a blocked blob of seed_blobs (or a near occluder in
+  // the last event_gap frames) seeds it; true if the fit is accepted as near
+  // (*accepted filled). The fit is recorded in r either way.
+  bool ApplyNearField(const SourceFrame& frame, const SolveOutcome& solved, const std::vector<std::uint8_t>& valid,
+                      const std::vector<Blob>& seed_blobs, double threshold_z, FrameResult& r, NearChange* accepted);
 
   CameraConfig camera_;
   Model model_;

@@ -1,0 +1,7 @@
+frame: 8
+time_s: 0.32
+kind: walking_occluder
+global_scale: 1
+occluder: ~
+seed: 7
+sensor_seed: 15

@@ -1,0 +1,7 @@
+frame: 10
+time_s: 0.4
+kind: walking_occluder
+global_scale: 1
+occluder: ~
+seed: 7
+sensor_seed: 17

@@ -1,0 +1,7 @@
+frame: 20
+time_s: 0.8
+kind: walking_occluder
+global_scale: 1
+occluder: ~
+seed: 7
+sensor_seed: 27

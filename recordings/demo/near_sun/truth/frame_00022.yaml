@@ -1,0 +1,7 @@
+frame: 22
+time_s: 0.88
+kind: walking_occluder
+global_scale: 1
+occluder: ~
+seed: 7
+sensor_seed: 29
