@@ -240,6 +240,61 @@ TEST_F(DemoReplay, BadFramesAreDroppedNotFatal) {
   EXPECT_EQ(s.reference + s.solved, 13);
 }
 
+// near_field (docs/NEAR_FIELD.md) on recordings/demo/near_sun, a person
+// walking 2.0-2.2 m from the bunny across the low sun, with the surveyed sky
+// (the park HDRI at 32 x 64, times 2.4 for the recording's exposure): the
+// walker is reported as `kind: near` with a ground position, and its fitted
+// frames' azimuth and distance follow the truth. Without near_field the
+// same recording reports no near event.
+TEST_F(DemoReplay, NearFieldReportsTheWalkerNearOnTheNearSunRecording) {
+  ASSERT_TRUE(fs::exists(Demo("near_sun/recording.yaml"))) << "recordings/demo/near_sun is missing";
+  const fs::path dir = testing::ScratchDir("umbrad_near_field");
+  auto replay = [&](bool near, const fs::path& out) {
+    const fs::path config = dir / (near ? "near.yaml" : "off.yaml");
+    std::ofstream(config) << "state_dir: " << (dir / "state").string() << "\n"
+                          << "defaults:\n  scene: " << (testing::SourceDir() / "scenes/demo/scene.yaml").string()
+                          << "\n  model: " << model_.string() << "\n  maps: {write: none}\n"
+                          << "  near_field: {enabled: " << (near ? "true" : "false") << ", environment: "
+                          << Demo("truth_env.exr").string() << ", environment_scale: 2.4}\n"
+                          << "cameras:\n  - name: near\n    source: " << Demo("near_sun").string() << "\n";
+    ReplayOptions o;
+    o.model_or_config = config.string();
+    o.recording = Demo("near_sun").string();
+    o.output_dir = out.string();
+    return RunReplay(o);
+  };
+  const ReplaySummary s = replay(true, dir / "near");
+  int near_starts = 0;
+  for (const YAML::Node& e : ReadJsonLines(dir / "near" / "events.jsonl")) {
+    if (e["type"].as<std::string>() != "start" && e["type"].as<std::string>() != "update") continue;
+    ASSERT_TRUE(e["kind"]) << "an occluder line without kind";
+    if (e["kind"].as<std::string>() != "near") {
+      EXPECT_TRUE(e["distance_m"].IsNull());
+      continue;
+    }
+    if (e["type"].as<std::string>() == "start") ++near_starts;
+    ASSERT_TRUE(e["position_m"].IsSequence());
+    ASSERT_EQ(e["position_m"].size(), 2u);
+    const double x = e["position_m"][0].as<double>(), y = e["position_m"][1].as<double>();
+    EXPECT_NEAR(std::hypot(x, y), e["distance_m"].as<double>(), 1e-6);
+    EXPECT_GT(e["distance_m"].as<double>(), 1.0);  // the walker is 2.0-2.2 m away
+    EXPECT_LT(e["distance_m"].as<double>(), 3.5);
+  }
+  EXPECT_GE(near_starts, 1);
+  // Measured: 28 near frames of 45 fitted, median errors 1.3 deg and 21 %.
+  EXPECT_GE(s.near_frames, 20);
+  EXPECT_GE(s.near_truth_frames, 20);
+  EXPECT_LT(s.median_near_azimuth_error_deg, 3.0);
+  EXPECT_LT(s.median_near_distance_error_pct, 35.0);
+  const ReplaySummary off = replay(false, dir / "off");
+  EXPECT_EQ(off.near_frames, 0);
+  for (const YAML::Node& e : ReadJsonLines(dir / "off" / "events.jsonl")) {
+    if (e["kind"]) {
+      EXPECT_EQ(e["kind"].as<std::string>(), "distant");
+    }
+  }
+}
+
 // The camera pose shifts by 2 pixels from frame 45 of the walk (written to `rec`).
 void WriteShiftedWalk(const fs::path& walk, const fs::path& rec, int shift_at) {
   for (int i = 0; i < 80; ++i) {
