@@ -25,6 +25,29 @@ double WrapDegrees(double a) {
   return a < 0 ? a + 360 : a;
 }
 
+// Every kept texel of rows [r0, r1] that the box of azimuths [a0, a1]
+// (radians, a1 - a0 <= 2 pi) and cos(theta) in [cos_bottom, cos_top]
+// overlaps, with the fraction f of its solid angle inside the box:
+// fn(kept column, f). Exact in solid angle (a box in (phi, cos theta)).
+template <typename Fn>
+void ForEachBoxTexel(const std::vector<double>& cos_edge, const std::vector<int>& kept_of_texel, int W, int r0,
+                     int r1, double cos_top, double cos_bottom, double a0, double a1, Fn&& fn) {
+  const double dph = 2 * kPi / W;
+  const int j0 = static_cast<int>(std::floor(a0 / dph)), j1 = static_cast<int>(std::floor(a1 / dph));
+  for (int r = r0; r <= r1; ++r) {
+    const double c_hi = cos_edge[static_cast<size_t>(r)], c_lo = cos_edge[static_cast<size_t>(r) + 1];
+    const double dcos = std::min(cos_top, c_hi) - std::max(cos_bottom, c_lo);
+    if (dcos <= 0) continue;
+    const double row_fraction = dcos / (dph * (c_hi - c_lo));
+    for (int j = j0; j <= j1; ++j) {
+      const double b = std::min(a1, (j + 1) * dph) - std::max(a0, j * dph);
+      if (b <= 0) continue;
+      const int kept = kept_of_texel[static_cast<size_t>(r * W + ((j % W) + W) % W)];
+      if (kept >= 0) fn(kept, b * row_fraction);
+    }
+  }
+}
+
 }  // namespace
 
 std::vector<std::string> NearFieldOptions::Check() const {
@@ -91,35 +114,22 @@ void NearFieldModel::SetEnvironment(const Eigen::MatrixXd& environment) {
   environment_ = environment.unaryExpr([](double v) { return std::isfinite(v) && v > 0 ? v : 0.0; });
 }
 
-void NearFieldModel::AccumulateBox(int pixel, int point, double phi0, double half, double cos_top, double cos_bottom,
+void NearFieldModel::AccumulateBox(int pixel, double phi0, double half, double cos_top, double cos_bottom,
                                    double* out) const {
-  (void)point;
   const int H = grid_.height, W = grid_.width;
-  const double dth = kPi / H, dph = 2 * kPi / W;
+  const double dth = kPi / H;
   const double theta_top = std::acos(std::clamp(cos_top, -1.0, 1.0));
   const double theta_bottom = std::acos(std::clamp(cos_bottom, -1.0, 1.0));
   const int r0 = std::max(0, static_cast<int>(std::floor(theta_top / dth)));
   const int r1 = std::min(H - 1, static_cast<int>(std::floor(theta_bottom / dth)));
-  const double a0 = phi0 - half, a1 = phi0 + half;
-  const int j0 = static_cast<int>(std::floor(a0 / dph)), j1 = static_cast<int>(std::floor(a1 / dph));
   const int C = static_cast<int>(environment_.cols());
-  const int rows = model_.kept_pixels();
-  for (int r = r0; r <= r1; ++r) {
-    const double c_hi = cos_edge_[static_cast<size_t>(r)], c_lo = cos_edge_[static_cast<size_t>(r) + 1];
-    const double dcos = std::min(cos_top, c_hi) - std::max(cos_bottom, c_lo);
-    if (dcos <= 0) continue;
-    const double row_fraction = dcos / (dph * (c_hi - c_lo));
-    for (int j = j0; j <= j1; ++j) {
-      const double b = std::min(a1, (j + 1) * dph) - std::max(a0, j * dph);
-      if (b <= 0) continue;
-      const int col = j < 0 ? j + W : j >= W ? j - W : j;  // |j| < 2 W: the box is at most 180 deg wide
-      const int kept = kept_of_texel_[static_cast<size_t>(r * W + col)];
-      if (kept < 0) continue;
-      const double f = b * row_fraction;
-      for (int c = 0; c < C; ++c)
-        out[c] += f * channel_a_[static_cast<size_t>(c)][static_cast<size_t>(kept) * rows + pixel] * environment_(kept, c);
-    }
-  }
+  const size_t rows = static_cast<size_t>(model_.kept_pixels());
+  ForEachBoxTexel(cos_edge_, kept_of_texel_, W, r0, r1, cos_top, cos_bottom, phi0 - half, phi0 + half,
+                  [&](int kept, double f) {
+                    for (int c = 0; c < C; ++c)
+                      out[c] += f * channel_a_[static_cast<size_t>(c)][static_cast<size_t>(kept) * rows + pixel] *
+                                environment_(kept, c);
+                  });
 }
 
 Eigen::MatrixXf NearFieldModel::Predict(double x, double y, int stride, int points) const {
@@ -149,7 +159,7 @@ Eigen::MatrixXf NearFieldModel::Predict(double x, double y, int stride, int poin
       const double cos_top = std::min(1.0, sa * cb + ca * sb);
       const double phi0 = std::atan2(dy, dx);
       const double half = std::asin(std::min(1.0, R / d));
-      AccumulateBox(i, k, phi0 < 0 ? phi0 + 2 * kPi : phi0, half, cos_top, cos_bottom, acc.data());
+      AccumulateBox(i, phi0 < 0 ? phi0 + 2 * kPi : phi0, half, cos_top, cos_bottom, acc.data());
     }
     if (used == 0) continue;
     for (int c = 0; c < C; ++c) p(i, c) = static_cast<float>(-acc[static_cast<size_t>(c)] / used);
@@ -164,35 +174,16 @@ Eigen::MatrixXf NearFieldModel::PredictDistant(double azimuth_deg, double half_w
   if (!has_environment()) return p;
   stride = std::max(1, stride);
   const int H = grid_.height, W = grid_.width;
-  const double dph = 2 * kPi / W;
   const double cos_top = std::sin(std::clamp(top_deg, 0.0, 90.0) * kDeg), cos_bottom = 0;
   const double phi0 = WrapDegrees(azimuth_deg) * kDeg, half = std::clamp(half_width_deg, 0.0, 180.0) * kDeg;
-  const double a0 = phi0 - half, a1 = phi0 + half;
-  const int j0 = static_cast<int>(std::floor(a0 / dph)), j1 = static_cast<int>(std::floor(a1 / dph));
-  for (int r = 0; r < H / 2; ++r) {
-    const double c_hi = cos_edge_[static_cast<size_t>(r)], c_lo = cos_edge_[static_cast<size_t>(r) + 1];
-    const double dcos = std::min(cos_top, c_hi) - std::max(cos_bottom, c_lo);
-    if (dcos <= 0) continue;
-    const double row_fraction = dcos / (dph * (c_hi - c_lo));
-    for (int j = j0; j <= j1; ++j) {
-      const double b = std::min(a1, (j + 1) * dph) - std::max(a0, j * dph);
-      if (b <= 0) continue;
-      const int col = ((j % W) + W) % W;
-      const int kept = kept_of_texel_[static_cast<size_t>(r * W + col)];
-      if (kept < 0) continue;
-      const double f = b * row_fraction;
-      for (int c = 0; c < C; ++c) {
-        const Eigen::MatrixXf& A = model_.transport.A[model_.transport.channels > 1 ? static_cast<size_t>(c) : 0];
-        const float g = static_cast<float>(f * environment_(kept, c));
-        if (stride == 1) {
-          p.col(c) -= g * A.col(kept);
-        } else {
-          const float* a = A.data() + static_cast<size_t>(kept) * kept_pixels_;
-          for (int i = 0; i < kept_pixels_; i += stride) p(i, c) -= g * a[i];
-        }
-      }
-    }
-  }
+  ForEachBoxTexel(cos_edge_, kept_of_texel_, W, 0, H / 2 - 1, cos_top, cos_bottom, phi0 - half, phi0 + half,
+                  [&](int kept, double f) {
+                    for (int c = 0; c < C; ++c) {
+                      const float g = static_cast<float>(f * environment_(kept, c));
+                      const float* a = channel_a_[static_cast<size_t>(c)] + static_cast<size_t>(kept) * kept_pixels_;
+                      for (int i = 0; i < kept_pixels_; i += stride) p(i, c) -= g * a[i];
+                    }
+                  });
   return p;
 }
 

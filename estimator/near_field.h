@@ -122,8 +122,8 @@ class NearFieldModel {
   // The fit of dy by a p with the amplitude a in [min_amplitude, max_amplitude].
   Score ScoreOf(const Eigen::MatrixXf& p, const Eigen::MatrixXf& dy, const Eigen::VectorXd& w, int stride,
                 double min_amplitude, double max_amplitude, const Eigen::MatrixXf* r) const;
-  void AccumulateBox(int pixel, int point, double phi0, double half, double theta_top, double theta_bottom,
-                     double* out) const;
+  // Adds sum_n A(pixel, n) x(n) f(n) for the box of azimuths phi0 +- half and cos(theta) in [cos_bottom, cos_top].
+  void AccumulateBox(int pixel, double phi0, double half, double cos_top, double cos_bottom, double* out) const;
 
   const Model& model_;
   NearFieldOptions options_;
