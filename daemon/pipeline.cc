@@ -169,7 +169,7 @@ CameraPipeline::CameraPipeline(const CameraConfig& camera, Model model, const st
 void CameraPipeline::SetUpNearField() {
   if (!camera_.near_field.enabled) return;
   auto off = [&](const std::string& why) {
-    Log()->info("camera '{}': near field off: {} (near_field.enabled: false silences this)", camera_.name, why);
+    Log()->warn("camera '{}': near_field is enabled but off: {}", camera_.name, why);
   };
   if (camera_.scene.empty()) return off("no scene is configured (its geometry is needed)");
   if (model_.transport.channels != 1) return off("the model has colour channels (one-channel models only)");
@@ -196,7 +196,7 @@ void CameraPipeline::SetUpNearField() {
     }
   } catch (const std::exception& e) {
     near_.reset();
-    return off(std::string("the scene could not be used: ") + e.what());
+    return off(std::string("it could not be set up: ") + e.what());
   }
   Log()->info("camera '{}': near field: capsule {:g} m x {:g} m, {:g}-{:g} m from the origin, {} footprint points "
               "per pixel traced in {:.0f} ms",
