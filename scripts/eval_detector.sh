@@ -5,16 +5,10 @@
 # and the false-alarm rate configured / measured with the threshold in use.
 # Results go to out/eval/replay/NAME/ (summary.md, events.jsonl, frames.csv).
 set -euo pipefail
-ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-cd "$ROOT"
-U="${UMBRA:-build/cli/umbra}"
-OUT=out/eval/replay
-mkdir -p "$OUT"
+source "$(dirname "${BASH_SOURCE[0]}")/eval_replay.sh"
 run() {  # NAME MODEL_OR_CONFIG RECORDING
-  local name=$1 what=$2 rec=$3
-  if [[ ! -f "$rec/recording.yaml" ]]; then echo "$name: $rec missing (bash scripts/make_eval_recordings.sh)"; return; fi
-  rm -rf "${OUT:?}/$name"
-  "$U" replay "$what" "$rec" --out "$OUT/$name" > "$OUT/$name.log" 2>&1 || { echo "$name: replay failed, see $OUT/$name.log"; return; }
+  local name=$1
+  replay_into "$@" || return 0
   python3 - "$name" "$OUT/$name" <<'PY'
 import json, sys
 name, d = sys.argv[1], sys.argv[2]

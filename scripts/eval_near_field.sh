@@ -8,16 +8,10 @@
 # near frames against the truth, and the fit's cost per fitted frame.
 # Results go to out/eval/replay/near_NAME/.
 set -euo pipefail
-ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
-cd "$ROOT"
-U="${UMBRA:-build/cli/umbra}"
-OUT=out/eval/replay
-mkdir -p "$OUT"
+source "$(dirname "${BASH_SOURCE[0]}")/eval_replay.sh"
 run() {  # NAME CONFIG RECORDING
-  local name=$1 config=$2 rec=$3
-  if [[ ! -f "$rec/recording.yaml" ]]; then echo "$name: $rec missing (bash scripts/make_eval_recordings.sh)"; return; fi
-  rm -rf "${OUT:?}/$name"
-  "$U" replay "$config" "$rec" --out "$OUT/$name" > "$OUT/$name.log" 2>&1 || { echo "$name: replay failed, see $OUT/$name.log"; return; }
+  local name=$1 rec=$3
+  replay_into "$@" || return 0
   python3 - "$name" "$OUT/$name" "$rec" <<'PY'
 import csv, json, math, re, statistics, sys
 name, d, rec = sys.argv[1:4]
