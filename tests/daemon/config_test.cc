@@ -593,6 +593,10 @@ TEST_F(Config, NearFieldKeysRoundTripAndAreChecked) {
   EXPECT_THROW(Load(camera + "    near_field: {radius_m: 1.0}\n"), ConfigError);
   EXPECT_THROW(Load(camera + "    near_field: {min_distance_m: 5, max_distance_m: 2}\n"), ConfigError);
   EXPECT_THROW(Load(camera + "    near_field: {spread: 1}\n"), ConfigError);
+  // A surveyed sky that does not exist is named; its scale must be positive.
+  const ConfigError missing = ErrorOf(camera + "    near_field: {environment: no_such_sky.exr}\n");
+  EXPECT_NE(std::string(missing.what()).find("no_such_sky.exr"), std::string::npos) << missing.what();
+  EXPECT_THROW(Load(camera + "    near_field: {environment_scale: 0}\n"), ConfigError);
 }
 
 TEST_F(Config, DescribeConfigRoundTrips) {
