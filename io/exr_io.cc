@@ -246,8 +246,11 @@ EnvImage ReadExr(const std::string& path, std::map<std::string, std::string>* at
 
 EnvImage ReadExrFromMemory(const char* data, std::size_t size, const std::string& name_for_messages,
                            std::map<std::string, std::string>* attributes) {
+  if (data == nullptr || size == 0) throw std::runtime_error("cannot read EXR '" + name_for_messages + "': no data");
+  // The walk ReadExr's file gets: OpenEXR allocates an attribute's stated size and the data window before
+  // reading them, and an asset package's payload is as untrusted as a file.
+  CheckExrHeaderInMemory(data, size, name_for_messages, "EXR image");
   try {
-    if (data == nullptr || size == 0) throw std::runtime_error("no data");
     MemoryIStream stream(data, size, name_for_messages);
     Imf::InputFile file(stream);
     return ReadFromInputFile(file, attributes);

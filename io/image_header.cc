@@ -3,11 +3,13 @@
 #include <algorithm>
 #include <array>
 #include <cctype>
+#include <cstddef>
 #include <cstdint>
 #include <cstring>
 #include <fstream>
 #include <istream>
 #include <stdexcept>
+#include <streambuf>
 #include <string>
 #include <utility>
 #include <vector>
@@ -23,6 +25,7 @@ std::uint32_t Be32(const unsigned char* p) {
   return (std::uint32_t{p[0]} << 24) | (std::uint32_t{p[1]} << 16) | (std::uint32_t{p[2]} << 8) | p[3];
 }
 std::uint16_t Be16(const unsigned char* p) { return static_cast<std::uint16_t>((p[0] << 8) | p[1]); }
+std::uint16_t Le16(const unsigned char* p) { return static_cast<std::uint16_t>(p[0] | (p[1] << 8)); }
 std::int32_t Le32(const unsigned char* p) {
   return static_cast<std::int32_t>(std::uint32_t{p[0]} | (std::uint32_t{p[1]} << 8) | (std::uint32_t{p[2]} << 16) |
                                    (std::uint32_t{p[3]} << 24));
@@ -85,9 +88,11 @@ std::optional<ImageHeaderSize> Pnm(std::ifstream& in) {
 // 500-byte file claiming a 2 GB attribute cost 2 GB and seconds (the frame
 // fuzz target found it): a value stating more than the rest of the file is
 // refused here. A header cut short is left to OpenEXR, which reports it.
-struct ExrWalk {
-  std::optional<ImageHeaderSize> data_window;  // of the first part
-  std::string problem;                         // non-empty: refuse the file
+//
+// What a header walk found (EXR, TIFF; the other formats only state a size).
+struct HeaderWalk {
+  std::optional<ImageHeaderSize> size;  // EXR: the first part's data window
+  std::string problem;                  // non-empty: refuse the file
 };
 
 long long FixedExrValueSize(const std::string& type) {
@@ -113,8 +118,8 @@ bool ReadExrName(std::istream& in, std::string* name) {
   return false;
 }
 
-ExrWalk WalkExr(std::istream& in, long long file_size) {
-  ExrWalk walk;
+HeaderWalk WalkExr(std::istream& in, long long file_size) {
+  HeaderWalk walk;
   unsigned char head[8];
   in.seekg(0);
   if (!in.read(reinterpret_cast<char*>(head), 8)) return walk;
@@ -142,7 +147,7 @@ ExrWalk WalkExr(std::istream& in, long long file_size) {
           unsigned char box[16];
           in.read(reinterpret_cast<char*>(box), 16);
           const long long xmin = Le32(box), ymin = Le32(box + 4), xmax = Le32(box + 8), ymax = Le32(box + 12);
-          walk.data_window = ImageHeaderSize{xmax - xmin + 1, ymax - ymin + 1};
+          walk.size = ImageHeaderSize{xmax - xmin + 1, ymax - ymin + 1};
         } else {
           in.seekg(fixed, std::ios::cur);
         }
@@ -181,35 +186,164 @@ ExrWalk WalkExr(std::istream& in, long long file_size) {
   return walk;
 }
 
-ExrWalk WalkExrFile(const std::string& path) {
+// TIFF: byte order (II or MM), 42, the first IFD's offset; an IFD is a
+// 16-bit entry count, then 12-byte entries (tag, type, count, the value or
+// its offset), of which ImageWidth (256) and ImageLength (257) state the
+// size, each as one SHORT or LONG. cv::imread decodes the first IFD, so that
+// is the one walked. What libtiff would find broken is refused here, naming
+// the file, instead of handing libtiff a size this walk did not check: a
+// header cut short, an IFD outside the file or running past its end, an entry
+// count libtiff refuses (0 or more than 4096), an IFD without either size
+// entry or with one of another type or count. Every entry of either tag is
+// bounded, so a duplicate cannot hide a larger size. BigTIFF (43, 64-bit
+// offsets) is refused: the formats recordings list are classic TIFF.
+constexpr long long kMaxTiffIfdEntries = 4096;  // libtiff's own sanity bound
+
+HeaderWalk WalkTiff(std::istream& in, long long file_size) {
+  HeaderWalk walk;
+  unsigned char head[8];
+  in.seekg(0);
+  in.read(reinterpret_cast<char*>(head), 8);
+  const long long got = in.gcount();
+  in.clear();
+  if (got < 4) {
+    walk.problem = fmt::format("TIFF header is cut short ({} of 8 bytes)", got);
+    return walk;
+  }
+  const bool big_endian = head[0] == 'M';
+  const auto u16 = [&](const unsigned char* p) -> long long { return big_endian ? Be16(p) : Le16(p); };
+  const auto u32 = [&](const unsigned char* p) -> long long {
+    return big_endian ? Be32(p) : static_cast<std::uint32_t>(Le32(p));
+  };
+  if (u16(head + 2) == 43) {
+    walk.problem = "header is BigTIFF's (magic 43), which is not supported (classic TIFF only, magic 42)";
+    return walk;
+  }
+  if (got < 8) {
+    walk.problem = fmt::format("TIFF header is cut short ({} of 8 bytes)", got);
+    return walk;
+  }
+  const long long ifd = u32(head + 4);
+  if (ifd < 8) {
+    walk.problem = fmt::format("first TIFF IFD offset {} points into the 8-byte header", ifd);
+    return walk;
+  }
+  if (ifd + 2 > file_size) {
+    walk.problem = fmt::format("first TIFF IFD offset {} is outside the file ({} bytes)", ifd, file_size);
+    return walk;
+  }
+  unsigned char count[2];
+  in.seekg(ifd);
+  if (!in.read(reinterpret_cast<char*>(count), 2)) {
+    walk.problem = fmt::format("first TIFF IFD offset {} is outside the file ({} bytes)", ifd, file_size);
+    return walk;
+  }
+  const long long entries = u16(count);
+  if (entries == 0 || entries > kMaxTiffIfdEntries) {
+    walk.problem = fmt::format("first TIFF IFD states {} entries (1 to {} allowed)", entries, kMaxTiffIfdEntries);
+    return walk;
+  }
+  if (ifd + 2 + 12 * entries > file_size) {
+    walk.problem = fmt::format("first TIFF IFD (offset {}) states {} entries of 12 bytes, more than the {} left in "
+                               "the file",
+                               ifd, entries, file_size - ifd - 2);
+    return walk;
+  }
+  long long sides[2] = {-1, -1};  // ImageWidth, ImageLength
+  for (long long i = 0; i < entries; ++i) {
+    unsigned char entry[12];
+    if (!in.read(reinterpret_cast<char*>(entry), 12)) {
+      walk.problem = fmt::format("first TIFF IFD (offset {}) is cut short", ifd);
+      return walk;
+    }
+    const long long tag = u16(entry);
+    if (tag != 256 && tag != 257) continue;
+    const long long type = u16(entry + 2), values = u32(entry + 4);
+    if ((type != 3 && type != 4) || values != 1) {  // SHORT, LONG; inline, first in the 4-byte field
+      walk.problem = fmt::format("TIFF {} (tag {}) is of type {} with {} values, not one SHORT (3) or LONG (4)",
+                                 tag == 256 ? "ImageWidth" : "ImageLength", tag, type, values);
+      return walk;
+    }
+    long long& side = sides[tag - 256];
+    side = std::max(side, type == 3 ? u16(entry + 8) : u32(entry + 8));
+  }
+  for (const long long tag : {256, 257})
+    if (sides[tag - 256] < 0) {
+      walk.problem =
+          fmt::format("first TIFF IFD has no {} (tag {})", tag == 256 ? "ImageWidth" : "ImageLength", tag);
+      return walk;
+    }
+  walk.size = ImageHeaderSize{sides[0], sides[1]};
+  return walk;
+}
+
+bool IsExr(const unsigned char* m) { return m[0] == 0x76 && m[1] == 0x2F && m[2] == 0x31 && m[3] == 0x01; }
+// Classic TIFF (42) and BigTIFF (43), either byte order.
+bool IsTiff(const unsigned char* m) {
+  return (m[0] == 'I' && m[1] == 'I' && (m[2] == 42 || m[2] == 43) && m[3] == 0) ||
+         (m[0] == 'M' && m[1] == 'M' && m[2] == 0 && (m[3] == 42 || m[3] == 43));
+}
+
+// The walk of a file's header, by its magic.
+HeaderWalk WalkHeaderFile(const std::string& path) {
   std::ifstream in(path, std::ios::binary | std::ios::ate);
   if (!in) return {};
   const long long file_size = static_cast<long long>(in.tellg());
-  return WalkExr(in, file_size);
-}
-
-}  // namespace
-
-std::optional<ImageHeaderSize> ReadImageHeaderSize(const std::string& path) {
-  std::ifstream in(path, std::ios::binary);
-  if (!in) return std::nullopt;
+  in.seekg(0);
   std::array<unsigned char, 26> head{};
   in.read(reinterpret_cast<char*>(head.data()), head.size());
   const auto got = static_cast<std::size_t>(in.gcount());
   in.clear();
   static const unsigned char kPng[8] = {0x89, 'P', 'N', 'G', '\r', '\n', 0x1A, '\n'};
   if (got >= 24 && std::memcmp(head.data(), kPng, 8) == 0 && std::memcmp(head.data() + 12, "IHDR", 4) == 0)
-    return ImageHeaderSize{Be32(head.data() + 16), Be32(head.data() + 20)};
-  if (got >= 3 && head[0] == 0xFF && head[1] == 0xD8) return Jpeg(in);
-  if (got >= 3 && head[0] == 'P' && head[1] >= '1' && head[1] <= '6') return Pnm(in);
+    return {ImageHeaderSize{Be32(head.data() + 16), Be32(head.data() + 20)}, {}};
+  if (got >= 3 && head[0] == 0xFF && head[1] == 0xD8) return {Jpeg(in), {}};
+  if (got >= 3 && head[0] == 'P' && head[1] >= '1' && head[1] <= '6') return {Pnm(in), {}};
   if (got >= 26 && head[0] == 'B' && head[1] == 'M') {
     const long long height = Le32(head.data() + 22);
-    return ImageHeaderSize{Le32(head.data() + 18), height < 0 ? -height : height};
+    return {ImageHeaderSize{Le32(head.data() + 18), height < 0 ? -height : height}, {}};
   }
-  if (got >= 4 && head[0] == 0x76 && head[1] == 0x2F && head[2] == 0x31 && head[3] == 0x01)
-    return WalkExrFile(path).data_window;
-  return std::nullopt;
+  if (got >= 4 && IsExr(head.data())) return WalkExr(in, file_size);
+  if (got >= 4 && IsTiff(head.data())) return WalkTiff(in, file_size);
+  return {};
 }
+
+// A read-only, seekable std::istream buffer over bytes held elsewhere (no
+// copy), so that the in-memory EXR gets the same walk as a file.
+class ViewStreambuf : public std::streambuf {
+ public:
+  ViewStreambuf(const char* data, std::size_t size) {
+    char* begin = const_cast<char*>(data);  // the get area is char*; nothing writes through it
+    setg(begin, begin, begin + size);
+  }
+
+ protected:
+  pos_type seekoff(off_type off, std::ios_base::seekdir dir, std::ios_base::openmode which) override {
+    const off_type base = dir == std::ios_base::beg   ? 0
+                          : dir == std::ios_base::cur ? gptr() - eback()
+                                                      : egptr() - eback();
+    return seekpos(pos_type(base + off), which);
+  }
+  pos_type seekpos(pos_type pos, std::ios_base::openmode which) override {
+    const off_type at = pos;
+    if (!(which & std::ios_base::in) || at < 0 || at > egptr() - eback()) return pos_type(off_type(-1));
+    setg(eback(), eback() + at, egptr());
+    return pos;
+  }
+};
+
+// Refuses what the walk found against `max_side`, naming `name`.
+void Refuse(const std::string& name, const std::string& what, const HeaderWalk& walk, long long max_side) {
+  if (max_side <= 0) max_side = limits::kMaxImageSidePx;
+  if (walk.size && (walk.size->width > max_side || walk.size->height > max_side))
+    throw std::runtime_error(fmt::format("'{}': the {} is {} x {} px, beyond the {} x {} px allowed", name, what,
+                                         walk.size->width, walk.size->height, max_side, max_side));
+  if (!walk.problem.empty()) throw std::runtime_error(fmt::format("'{}': the {}'s {}", name, what, walk.problem));
+}
+
+}  // namespace
+
+std::optional<ImageHeaderSize> ReadImageHeaderSize(const std::string& path) { return WalkHeaderFile(path).size; }
 
 namespace {
 
@@ -228,32 +362,28 @@ bool SupportedImageFormat(const std::string& path) {
   if (got >= 2 && m[0] == 0xFF && m[1] == 0xD8) return true;                    // JPEG
   if (got >= 2 && m[0] == 'P' && m[1] >= '1' && m[1] <= '6') return true;     // PNM
   if (got >= 2 && m[0] == 'B' && m[1] == 'M') return true;                     // BMP
-  if (got >= 4 && m[0] == 0x76 && m[1] == 0x2F && m[2] == 0x31 && m[3] == 0x01) return true;  // OpenEXR
-  // TIFF (recordings may be .tif): no header check here; OpenCV's and libtiff's own limits apply.
-  if (got >= 4 && ((m[0] == 'I' && m[1] == 'I' && m[2] == 42 && m[3] == 0) ||
-                   (m[0] == 'M' && m[1] == 'M' && m[2] == 0 && m[3] == 42)))
-    return true;
+  if (got >= 4 && IsExr(m)) return true;                                       // OpenEXR
+  // TIFF (recordings may be .tif); BigTIFF too, so that WalkTiff refuses it by name.
+  if (got >= 4 && IsTiff(m)) return true;
   return false;
 }
 
 }  // namespace
 
 void CheckImageHeaderSize(const std::string& path, const std::string& what, long long max_side) {
-  if (max_side <= 0) max_side = limits::kMaxImageSidePx;
   if (!SupportedImageFormat(path))
     throw std::runtime_error(fmt::format("'{}': the {} is not a PNG, JPEG, PNM (P1-P6), BMP, TIFF or OpenEXR file",
                                          path, what));
-  const std::optional<ImageHeaderSize> size = ReadImageHeaderSize(path);
-  if (size && (size->width > max_side || size->height > max_side))
-    throw std::runtime_error(fmt::format("'{}': the {} is {} x {} px, beyond the {} x {} px allowed", path, what,
-                                         size->width, size->height, max_side, max_side));
-  static const unsigned char kExr[4] = {0x76, 0x2F, 0x31, 0x01};
-  unsigned char magic[4] = {};
-  std::ifstream(path, std::ios::binary).read(reinterpret_cast<char*>(magic), 4);
-  if (std::memcmp(magic, kExr, 4) == 0) {
-    const ExrWalk walk = WalkExrFile(path);
-    if (!walk.problem.empty()) throw std::runtime_error(fmt::format("'{}': the {}'s {}", path, what, walk.problem));
-  }
+  Refuse(path, what, WalkHeaderFile(path), max_side);
+}
+
+void CheckExrHeaderInMemory(const char* data, std::size_t size, const std::string& name_for_messages,
+                            const std::string& what, long long max_side) {
+  // Not EXR by its magic: OpenEXR refuses it before reading any attribute.
+  if (data == nullptr || size < 8 || !IsExr(reinterpret_cast<const unsigned char*>(data))) return;
+  ViewStreambuf buffer(data, size);
+  std::istream in(&buffer);
+  Refuse(name_for_messages, what, WalkExr(in, static_cast<long long>(size)), max_side);
 }
 
 }  // namespace umbra

@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -188,6 +189,46 @@ TEST(ExrIo, AttributeLongerThanTheFileIsRefusedBeforeOpenExrReadsIt) {
   }
   const std::string hidden_error = ErrorOf([&] { ReadExr(hidden.string()); });
   EXPECT_NE(hidden_error.find("'comments' (string) states 2147483647 bytes"), std::string::npos) << hidden_error;
+  fs::remove_all(dir);
+}
+
+// An EXR held in memory (an asset package's payload, ReadExrFromMemory) gets
+// the header walk a file gets: an attribute claiming 2^31 - 1 bytes and a
+// data window of 100000 x 100000 are refused before OpenEXR allocates them,
+// naming the payload.
+TEST(ExrIo, InMemoryExrGetsTheHeaderChecksOfAFile) {
+  const fs::path dir = testing::ScratchDir("exr_memory_header");
+  const fs::path good = dir / "good.exr";
+  WriteEnvExr(good.string(), Ramp(4, 8, 3), {});
+  const std::vector<char> bytes = ReadBytes(good);
+  EXPECT_NO_THROW(ReadExrFromMemory(bytes.data(), bytes.size(), "payload of park.exr.js"));
+
+  std::string huge_attribute(bytes.data(), 8);  // magic and version
+  static const char kAttribute[] = "comments\0string\0\xff\xff\xff\x7f";  // size 2147483647
+  huge_attribute.append(kAttribute, sizeof(kAttribute) - 1);
+  huge_attribute.append(bytes.data() + 8, bytes.size() - 8);
+  const std::string error = ErrorOf(
+      [&] { ReadExrFromMemory(huge_attribute.data(), huge_attribute.size(), "payload of park.exr.js"); });
+  EXPECT_NE(error.find("'payload of park.exr.js'"), std::string::npos) << error;
+  EXPECT_NE(error.find("'comments' (string) states 2147483647 bytes"), std::string::npos) << error;
+
+  std::vector<char> huge_window = bytes;
+  static const char kDataWindow[] = "dataWindow\0box2i\0\x10\0\0\0";  // then xmin, ymin, xmax, ymax (int32 LE)
+  const auto at = std::search(huge_window.begin(), huge_window.end(), kDataWindow,
+                              kDataWindow + sizeof(kDataWindow) - 1);
+  ASSERT_NE(at, huge_window.end());
+  const auto box = static_cast<std::size_t>(at - huge_window.begin()) + sizeof(kDataWindow) - 1;
+  for (int i = 0; i < 16; ++i) huge_window[box + i] = 0;
+  for (const std::size_t max : {box + 8, box + 12}) {  // 99999 = 0x1869F
+    huge_window[max] = static_cast<char>(0x9F);
+    huge_window[max + 1] = static_cast<char>(0x86);
+    huge_window[max + 2] = 0x01;
+  }
+  const std::string window_error =
+      ErrorOf([&] { ReadExrFromMemory(huge_window.data(), huge_window.size(), "payload of park.exr.js"); });
+  EXPECT_NE(window_error.find("'payload of park.exr.js'"), std::string::npos) << window_error;
+  EXPECT_NE(window_error.find("100000 x 100000 px, beyond the 16384 x 16384 px allowed"), std::string::npos)
+      << window_error;
   fs::remove_all(dir);
 }
 

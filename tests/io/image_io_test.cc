@@ -6,11 +6,13 @@
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <iterator>
 #include <limits>
 #include <opencv2/imgcodecs.hpp>
 #include <random>
 #include <stdexcept>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "estimator/conventions.h"
@@ -496,6 +498,132 @@ TEST_F(ImageIoTest, HeaderSizesOfEveryKnownFormat) {
   EXPECT_FALSE(ReadImageHeaderSize((dir_ / "nothing.png").string()).has_value());
   EXPECT_NO_THROW(CheckImageHeaderSize(exr.string(), "frame"));
   EXPECT_THROW(CheckImageHeaderSize(exr.string(), "frame", 39), std::runtime_error);
+}
+
+std::vector<unsigned char> ReadFileBytes(const fs::path& path) {
+  std::ifstream in(path, std::ios::binary);
+  return std::vector<unsigned char>(std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>());
+}
+
+void WriteFileBytes(const fs::path& path, const std::vector<unsigned char>& bytes) {
+  std::ofstream out(path, std::ios::binary);
+  out.write(reinterpret_cast<const char*>(bytes.data()), static_cast<std::streamsize>(bytes.size()));
+}
+
+std::uint32_t GetLe(const std::vector<unsigned char>& b, std::size_t at, int bytes) {
+  std::uint32_t v = 0;
+  for (int i = bytes - 1; i >= 0; --i) v = (v << 8) | b.at(at + static_cast<std::size_t>(i));
+  return v;
+}
+
+void PutLe(std::vector<unsigned char>* b, std::size_t at, int bytes, std::uint32_t v) {
+  for (int i = 0; i < bytes; ++i) b->at(at + static_cast<std::size_t>(i)) = static_cast<unsigned char>(v >> (8 * i));
+}
+
+// A little-endian TIFF (what cv::imwrite writes here) of `image`, as bytes.
+std::vector<unsigned char> TiffBytes(const fs::path& dir, const cv::Mat& image) {
+  const fs::path path = dir / "encoded.tif";
+  EXPECT_TRUE(cv::imwrite(path.string(), image));
+  std::vector<unsigned char> tiff = ReadFileBytes(path);
+  EXPECT_TRUE(tiff.size() > 8 && tiff[0] == 'I' && tiff[1] == 'I' && GetLe(tiff, 2, 2) == 42);
+  return tiff;
+}
+
+// The offset of entry `tag` in the first IFD of a little-endian TIFF.
+std::size_t TiffEntry(const std::vector<unsigned char>& tiff, int tag) {
+  const std::size_t ifd = GetLe(tiff, 4, 4);
+  for (std::size_t i = 0, n = GetLe(tiff, ifd, 2); i < n; ++i)
+    if (GetLe(tiff, ifd + 2 + 12 * i, 2) == static_cast<std::uint32_t>(tag)) return ifd + 2 + 12 * i;
+  ADD_FAILURE() << "no tag " << tag;
+  return 0;
+}
+
+// Sets entry `tag` to one LONG (the value fits the entry's own 4 bytes).
+void SetTiffLong(std::vector<unsigned char>* tiff, int tag, std::uint32_t value) {
+  const std::size_t entry = TiffEntry(*tiff, tag);
+  PutLe(tiff, entry + 2, 2, 4);
+  PutLe(tiff, entry + 4, 4, 1);
+  PutLe(tiff, entry + 8, 4, value);
+}
+
+// TIFF's size comes from the first IFD's ImageWidth and ImageLength, like the
+// other formats' from their headers; a small TIFF still reads, and a
+// big-endian one is read in its own byte order.
+TEST_F(ImageIoTest, TiffSizeIsReadFromItsFirstIfd) {
+  const fs::path path = dir_ / "small.tif";
+  ASSERT_TRUE(cv::imwrite(path.string(), cv::Mat(30, 40, CV_8UC1, cv::Scalar(7))));
+  const auto size = ReadImageHeaderSize(path.string());
+  ASSERT_TRUE(size.has_value());
+  EXPECT_EQ(size->width, 40);
+  EXPECT_EQ(size->height, 30);
+  EXPECT_NO_THROW(CheckImageHeaderSize(path.string(), "frame"));
+  EXPECT_NE(ErrorOf([&] { CheckImageHeaderSize(path.string(), "frame", 39); }).find("40 x 30 px, beyond the 39 x 39"),
+            std::string::npos);
+  const ModelFrame frame = LoadModelFrame(path.string(), MakeCamera(40, 30), Input(Encoding::kLinear), 8, 6);
+  EXPECT_EQ(frame.native_width, 40);
+  EXPECT_NEAR(frame.values(0, 0), 7.0 / 255, 1e-6);
+
+  // MM, 42, IFD at 8: two entries, ImageWidth SHORT 300 (in the entry's first two bytes), ImageLength LONG 200.
+  const std::vector<unsigned char> big_endian = {
+      'M', 'M', 0, 42, 0, 0, 0, 8, 0, 2,                // header, 2 entries
+      1,   0,   0, 3,  0, 0, 0, 1, 0x01, 0x2C, 0, 0,    // 256 SHORT 1: 300
+      1,   1,   0, 4,  0, 0, 0, 1, 0,    0,    0, 200,  // 257 LONG 1: 200
+      0,   0,   0, 0};                                  // no next IFD
+  const fs::path mm = dir_ / "big_endian.tif";
+  WriteFileBytes(mm, big_endian);
+  const auto mm_size = ReadImageHeaderSize(mm.string());
+  ASSERT_TRUE(mm_size.has_value());
+  EXPECT_EQ(mm_size->width, 300);
+  EXPECT_EQ(mm_size->height, 200);
+}
+
+// A small TIFF whose IFD claims 100000 x 100000 (10^10 pixels): refused from
+// its header, naming the file, before libtiff or OpenCV see it.
+TEST_F(ImageIoTest, ATiffWhoseHeaderExceedsTheLimitIsRefusedBeforeDecoding) {
+  std::vector<unsigned char> tiff = TiffBytes(dir_, cv::Mat(8, 8, CV_8UC1, cv::Scalar(100)));
+  SetTiffLong(&tiff, 256, 100000);
+  SetTiffLong(&tiff, 257, 100000);
+  const fs::path path = dir_ / "bomb.tif";
+  WriteFileBytes(path, tiff);
+  const std::string error =
+      ErrorOf([&] { LoadModelFrame(path.string(), MakeCamera(64, 64), Input(Encoding::kSrgb), 8, 8); });
+  EXPECT_NE(error.find(path.string()), std::string::npos) << error;
+  EXPECT_NE(error.find("100000 x 100000 px, beyond the 16384 x 16384 px allowed"), std::string::npos) << error;
+}
+
+// A TIFF header that libtiff would find broken is an error naming the file and
+// what is wrong, from the header check: the IFD offset beyond the file, the
+// header cut short, an IFD running past the end, no ImageWidth, BigTIFF.
+TEST_F(ImageIoTest, ABrokenTiffHeaderIsAnErrorNamingTheFile) {
+  const std::vector<unsigned char> good = TiffBytes(dir_, cv::Mat(8, 8, CV_8UC1, cv::Scalar(100)));
+  std::vector<unsigned char> beyond = good;
+  PutLe(&beyond, 4, 4, static_cast<std::uint32_t>(good.size() + 1000));
+  const std::vector<unsigned char> cut(good.begin(), good.begin() + 6);
+  std::vector<unsigned char> runs_past = good;
+  PutLe(&runs_past, GetLe(good, 4, 4), 2, 4000);
+  std::vector<unsigned char> no_width = good;
+  PutLe(&no_width, TiffEntry(good, 256), 2, 999);
+  std::vector<unsigned char> bigtiff = good;
+  PutLe(&bigtiff, 2, 2, 43);
+  const std::pair<const char*, std::string> cases[] = {
+      {"ifd_beyond.tif", "first TIFF IFD offset " + std::to_string(good.size() + 1000) + " is outside the file (" +
+                             std::to_string(good.size()) + " bytes)"},
+      {"cut.tif", "TIFF header is cut short (6 of 8 bytes)"},
+      {"runs_past.tif", "states 4000 entries of 12 bytes, more than the"},
+      {"no_width.tif", "first TIFF IFD has no ImageWidth (tag 256)"},
+      {"bigtiff.tif", "BigTIFF"}};
+  const std::vector<unsigned char>* bytes[] = {&beyond, &cut, &runs_past, &no_width, &bigtiff};
+  for (std::size_t i = 0; i < std::size(cases); ++i) {
+    const fs::path path = dir_ / cases[i].first;
+    WriteFileBytes(path, *bytes[i]);
+    const std::string error =
+        ErrorOf([&] { LoadModelFrame(path.string(), MakeCamera(8, 8), Input(Encoding::kSrgb), 8, 8); });
+    EXPECT_NE(error.find("'" + path.string() + "': the frame's "), std::string::npos) << error;
+    EXPECT_NE(error.find(cases[i].second), std::string::npos) << error;
+  }
+  const fs::path path = dir_ / "good.tif";
+  WriteFileBytes(path, good);
+  EXPECT_NO_THROW(LoadModelFrame(path.string(), MakeCamera(8, 8), Input(Encoding::kSrgb), 8, 8));
 }
 
 TEST(ResampleEquirect, ConstantMapStaysConstant) {
