@@ -372,7 +372,7 @@ void WriteSummaryJson(const ReplayOptions& o, const CameraConfig& camera, const 
        << ", \"absent_frames\": " << s.absent_frames << ", \"false_alarm_frames\": " << s.false_alarm_frames << ", \"false_alarm_events\": " << s.false_alarm_events
        << ", \"false_alarm_configured\": " << s.false_alarm_configured
        << ", \"false_alarm_measured\": " << Num(s.false_alarm_measured, 5) << ", \"threshold_z\": " << Num(s.threshold_z, 3)
-       << ", \"threshold_method\": \"" << s.threshold_method << "\", \"null_maps\": " << s.null_maps
+       << ", \"threshold_method\": \"" << s.threshold_method << "\", \"null_maps\": " << s.null_maps << ", \"null_z_sd\": " << Num(s.null_z_sd, 4)
        << ", \"filter_latency_s\": " << Num(s.filter_latency_s, 3) << ", \"solve_ms_p50\": " << Num(s.solve_ms_p50)
        << ", \"solve_ms_p99\": " << Num(s.solve_ms_p99) << ", \"frame_ms_p50\": " << Num(s.frame_ms_p50)
        << ", \"frame_ms_p99\": " << Num(s.frame_ms_p99) << ", \"seconds\": " << Num(s.seconds)
@@ -416,7 +416,8 @@ void WriteSummaryMarkdown(const ReplayOptions& o, const CameraConfig& camera, co
   md << "| regularization | lambda_s " << solved_at.lambda_s << ", lambda_r " << solved_at.lambda_r << " |\n";
   md << "| false alarms per map: configured / measured on " << s.null_maps << " null maps | "
      << s.false_alarm_configured << " / " << Num(s.false_alarm_measured, 4) << " |\n"
-     << "| detection threshold in use | abs(z) >= " << Num(s.threshold_z, 2) << " (" << s.threshold_method << ") |\n";
+     << "| detection threshold in use | abs(z) >= " << Num(s.threshold_z, 2) << " (" << s.threshold_method << ") |\n"
+     << "| empirical null: sd of z on event-free maps (1: not applied) | " << Num(s.null_z_sd, 3) << " |\n";
   md << "| filter latency | " << Num(s.filter_latency_s, 2) << " s |\n"
      << "| frames solved in batches of up to " << o.batch_frames << " (`--batch`) | " << s.batched << " of "
      << s.solved << " |\n"
@@ -467,6 +468,7 @@ ReplaySummary RunReplay(const ReplayOptions& o) {
   s.threshold_z = sink.calibration.threshold_z;
   s.threshold_method = sink.calibration.method;
   s.null_maps = sink.calibration.maps;
+  s.null_z_sd = sink.calibration.null_sd;
   const double fps = source->fps() > 0 ? source->fps() : 10;
   const long settle = camera.events.min_frames + static_cast<long>(std::ceil(latency_s * fps));
 

@@ -264,7 +264,8 @@ void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
   }
   if (const auto e = m.Get("detection")) {
     const YamlMap d(*e, {"false_alarm", "min_texels", "smoothing_deg", "robust", "robust_sigma", "calibrate",
-                         "min_fit_samples", "max_below_bonferroni", "null_guard_frames", "tail_factors"});
+                         "min_fit_samples", "max_below_bonferroni", "null_guard_frames", "tail_factors",
+                         "empirical_null", "empirical_null_window"});
     if (const auto x = d.Get("false_alarm")) {
       c->detection.false_alarm = x->Number();
       if (!(c->detection.false_alarm > 0 && c->detection.false_alarm < 1))
@@ -278,6 +279,9 @@ void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
     if (const auto x = d.Get("min_fit_samples")) c->calibration.min_fit_samples = IntAtLeast(*x, 2);
     if (const auto x = d.Get("max_below_bonferroni")) c->calibration.max_below_bonferroni = NonNegative(*x);
     if (const auto x = d.Get("null_guard_frames")) c->null_guard_frames = IntAtLeast(*x, 0);
+    if (const auto x = d.Get("empirical_null")) c->empirical_null.enabled = x->Boolean();
+    if (const auto x = d.Get("empirical_null_window"))
+      c->empirical_null.window = IntAtLeast(*x, c->empirical_null.min_maps);
     if (const auto x = d.Get("smoothing_deg")) {
       c->smoothing_deg = NonNegative(*x);
       if (c->smoothing_deg > 45) x->Fail("must be in [0, 45] degrees, got " + DescribeYaml(x->node));
@@ -699,6 +703,8 @@ std::string DescribeConfig(const DaemonConfig& config) {
     integer("min_fit_samples", c.calibration.min_fit_samples);
     number("max_below_bonferroni", c.calibration.max_below_bonferroni);
     integer("null_guard_frames", c.null_guard_frames);
+    boolean("empirical_null", c.empirical_null.enabled);
+    integer("empirical_null_window", c.empirical_null.window);
     out << YAML::EndMap;
     key("unexplained") << YAML::Flow << YAML::BeginMap;
     boolean("enabled", c.unexplained.enabled);

@@ -70,6 +70,11 @@
 //                                   # is the floor; below it recordings/demo/walk gained side events); null_guard_frames >= 0: a
 //                                   # live frame is a null map only with no event open this many
 //                                   # frames before and after it
+//     detection: {empirical_null: true, empirical_null_window: 500}
+//                                   # per texel, the mean and sd of z over the null maps (the
+//                                   # live event-free ones) standardise every live map once 20
+//                                   # are in (daemon/pipeline/calibrate.h): the model's variance
+//                                   # is then only the prior; window >= 20 maps of memory
 //     detection: {tail_factors: true}  # scale each pixel's variance in the map's propagated variance
 //                                   # by the mean square of the reference's leave-one-out differences
 //                                   # over its robust variance (3x3, >= 1; daemon/pipeline/reference.h
@@ -255,6 +260,7 @@ struct CameraConfig {
     return o;
   }();
   int null_guard_frames = 25;  // `detection.null_guard_frames`
+  EmpiricalNullOptions empirical_null;  // `detection.empirical_null`, `detection.empirical_null_window`
   UnexplainedOptions unexplained;  // `unexplained:`
   NearFieldConfig near_field;      // `near_field:`
   PixelNoiseOptions noise;     // `noise:` prior_frames, forgetting, clip_sigma

@@ -388,10 +388,14 @@ struct StatusSnapshot {
   double noise_sigma = 0, condition_estimate = 0, filter_latency_s = 0;
   // The detector's false-alarm promise: the per-map rate configured, the rate
   // measured on the null maps collected so far, the |z| threshold in use, how
-  // it was set ("bonferroni", "gumbel", "empirical") and on how many maps.
+  // it was set ("bonferroni", "gumbel", "empirical") and on how many maps;
+  // null_z_sd: the sd of the maps' z about each texel's mean measured on
+  // the event-free maps once the empirical null applies (maps are then
+  // standardised by it), 1 before (docs/DETECTOR.md).
   double false_alarm_configured = 0, false_alarm_measured = 0, threshold_z = 0;
   std::string threshold_method;
   long null_maps = 0;
+  double null_z_sd = 1;
   std::string last_event;  // a line from EventToJson (embedded as an object), or "" (null)
   // The MQTT publisher's {"connected":B,"queue_depth":N,"dropped":N} (embedded as "mqtt"), or "" (no key).
   std::string mqtt_json;

@@ -151,7 +151,8 @@ CameraPipeline::CameraPipeline(const CameraConfig& camera, Model model, const st
       solve_(&model_, camera_.name, camera_.robust, camera_.robust_sigma),
       residual_(model_, camera_.unexplained),
       filter_(model_, camera_.smoothing_deg, camera_.filter, noise_cache_dir),
-      calibration_(model_.kept_texels(), CalibrationOptionsOf(camera_), camera_.calibrate, camera_.null_guard_frames),
+      calibration_(model_.kept_texels(), CalibrationOptionsOf(camera_), camera_.calibrate, camera_.null_guard_frames,
+                   camera_.empirical_null),
       detect_(model_, camera_.detection),
       track_(camera_.events) {
   if (camera_.fps > 0) fps_ = camera_.fps;
@@ -411,6 +412,14 @@ void CameraPipeline::MeasureTailFactorsOfReference() {
 
 void CameraPipeline::LogCalibration(long frame) {
   const CalibrationStatus cal = calibration_.Status();
+  if (cal.standardised != last_standardised_) {
+    last_standardised_ = cal.standardised;
+    if (cal.standardised)
+      Log()->info("camera '{}': frame {}: empirical null from {:.0f} event-free maps: their z has sd {:.3g} about "
+                  "each texel's mean (1 = the propagated variance is right) and texel offsets up to {:.3g}; maps are "
+                  "standardised by it from now on and the threshold is refitted on standardised maps",
+                  camera_.name, frame, cal.null_weight, cal.null_sd, cal.null_mean_max);
+  }
   // On every change of method (the fit taking over) and every 1000 solved frames.
   if (cal.method == last_threshold_method_ && counters_.frames_solved % 1000 != 0) return;
   last_threshold_method_ = cal.method;
@@ -573,7 +582,9 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
   NearChange near_change;
   bool near_accepted = false;
   if (near_) {
-    std::vector<Blob> seeds = detect_.Detect(filter_.mean(), filter_.variance(), threshold_z);
+    Eigen::VectorXd seed_map = filter_.mean(), seed_variance = filter_.variance();
+    calibration_.Standardise(&seed_map, &seed_variance);
+    std::vector<Blob> seeds = detect_.Detect(seed_map, seed_variance, threshold_z);
     seeds.insert(seeds.end(), single.begin(), single.end());
     near_accepted = ApplyNearField(frame, solved, p.valid, seeds, threshold_z, r, &near_change);
   }
@@ -596,7 +607,10 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
   } else if (!r.unexplained || !near_) {
     filter_.Update(solved.luminance);
   }  // (near_field: an unexplained frame is not the environment; the temporal filter holds)
-  const Eigen::VectorXd variance = filter_.variance();
+  // The map as thresholded: standardised by its texels' null (calibrate.h)
+  // once enough event-free maps are in; r.map stays the map itself.
+  Eigen::VectorXd map = filter_.mean(), variance = filter_.variance();
+  calibration_.Standardise(&map, &variance);
   std::vector<Blob> blobs;
   if (r.unexplained) {  // not the environment: no occluder blobs from this frame
     single.clear();
@@ -607,13 +621,13 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
     // so a strong near change leaves no spray of blobs.
     const double e2 = kNearModelError * kNearModelError;
     const double floor = e2 * near_map.squaredNorm() / std::max<Eigen::Index>(1, near_map.size());
-    blobs = detect_.Detect(filter_.mean(),
+    blobs = detect_.Detect(map,
                            Eigen::VectorXd(variance + e2 * near_map.cwiseAbs2() +
                                            Eigen::VectorXd::Constant(near_map.size(), floor)),
                            threshold_z);
     blobs.insert(blobs.begin(), near_change.blob);
   } else {
-    blobs = detect_.Detect(filter_.mean(), variance, threshold_z);
+    blobs = detect_.Detect(map, variance, threshold_z);
   }
   const bool open_before = track_.active();
   r.blobs = static_cast<int>(blobs.size());
@@ -630,7 +644,7 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
   // A null map for the threshold unless an event is near (calibrate.h); while
   // the camera is moved the tracker is off, so nothing is known to be event-free.
   const bool event_near = open_before || started || track_.active() || moved_.moved() || unexplained_open_;
-  calibration_.AddFrame(filter_.mean(), variance, event_near);
+  calibration_.AddFrame(filter_.mean(), filter_.variance(), event_near);
   LogCalibration(frame.index);
   r.map = filter_.mean();
   r.kind = FrameResult::Kind::kSolved;

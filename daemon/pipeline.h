@@ -196,6 +196,7 @@ class CameraPipeline {
   static constexpr double kTailSignificance = 2.0;
   PipelineCounters counters_;
   std::string last_threshold_method_;  // the calibration's method last logged
+  bool last_standardised_ = false;     // the empirical null applied at the last log
   std::deque<Prefetched> prefetched_;  // Prefetch's frames not yet processed, in order
   std::uint64_t reference_generation_ = 0;  // a new one whenever the reference is reset or completed
 };

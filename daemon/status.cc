@@ -96,6 +96,7 @@ std::string StatusToJson(const StatusSnapshot& s) {
       .Num("threshold_z", s.threshold_z)
       .Str("threshold_method", s.threshold_method)
       .Int("null_maps", s.null_maps)
+      .Num("null_z_sd", s.null_z_sd)
       .Num("resident_mb", s.resident_mb)
       .Num("heap_in_use_mb", s.heap_in_use_mb);
   // last_event is a line EventToJson made: embed it as an object, not a string to decode twice.

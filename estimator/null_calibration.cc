@@ -60,6 +60,16 @@ const char* NullCalibrationMethodName(NullCalibrator::Method method) {
   return "unknown";
 }
 
+std::vector<std::string> EmpiricalNullOptions::Check() const {
+  std::vector<std::string> errors;
+  if (min_maps < 2) errors.push_back("min_maps must be >= 2, got " + std::to_string(min_maps));
+  if (window < min_maps)
+    errors.push_back("window must be >= min_maps (" + std::to_string(min_maps) + "), got " + std::to_string(window));
+  if (!(prior_maps >= 0) || !std::isfinite(prior_maps))
+    errors.push_back("prior_maps must be finite and >= 0, got " + Num(prior_maps));
+  return errors;
+}
+
 NullCalibrator::NullCalibrator(int kept_texels, NullCalibrationOptions options) : options_(options) {
   if (const auto errors = options.Check(); !errors.empty()) {
     std::string s;

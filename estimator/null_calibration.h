@@ -64,6 +64,17 @@ Eigen::MatrixXf LeaveOneOutDifferences(const Eigen::Ref<const Eigen::MatrixXf>& 
 // The scale above for K reference frames: sqrt((K - 1)(K + 1)) / K.
 double LeaveOneOutScale(int reference_frames);
 
+// The per-texel empirical null of the daemon's calibration stage
+// (daemon/pipeline/calibrate.h): each texel's mean of z over null maps and
+// one sd about those means, which then standardise live maps.
+struct EmpiricalNullOptions {
+  bool enabled = true;      // `detection.empirical_null`
+  int min_maps = 50;        // null maps before Standardise() applies, >= 2
+  int window = 500;         // `detection.empirical_null_window`: the forgetting's memory in maps, >= min_maps
+  double prior_maps = 10;   // pseudo-maps of no offset in each texel's mean, >= 0
+  std::vector<std::string> Check() const;  // every violation; empty = fine
+};
+
 class NullCalibrator {
  public:
   enum class Method { kBonferroni, kGumbel /* the extreme-value fit */, kEmpirical };

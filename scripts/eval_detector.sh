@@ -31,6 +31,8 @@ run null_1e-3 scenes/eval/null_1e-3.yaml out/eval/null200
 run null_1e-2 scenes/eval/null_1e-2.yaml out/eval/null200
 run distant_walk scenes/eval/distant_walk.yaml out/eval/distant_walk
 run distant_walk_wide scenes/eval/distant_walk_wide.yaml out/eval/distant_walk_wide
+run distant_walk_long scenes/eval/distant_walk_long.yaml out/eval/distant_walk_long
+run distant_walk_wide_long scenes/eval/distant_walk_wide_long.yaml out/eval/distant_walk_wide_long
 run defects_static_25 out/demo/demo.model out/eval/defects_static_25
 run defects_static_30 out/demo/demo.model out/eval/defects_static_30
 run defects_walk_30 out/demo/demo.model out/eval/defects_walk_30

@@ -15,7 +15,11 @@
 #   defects_walk_30    the demo walk through that camera at 30 fps;
 #   near_{sun,away}_{2,3,5}m  a person (capsule) walking past at 2, 3 and 5 m,
 #                      across the low sun and away from it, 5 empty frames then
-#                      one frame per position, the path-traced settings above.
+#                      one frame per position, the path-traced settings above;
+#   distant_walk_long, distant_walk_wide_long  not rendered: null200's first
+#                      120 frames, then the walk's 11 occluder frames (linked;
+#                      scripts/compose_eval_recording.py), so that the
+#                      detector's empirical null has event-free maps to learn.
 # Each is skipped when its recording.yaml exists. On the 2-core machine the
 # path-traced ones take about 7 s a frame when the machine is otherwise idle.
 # Then: bash scripts/eval_detector.sh
@@ -50,3 +54,7 @@ CAM=(--spp 64 --max-bounces 3 --seed 7 --width 256 --exposure 1.2 --photons-per-
 render defects_static_25 "${CAM[@]}"
 render defects_static_30 "${CAM[@]}"
 render defects_walk_30 "${CAM[@]}"
+for walk in distant_walk distant_walk_wide; do
+  if [[ -f "$OUT/${walk}_long/recording.yaml" ]]; then echo "[eval] ${walk}_long: present"; continue; fi
+  python3 scripts/compose_eval_recording.py "$OUT/${walk}_long" "$OUT/null200" 120 "$OUT/$walk" 5 15
+done

@@ -177,6 +177,7 @@ void StandardSink::WriteStatus(const PipelineView& view, CameraState state, bool
     s.threshold_z = view.calibration.threshold_z;
     s.threshold_method = view.calibration.method;
     s.null_maps = view.calibration.maps;
+    s.null_z_sd = view.calibration.null_sd;
   }
   s.frames_skipped = view.frames_skipped;
   s.frames_dropped = view.frames_dropped;

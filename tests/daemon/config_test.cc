@@ -247,7 +247,8 @@ TEST_F(Config, UnknownKeysNameFileLineKeyAndTheAllowedOnes) {
     EXPECT_EQ(e.line(), 6) << e.what();
     EXPECT_EQ(e.key(), "cameras[0].detection.false_alarms") << e.what();
     EXPECT_TRUE(Contains(e.what(), "(allowed: false_alarm, min_texels, smoothing_deg, robust, robust_sigma, calibrate, "
-                                   "min_fit_samples, max_below_bonferroni, null_guard_frames, tail_factors)"))
+                                   "min_fit_samples, max_below_bonferroni, null_guard_frames, tail_factors, empirical_null, "
+                                   "empirical_null_window)"))
         << e.what();
   }
 }
@@ -555,7 +556,8 @@ TEST_F(Config, NoiseKeysReachThePipelineOptionsAndRoundTrip) {
   EXPECT_EQ(defaults.calibration.max_below_bonferroni, 0);  // Bonferroni is the floor
   const DaemonConfig detection = Load(camera + "    detection: {false_alarm: 0.01, robust: irls, robust_sigma: 3, "
                                                "calibrate: false, min_fit_samples: 50, max_below_bonferroni: 0, "
-                                               "null_guard_frames: 7, tail_factors: false}\n");
+                                               "null_guard_frames: 7, tail_factors: false, empirical_null: false, "
+                                               "empirical_null_window: 120}\n");
   for (const CameraConfig& d : {detection.cameras[0],
                                 LoadDaemonConfig(Write(DescribeConfig(detection), "again2.yaml")).cameras[0]}) {
     EXPECT_EQ(d.robust, RobustMode::kIrls);
@@ -566,8 +568,19 @@ TEST_F(Config, NoiseKeysReachThePipelineOptionsAndRoundTrip) {
     EXPECT_EQ(d.calibration.max_below_bonferroni, 0);
     EXPECT_EQ(d.null_guard_frames, 7);
     EXPECT_FALSE(d.tail_factors);
+    EXPECT_FALSE(d.empirical_null.enabled);
+    EXPECT_EQ(d.empirical_null.window, 120);
   }
   EXPECT_TRUE(defaults.tail_factors);
+  EXPECT_TRUE(defaults.empirical_null.enabled);
+  EXPECT_EQ(defaults.empirical_null.window, 500);
+  // A window shorter than the maps the null needs before it applies is refused, naming the key.
+  try {
+    Load(camera + "    detection: {empirical_null_window: 10}\n");
+    ADD_FAILURE() << "a 10-map window was accepted";
+  } catch (const ConfigError& e) {
+    EXPECT_EQ(e.key(), "cameras[0].detection.empirical_null_window") << e.what();
+  }
 }
 
 TEST_F(Config, NearFieldKeysRoundTripAndAreChecked) {

@@ -8,6 +8,7 @@
 // maps and event-free frames) stays within 3x of it and still finds a real
 // change. Also: the guard that keeps an event's run-up out of the null maps,
 // and the solve's robust step (clip) keeping hot pixels from starting events.
+#include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
@@ -172,6 +173,77 @@ TEST(PipelineCalibration, TheGuardKeepsAnEventsRunUpAndTailOutOfTheNullMaps) {
   EXPECT_EQ(off.Status().maps, 0);
   EXPECT_EQ(off.Threshold(), DetectionThreshold(10, NullCalibrationOptions{}.false_alarm));
   EXPECT_EQ(off.Status().method, "bonferroni");
+}
+
+// The propagated variance overstates the map's noise 6x (z has sd 0.4, as a
+// conservative filter or an over-estimated per-pixel variance gives) and one
+// texel keeps an offset of -2 (what a clip does to skewed noise): in the
+// model's units no threshold at the configured rate can be reached, and a
+// change of 7.5 sd of the real noise stays below the Bonferroni threshold.
+// The empirical null measures both on the event-free maps, standardises, and
+// the per-map false-alarm rate on new noise-only maps is then the configured
+// one (within 3x) while that change is found.
+TEST(PipelineCalibration, TheEmpiricalNullStandardisesAMapWhoseVarianceIsOverstated) {
+  constexpr int kTexels = 500;
+  constexpr double kSd = 0.4, kOffset = -2.0;
+  NullCalibrationOptions options;
+  options.false_alarm = 1e-2;
+  options.max_below_bonferroni = 0;
+  CalibrationStage stage(kTexels, options, true, 0);
+  const Eigen::VectorXd variance = Eigen::VectorXd::Ones(kTexels);
+  Random rng(2026, 12);
+  auto null_map = [&] {
+    Eigen::VectorXd v(kTexels);
+    for (int i = 0; i < kTexels; ++i) v[i] = kSd * rng.Gaussian();
+    v[7] += kOffset;
+    return v;
+  };
+  const double bonferroni = DetectionThreshold(kTexels, options.false_alarm);
+  for (int t = 0; t < EmpiricalNullOptions{}.min_maps - 1; ++t) stage.AddFrame(null_map(), variance, false);
+  EXPECT_FALSE(stage.standardising());  // one map short
+  Eigen::VectorXd unchanged = null_map(), unchanged_var = variance;
+  stage.Standardise(&unchanged, &unchanged_var);
+  EXPECT_EQ(unchanged_var, variance);
+  for (int t = 0; t < 450; ++t) stage.AddFrame(null_map(), variance, false);
+  ASSERT_TRUE(stage.standardising());
+  const CalibrationStatus status = stage.Status();
+  EXPECT_NEAR(status.null_sd, kSd, 0.04);
+  EXPECT_NEAR(status.null_mean_max, std::abs(kOffset), 0.3);
+  // New noise-only maps, standardised and thresholded as the pipeline does.
+  const double threshold = stage.Threshold();
+  EXPECT_GE(threshold, bonferroni);
+  int alarms = 0, raw_alarms = 0;
+  double sum = 0, sum2 = 0, offset_texel = 0;
+  constexpr int kMaps = 3000;
+  for (int t = 0; t < kMaps; ++t) {
+    Eigen::VectorXd v = null_map(), var = variance;
+    double raw_max = 0;
+    for (int i = 0; i < kTexels; ++i) raw_max = std::max(raw_max, std::abs(v[i]));
+    raw_alarms += raw_max >= bonferroni ? 1 : 0;
+    stage.Standardise(&v, &var);
+    const Eigen::VectorXd z = ZScores(v, var);
+    alarms += z.cwiseAbs().maxCoeff() >= threshold ? 1 : 0;
+    sum += z.sum();
+    sum2 += z.squaredNorm();
+    offset_texel += z[7];
+  }
+  const double n = static_cast<double>(kMaps) * kTexels, mean = sum / n;
+  EXPECT_NEAR(std::sqrt(sum2 / n - mean * mean), 1.0, 0.1);
+  EXPECT_NEAR(offset_texel / kMaps, 0.0, 0.3);  // the offset is gone
+  const double rate = static_cast<double>(alarms) / kMaps;
+  EXPECT_GE(rate, options.false_alarm / 3) << "threshold " << threshold;
+  EXPECT_LE(rate, options.false_alarm * 3) << "threshold " << threshold;
+  EXPECT_EQ(raw_alarms, 0);  // in the model's units the rate is suppressed, not controlled
+  // A change of 3 model units (7.5 sd of the real noise) at texel 100: below
+  // Bonferroni in the model's units, found once standardised.
+  Eigen::VectorXd change = null_map(), var = variance;
+  change[100] += 3.0;
+  EXPECT_LT(3.0, bonferroni);
+  stage.Standardise(&change, &var);
+  EXPECT_GE(ZScores(change, var)[100], threshold);
+  // A new reference forgets the null (its offsets were the old reference's).
+  stage.Reset();
+  EXPECT_FALSE(stage.standardising());
 }
 
 // Ten hot pixels (a sensor defect appearing after the reference) in every

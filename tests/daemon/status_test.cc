@@ -53,6 +53,7 @@ TEST(Status, WrittenAtomicallyAndParses) {
   s.threshold_z = 5.25;
   s.threshold_method = "empirical";
   s.null_maps = 1500;
+  s.null_z_sd = 0.25;
   s.resident_mb = 312.5;
   s.heap_in_use_mb = 201.25;
   s.last_event = EventToJson(Occluder("start", 7));
@@ -75,6 +76,7 @@ TEST(Status, WrittenAtomicallyAndParses) {
   EXPECT_EQ(j["threshold_z"].number, 5.25);
   EXPECT_EQ(j["threshold_method"].text, "empirical");
   EXPECT_EQ(j["null_maps"].number, 1500);
+  EXPECT_EQ(j["null_z_sd"].number, 0.25);
   EXPECT_EQ(j["resident_mb"].number, 312.5);  // (as given: the sink fills them from ProcessMemory)
   EXPECT_EQ(j["heap_in_use_mb"].number, 201.25);
   double resident = 0, heap = 0;
