@@ -41,10 +41,11 @@ umbra::CameraModel Camera() {
 constexpr long long kHarnessMaxSide = 256;
 
 extern "C" int LLVMFuzzerInitialize(int*, char***) {
-  // For TIFF, the one format the reader accepts without a header check
-  // (CheckImageHeaderSize refuses DICOM, WebP, JPEG 2000... by their magic):
-  // OpenCV's own pixel cap, read once at the first decode, set to the same
-  // 256 x 256, so that such a file is a read error instead of a long decode.
+  // A second bound behind the header check (every accepted format's size,
+  // TIFF's from its first IFD, is read before decoding; CheckImageHeaderSize
+  // refuses DICOM, WebP, JPEG 2000... by their magic): OpenCV's own pixel
+  // cap, read once at the first decode, set to the same 256 x 256, for a
+  // file whose later parts (a TIFF's tiles, say) claim more than its header.
   setenv("OPENCV_IO_MAX_IMAGE_PIXELS", "65536", 0);
   return 0;
 }
