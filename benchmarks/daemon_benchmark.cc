@@ -14,6 +14,7 @@
 
 #include "daemon/config.h"
 #include "daemon/pipeline.h"
+#include "daemon/pipeline/calibrate.h"
 #include "cli/replay.h"
 #include "estimator/near_field.h"
 #include "estimator/random.h"
@@ -142,6 +143,32 @@ void BM_NearFieldFit(benchmark::State& state) {
   state.SetLabel("near-field fit, 128x128 model image x 4 footprint points, 32x64 env, truth (2.5, 0.7) m: 2.60 m, 15.6 deg");
 }
 BENCHMARK(BM_NearFieldFit)->Unit(benchmark::kMillisecond)->UseRealTime();
+
+// The empirical null's per-frame cost (daemon/pipeline/calibrate.h) at the
+// demo's 1088 kept texels, once it applies: one null map added (its texel
+// sums, the median sd) and one map standardised, as the pipeline does on an
+// event-free frame. To compare with the solve (BM_DaemonFrame's solve_ms).
+void BM_EmpiricalNull(benchmark::State& state) {
+  constexpr int kTexels = 1088;
+  CalibrationStage stage(kTexels, NullCalibrationOptions{}, true, /*guard_frames=*/0);
+  Random rng(5, 1);
+  auto map = [&] {
+    Eigen::VectorXd v(kTexels);
+    for (int i = 0; i < kTexels; ++i) v[i] = 0.3 * rng.Gaussian();
+    return v;
+  };
+  const Eigen::VectorXd variance = Eigen::VectorXd::Ones(kTexels);
+  for (int t = 0; t < 100; ++t) stage.AddFrame(map(), variance, false);
+  if (!stage.standardising()) state.SkipWithError("the empirical null did not apply after 100 maps");
+  const Eigen::VectorXd frame = map();
+  for (auto _ : state) {
+    stage.AddFrame(frame, variance, false);
+    Eigen::VectorXd v = frame, var = variance;
+    stage.Standardise(&v, &var);
+    benchmark::DoNotOptimize(v.data());
+  }
+}
+BENCHMARK(BM_EmpiricalNull)->Unit(benchmark::kMicrosecond);
 
 }  // namespace
 }  // namespace umbra
