@@ -97,7 +97,11 @@
 //     hooks: {on_start: [/usr/bin/notify, --x], on_end: [], on_camera_lost: [], on_camera_found: [],
 //             timeout_s: 10}      # argv lists ([] = none); timeout_s > 0
 //     status: {interval_s: 5}     # > 0
-//     queue: {max_frames: 4}      # >= 1; when full, frames are skipped (counted)
+//     queue: {max_frames: 16}     # >= 1; when full, frames are skipped (counted). 16: the
+//                                 # reference's completion (fold, tail factors, null maps: about
+//                                 # 0.2 s, more with several cameras on 2 cores) is then absorbed
+//                                 # at 25 fps instead of skipping frames; 4 skipped 1-5 frames a
+//                                 # camera with four cameras (docs/THROUGHPUT.md)
 //     camera_moved: {check_every: 10, threshold_px: 1.0, resume: true}   # check_every >= 1 frames;
 //                                 #   threshold_px > 0; resume: after a move, rebuild the reference on
 //                                 #   the new view and detect again (false: no occluder events until a
@@ -284,7 +288,7 @@ struct CameraConfig {
   std::vector<std::string> hook_on_start, hook_on_end, hook_on_camera_lost, hook_on_camera_found;  // argv; empty = none
   double hook_timeout_s = 10;
   double status_interval_s = 5;
-  int queue_max_frames = 4;
+  int queue_max_frames = 16;
   int moved_check_every = 10;
   double moved_threshold_px = 1.0;
   bool moved_resume = true;  // `camera_moved.resume`

@@ -4,9 +4,12 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <array>
 #include <cerrno>
 #include <cstring>
 #include <filesystem>
+#include <functional>
+#include <mutex>
 #include <stdexcept>
 
 namespace umbra {
@@ -23,6 +26,16 @@ const char* KindOf(mode_t mode) {
 
 std::string Errno(int err) { return std::strerror(err); }
 
+// Writers of one path in this process take turns: each would otherwise
+// remove the other's PATH.tmp as stale and fail its rename (four cameras
+// forming the same noise-propagation cache file did). Striped by the
+// path's hash, so the set of locks stays fixed however many paths a run
+// writes; two paths sharing a stripe only wait for each other.
+std::mutex& LockFor(const std::string& path) {
+  static std::array<std::mutex, 64> stripes;
+  return stripes[std::hash<std::string>{}(path) % stripes.size()];
+}
+
 }  // namespace
 
 void CheckWritableRegularPath(const std::string& path) {
@@ -35,6 +48,7 @@ void CheckWritableRegularPath(const std::string& path) {
 
 void WriteFileAtomically(const std::string& path, const void* data, std::size_t size) {
   CheckWritableRegularPath(path);
+  const std::lock_guard<std::mutex> turn(LockFor(path));
   const std::string tmp = path + ".tmp";
   // A stale PATH.tmp (a crash) or something planted there (a FIFO would block
   // the open, a symlink would redirect it) goes first; O_EXCL|O_NOFOLLOW then

@@ -5,7 +5,9 @@
 // removed and the old PATH (if any) stays. Only regular files are written:
 // a PATH that is a directory, a device node, a FIFO, a socket or a symlink
 // to one of those is refused. Parent directories are never created.
-// Thread-safe for distinct paths.
+// Thread-safe; writers of the same path within one process take turns (the
+// last one's bytes win). Two processes writing one path are not
+// coordinated (each umbrad instance has its own state and cache directory).
 #pragma once
 
 #include <cstddef>

@@ -1,5 +1,6 @@
 #include "io/matrix_cache.h"
 
+#include <algorithm>
 #include <cstring>
 #include <fstream>
 #include <vector>
@@ -8,6 +9,7 @@
 
 #include "io/atomic_file.h"
 #include "io/hash.h"
+#include "io/huge_pages.h"
 
 namespace umbra {
 namespace {
@@ -43,8 +45,24 @@ bool ReadMatrixCache(const std::string& path, std::uint64_t key, Eigen::Index ro
     return false;
   }
   Eigen::MatrixXf read(rows, cols);
-  const auto bytes = static_cast<std::streamsize>(sizeof(float) * static_cast<std::size_t>(rows * cols));
-  in.read(reinterpret_cast<char*>(read.data()), bytes);
+  AdviseHugePages(read.data(), sizeof(float) * static_cast<std::size_t>(rows * cols));
+  // Read, hashed and checked for finiteness 1 MB at a time, while each piece
+  // is in the cache (one pass over memory instead of three).
+  const std::size_t bytes = sizeof(float) * static_cast<std::size_t>(rows * cols);
+  FastHasher hasher;
+  bool finite = true;
+  char* out = reinterpret_cast<char*>(read.data());
+  for (std::size_t done = 0; done < bytes && in;) {
+    const std::size_t k = std::min<std::size_t>(1 << 20, bytes - done);  // a whole number of floats
+    in.read(out + done, static_cast<std::streamsize>(k));
+    if (!in) break;
+    hasher.Feed(out + done, k);
+    finite = finite && Eigen::Map<const Eigen::ArrayXf>(reinterpret_cast<const float*>(out + done),
+                                                         static_cast<Eigen::Index>(k / sizeof(float)))
+                           .isFinite()
+                           .all();
+    done += k;
+  }
   std::uint64_t stored = 0;
   in.read(reinterpret_cast<char*>(&stored), 8);
   if (!in || in.peek() != std::char_traits<char>::eof()) {
@@ -52,8 +70,8 @@ bool ReadMatrixCache(const std::string& path, std::uint64_t key, Eigen::Index ro
     return false;
   }
   std::uint64_t sum = FastHash64(header, sizeof header);
-  sum ^= FastHash64(read.data(), static_cast<std::size_t>(bytes)) * 0xC2B2AE3D27D4EB4Full;
-  if (sum != stored || !read.allFinite()) {
+  sum ^= hasher.Digest() * 0xC2B2AE3D27D4EB4Full;
+  if (sum != stored || !finite) {
     *why = "'" + path + "' is corrupt (checksum mismatch)";
     return false;
   }

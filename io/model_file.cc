@@ -17,6 +17,7 @@
 #include "estimator/limits.h"
 #include "io/atomic_file.h"
 #include "io/hash.h"
+#include "io/huge_pages.h"
 
 namespace umbra {
 namespace {
@@ -98,6 +99,7 @@ class Reader {
     const std::size_t bytes = static_cast<std::size_t>(rows * cols) * sizeof(Scalar);
     Need(bytes, "a matrix");
     M m(rows, cols);
+    AdviseHugePages(m.data(), bytes);
     // Never read into a null data() (empty matrix).
     if (bytes > 0) Read(m.data(), bytes);
     return m;
@@ -122,9 +124,18 @@ class Reader {
     if (n > size_ - pos_) Fail(std::string("inconsistent contents: ") + what + " runs past the end of the payload");
   }
   void Read(void* dst, std::size_t n) {
-    in_.read(static_cast<char*>(dst), static_cast<std::streamsize>(n));
-    if (!in_) throw ModelFileError("read error in model file '" + path_ + "'");
-    feed_(dst, n);
+    // In 1 MB pieces, each through the checksum while it is still in the
+    // cache: A read whole (71 MB for the demo) and then hashed made the hash
+    // wait on memory for every word (a third of the start-up, perf).
+    constexpr std::size_t kPiece = 1 << 20;
+    char* out = static_cast<char*>(dst);
+    for (std::size_t done = 0; done < n;) {
+      const std::size_t k = std::min(kPiece, n - done);
+      in_.read(out + done, static_cast<std::streamsize>(k));
+      if (!in_) throw ModelFileError("read error in model file '" + path_ + "'");
+      feed_(out + done, k);
+      done += k;
+    }
     pos_ += n;
   }
   std::istream& in_;

@@ -64,7 +64,7 @@ defaults:
     on_camera_found: []
     timeout_s: 10
   status: {interval_s: 5}
-  queue: {max_frames: 4}         # frames waiting for the solver; when full, frames are skipped (counted)
+  queue: {max_frames: 16}        # frames waiting for the solver; when full, frames are skipped (counted)
   camera_moved: {check_every: 10, threshold_px: 1.0}
 
 cameras:

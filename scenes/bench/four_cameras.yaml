@@ -1,4 +1,4 @@
-# Four cameras in one umbrad (scripts/bench_cameras.sh): the demo model and
+# Four cameras in one umbrad (scripts/bench_cameras.sh runs it longer): the demo model and
 # the walk recording each, paced at its 25 fps, umbrad's defaults otherwise.
 state_dir: ../../out/bench/four
 defaults:

@@ -9,6 +9,8 @@
 #include <fstream>
 #include <stdexcept>
 #include <string>
+#include <thread>
+#include <vector>
 
 #include <gtest/gtest.h>
 
@@ -35,6 +37,28 @@ class AtomicFileTest : public ::testing::Test {
   }
   fs::path dir_;
 };
+
+// Four cameras forming the same cache file at once: each writer used to
+// remove the others' PATH.tmp as stale, and their renames failed ("cannot
+// rename ... .tmp"). Concurrent writers of one path now take turns: every
+// write succeeds and the file is one writer's bytes, whole.
+TEST_F(AtomicFileTest, ConcurrentWritersOfOnePathAllSucceed) {
+  const fs::path path = dir_ / "shared.bin";
+  constexpr int kThreads = 4, kWrites = 40;
+  std::vector<std::string> errors(kThreads);
+  std::vector<std::thread> writers;
+  for (int t = 0; t < kThreads; ++t)
+    writers.emplace_back([&, t] {
+      const std::string bytes(256 * 1024, static_cast<char>('a' + t));
+      for (int k = 0; k < kWrites && errors[t].empty(); ++k) errors[t] = ErrorWriting(path, bytes);
+    });
+  for (std::thread& w : writers) w.join();
+  for (int t = 0; t < kThreads; ++t) EXPECT_EQ(errors[t], "") << "writer " << t;
+  const std::string text = ReadText(path);
+  ASSERT_EQ(text.size(), 256u * 1024u);
+  EXPECT_EQ(text.find_first_not_of(text[0]), std::string::npos) << "a mixed file";
+  EXPECT_FALSE(fs::exists(path.string() + ".tmp"));
+}
 
 TEST_F(AtomicFileTest, ReplacesARegularFileWhole) {
   const fs::path path = dir_ / "out.txt";
