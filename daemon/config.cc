@@ -369,10 +369,11 @@ void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
     if (const auto x = q.Get("max_frames")) c->queue_max_frames = IntAtLeast(*x, 1);
   }
   if (const auto e = m.Get("camera_moved")) {
-    const YamlMap cm(*e, {"check_every", "threshold_px", "resume"});
+    const YamlMap cm(*e, {"check_every", "threshold_px", "resume", "compensate"});
     if (const auto x = cm.Get("check_every")) c->moved_check_every = IntAtLeast(*x, 1);
     if (const auto x = cm.Get("threshold_px")) c->moved_threshold_px = Positive(*x);
     if (const auto x = cm.Get("resume")) c->moved_resume = x->Boolean();
+    if (const auto x = cm.Get("compensate")) c->moved_compensate = x->Boolean();
   }
   if (const auto e = m.Get("mqtt")) {
     const YamlMap q(*e, {"publish_maps"});
@@ -765,6 +766,7 @@ std::string DescribeConfig(const DaemonConfig& config) {
     integer("check_every", c.moved_check_every);
     number("threshold_px", c.moved_threshold_px);
     boolean("resume", c.moved_resume);
+    boolean("compensate", c.moved_compensate);
     out << YAML::EndMap;
     if (config.mqtt.enabled) {
       key("mqtt") << YAML::Flow << YAML::BeginMap;

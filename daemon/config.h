@@ -107,6 +107,9 @@
 //                                 #   the new view and detect again (false: no occluder events until a
 //                                 #   restart); either way the move is reported and logged again every
 //                                 #   10 minutes while the view is off the model's
+//     camera_moved: {compensate: true}  # a shift below threshold_px is registered (ECC) at each check
+//                                 #   and undone on every frame until the next one
+//                                 #   (daemon/pipeline/camera_moved.h); false: frames as they come
 //     unexplained: {enabled: true, max_explained: 0.5, region_level: 10, min_region_pixels: 4, min_score: 10,
 //                   min_frames: 2}   # min_frames >= 1: unexplained frames in a row before the event
 //                                 # the residual test (daemon/pipeline/residual.h): an image region
@@ -292,6 +295,7 @@ struct CameraConfig {
   int moved_check_every = 10;
   double moved_threshold_px = 1.0;
   bool moved_resume = true;  // `camera_moved.resume`
+  bool moved_compensate = true;  // `camera_moved.compensate`: sub-pixel shifts registered and undone
   // `mqtt.publish_maps` after merging the top-level value with defaults' and this camera's.
   bool mqtt_publish_maps = false;
 

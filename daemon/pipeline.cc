@@ -146,7 +146,7 @@ CameraPipeline::CameraPipeline(const CameraConfig& camera, Model model, const st
     : camera_(camera),
       model_(std::move(model)),
       reference_(MakeReferenceStage(camera_, model_)),
-      moved_(CameraMovedOptions{camera_.moved_check_every, camera_.moved_threshold_px}),
+      moved_(CameraMovedOptions{camera_.moved_check_every, camera_.moved_threshold_px, camera_.moved_compensate}),
       gain_(GainOptions{camera_.gain_compensate, camera_.rebaseline_fraction}),
       solve_(&model_, camera_.name, camera_.robust, camera_.robust_sigma),
       residual_(model_, camera_.unexplained),
@@ -365,8 +365,8 @@ void CameraPipeline::FinishReference() {
   moved_.Finish();
   if (const ShiftNull& null = moved_.null(); null.frames > 0)
     Log()->info("camera '{}': camera-moved check: the reference frames' own shifts are {:.3g} px RMS (peak response "
-                "{:.3g}): a move is a sharp shift beyond {:.3g} px",
-                camera_.name, null.rms_shift_px, null.median_response, null.threshold_px);
+                "{:.3g}; registered {:.3g} px RMS): a move is a sharp shift beyond {:.3g} px",
+                camera_.name, null.rms_shift_px, null.median_response, null.register_rms_px, null.threshold_px);
   // (lag compares with ever-changing frames: its exclusions stay per frame)
   if (camera_.reference != ReferencePolicy::kLag) solve_.Fold(reference_.base_valid());
   tail_factor_.resize(0);
@@ -482,9 +482,16 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
     prefetched_.pop_front();
     p = std::move(ahead.prepared);
     why = std::move(ahead.why_invalid);
+    const cv::Point2d undo = reference_.ready() ? moved_.compensation() : cv::Point2d(0, 0);
+    if (ahead.usable && (undo.x != ahead.undo_x_px || undo.y != ahead.undo_y_px)) {
+      // Prefetched before a check changed the compensation: prepared again
+      // as the frame-by-frame path prepares it (its batch map then no longer applies).
+      ahead.gain_known = false;
+      ahead.usable = PrepareFrame(frame, &p, &why, /*check_timestamp=*/false);
+    }
   } else {
     prefetched_.clear();  // not the frames Prefetch was given: its preprocessing order no longer holds
-    ahead.usable = preprocess_.Prepare(frame, model_, &p, &why);
+    ahead.usable = PrepareFrame(frame, &p, &why);
   }
   if (!ahead.usable) return Invalid(done(), std::move(why));
   // reference (and the noise model)
@@ -658,13 +665,26 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
   return done();
 }
 
+bool CameraPipeline::PrepareFrame(const SourceFrame& frame, PreparedFrame* out, std::string* why, bool check_timestamp) {
+  // (the reference is collected from frames as they are: the compensation is relative to it)
+  if (!reference_.ready() || moved_.compensation() == cv::Point2d(0, 0))
+    return preprocess_.Prepare(frame, model_, out, why, check_timestamp);
+  SourceFrame undone = frame;  // (the image header is shared; Undo makes a new one)
+  undone.image = moved_.Undo(frame.image);
+  return preprocess_.Prepare(undone, model_, out, why, check_timestamp);
+}
+
 void CameraPipeline::Prefetch(const std::vector<SourceFrame>& frames) {
   // Process takes prefetched frames from the front: these follow any still queued.
   for (const SourceFrame& f : frames) {
     Prefetched e;
     e.index = f.index;
     e.timestamp_s = f.timestamp_s;
-    e.usable = preprocess_.Prepare(f, model_, &e.prepared, &e.why_invalid);
+    e.usable = PrepareFrame(f, &e.prepared, &e.why_invalid);
+    if (reference_.ready()) {
+      e.undo_x_px = moved_.compensation().x;
+      e.undo_y_px = moved_.compensation().y;
+    }
     prefetched_.push_back(std::move(e));
   }
   SolveAhead();

@@ -126,7 +126,12 @@ class CameraPipeline {
     bool gain_known = false;  // gain measured by SolveAhead against reference generation gain_generation
     std::uint64_t gain_generation = 0;
     GainResult gain;
+    double undo_x_px = 0, undo_y_px = 0;  // the sub-pixel compensation it was prepared with
   };
+  // Preprocess with the camera-moved check's sub-pixel compensation undone
+  // (CameraMovedCheck::Undo); check_timestamp false: a frame prepared once
+  // already (prefetched with another compensation) is prepared again.
+  bool PrepareFrame(const SourceFrame& frame, PreparedFrame* out, std::string* why, bool check_timestamp = true);
   // Solves in one batch `first` (a right-hand side of the frame in hand, if
   // not null; its map into *first_out) and every prefetched frame whose
   // right-hand side is not the one its map was solved for (never solved, or

@@ -21,13 +21,13 @@ Eigen::VectorXf Luminance(const Eigen::MatrixXf& m) {
 }
 
 bool Preprocessor::Prepare(const SourceFrame& frame, const Model& model, PreparedFrame* out,
-                           std::string* why_invalid) {
+                           std::string* why_invalid, bool check_timestamp) {
   auto invalid = [&](std::string why) {
     *why_invalid = std::move(why);
     return false;
   };
   if (frame.image.empty()) return invalid("empty image");
-  if (frame.timestamp_s == last_timestamp_s_)
+  if (check_timestamp && frame.timestamp_s == last_timestamp_s_)
     return invalid(fmt::format("repeated timestamp {:.6f} s", frame.timestamp_s));
   ModelFrame mf;
   try {

@@ -35,7 +35,10 @@ struct PreparedFrame {
 class Preprocessor {
  public:
   // True and *out filled for a usable frame; false and *why_invalid set otherwise.
-  bool Prepare(const SourceFrame& frame, const Model& model, PreparedFrame* out, std::string* why_invalid);
+  // check_timestamp false: the repeated-timestamp check is skipped (the
+  // frame passed it when it was first prepared).
+  bool Prepare(const SourceFrame& frame, const Model& model, PreparedFrame* out, std::string* why_invalid,
+               bool check_timestamp = true);
 
  private:
   double last_timestamp_s_ = std::numeric_limits<double>::quiet_NaN();

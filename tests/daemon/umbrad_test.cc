@@ -296,20 +296,27 @@ TEST_F(DemoReplay, NearFieldReportsTheWalkerNearOnTheNearSunRecording) {
 }
 
 // The camera pose shifts by 2 pixels from frame 45 of the walk (written to `rec`).
-void WriteShiftedWalk(const fs::path& walk, const fs::path& rec, int shift_at) {
-  for (int i = 0; i < 80; ++i) {
+// The first `frames` frames of `source`, those from shift_at on moved by
+// shift_px to the right (resampled with `interpolation`).
+void WriteShifted(const fs::path& source, const fs::path& rec, int frames, int shift_at, double shift_px,
+                  int interpolation) {
+  for (int i = 0; i < frames; ++i) {
     char name[32];
     std::snprintf(name, sizeof name, "frame_%05d.png", i);
-    cv::Mat image = cv::imread((walk / name).string(), cv::IMREAD_UNCHANGED);
+    cv::Mat image = cv::imread((source / name).string(), cv::IMREAD_UNCHANGED);
     ASSERT_FALSE(image.empty()) << name;
     if (i >= shift_at) {
-      const cv::Mat shift = (cv::Mat_<double>(2, 3) << 1, 0, 2, 0, 1, 0);  // 2 px to the right
+      const cv::Mat shift = (cv::Mat_<double>(2, 3) << 1, 0, shift_px, 0, 1, 0);
       cv::Mat moved;
-      cv::warpAffine(image, moved, shift, image.size(), cv::INTER_LINEAR, cv::BORDER_REPLICATE);
+      cv::warpAffine(image, moved, shift, image.size(), interpolation, cv::BORDER_REPLICATE);
       image = moved;
     }
     cv::imwrite((rec / name).string(), image);
   }
+}
+
+void WriteShiftedWalk(const fs::path& walk, const fs::path& rec, int shift_at) {
+  WriteShifted(walk, rec, 80, shift_at, 2.0, cv::INTER_LINEAR);  // 2 px to the right
 }
 
 // The first camera_moved event's frame (-1: none), and its message.
@@ -349,6 +356,37 @@ TEST_F(DemoReplay, ShiftedCameraRaisesCameraMovedAndStopsEventsWithoutResume) {
     }
   }
   ExpectBalancedEvents(events);
+}
+
+// A camera that creeps by 0.3 px (a mount settling; resampled with Lanczos,
+// close to an optical shift) from frame 40 of the static recording: below
+// the move threshold, so no camera_moved, and its edges moving were read as
+// light: 27-36 false events before. Registered (ECC) and undone, none; with
+// camera_moved.compensate false the shift still starts events.
+TEST_F(DemoReplay, SubPixelCameraShiftIsRegisteredAndUndone) {
+  const fs::path rec = testing::ScratchDir("umbrad_subpixel");
+  WriteShifted(Demo("static"), rec, 100, 40, 0.3, cv::INTER_LANCZOS4);
+  auto starts = [&](bool compensate) {
+    const fs::path config = rec / (compensate ? "on.yaml" : "off.yaml");
+    std::ofstream(config) << "state_dir: " << (rec / "state").string() << "\ndefaults:\n  model: " << model_.string()
+                          << "\n  fps: 25\n  camera_moved: {compensate: " << (compensate ? "true" : "false")
+                          << "}\ncameras:\n  - name: replay\n    source: " << rec.string() << "\n";
+    ReplayOptions o;
+    o.model_or_config = config.string();
+    o.recording = rec.string();
+    o.output_dir = (rec / (compensate ? "out_on" : "out_off")).string();
+    RunReplay(o);
+    const auto events = ReadJsonLines(fs::path(o.output_dir) / "events.jsonl");
+    int n = 0;
+    for (const YAML::Node& e : events) {
+      EXPECT_NE(e["type"].as<std::string>(), "camera_moved") << "0.3 px is below the move threshold";
+      n += e["type"].as<std::string>() == "start";
+    }
+    ExpectBalancedEvents(events);
+    return n;
+  };
+  EXPECT_EQ(starts(true), 0) << "the registered shift was not undone";
+  EXPECT_GE(starts(false), 5) << "the shifted recording no longer shows the problem: the test proves nothing";
 }
 
 // By default a move ends the events, rebuilds the reference on the new view
