@@ -77,7 +77,7 @@ const char* const kFull =
     "          on_camera_found: [/bin/found, \"a b\"], timeout_s: 3}\n"      // 20
     "  status: {interval_s: 2}\n"                                            // 21
     "  queue: {max_frames: 8}\n"                                             // 22
-    "  camera_moved: {check_every: 25, threshold_px: 0.5}\n"                 // 23
+    "  camera_moved: {check_every: 25, threshold_px: 0.5, compensate: false}\n"  // 23
     "cameras:\n"                                                             // 24
     "  - name: front\n"                                                      // 25
     "  - name: back_2\n"                                                     // 26
@@ -141,6 +141,7 @@ TEST_F(Config, FullExampleParses) {
   EXPECT_EQ(c.queue_max_frames, 8);
   EXPECT_EQ(c.moved_check_every, 25);
   EXPECT_EQ(c.moved_threshold_px, 0.5);
+  EXPECT_FALSE(c.moved_compensate);
 
   const CameraConfig& back = config.cameras[1];
   EXPECT_EQ(back.name, "back_2");
@@ -167,6 +168,8 @@ TEST_F(Config, BuiltInDefaultsApplyWhenNothingIsGiven) {
   EXPECT_EQ(c.maps_max_bytes, 1LL << 30);
   EXPECT_TRUE(c.v4l2.controls.empty());
   EXPECT_TRUE(c.hook_on_start.empty());
+  EXPECT_TRUE(c.moved_compensate);
+  EXPECT_EQ(c.queue_max_frames, 16);  // the reference's completion absorbed at 25 fps (config.h)
   // The daemon's own lambdas (config.h), not the scene's.
   EXPECT_EQ(c.lambda_s, 1e-2);
   EXPECT_EQ(c.lambda_r, 1e-4);
@@ -645,6 +648,7 @@ TEST_F(Config, DescribeConfigRoundTrips) {
     EXPECT_EQ(a.maps_max_bytes, b.maps_max_bytes);
     EXPECT_EQ(a.hook_on_camera_found, b.hook_on_camera_found);
     EXPECT_EQ(a.moved_threshold_px, b.moved_threshold_px);
+    EXPECT_EQ(a.moved_compensate, b.moved_compensate);
   }
   // And the description of the reloaded config is the same text (apart from the header comment naming the file).
   auto body = [](const std::string& s) { return s.substr(s.find('\n') + 1); };
