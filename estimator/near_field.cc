@@ -6,6 +6,7 @@
 #include <limits>
 #include <stdexcept>
 
+#include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
 #include "estimator/conventions.h"
@@ -138,8 +139,14 @@ Eigen::MatrixXf NearFieldModel::Predict(double x, double y, int stride, int poin
   if (!has_environment()) return p;
   stride = std::max(1, stride);
   const double R = options_.radius_m, H = options_.height_m;
+  // Pixels are independent: in parallel over blocks of strided pixels (the
+  // fit's cost is hundreds of these; each pixel's sum is the same whatever
+  // the split, so the result does not depend on the thread count).
+  const int n = (kept_pixels_ + stride - 1) / stride;
+  tbb::parallel_for(tbb::blocked_range<int>(0, n, 256), [&](const tbb::blocked_range<int>& block) {
   std::array<double, 3> acc{};
-  for (int i = 0; i < kept_pixels_; i += stride) {
+  for (int j = block.begin(); j < block.end(); ++j) {
+    const int i = j * stride;
     acc.fill(0);
     int used = 0;
     const int K = points > 0 ? std::min(points, points_per_pixel_) : points_per_pixel_;
@@ -164,6 +171,7 @@ Eigen::MatrixXf NearFieldModel::Predict(double x, double y, int stride, int poin
     if (used == 0) continue;
     for (int c = 0; c < C; ++c) p(i, c) = static_cast<float>(-acc[static_cast<size_t>(c)] / used);
   }
+  });
   return p;
 }
 
@@ -176,14 +184,20 @@ Eigen::MatrixXf NearFieldModel::PredictDistant(double azimuth_deg, double half_w
   const int H = grid_.height, W = grid_.width;
   const double cos_top = std::sin(std::clamp(top_deg, 0.0, 90.0) * kDeg), cos_bottom = 0;
   const double phi0 = WrapDegrees(azimuth_deg) * kDeg, half = std::clamp(half_width_deg, 0.0, 180.0) * kDeg;
-  ForEachBoxTexel(cos_edge_, kept_of_texel_, W, 0, H / 2 - 1, cos_top, cos_bottom, phi0 - half, phi0 + half,
-                  [&](int kept, double f) {
-                    for (int c = 0; c < C; ++c) {
-                      const float g = static_cast<float>(f * environment_(kept, c));
-                      const float* a = channel_a_[static_cast<size_t>(c)] + static_cast<size_t>(kept) * kept_pixels_;
-                      for (int i = 0; i < kept_pixels_; i += stride) p(i, c) -= g * a[i];
-                    }
-                  });
+  // In parallel over pixel blocks, each walking the box's texels in the same
+  // order: every pixel's sum is the same whatever the split.
+  const int n = (kept_pixels_ + stride - 1) / stride;
+  tbb::parallel_for(tbb::blocked_range<int>(0, n, 2048), [&](const tbb::blocked_range<int>& block) {
+    const int first = block.begin() * stride, last = std::min(kept_pixels_, block.end() * stride);
+    ForEachBoxTexel(cos_edge_, kept_of_texel_, W, 0, H / 2 - 1, cos_top, cos_bottom, phi0 - half, phi0 + half,
+                    [&](int kept, double f) {
+                      for (int c = 0; c < C; ++c) {
+                        const float g = static_cast<float>(f * environment_(kept, c));
+                        const float* a = channel_a_[static_cast<size_t>(c)] + static_cast<size_t>(kept) * kept_pixels_;
+                        for (int i = first; i < last; i += stride) p(i, c) -= g * a[i];
+                      }
+                    });
+  });
   return p;
 }
 
