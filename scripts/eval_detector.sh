@@ -33,6 +33,7 @@ run distant_walk scenes/eval/distant_walk.yaml out/eval/distant_walk
 run distant_walk_wide scenes/eval/distant_walk_wide.yaml out/eval/distant_walk_wide
 run distant_walk_long scenes/eval/distant_walk_long.yaml out/eval/distant_walk_long
 run distant_walk_wide_long scenes/eval/distant_walk_wide_long.yaml out/eval/distant_walk_wide_long
+run distant_walk_sun_long scenes/eval/distant_walk_sun_long.yaml out/eval/distant_walk_sun_long
 run defects_static_25 out/demo/demo.model out/eval/defects_static_25
 run defects_static_30 out/demo/demo.model out/eval/defects_static_30
 run defects_walk_30 out/demo/demo.model out/eval/defects_walk_30

@@ -7,6 +7,7 @@
 #   distant_walk       5 empty frames, then a distant occluder walking the
 #                      horizon 0-110 deg, one frame per position, same renderer;
 #   distant_walk_wide  the same with a 30 deg wide, 0-45 deg high, opaque occluder;
+#   distant_walk_sun   the distant_walk occluder walking 160-270 deg, across the sun;
 #   near_box           5 empty frames, then a 15 cm box in view 0.45 m behind
 #                      the bunny (a change in the scene: one unexplained_change);
 #   defects_static_25  1000 static 8-bit sRGB frames with shot and read noise,
@@ -16,7 +17,7 @@
 #   near_{sun,away}_{2,3,5}m  a person (capsule) walking past at 2, 3 and 5 m,
 #                      across the low sun and away from it, 5 empty frames then
 #                      one frame per position, the path-traced settings above;
-#   distant_walk_long, distant_walk_wide_long  not rendered: null200's first
+#   distant_walk_long, distant_walk_wide_long, distant_walk_sun_long  not rendered: null200's first
 #                      120 frames, then the walk's 11 occluder frames (linked;
 #                      scripts/compose_eval_recording.py), so that the
 #                      detector's empirical null has event-free maps to learn.
@@ -41,6 +42,7 @@ PT=(--spp 512 --max-bounces 4 --width 128 --exposure 1.2 --photons-per-unit 0 --
 render null200 "${PT[@]}" --seed 1000
 render distant_walk "${PT[@]}" --seed 5000
 render distant_walk_wide "${PT[@]}" --seed 6000
+render distant_walk_sun "${PT[@]}" --seed 9000
 render near_box "${PT[@]}" --seed 7000
 seed=8000
 for kind in sun away; do
@@ -54,7 +56,7 @@ CAM=(--spp 64 --max-bounces 3 --seed 7 --width 256 --exposure 1.2 --photons-per-
 render defects_static_25 "${CAM[@]}"
 render defects_static_30 "${CAM[@]}"
 render defects_walk_30 "${CAM[@]}"
-for walk in distant_walk distant_walk_wide; do
+for walk in distant_walk distant_walk_wide distant_walk_sun; do
   if [[ -f "$OUT/${walk}_long/recording.yaml" ]]; then echo "[eval] ${walk}_long: present"; continue; fi
   python3 scripts/compose_eval_recording.py "$OUT/${walk}_long" "$OUT/null200" 120 "$OUT/$walk" 5 15
 done
