@@ -22,6 +22,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <memory>
 #include <string>
 #include <utility>
 #include <vector>
@@ -105,8 +106,13 @@ class TexelNoise {
   // disagree.
   explicit TexelNoise(const Model& model, int channel = 0);
   // One formed before ([kept_texels x kept_pixels], e.g. read from a cache).
-  TexelNoise(Eigen::MatrixXf gain_squared, double seconds) : gain_squared_(std::move(gain_squared)), seconds_(seconds) {}
-  const Eigen::MatrixXf& gain_squared() const { return gain_squared_; }
+  TexelNoise(Eigen::MatrixXf gain_squared, double seconds)
+      : gain_squared_(std::make_shared<const Eigen::MatrixXf>(std::move(gain_squared))), seconds_(seconds) {}
+  // One held by others too (cameras of one model share it: it is never modified).
+  TexelNoise(std::shared_ptr<const Eigen::MatrixXf> gain_squared, double seconds)
+      : gain_squared_(std::move(gain_squared)), seconds_(seconds) {}
+  const Eigen::MatrixXf& gain_squared() const { return *gain_squared_; }
+  const std::shared_ptr<const Eigen::MatrixXf>& shared_gain_squared() const { return gain_squared_; }
   // The same for the map S dx (S: [kept_texels x kept_texels], e.g.
   // SphereSmoothing): (S G)∘(S G), so Variance() is exactly the diagonal of
   // S Cov(dx) S^T, correlations between texels included.
@@ -117,11 +123,11 @@ class TexelNoise {
   Eigen::VectorXd Variance(const Eigen::VectorXd& pixel_variance) const;
   std::size_t bytes() const;
   double build_seconds() const { return seconds_; }
-  int texels() const { return static_cast<int>(gain_squared_.rows()); }
-  int pixels() const { return static_cast<int>(gain_squared_.cols()); }
+  int texels() const { return static_cast<int>(gain_squared_->rows()); }
+  int pixels() const { return static_cast<int>(gain_squared_->cols()); }
 
  private:
-  Eigen::MatrixXf gain_squared_;
+  std::shared_ptr<const Eigen::MatrixXf> gain_squared_;  // never null
   double seconds_ = 0;
 };
 

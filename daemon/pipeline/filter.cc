@@ -4,6 +4,9 @@
 #include <chrono>
 #include <cstring>
 #include <filesystem>
+#include <map>
+#include <memory>
+#include <mutex>
 #include <system_error>
 #include <utility>
 #include <vector>
@@ -52,13 +55,53 @@ void PruneCaches(const fs::path& dir) {
   for (size_t i = 0; i + kCachedFiles < files.size(); ++i) fs::remove(files[i].second, ec);
 }
 
+// Cameras of one model (the same file, lambdas and smoothing) in one process
+// share one propagation: it is never modified, and it is as large as A (71
+// MB for the demo). Per key, the first camera forms (or reads) it while the
+// others wait for it instead of forming their own copy; an entry whose last
+// holder is gone is formed again. Entries stay (a process has few models).
+struct SharedNoise {
+  std::mutex mutex;
+  std::weak_ptr<const Eigen::MatrixXf> held;
+};
+
+std::shared_ptr<SharedNoise> SharedNoiseFor(std::uint64_t key) {
+  static std::mutex registry_mutex;
+  static std::map<std::uint64_t, std::shared_ptr<SharedNoise>> registry;
+  const std::lock_guard<std::mutex> lock(registry_mutex);
+  std::shared_ptr<SharedNoise>& entry = registry[key];
+  if (!entry) entry = std::make_shared<SharedNoise>();
+  return entry;
+}
+
+TexelNoise FormOrReadNoise(const Model& model, const Eigen::SparseMatrix<double>& smoothing, std::uint64_t key,
+                           const std::string& cache_dir, std::string* note);
+
 TexelNoise MakeNoise(const Model& model, const Eigen::SparseMatrix<double>& smoothing, double smoothing_deg,
                      const std::string& cache_dir, std::string* note) {
-  if (cache_dir.empty() || model.content_hash == 0) {
-    *note = cache_dir.empty() ? "formed (no cache directory)" : "formed (the model is not from a file: not cached)";
+  if (model.content_hash == 0) {
+    *note = "formed (the model is not from a file: not cached)";
     return TexelNoise(model, smoothing);
   }
   const std::uint64_t key = NoiseKey(model, smoothing_deg);
+  const std::shared_ptr<SharedNoise> shared = SharedNoiseFor(key);
+  const std::lock_guard<std::mutex> lock(shared->mutex);
+  if (std::shared_ptr<const Eigen::MatrixXf> held = shared->held.lock();
+      held && held->rows() == model.kept_texels() && held->cols() == model.kept_pixels()) {
+    *note = "shared with another camera of this model";
+    return TexelNoise(std::move(held), 0.0);
+  }
+  TexelNoise noise = FormOrReadNoise(model, smoothing, key, cache_dir, note);
+  shared->held = noise.shared_gain_squared();
+  return noise;
+}
+
+TexelNoise FormOrReadNoise(const Model& model, const Eigen::SparseMatrix<double>& smoothing, std::uint64_t key,
+                           const std::string& cache_dir, std::string* note) {
+  if (cache_dir.empty()) {
+    *note = "formed (no cache directory)";
+    return TexelNoise(model, smoothing);
+  }
   const fs::path path = fs::path(cache_dir) / fmt::format("noise-{:016x}.umbracache", key);
   const auto start = std::chrono::steady_clock::now();
   Eigen::MatrixXf cached;

@@ -12,6 +12,7 @@
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
+#include <memory>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -173,6 +174,33 @@ TEST(PipelineCalibration, TheGuardKeepsAnEventsRunUpAndTailOutOfTheNullMaps) {
   EXPECT_EQ(off.Status().maps, 0);
   EXPECT_EQ(off.Threshold(), DetectionThreshold(10, NullCalibrationOptions{}.false_alarm));
   EXPECT_EQ(off.Status().method, "bonferroni");
+}
+
+// Cameras of one model file share its noise propagation (as large as A):
+// the second FilterStage of the same model and smoothing holds the first's
+// matrix, another smoothing or a model not from a file gets its own, and
+// one is formed again once no camera holds it.
+TEST(PipelineFilter, CamerasOfOneModelShareTheNoisePropagation) {
+  World w = MakeWorld();
+  const FilterOptions options;
+  // Not from a file (no checksum to key it by): never shared.
+  {
+    const FilterStage a(w.model, 5, options), b(w.model, 5, options);
+    EXPECT_NE(a.noise().shared_gain_squared().get(), b.noise().shared_gain_squared().get());
+  }
+  w.model.content_hash = 0x5eed;  // as if loaded from a file
+  const FilterStage a(w.model, 5, options), b(w.model, 5, options), other(w.model, 8, options);
+  EXPECT_EQ(a.noise().shared_gain_squared().get(), b.noise().shared_gain_squared().get());
+  EXPECT_NE(a.noise().shared_gain_squared().get(), other.noise().shared_gain_squared().get());
+  EXPECT_EQ(b.noise_note(), "shared with another camera of this model");
+  std::weak_ptr<const Eigen::MatrixXf> gone;
+  {
+    const FilterStage only(w.model, 3, options);
+    gone = only.noise().shared_gain_squared();
+  }
+  EXPECT_TRUE(gone.expired()) << "the registry keeps no propagation alive by itself";
+  const FilterStage again(w.model, 3, options);
+  EXPECT_NE(again.noise_note(), "shared with another camera of this model");
 }
 
 // The propagated variance overstates the map's noise 6x (z has sd 0.4, as a
