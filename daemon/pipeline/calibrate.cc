@@ -93,6 +93,9 @@ void CalibrationStage::AddNull(const Eigen::VectorXd& z) {
     return;
   }
   recent_nulls_.push_back(z.cast<float>());
+  // Bounded: maps that never make a usable null (every texel constant, say)
+  // must not pile up on a camera that runs for months.
+  while (recent_nulls_.size() > static_cast<size_t>(2 * empirical_.min_maps)) recent_nulls_.pop_front();
   if (!TexelNull(null_sum_, null_sum2_, null_count_, null_weight_, empirical_.min_maps, &null_mean_, &null_sd_)) return;
   // From now on maps are thresholded in the standardised units: the maxima
   // collected in the model's units (the leave-one-out maps, the first live

@@ -124,7 +124,7 @@ class CalibrationStage {
   Eigen::VectorXd null_sum_, null_sum2_, null_count_;  // per texel, forgetting-weighted
   double null_weight_ = 0;                              // null maps, forgetting-weighted
   bool standardised_ = false;  // min_maps reached (the maxima were reset then)
-  std::vector<Eigen::VectorXf> recent_nulls_;  // the null maps' z before that, re-scored then (< min_maps)
+  std::deque<Eigen::VectorXf> recent_nulls_;  // the null maps' z before that, re-scored then (<= 2 min_maps)
   Eigen::VectorXd null_mean_;  // TexelNull as of the last AddNull
   double null_sd_ = 1;
   mutable CalibrationStatus cached_;

@@ -32,9 +32,10 @@ namespace {
 // cv::phaseCorrelate with a window multiplies its inputs by it in place when
 // their size needs no padding (OpenCV 4.6: the padded images share the
 // inputs' data; 256 x 256 is such a size). The check's reference was thus
-// windowed once more at every check: after a few, only its centre was left,
-// which biased every shift (0.3 px read as 0.17-0.23) and the ECC
-// registration diverged on it. Copies go in instead.
+// windowed once more at every check: after a few, only its centre was left
+// (its mean 0.04 where the frames' is 0.22 on the demo), every later shift
+// was measured against that, and the ECC registration diverged on it
+// (-2.3, 3.3 px for a 0.3 px shift). Copies go in instead.
 cv::Point2d PhaseCorrelate(const cv::Mat& a, const cv::Mat& b, const cv::Mat& window, double* response = nullptr) {
   return cv::phaseCorrelate(a.clone(), b.clone(), window, response);
 }
