@@ -17,21 +17,9 @@ COUNTS=("$@")
 ((${#COUNTS[@]})) || COUNTS=(1 4)
 UMBRAD=build/daemon/umbrad
 [[ -f out/demo/demo.model ]] || build/cli/umbra build scenes/demo/scene.yaml -o out/demo/demo.model -q
-REC="out/bench/walk$FRAMES"
-if [[ ! -f "$REC/recording.yaml" ]]; then
-  mkdir -p "$REC"
-  for ((i = 0; i < FRAMES; i++)); do
-    ln -sf "$ROOT/recordings/demo/walk/$(printf 'frame_%05d.png' $((i % 175)))" "$REC/$(printf 'frame_%06d.png' "$i")"
-  done
-  cat > "$REC/recording.yaml" <<YAML
-# recordings/demo/walk looped to $FRAMES frames (scripts/bench_cameras.sh)
-fps: 25
-start_time: "2026-06-01T12:00:00Z"
-frames: {pattern: "frame_%06d.png", count: $FRAMES}
-encoding: srgb
-bit_depth: 8
-YAML
-fi
+source scripts/loop_walk.sh
+loop_walk "$FRAMES"
+REC="$LOOPED"
 export UMBRA_CACHE_DIR="$ROOT/out/bench/cache"
 echo "machine: $(lscpu | sed -n 's/^Model name: *//p'), $(nproc) cores, load $(cut -d' ' -f1-3 /proc/loadavg)"
 for n in "${COUNTS[@]}"; do

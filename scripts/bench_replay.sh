@@ -13,21 +13,9 @@ cd "$ROOT"
 N="${1:-10000}"
 U=build/cli/umbra
 [[ -f out/demo/demo.model ]] || $U build scenes/demo/scene.yaml -o out/demo/demo.model -q
-REC="out/bench/walk$N"
-if [[ ! -f "$REC/recording.yaml" ]]; then
-  mkdir -p "$REC"
-  for ((i = 0; i < N; i++)); do
-    ln -sf "$ROOT/recordings/demo/walk/$(printf 'frame_%05d.png' $((i % 175)))" "$REC/$(printf 'frame_%06d.png' "$i")"
-  done
-  cat > "$REC/recording.yaml" <<YAML
-# recordings/demo/walk looped to $N frames (scripts/bench_replay.sh)
-fps: 25
-start_time: "2026-06-01T12:00:00Z"
-frames: {pattern: "frame_%06d.png", count: $N}
-encoding: srgb
-bit_depth: 8
-YAML
-fi
+source scripts/loop_walk.sh
+loop_walk "$N"
+REC="$LOOPED"
 echo "machine: $(lscpu | sed -n 's/^Model name: *//p'), $(nproc) cores, load $(cut -d' ' -f1-3 /proc/loadavg)"
 for batch in 1 64; do
   out="out/bench/replay-b$batch"

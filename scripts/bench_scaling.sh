@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # How the replay's cost grows (docs/THROUGHPUT.md, "Scaling"): `umbra replay`
 # of recordings/demo/walk looped to N frames (default 2000; the links
-# scripts/bench_replay.sh makes) (1) on the demo model at --batch 1, 8, 64 and
+# scripts/loop_walk.sh makes) (1) on the demo model at --batch 1, 8, 64 and
 # 256, and (2) batched (64) on models of the demo scene at other sizes: the
 # env 16x32, 32x64 (the demo) and 64x128 at 128x128 model pixels, and 64x64,
 # 128x128 and 192x192 model pixels at the 32x64 env. The scene variants and
@@ -17,8 +17,9 @@ U=build/cli/umbra
 OUT=out/bench/scaling
 mkdir -p "$OUT"
 [[ -f out/demo/demo.model ]] || $U build scenes/demo/scene.yaml -o out/demo/demo.model -q
-REC="out/bench/walk$N"
-[[ -f "$REC/recording.yaml" ]] || bash scripts/bench_replay.sh "$N" > /dev/null  # (makes the links)
+source scripts/loop_walk.sh
+loop_walk "$N"
+REC="$LOOPED"
 echo "machine: $(lscpu | sed -n 's/^Model name: *//p'), $(nproc) cores, load $(cut -d' ' -f1-3 /proc/loadavg)"
 run() {  # NAME MODEL BATCH
   local name=$1 model=$2 batch=$3 out="$OUT/run-$1-b$3"
