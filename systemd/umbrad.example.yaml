@@ -65,7 +65,7 @@ defaults:
     timeout_s: 10
   status: {interval_s: 5}
   queue: {max_frames: 16}        # frames waiting for the solver; when full, frames are skipped (counted)
-  camera_moved: {check_every: 10, threshold_px: 1.0}
+  camera_moved: {check_every: 10, threshold_px: 1.0, compensate: true}   # compensate: undo sub-pixel shifts
 
 cameras:
   - name: front                  # letters, digits, _ and -; names the camera's state subdirectory
