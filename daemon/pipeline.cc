@@ -616,7 +616,8 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
   }  // (near_field: an unexplained frame is not the environment; the temporal filter holds)
   // The map as thresholded: standardised by its texels' null (calibrate.h)
   // once enough event-free maps are in; r.map stays the map itself.
-  Eigen::VectorXd map = filter_.mean(), variance = filter_.variance();
+  const Eigen::VectorXd map_variance = filter_.variance();
+  Eigen::VectorXd map = filter_.mean(), variance = map_variance;
   calibration_.Standardise(&map, &variance);
   std::vector<Blob> blobs;
   if (r.unexplained) {  // not the environment: no occluder blobs from this frame
@@ -651,7 +652,7 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
   // A null map for the threshold unless an event is near (calibrate.h); while
   // the camera is moved the tracker is off, so nothing is known to be event-free.
   const bool event_near = open_before || started || track_.active() || moved_.moved() || unexplained_open_;
-  calibration_.AddFrame(filter_.mean(), filter_.variance(), event_near);
+  calibration_.AddFrame(filter_.mean(), map_variance, event_near);
   LogCalibration(frame.index);
   r.map = filter_.mean();
   r.kind = FrameResult::Kind::kSolved;
