@@ -125,8 +125,8 @@ class Reader {
   }
   void Read(void* dst, std::size_t n) {
     // In 1 MB pieces, each through the checksum while it is still in the
-    // cache: A read whole (71 MB for the demo) and then hashed made the hash
-    // wait on memory for every word (a third of the start-up, perf).
+    // cache (one pass over memory instead of two; the start-up's real cost
+    // was the first touch of fresh pages: AdviseHugePages in Matrix()).
     constexpr std::size_t kPiece = 1 << 20;
     char* out = static_cast<char*>(dst);
     for (std::size_t done = 0; done < n;) {
