@@ -65,6 +65,8 @@ void BM_DaemonFrame(benchmark::State& state) {
   CameraConfig camera;
   camera.name = "bench";
   camera.filter.kind = state.range(0) == 0 ? FilterOptions::Kind::kNone : FilterOptions::Kind::kKalman;
+  // Arg 2: 1 = the coarse scale on (the default, detection.coarse_smoothing_deg 20), 0 = the fine scale alone.
+  if (state.range(1) == 0) camera.coarse_smoothing_deg = 0;
   const std::vector<SourceFrame> frames = WalkFrames();
   CameraPipeline pipeline(camera, LoadModel(DemoModelPath()));
   pipeline.set_fps(25);
@@ -92,9 +94,17 @@ void BM_DaemonFrame(benchmark::State& state) {
   state.counters["solve_ms"] = solve_ms / std::max(1L, n);
   state.counters["texels"] = pipeline.model().kept_texels();
   state.counters["pixels"] = pipeline.model().kept_pixels();
-  state.SetLabel(std::string(FilterKindName(camera.filter.kind)) + " filter, 32x64 env, 128x128 model image, 256x256 8-bit frames");
+  state.SetLabel(std::string(FilterKindName(camera.filter.kind)) + " filter, " +
+                 (camera.coarse_smoothing_deg > 0 ? "two scales" : "fine scale only") +
+                 ", 32x64 env, 128x128 model image, 256x256 8-bit frames");
 }
-BENCHMARK(BM_DaemonFrame)->Arg(0)->Arg(1)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_DaemonFrame)
+    ->Args({0, 1})
+    ->Args({1, 1})
+    ->Args({0, 0})
+    ->Args({1, 0})
+    ->Unit(benchmark::kMillisecond)
+    ->UseRealTime();
 
 void BM_ReplayWalk(benchmark::State& state) {
   spdlog::set_level(spdlog::level::warn);

@@ -259,7 +259,7 @@ void ScoreFrames(const std::vector<FrameResult>& results, const std::vector<Trut
          "single_azimuth_deg,single_elevation_deg,single_score,event_id,event_azimuth_deg,event_elevation_deg,"
          "truth_azimuth_deg,truth_elevation_deg,error_deg,residual_q_dy,residual_q_r,residual_region_ratio,explained,"
          "unexplained,batched,near_fitted,near,near_x_m,near_y_m,near_distance_m,near_azimuth_deg,near_z,"
-         "near_z_distant,near_log_lr,near_amplitude,near_ms\n";
+         "near_z_distant,near_log_lr,near_amplitude,near_ms,coarse_blobs,peak_scale_deg,gain_ambiguous_blobs\n";
   for (size_t k = 0; k < results.size(); ++k) {
     const FrameResult& r = results[k];
     const long i = r.index;
@@ -345,10 +345,13 @@ void ScoreFrames(const std::vector<FrameResult>& results, const std::vector<Trut
     if (r.near_fitted) {
       csv << ',' << Num(r.near_x_m, 3) << ',' << Num(r.near_y_m, 3) << ',' << Num(r.near_distance_m, 3) << ','
           << Num(r.near_azimuth_deg, 2) << ',' << Num(r.near_z, 2) << ',' << Num(r.near_z_distant, 2) << ','
-          << Num(r.near_log_lr, 2) << ',' << Num(r.near_amplitude, 3) << ',' << Num(r.near_ms, 1) << '\n';
+          << Num(r.near_log_lr, 2) << ',' << Num(r.near_amplitude, 3) << ',' << Num(r.near_ms, 1);
     } else {
-      csv << ",,,,,,,,,\n";
+      csv << ",,,,,,,,,";
     }
+    csv << ',' << r.coarse_blobs << ','
+        << (r.filtered_peak && r.filtered_peak->scale_deg > 0 ? Num(r.filtered_peak->scale_deg, 1) : "") << ','
+        << r.gain_ambiguous_blobs << '\n';
   }
   const std::string csv_text = csv.str();
   WriteFileAtomically(csv_path.string(), csv_text.data(), csv_text.size());
@@ -373,6 +376,7 @@ void WriteSummaryJson(const ReplayOptions& o, const CameraConfig& camera, const 
        << ", \"false_alarm_configured\": " << s.false_alarm_configured
        << ", \"false_alarm_measured\": " << Num(s.false_alarm_measured, 5) << ", \"threshold_z\": " << Num(s.threshold_z, 3)
        << ", \"threshold_method\": \"" << s.threshold_method << "\", \"null_maps\": " << s.null_maps << ", \"null_z_sd\": " << Num(s.null_z_sd, 4)
+       << ", \"coarse_threshold_z\": " << Num(s.coarse_threshold_z, 3)
        << ", \"filter_latency_s\": " << Num(s.filter_latency_s, 3) << ", \"solve_ms_p50\": " << Num(s.solve_ms_p50)
        << ", \"solve_ms_p99\": " << Num(s.solve_ms_p99) << ", \"frame_ms_p50\": " << Num(s.frame_ms_p50)
        << ", \"frame_ms_p99\": " << Num(s.frame_ms_p99) << ", \"seconds\": " << Num(s.seconds)
@@ -418,6 +422,9 @@ void WriteSummaryMarkdown(const ReplayOptions& o, const CameraConfig& camera, co
      << s.false_alarm_configured << " / " << Num(s.false_alarm_measured, 4) << " |\n"
      << "| detection threshold in use | abs(z) >= " << Num(s.threshold_z, 2) << " (" << s.threshold_method << ") |\n"
      << "| empirical null: sd of z on event-free maps (1: not applied) | " << Num(s.null_z_sd, 3) << " |\n";
+  if (s.coarse_threshold_z > 0)
+    md << "| coarse scale's threshold (`detection.coarse_smoothing_deg`) | abs(z) >= " << Num(s.coarse_threshold_z, 2)
+       << " |\n";
   md << "| filter latency | " << Num(s.filter_latency_s, 2) << " s |\n"
      << "| frames solved in batches of up to " << o.batch_frames << " (`--batch`) | " << s.batched << " of "
      << s.solved << " |\n"
@@ -469,6 +476,7 @@ ReplaySummary RunReplay(const ReplayOptions& o) {
   s.threshold_method = sink.calibration.method;
   s.null_maps = sink.calibration.maps;
   s.null_z_sd = sink.calibration.null_sd;
+  s.coarse_threshold_z = sink.calibration.coarse_threshold_z;
   const double fps = source->fps() > 0 ? source->fps() : 10;
   const long settle = camera.events.min_frames + static_cast<long>(std::ceil(latency_s * fps));
 

@@ -57,6 +57,7 @@ struct ReplaySummary {
   std::string threshold_method;
   int null_maps = 0;
   double null_z_sd = 1;  // the empirical null's sd of z (1: not applied; daemon/outputs.h StatusSnapshot)
+  double coarse_threshold_z = 0;  // the coarse scale's threshold (0: none; daemon/outputs.h StatusSnapshot)
   double solve_ms_p50 = 0, solve_ms_p99 = 0, frame_ms_p50 = 0, frame_ms_p99 = 0;
   double seconds = 0, fps = 0;  // wall time of the replay and frames per second
   // near_field: frames taken as near, those with a truth position (a

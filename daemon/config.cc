@@ -12,6 +12,7 @@
 #include <stdexcept>
 #include <system_error>
 
+#include <spdlog/fmt/fmt.h>
 #include <yaml-cpp/yaml.h>
 
 #include "io/strict_yaml.h"
@@ -263,7 +264,7 @@ void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
     if (const auto x = f.Get("process_noise")) c->filter.process_noise = Positive(*x);
   }
   if (const auto e = m.Get("detection")) {
-    const YamlMap d(*e, {"false_alarm", "min_texels", "smoothing_deg", "robust", "robust_sigma", "calibrate",
+    const YamlMap d(*e, {"false_alarm", "min_texels", "smoothing_deg", "coarse_smoothing_deg", "coarse_revealed", "robust", "robust_sigma", "calibrate",
                          "min_fit_samples", "max_below_bonferroni", "null_guard_frames", "tail_factors",
                          "empirical_null", "empirical_null_window"});
     if (const auto x = d.Get("false_alarm")) {
@@ -285,6 +286,19 @@ void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
     if (const auto x = d.Get("smoothing_deg")) {
       c->smoothing_deg = NonNegative(*x);
       if (c->smoothing_deg > 45) x->Fail("must be in [0, 45] degrees, got " + DescribeYaml(x->node));
+    }
+    if (const auto x = d.Get("coarse_revealed")) c->coarse_revealed = x->Boolean();
+    const auto coarse = d.Get("coarse_smoothing_deg");
+    if (coarse) {
+      c->coarse_smoothing_deg = NonNegative(*coarse);
+      if (c->coarse_smoothing_deg > 45) coarse->Fail("must be in [0, 45] degrees, got " + DescribeYaml(coarse->node));
+    }
+    if (c->coarse_smoothing_deg > 0 && !(c->coarse_smoothing_deg > c->smoothing_deg)) {
+      const std::string why = fmt::format("detection.coarse_smoothing_deg ({:g}) must exceed detection.smoothing_deg "
+                                          "({:g}), or be 0 (no coarse scale)",
+                                          c->coarse_smoothing_deg, c->smoothing_deg);
+      if (coarse) coarse->Fail(why);
+      if (const auto x = d.Get("smoothing_deg")) x->Fail(why);
     }
   }
   if (const auto e = m.Get("unexplained")) {
@@ -697,6 +711,8 @@ std::string DescribeConfig(const DaemonConfig& config) {
     number("false_alarm", c.detection.false_alarm);
     integer("min_texels", c.detection.min_texels);
     number("smoothing_deg", c.smoothing_deg);
+    number("coarse_smoothing_deg", c.coarse_smoothing_deg);
+    boolean("coarse_revealed", c.coarse_revealed);
     key("robust") << RobustModeName(c.robust);
     number("robust_sigma", c.robust_sigma);
     boolean("calibrate", c.calibrate);

@@ -55,6 +55,12 @@
 //     detection: {false_alarm: 1.0e-3, min_texels: 1, smoothing_deg: 5}   # false_alarm in (0, 1) per map;
 //                                   # min_texels >= 1; smoothing_deg in [0, 45]: Gaussian sigma of the
 //                                   # matched filter over the sphere before thresholding (0 = none)
+//     detection: {coarse_smoothing_deg: 20, coarse_revealed: false}
+//                                   # coarse_smoothing_deg: 0 = off, else in (smoothing_deg, 45]: a
+//                                   # second map smoothed at this sigma is thresholded too (its own
+//                                   # variance, null and threshold), so a large faint change is seen;
+//                                   # the configured false_alarm is split evenly between the two
+//                                   # scales; coarse_revealed: its revealed blobs too (false: blocked only)
 //     detection: {robust: clip, robust_sigma: 4}   # none|clip|irls: the solve's robust step
 //                                   # (daemon/pipeline/solve.h; clip costs O(pixels), irls about 2
 //                                   # solves per pass); robust_sigma > 0: where it starts, in sigma
@@ -253,6 +259,14 @@ struct CameraConfig {
   FilterOptions filter;        // `filter:` (kalman, window 8, process_noise 0.05)
   DetectionOptions detection;  // `detection:` false_alarm (per map) and min_texels; eight_connected is not configurable
   double smoothing_deg = 5;    // `detection.smoothing_deg`: the matched filter's sigma, degrees
+  // `detection.coarse_smoothing_deg`: a second, coarser matched filter (0 =
+  // off). A large occluder changes many texels a little: at 5 deg no texel
+  // of distant_walk_wide's path-traced maps reached the threshold, at 20 deg
+  // the change stood at z 7-14 (docs/DETECTOR.md "Two scales").
+  double coarse_smoothing_deg = 20;
+  // `detection.coarse_revealed`: the coarse scale reports revealed blobs too
+  // (false: blocked only; docs/DETECTOR.md "Two scales").
+  bool coarse_revealed = false;
   RobustMode robust = RobustMode::kClip;  // `detection.robust`
   double robust_sigma = 4;     // `detection.robust_sigma`: clip / Huber point, in sigma of dy
   bool calibrate = true;       // `detection.calibrate`: the threshold measured on null maps

@@ -189,6 +189,11 @@ std::string EventToJson(const DaemonEvent& e) {
       json.Null("sign");
     }
     json.Num("score", e.score);
+    if (e.near || !(e.scale_deg > 0)) {
+      json.Null("scale_deg");
+    } else {
+      json.Num("scale_deg", e.scale_deg);
+    }
     json.Str("kind", e.near ? "near" : "distant");
     if (e.near) {
       json.Num("distance_m", e.distance_m)

@@ -328,6 +328,7 @@ EventLogHistory ReadEventLogHistory(const std::string& path, const std::string& 
     const std::string sign = TextValue(line, "sign");
     e.sign = sign == "blocked" ? -1 : sign == "revealed" ? 1 : 0;
     e.score = NumberValue(line, "score");
+    e.scale_deg = NumberValue(line, "scale_deg");
     if (open.count(key) == 0) order.push_back(key);
     open[key] = std::move(e);
   }

@@ -28,6 +28,10 @@
 //                                                          reference) | "revealed" (light added);
 //                                                          null if undetermined
 // score               number   start, update, end         detection score (noise-normalised) now
+// scale_deg           number   start, update, end         distant: the sigma of the matched filter of the
+//                                                          map the blob was found in (detection.smoothing_deg,
+//                                                          or coarse_smoothing_deg: a large faint change);
+//                                                          null when near
 // kind                string   start, update, end         "near": an occluder standing on the ground a
 //                                                          few metres away (estimator/near_field.h),
 //                                                          "distant": a change of the environment
@@ -92,6 +96,7 @@ struct DaemonEvent {
   double azimuth_deg = 0, elevation_deg = 0, extent_deg = 0;
   int sign = 0;
   double score = 0;
+  double scale_deg = 0;  // distant: the matched filter's sigma of the map the blob was found in
   // Near occluder (kind "near"): ground position and horizontal distance from the origin, metres.
   bool near = false;
   double distance_m = 0, position_x_m = 0, position_y_m = 0;
@@ -391,11 +396,14 @@ struct StatusSnapshot {
   // it was set ("bonferroni", "gumbel", "empirical") and on how many maps;
   // null_z_sd: the sd of the maps' z about each texel's mean measured on
   // the event-free maps once the empirical null applies (maps are then
-  // standardised by it), 1 before (docs/DETECTOR.md).
+  // standardised by it), 1 before (docs/DETECTOR.md). With a coarse scale
+  // (detection.coarse_smoothing_deg) the measured rate is the sum of the two
+  // scales' and coarse_threshold_z its threshold (0: no coarse scale).
   double false_alarm_configured = 0, false_alarm_measured = 0, threshold_z = 0;
   std::string threshold_method;
   long null_maps = 0;
   double null_z_sd = 1;
+  double coarse_threshold_z = 0;
   std::string last_event;  // a line from EventToJson (embedded as an object), or "" (null)
   // The MQTT publisher's {"connected":B,"queue_depth":N,"dropped":N} (embedded as "mqtt"), or "" (no key).
   std::string mqtt_json;

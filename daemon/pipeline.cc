@@ -123,10 +123,19 @@ ReferenceStage MakeReferenceStage(const CameraConfig& camera, const Model& model
   return ReferenceStage(ReferenceOptionsOf(camera), model.kept_pixels(), std::move(y), std::move(valid));
 }
 
+// The scales' share of the configured rate: with a coarse scale each gets
+// half, so that the union of the two keeps the configured rate.
 NullCalibrationOptions CalibrationOptionsOf(const CameraConfig& camera) {
   NullCalibrationOptions o = camera.calibration;
   o.false_alarm = camera.detection.false_alarm;  // one configured rate, whoever set it
+  if (camera.coarse_smoothing_deg > 0) o.false_alarm /= 2;
   return o;
+}
+
+// The blobs of one scale's map, marked with its matched filter's sigma.
+std::vector<Blob> AtScale(std::vector<Blob> blobs, double scale_deg) {
+  for (Blob& b : blobs) b.scale_deg = scale_deg;
+  return blobs;
 }
 
 }  // namespace
@@ -164,6 +173,17 @@ CameraPipeline::CameraPipeline(const CameraConfig& camera, Model model, const st
     Log()->warn("camera '{}': model condition estimate {:.3g} exceeds 1e10; maps will be noisy - raise "
                 "regularization.lambda_r in the scene",
                 camera_.name, model_.ConditionEstimate());
+  if (camera_.coarse_smoothing_deg > 0) {
+    // (cut at 2 sigma, not 3: a 60 deg support made S dx cost a third of the solve)
+    coarse_filter_ = std::make_unique<FilterStage>(model_, camera_.coarse_smoothing_deg, camera_.filter, noise_cache_dir,
+                                                   kCoarseCutSigmas);
+    coarse_calibration_ = std::make_unique<CalibrationStage>(model_.kept_texels(), CalibrationOptionsOf(camera_),
+                                                             camera_.calibrate, camera_.null_guard_frames,
+                                                             camera_.empirical_null);
+    Log()->info("camera '{}': coarse scale ({:g} deg) noise propagation ready in {:.0f} ms ({:.1f} MB, {})",
+                camera_.name, camera_.coarse_smoothing_deg, 1000 * coarse_filter_->noise().build_seconds(),
+                coarse_filter_->noise().bytes() / 1e6, coarse_filter_->noise_note());
+  }
   SetUpNearField();
 }
 
@@ -301,6 +321,12 @@ void CameraPipeline::ResetReference() {
   moved_.Reset();
   solve_.Restore();
   calibration_.Reset();  // a new reference, new null maps (the light or the view changed)
+  filter_.SetReferenceMap({});  // (MapOfReference sets the new one)
+  if (coarse_filter_) {
+    coarse_filter_->SetReferenceMap({});
+    coarse_filter_->Reset();
+    coarse_calibration_->Reset();
+  }
   unexplained_open_ = false;
   explained_run_ = 0;
   unexplained_run_ = 0;
@@ -342,9 +368,13 @@ void CameraPipeline::RefreshVariances() {
   // variance times its tail factor (measured on the reference's cleaned
   // differences). The clip and the residual test keep the robust scale.
   const bool tails = tail_factor_.size() == pixel_var.size();
-  reference_.TexelVariances(filter_.noise(), tails ? Eigen::VectorXd(pixel_var.cwiseProduct(tail_factor_)) : pixel_var,
-                            &var_frame, &var_common);
+  const Eigen::VectorXd map_pixel_var = tails ? Eigen::VectorXd(pixel_var.cwiseProduct(tail_factor_)) : pixel_var;
+  reference_.TexelVariances(filter_.noise(), map_pixel_var, &var_frame, &var_common);
   filter_.SetVariances(std::move(var_frame), std::move(var_common));
+  if (coarse_filter_) {
+    reference_.TexelVariances(coarse_filter_->noise(), map_pixel_var, &var_frame, &var_common);
+    coarse_filter_->SetVariances(std::move(var_frame), std::move(var_common));
+  }
   solve_.SetPixelVariance(pixel_var * reference_.DifferenceVarianceFactor());  // Var(dy_i), for the robust step
   residual_.SetPixelVariance(pixel_var * reference_.DifferenceVarianceFactor());
   if (near_) {
@@ -373,21 +403,57 @@ void CameraPipeline::FinishReference() {
   solve_.SetClipBias({});
   RefreshVariances();
   if (camera_.tail_factors) MeasureTailFactorsOfReference();
+  MapOfReference();
   const int seeded = calibration_.Seed(reference_, solve_, filter_);
+  if (coarse_filter_) coarse_calibration_->Seed(reference_, solve_, *coarse_filter_);
   NearFieldOfReference();
   if (residual_.MeasureNoise(reference_) > 0)
     Log()->info("camera '{}': residual test: noise kurtosis {:.2f} (3 = Gaussian); an image region where the map "
                 "explains less than {:.0f}% of the change is an unexplained_change",
                 camera_.name, residual_.kurtosis(), 100 * camera_.unexplained.max_explained);
-  const CalibrationStatus cal = calibration_.Status();
+  const CalibrationStatus cal = calibration();
   last_threshold_method_ = cal.method;
   Log()->info("camera '{}': reference ready after {} frames (policy {}); per-pixel noise shrunk to var = {:.3g} y + "
               "{:.3g} (median sigma {:.3g}); filter latency {:.2f} s; threshold |z| >= {:.2f} ({}, {} null maps of "
-              "which {} leave-one-out; false alarms per map configured {:g}, measured {:.3g}; Bonferroni {:.2f})",
+              "which {} leave-one-out; false alarms per map configured {:g}, measured {:.3g}; Bonferroni {:.2f}){}",
               camera_.name, reference_.collected(), ReferencePolicyName(camera_.reference),
               reference_.pixel_noise().slope(), reference_.pixel_noise().offset(), sigma_median_, filter_latency_s(),
               cal.threshold_z, cal.method, cal.maps, seeded, cal.configured_false_alarm, cal.measured_false_alarm,
-              cal.bonferroni_z);
+              cal.bonferroni_z, CoarseNote(cal));
+}
+
+std::string CameraPipeline::CoarseNote(const CalibrationStatus& cal) const {
+  if (!coarse_calibration_) return {};
+  return fmt::format("; coarse scale ({:g} deg) |z| >= {:.2f} ({}), each scale at half the rate",
+                     camera_.coarse_smoothing_deg, cal.coarse_threshold_z, cal.coarse_method);
+}
+
+CalibrationStatus CameraPipeline::calibration() const {
+  CalibrationStatus s = calibration_.Status();
+  if (!coarse_calibration_) return s;
+  const CalibrationStatus c = coarse_calibration_->Status();
+  s.configured_false_alarm = camera_.detection.false_alarm;
+  s.measured_false_alarm += c.measured_false_alarm;
+  s.coarse_threshold_z = c.threshold_z;
+  s.coarse_null_sd = c.null_sd;
+  s.coarse_method = c.method;
+  return s;
+}
+
+void CameraPipeline::MapOfReference() {
+  Eigen::VectorXd luminance;  // (empty: no uncompensated maps)
+  if (camera_.gain_compensate &&
+      (camera_.reference == ReferencePolicy::kFixed || camera_.reference == ReferencePolicy::kFile)) {
+    Eigen::MatrixXd map;
+    if (solve_.SolveLinear(reference_.reference(), reference_.reference_valid(), &map)) {
+      luminance = map.cols() == 3 ? Eigen::VectorXd(map * Rec709Weights().cast<double>()) : Eigen::VectorXd(map.col(0));
+    } else {
+      Log()->warn("camera '{}': the reference frame's own map could not be solved: blobs are not tested against "
+                  "the map without the gain compensation", camera_.name);
+    }
+  }
+  filter_.SetReferenceMap(luminance);
+  if (coarse_filter_) coarse_filter_->SetReferenceMap(luminance);
 }
 
 void CameraPipeline::MeasureTailFactorsOfReference() {
@@ -411,22 +477,23 @@ void CameraPipeline::MeasureTailFactorsOfReference() {
 }
 
 void CameraPipeline::LogCalibration(long frame) {
-  const CalibrationStatus cal = calibration_.Status();
+  const CalibrationStatus cal = calibration();
   if (cal.standardised != last_standardised_) {
     last_standardised_ = cal.standardised;
     if (cal.standardised)
       Log()->info("camera '{}': frame {}: empirical null from {:.0f} event-free maps: their z has sd {:.3g} about "
-                  "each texel's mean (1 = the propagated variance is right) and texel offsets up to {:.3g}; maps are "
+                  "each texel's mean (1 = the propagated variance is right) and texel offsets up to {:.3g}{}; maps are "
                   "standardised by it from now on and the threshold is refitted on standardised maps",
-                  camera_.name, frame, cal.null_weight, cal.null_sd, cal.null_mean_max);
+                  camera_.name, frame, cal.null_weight, cal.null_sd, cal.null_mean_max,
+                  coarse_calibration_ ? fmt::format(" (coarse scale: sd {:.3g})", cal.coarse_null_sd) : std::string());
   }
   // On every change of method (the fit taking over) and every 1000 solved frames.
   if (cal.method == last_threshold_method_ && counters_.frames_solved % 1000 != 0) return;
   last_threshold_method_ = cal.method;
   Log()->info("camera '{}': frame {}: threshold |z| >= {:.2f} ({} over {} null maps); false alarms per map "
-              "configured {:g}, measured {:.3g}",
+              "configured {:g}, measured {:.3g}{}",
               camera_.name, frame, cal.threshold_z, cal.method, cal.maps, cal.configured_false_alarm,
-              cal.measured_false_alarm);
+              cal.measured_false_alarm, CoarseNote(cal));
 }
 
 void CameraPipeline::NoteResidual(const ResidualCheck& check, const SourceFrame& frame, FrameResult& r) {
@@ -577,7 +644,8 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
   const double threshold_z = calibration_.Threshold();
   r.threshold_z = threshold_z;
   const Eigen::VectorXd single_map = filter_.Smooth(solved.luminance);  // what filter_.Update returns
-  std::vector<Blob> single = detect_.Detect(single_map, filter_.single_frame_variance(), threshold_z);
+  std::vector<Blob> single =
+      AtScale(detect_.Detect(single_map, filter_.single_frame_variance(), threshold_z), camera_.smoothing_deg);
   // A near occluder (near_field), fitted before the temporal filter, seeded
   // by this frame's single map and the filtered map as of the last frame:
   // if accepted, the filter integrates only what the near change leaves,
@@ -608,34 +676,82 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
     last_near_azimuth_deg_ = last_near_azimuth_before;
   }
   Eigen::VectorXd near_map;  // S dx of the near change
+  const double gain_offset = gain.applied - 1.0;  // the uncompensated maps are these maps + gain_offset S m_ref
   if (near_accepted) {
     near_map = filter_.Smooth(near_change.dx.col(0));
-    filter_.Update(Eigen::VectorXd(solved.luminance - near_change.dx.col(0)));
+    const Eigen::VectorXd rest = solved.luminance - near_change.dx.col(0);
+    filter_.Update(rest, gain_offset);
+    if (coarse_filter_) coarse_filter_->Update(rest, gain_offset);
   } else if (!r.unexplained || !near_) {
-    filter_.Update(solved.luminance);
+    filter_.Update(solved.luminance, gain_offset);
+    if (coarse_filter_) coarse_filter_->Update(solved.luminance, gain_offset);
   }  // (near_field: an unexplained frame is not the environment; the temporal filter holds)
-  // The map as thresholded: standardised by its texels' null (calibrate.h)
-  // once enough event-free maps are in; r.map stays the map itself.
+  // The maps as thresholded: standardised by their texels' null
+  // (calibrate.h) once enough event-free maps are in; r.map stays the map
+  // itself. Each scale's distant blobs must be confirmed by the map without
+  // the gain compensation (DetectStage::Confirmed: a texel of the same sign
+  // at the threshold within two of the scale's sigmas, at least 10 deg): a
+  // change that only one of the two gain hypotheses shows is the gain's
+  // ambiguity, not the scene's.
   const Eigen::VectorXd map_variance = filter_.variance();
-  Eigen::VectorXd map = filter_.mean(), variance = map_variance;
-  calibration_.Standardise(&map, &variance);
+  const Eigen::VectorXd coarse_map_variance = coarse_filter_ ? coarse_filter_->variance() : Eigen::VectorXd();
   std::vector<Blob> blobs;
   if (r.unexplained) {  // not the environment: no occluder blobs from this frame
     single.clear();
-  } else if (near_accepted) {
-    // What is left is tested against the noise plus the near model's own
-    // error: kNearModelError of its map per texel and of its RMS everywhere
-    // (the prediction was 6-18 % off path-traced capsules: near_field_test),
-    // so a strong near change leaves no spray of blobs.
-    const double e2 = kNearModelError * kNearModelError;
-    const double floor = e2 * near_map.squaredNorm() / std::max<Eigen::Index>(1, near_map.size());
-    blobs = detect_.Detect(map,
-                           Eigen::VectorXd(variance + e2 * near_map.cwiseAbs2() +
-                                           Eigen::VectorXd::Constant(near_map.size(), floor)),
-                           threshold_z);
-    blobs.insert(blobs.begin(), near_change.blob);
   } else {
-    blobs = detect_.Detect(map, variance, threshold_z);
+    // What is left of an accepted near change is tested against the noise
+    // plus the near model's own error: kNearModelError of its map per texel
+    // and of its RMS everywhere (the prediction was 6-18 % off path-traced
+    // capsules: near_field_test), so a strong near change leaves no spray of blobs.
+    Eigen::VectorXd model_error;
+    if (near_accepted) {
+      const double e2 = kNearModelError * kNearModelError;
+      const double floor = e2 * near_map.squaredNorm() / std::max<Eigen::Index>(1, near_map.size());
+      model_error = e2 * near_map.cwiseAbs2() + Eigen::VectorXd::Constant(near_map.size(), floor);
+    }
+    auto detect = [&](const FilterStage& filter, const Eigen::VectorXd& filter_variance,
+                      const CalibrationStage& calibration, double threshold, double scale_deg) {
+      Eigen::VectorXd map = filter.mean(), variance = filter_variance;
+      calibration.Standardise(&map, &variance);
+      if (model_error.size() == variance.size()) variance += model_error;
+      std::vector<Blob> found = AtScale(detect_.Detect(map, variance, threshold), scale_deg);
+      if (found.empty() || !filter.has_uncompensated()) return found;
+      Eigen::VectorXd other = filter.uncompensated_mean(), other_variance = filter_variance;
+      calibration.Standardise(&other, &other_variance);
+      if (model_error.size() == other_variance.size()) other_variance += model_error;
+      const size_t before = found.size();
+      found = detect_.Confirmed(std::move(found), other, other_variance, threshold, std::max(10.0, 2 * scale_deg));
+      r.gain_ambiguous_blobs += static_cast<int>(before - found.size());
+      return found;
+    };
+    blobs = detect(filter_, map_variance, calibration_, threshold_z, camera_.smoothing_deg);
+    if (near_accepted) blobs.insert(blobs.begin(), near_change.blob);
+    // The coarse scale: a change too faint per texel for the fine map but
+    // spread over many (a large occluder). Its blobs follow the fine ones and
+    // are dropped where a fine blob of the same sign already is (within two
+    // coarse sigmas): one occluder, one blob. Not beside an accepted near
+    // change (the near blob explains the frame; its model error is the fine map's).
+    if (coarse_filter_ && !near_accepted) {
+      r.coarse_threshold_z = coarse_calibration_->Threshold();
+      std::vector<Blob> coarse = detect(*coarse_filter_, coarse_map_variance, *coarse_calibration_,
+                                        r.coarse_threshold_z, camera_.coarse_smoothing_deg);
+      // Blocked light only, unless asked (detection.coarse_revealed): every
+      // revealed coarse blob measured was the solve's response to a strong
+      // blocked change elsewhere (the sun's antipode when the sun was
+      // covered) or the near walker's structure, never light that came.
+      if (!camera_.coarse_revealed)
+        coarse.erase(std::remove_if(coarse.begin(), coarse.end(), [](const Blob& b) { return b.sign > 0; }),
+                     coarse.end());
+      // Where the fine map puts each (within one coarse sigma, if its peak there is at least 3 sd).
+      if (!coarse.empty()) {
+        Eigen::VectorXd fine_map = filter_.mean(), fine_variance = map_variance;
+        calibration_.Standardise(&fine_map, &fine_variance);
+        for (Blob& c : coarse) detect_.Localise(&c, fine_map, fine_variance, camera_.coarse_smoothing_deg, 3.0);
+      }
+      const size_t fine = blobs.size();
+      blobs = MergeScales(std::move(blobs), coarse, 2 * camera_.coarse_smoothing_deg);
+      r.coarse_blobs = static_cast<int>(blobs.size() - fine);
+    }
   }
   const bool open_before = track_.active();
   r.blobs = static_cast<int>(blobs.size());
@@ -653,6 +769,7 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
   // the camera is moved the tracker is off, so nothing is known to be event-free.
   const bool event_near = open_before || started || track_.active() || moved_.moved() || unexplained_open_;
   calibration_.AddFrame(filter_.mean(), map_variance, event_near);
+  if (coarse_filter_) coarse_calibration_->AddFrame(coarse_filter_->mean(), coarse_map_variance, event_near);
   LogCalibration(frame.index);
   r.map = filter_.mean();
   r.kind = FrameResult::Kind::kSolved;

@@ -109,7 +109,10 @@ class CameraPipeline {
   double filter_latency_s() const { return filter_.latency_frames() / fps_; }
   double noise_sigma() const { return sigma_median_; }  // median per-pixel noise sigma (0 before the reference)
   // The configured and measured per-map false-alarm rates and the threshold in use.
-  CalibrationStatus calibration() const { return calibration_.Status(); }
+  // With a coarse scale: the fine scale's status, with the configured rate
+  // the whole (both scales') one, the measured rate the sum of the two
+  // scales' (the union's bound) and the coarse threshold in coarse_threshold_z.
+  CalibrationStatus calibration() const;
   // What a sink may see now (the capture side's counters left 0).
   PipelineView View() const;
 
@@ -149,6 +152,13 @@ class CameraPipeline {
   // At reference completion (detection.tail_factors): tail_factor_ from the
   // reference's leave-one-out differences, then RefreshVariances.
   void MeasureTailFactorsOfReference();
+  // At reference completion, with gain compensation and a fixed (or file)
+  // reference: the reference frame's own map to the filters, for the maps
+  // without the gain compensation (FilterStage::SetReferenceMap). A reference
+  // that changes per frame (ema, lag) gets none: blobs are not tested so.
+  void MapOfReference();
+  // The coarse scale's part of a calibration log line (empty without one).
+  std::string CoarseNote(const CalibrationStatus& cal) const;
   // The threshold's log line when the calibration's method changed (and every 1000 solved frames).
   void LogCalibration(long frame);
   // The residual test's outcome into r, and the unexplained episode's start and end.
@@ -188,6 +198,14 @@ class CameraPipeline {
   FilterStage filter_;
   CalibrationStage calibration_;
   DetectStage detect_;
+  // detection.coarse_smoothing_deg > 0: the coarse scale's matched filter
+  // and calibration (its own propagated variance, null maps, empirical null
+  // and threshold, at half the configured rate; the fine scale has the
+  // other half, so a noise-only map alarms at either with at most the
+  // configured rate). Null when off.
+  std::unique_ptr<FilterStage> coarse_filter_;
+  std::unique_ptr<CalibrationStage> coarse_calibration_;
+  static constexpr double kCoarseCutSigmas = 2;  // the coarse S's support (SphereSmoothing)
   TrackStage track_;
   double sigma_median_ = 0;
   std::unique_ptr<NearFieldModel> near_;  // null: near_field off

@@ -97,6 +97,7 @@ std::string StatusToJson(const StatusSnapshot& s) {
       .Str("threshold_method", s.threshold_method)
       .Int("null_maps", s.null_maps)
       .Num("null_z_sd", s.null_z_sd)
+      .Num("coarse_threshold_z", s.coarse_threshold_z)
       .Num("resident_mb", s.resident_mb)
       .Num("heap_in_use_mb", s.heap_in_use_mb);
   // last_event is a line EventToJson made: embed it as an object, not a string to decode twice.

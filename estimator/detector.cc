@@ -275,7 +275,7 @@ TexelNoise::TexelNoise(const Model& model, const Eigen::SparseMatrix<double>& sm
 }
 
 Eigen::SparseMatrix<double> SphereSmoothing(const EnvGrid& grid, const std::vector<int>& kept_texels,
-                                            double sigma_deg) {
+                                            double sigma_deg, double cut_sigmas) {
   const int n = static_cast<int>(kept_texels.size());
   Eigen::SparseMatrix<double> s(n, n);
   std::vector<Eigen::Triplet<double>> entries;
@@ -284,7 +284,7 @@ Eigen::SparseMatrix<double> SphereSmoothing(const EnvGrid& grid, const std::vect
     s.setFromTriplets(entries.begin(), entries.end());
     return s;
   }
-  const double sigma = sigma_deg * kPi / 180, cos_cut = std::cos(std::min(kPi, 3 * sigma));
+  const double sigma = sigma_deg * kPi / 180, cos_cut = std::cos(std::min(kPi, std::max(1.0, cut_sigmas) * sigma));
   std::vector<Eigen::Vector3d> dir(n);
   std::vector<double> area(n);
   for (int i = 0; i < n; ++i) {

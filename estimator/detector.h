@@ -133,13 +133,13 @@ class TexelNoise {
 
 // A Gaussian smoothing operator over the kept texels of an env grid: row n
 // holds exp(-a^2 / (2 sigma^2)) times the solid angle of texel m for every
-// kept texel m within 3 sigma (a the angle between texel centres),
+// kept texel m within cut_sigmas sigma (a the angle between texel centres),
 // normalised to sum 1. Applied to a differential map before thresholding it
 // is a matched filter for lobes a few sigma wide (a person at a few metres
 // spans about 10 x 35 degrees): noise averages out across the lobe while
 // the lobe stays. sigma_deg <= 0 gives the identity.
 Eigen::SparseMatrix<double> SphereSmoothing(const EnvGrid& grid, const std::vector<int>& kept_texels,
-                                            double sigma_deg);
+                                            double sigma_deg, double cut_sigmas = 3);
 
 struct FilterOptions {
   enum class Kind { kNone, kMean, kKalman } kind = Kind::kKalman;
@@ -218,6 +218,7 @@ struct Blob {
   int texels = 0;
   double solid_angle_sr = 0;                   // sum of member texels' solid angles
   int peak_texel = -1;                         // env texel index (row * W + col) of the peak
+  double scale_deg = 0;                        // sigma of the matched filter of the map it was found in (0: not set)
   // A near occluder (estimator/near_field.h): its position on the ground and
   // horizontal distance from the origin, metres, and the log likelihood
   // ratio of the near explanation against the best distant one. The

@@ -24,7 +24,8 @@ for batch in 1 64; do
     > "$out.log" 2>&1 || { tail -5 "$out.log"; exit 1; }
   read -r wall user sys rss < "$out.time"
   start=$(grep -m1 "loading model" "$out.log" | sed 's/^\[\([0-9:.]*\)\].*/\1/')
-  ready=$(grep -m1 "noise propagation ready" "$out.log" | sed 's/^\[\([0-9:.]*\)\].*/\1/')
+  # (the last: the coarse scale's propagation follows the fine one's)
+  ready=$(grep "noise propagation ready" "$out.log" | tail -1 | sed 's/^\[\([0-9:.]*\)\].*/\1/')
   startup=$(python3 -c "import sys; f=lambda t: sum(float(x)*m for x,m in zip(t.split(':'),(3600,60,1))); print(f'{f(sys.argv[2])-f(sys.argv[1]):.3f}')" "$start" "$ready")
   fps=$(python3 -c "import json; s=json.load(open('$out/summary.json')); print(s['fps'], s['batched'], s['solved'])")
   read -r f b s <<<"$fps"

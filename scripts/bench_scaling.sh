@@ -32,7 +32,7 @@ run() {  # NAME MODEL BATCH
   read -r wall user sys rss < "$out.time"
   local start ready
   start=$(grep -m1 "loading model" "$out.log" | sed 's/^\[\([0-9:.]*\)\].*/\1/')
-  ready=$(grep -m1 "noise propagation ready" "$out.log" | sed 's/^\[\([0-9:.]*\)\].*/\1/')
+  ready=$(grep "noise propagation ready" "$out.log" | tail -1 | sed 's/^\[\([0-9:.]*\)\].*/\1/')
   python3 - "$name" "$batch" "$out/summary.json" "$start" "$ready" "$user" "$sys" "$rss" \
     "$($U inspect "$model" | sed -n 's/^pixels *kept \([0-9]*\).*/\1/p')" \
     "$($U inspect "$model" | sed -n 's/^texels *kept \([0-9]*\).*/\1/p')" <<'PY'

@@ -50,6 +50,7 @@ defaults:
                                                         # re-baseline the reference
   filter: {kind: kalman, window: 8, process_noise: 0.05}   # none | mean | kalman
   detection: {false_alarm: 1.0e-3, min_texels: 1}          # false alarms per map, in (0, 1)
+  # detection: {smoothing_deg: 5, coarse_smoothing_deg: 20}  # the two matched filters (0 = no coarse one)
   # The solve's lambdas, used instead of the scene's (B is refactored at
   # start-up, about 0.1 s). Weaker than a single map needs, because the
   # matched filter and the temporal filter smooth; re-tune with `umbra replay`.

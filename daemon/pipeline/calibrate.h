@@ -68,6 +68,10 @@ struct CalibrationStatus {
   double null_weight = 0;             // null maps in the empirical null (after forgetting)
   double null_sd = 1;                 // the null maps' sd of z about each texel's mean (1 = the model is right)
   double null_mean_max = 0;           // largest |mean z| of a texel over the null maps
+  // CameraPipeline::calibration() with a coarse scale (0 there without one; never set here)
+  double coarse_threshold_z = 0;      // the coarse scale's threshold in use
+  double coarse_null_sd = 0;          // its null_sd
+  std::string coarse_method;          // its method
 };
 
 class CalibrationStage {

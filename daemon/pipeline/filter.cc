@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstring>
 #include <filesystem>
 #include <map>
@@ -20,11 +21,11 @@ namespace umbra {
 namespace {
 namespace fs = std::filesystem;
 
-constexpr int kCachedFiles = 4;  // noise caches kept per directory (the newest)
+constexpr int kCachedFiles = 8;  // noise caches kept per directory (the newest; two per model with the coarse scale)
 
 // Everything the propagation depends on: the model file's contents, the
 // lambdas its factor was made at, the smoothing, the shapes.
-std::uint64_t NoiseKey(const Model& model, double smoothing_deg) {
+std::uint64_t NoiseKey(const Model& model, double smoothing_deg, double cut_sigmas) {
   std::vector<unsigned char> bytes;
   auto add = [&](const auto& v) {
     const auto* p = reinterpret_cast<const unsigned char*>(&v);
@@ -34,6 +35,7 @@ std::uint64_t NoiseKey(const Model& model, double smoothing_deg) {
   add(model.regularization.lambda_s);
   add(model.regularization.lambda_r);
   add(smoothing_deg);
+  if (cut_sigmas != 3) add(cut_sigmas);  // (3, every cache before the cut was a parameter: their keys stay)
   add(static_cast<std::int64_t>(model.kept_texels()));
   add(static_cast<std::int64_t>(model.kept_pixels()));
   const char tag[] = "texel-noise-1";  // bump when TexelNoise's formula changes
@@ -78,12 +80,12 @@ TexelNoise FormOrReadNoise(const Model& model, const Eigen::SparseMatrix<double>
                            const std::string& cache_dir, std::string* note);
 
 TexelNoise MakeNoise(const Model& model, const Eigen::SparseMatrix<double>& smoothing, double smoothing_deg,
-                     const std::string& cache_dir, std::string* note) {
+                     double cut_sigmas, const std::string& cache_dir, std::string* note) {
   if (model.content_hash == 0) {
     *note = "formed (the model is not from a file: not cached)";
     return TexelNoise(model, smoothing);
   }
-  const std::uint64_t key = NoiseKey(model, smoothing_deg);
+  const std::uint64_t key = NoiseKey(model, smoothing_deg, cut_sigmas);
   const std::shared_ptr<SharedNoise> shared = SharedNoiseFor(key);
   const std::lock_guard<std::mutex> lock(shared->mutex);
   if (std::shared_ptr<const Eigen::MatrixXf> held = shared->held.lock();
@@ -126,19 +128,30 @@ TexelNoise FormOrReadNoise(const Model& model, const Eigen::SparseMatrix<double>
 }  // namespace
 
 FilterStage::FilterStage(const Model& model, double smoothing_deg, const FilterOptions& options,
-                         const std::string& cache_dir)
-    : smoothing_(SphereSmoothing(model.transport.grid, model.transport.kept_texels, smoothing_deg)),
-      noise_(MakeNoise(model, smoothing_, smoothing_deg, cache_dir, &noise_note_)),
-      filter_(options) {}
+                         const std::string& cache_dir, double cut_sigmas)
+    : smoothing_(SphereSmoothing(model.transport.grid, model.transport.kept_texels, smoothing_deg, cut_sigmas)),
+      smoothing_rows_(smoothing_),
+      noise_(MakeNoise(model, smoothing_, smoothing_deg, cut_sigmas, cache_dir, &noise_note_)),
+      filter_(options),
+      uncompensated_(options) {}
+
+void FilterStage::SetReferenceMap(const Eigen::VectorXd& reference_map) {
+  reference_smooth_ = reference_map.size() == smoothing_.cols() ? Eigen::VectorXd(smoothing_ * reference_map)
+                                                                 : Eigen::VectorXd();
+  uncompensated_.Reset();
+}
 
 void FilterStage::SetVariances(Eigen::VectorXd var_frame, Eigen::VectorXd var_common) {
   var_frame_ = std::move(var_frame);
   var_common_ = std::move(var_common);
 }
 
-Eigen::VectorXd FilterStage::Update(const Eigen::VectorXd& luminance) {
-  Eigen::VectorXd d = smoothing_ * luminance;
+Eigen::VectorXd FilterStage::Update(const Eigen::VectorXd& luminance, double gain_offset) {
+  Eigen::VectorXd d = smoothing_rows_ * luminance;
   filter_.Update(d, var_frame_, var_common_);
+  if (reference_smooth_.size() == d.size())
+    uncompensated_.Update(d + (std::isfinite(gain_offset) ? gain_offset : 0.0) * reference_smooth_, var_frame_,
+                          var_common_);
   return d;
 }
 

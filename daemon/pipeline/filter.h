@@ -25,8 +25,9 @@ class FilterStage {
   // size). cache_dir (may be empty: none): the propagation is read from
   // there when a run before saved it for the same model file, lambdas and
   // smoothing (io/matrix_cache.h), else formed and saved there.
+  // cut_sigmas: S's support, in sigmas (SphereSmoothing).
   FilterStage(const Model& model, double smoothing_deg, const FilterOptions& options,
-              const std::string& cache_dir = {});
+              const std::string& cache_dir = {}, double cut_sigmas = 3);
 
   // The noise propagation of S dx, for ReferenceStage::TexelVariances.
   const TexelNoise& noise() const { return noise_; }
@@ -35,20 +36,37 @@ class FilterStage {
   // The per-texel variances of one frame's map (ReferenceStage::TexelVariances).
   void SetVariances(Eigen::VectorXd var_frame, Eigen::VectorXd var_common);
   // One solved map (luminance at kept texels). Returns the single-frame S dx.
-  Eigen::VectorXd Update(const Eigen::VectorXd& luminance);
+  // gain_offset: g0 - 1 for the gain g0 the solve compensated; with a
+  // reference map set, the map as it would be without that compensation,
+  // S dx + gain_offset S m_ref (the solve is linear), goes through a second
+  // temporal filter of its own (uncompensated_mean()).
+  Eigen::VectorXd Update(const Eigen::VectorXd& luminance, double gain_offset = 0);
+  // m_ref: the reference frame's own map (luminance at kept texels), or empty
+  // (no uncompensated map). Resets the uncompensated filter.
+  void SetReferenceMap(const Eigen::VectorXd& reference_map);
+  bool has_uncompensated() const { return reference_smooth_.size() > 0; }
+  const Eigen::VectorXd& uncompensated_mean() const { return uncompensated_.mean(); }
   // S luminance without touching the temporal filter (the calibration's null maps).
-  Eigen::VectorXd Smooth(const Eigen::VectorXd& luminance) const { return smoothing_ * luminance; }
+  Eigen::VectorXd Smooth(const Eigen::VectorXd& luminance) const { return smoothing_rows_ * luminance; }
   const Eigen::VectorXd& mean() const { return filter_.mean(); }        // filtered map
   Eigen::VectorXd variance() const { return filter_.variance(); }       // its per-texel variance
   Eigen::VectorXd single_frame_variance() const { return var_frame_ + var_common_; }  // of Update's return
   double latency_frames() const { return filter_.latency_frames(); }
-  void Reset() { filter_.Reset(); }
+  void Reset() {
+    filter_.Reset();
+    uncompensated_.Reset();
+  }
 
  private:
   Eigen::SparseMatrix<double> smoothing_;  // S (identity at smoothing_deg 0)
+  // S row by row: S dx per frame walks each row once (a third less time
+  // than the column-major product at the coarse scale's support)
+  Eigen::SparseMatrix<double, Eigen::RowMajor> smoothing_rows_;
   std::string noise_note_;                 // (before noise_: its constructor sets it)
   TexelNoise noise_;                       // of S dx
   TemporalFilter filter_;
+  Eigen::VectorXd reference_smooth_;  // S m_ref (empty: none)
+  TemporalFilter uncompensated_;      // of S dx + gain_offset S m_ref
   Eigen::VectorXd var_frame_, var_common_;  // per kept texel
 };
 

@@ -226,6 +226,16 @@ Eigen::MatrixXf SolveStage::RightHandSide(const Eigen::MatrixXf& y, const Eigen:
   return dy;
 }
 
+bool SolveStage::SolveLinear(const Eigen::MatrixXf& y, std::vector<std::uint8_t> valid, Eigen::MatrixXd* dx) const {
+  Eigen::MatrixXf rhs = y;
+  for (size_t i = 0; i < folded_.size(); ++i)
+    if (folded_[i]) {
+      rhs.row(static_cast<Eigen::Index>(i)).setZero();
+      valid[i] = 1;
+    }
+  return SolveDifferential(*model_, rhs, valid, dx).ok() && dx->allFinite();
+}
+
 SolveOutcome SolveStage::Solve(const Eigen::MatrixXf& y, const Eigen::MatrixXf& reference, float gain,
                                std::vector<std::uint8_t>* valid, const BatchedSolve* batched) const {
   SolveOutcome out;

@@ -74,6 +74,11 @@ class SolveStage {
   // batched: this frame solved ahead (or null): its dx is used when it still applies.
   SolveOutcome Solve(const Eigen::MatrixXf& y, const Eigen::MatrixXf& reference, float gain,
                      std::vector<std::uint8_t>* valid, const BatchedSolve* batched = nullptr) const;
+  // The plain linear map of y itself (no gain, no clip; folded pixels
+  // zeroed): for the reference frame, the map a change of gain adds (the
+  // pipeline's map without the gain compensation,
+  // FilterStage::SetReferenceMap). false on a failed solve.
+  bool SolveLinear(const Eigen::MatrixXf& y, std::vector<std::uint8_t> valid, Eigen::MatrixXd* dx) const;
   // What Solve solves: dy = y - gain reference, folded pixels zeroed (and
   // marked valid), the robust clip applied; *clipped counts its pixels.
   Eigen::MatrixXf RightHandSide(const Eigen::MatrixXf& y, const Eigen::MatrixXf& reference, float gain,

@@ -178,6 +178,7 @@ void StandardSink::WriteStatus(const PipelineView& view, CameraState state, bool
     s.threshold_method = view.calibration.method;
     s.null_maps = view.calibration.maps;
     s.null_z_sd = view.calibration.null_sd;
+    s.coarse_threshold_z = view.calibration.coarse_threshold_z;
   }
   s.frames_skipped = view.frames_skipped;
   s.frames_dropped = view.frames_dropped;

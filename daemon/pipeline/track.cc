@@ -21,6 +21,7 @@ DaemonEvent ToDaemonEvent(const TrackEvent& e, const std::string& camera, double
   d.extent_deg = e.blob.extent_deg;
   d.sign = e.blob.sign;
   d.score = e.blob.score;
+  d.scale_deg = e.blob.scale_deg;
   d.near = e.blob.near;
   d.distance_m = e.blob.distance_m;
   d.position_x_m = e.blob.x_m;

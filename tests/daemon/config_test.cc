@@ -169,6 +169,8 @@ TEST_F(Config, BuiltInDefaultsApplyWhenNothingIsGiven) {
   EXPECT_TRUE(c.v4l2.controls.empty());
   EXPECT_TRUE(c.hook_on_start.empty());
   EXPECT_TRUE(c.moved_compensate);
+  EXPECT_EQ(c.coarse_smoothing_deg, 20);  // two scales unless turned off (config.h)
+  EXPECT_FALSE(c.coarse_revealed);
   EXPECT_EQ(c.queue_max_frames, 16);  // the reference's completion absorbed at 25 fps (config.h)
   // The daemon's own lambdas (config.h), not the scene's.
   EXPECT_EQ(c.lambda_s, 1e-2);
@@ -249,7 +251,7 @@ TEST_F(Config, UnknownKeysNameFileLineKeyAndTheAllowedOnes) {
                                   "    detection:\n      false_alarms: 0.01\n");
     EXPECT_EQ(e.line(), 6) << e.what();
     EXPECT_EQ(e.key(), "cameras[0].detection.false_alarms") << e.what();
-    EXPECT_TRUE(Contains(e.what(), "(allowed: false_alarm, min_texels, smoothing_deg, robust, robust_sigma, calibrate, "
+    EXPECT_TRUE(Contains(e.what(), "(allowed: false_alarm, min_texels, smoothing_deg, coarse_smoothing_deg, coarse_revealed, robust, robust_sigma, calibrate, "
                                    "min_fit_samples, max_below_bonferroni, null_guard_frames, tail_factors, empirical_null, "
                                    "empirical_null_window)"))
         << e.what();
@@ -358,6 +360,11 @@ TEST_F(Config, OutOfRangeValuesAreRefused) {
       {"    detection: {robust_sigma: 0}\n", "cameras[0].detection.robust_sigma", "> 0"},
       {"    detection: {min_fit_samples: 1}\n", "cameras[0].detection.min_fit_samples", ">= 2"},
       {"    detection: {null_guard_frames: -1}\n", "cameras[0].detection.null_guard_frames", ">= 0"},
+      {"    detection: {coarse_smoothing_deg: 50}\n", "cameras[0].detection.coarse_smoothing_deg", "[0, 45]"},
+      {"    detection: {coarse_smoothing_deg: 4}\n", "cameras[0].detection.coarse_smoothing_deg",
+       "must exceed detection.smoothing_deg (5)"},
+      // the default coarse scale (20) below a fine one given alone: the fine key is named
+      {"    detection: {smoothing_deg: 25}\n", "cameras[0].detection.smoothing_deg", "or be 0 (no coarse scale)"},
   };
   for (const Case& c : cases) {
     const ConfigError e = ErrorOf(camera + c.extra);
@@ -615,6 +622,21 @@ TEST_F(Config, NearFieldKeysRoundTripAndAreChecked) {
   EXPECT_THROW(Load(camera + "    near_field: {environment_scale: 0}\n"), ConfigError);
 }
 
+TEST_F(Config, CoarseScaleKeysReachTheCameraAndRoundTrip) {
+  const DaemonConfig c = Load("cameras:\n  - name: a\n    scene: s.yaml\n    source: r\n"
+                              "    detection: {smoothing_deg: 3, coarse_smoothing_deg: 15, coarse_revealed: true}\n"
+                              "  - name: b\n    scene: s.yaml\n    source: r\n"
+                              "    detection: {smoothing_deg: 30, coarse_smoothing_deg: 0}\n");
+  ASSERT_EQ(c.cameras.size(), 2u);
+  EXPECT_EQ(c.cameras[0].coarse_smoothing_deg, 15);
+  EXPECT_TRUE(c.cameras[0].coarse_revealed);
+  EXPECT_EQ(c.cameras[1].coarse_smoothing_deg, 0);  // off: any fine smoothing is allowed
+  const DaemonConfig again = LoadDaemonConfig(Write(DescribeConfig(c), "coarse/described.yaml"));
+  EXPECT_EQ(again.cameras[0].coarse_smoothing_deg, 15);
+  EXPECT_TRUE(again.cameras[0].coarse_revealed);
+  EXPECT_EQ(again.cameras[1].coarse_smoothing_deg, 0);
+}
+
 TEST_F(Config, DescribeConfigRoundTrips) {
   const DaemonConfig first = Load(kFull);
   const std::string text = DescribeConfig(first);
@@ -649,6 +671,8 @@ TEST_F(Config, DescribeConfigRoundTrips) {
     EXPECT_EQ(a.hook_on_camera_found, b.hook_on_camera_found);
     EXPECT_EQ(a.moved_threshold_px, b.moved_threshold_px);
     EXPECT_EQ(a.moved_compensate, b.moved_compensate);
+    EXPECT_EQ(a.coarse_smoothing_deg, b.coarse_smoothing_deg);
+    EXPECT_EQ(a.coarse_revealed, b.coarse_revealed);
   }
   // And the description of the reloaded config is the same text (apart from the header comment naming the file).
   auto body = [](const std::string& s) { return s.substr(s.find('\n') + 1); };

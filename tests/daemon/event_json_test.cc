@@ -53,6 +53,7 @@ TEST(EventJson, StartHasOccluderFieldsOnly) {
   EXPECT_EQ(j["extent_deg"].number, 8);
   EXPECT_EQ(j["sign"].text, "blocked");
   EXPECT_EQ(j["score"].number, 7.5);
+  EXPECT_EQ(j["scale_deg"].number, 5);
   for (const char* absent : {"duration_s", "peak_score", "peak_azimuth_deg", "peak_elevation_deg", "message"})
     EXPECT_FALSE(j.Has(absent)) << absent;
   EXPECT_EQ(j.keys.front(), "type");
@@ -75,6 +76,7 @@ TEST(EventJson, NearOccluderHasItsGroundPosition) {
   ASSERT_EQ(j["position_m"].items.size(), 2u);
   EXPECT_EQ(j["position_m"].items[0].number, 2.5);
   EXPECT_EQ(j["position_m"].items[1].number, -1.25);
+  EXPECT_EQ(j["scale_deg"].kind, Json::kNull);  // a near blob is not a map's
 }
 
 TEST(EventJson, UpdateRevealedAndUnknownSign) {

@@ -280,6 +280,7 @@ inline DaemonEvent Occluder(const std::string& type, long id) {
   e.extent_deg = 8;
   e.sign = -1;
   e.score = 7.5;
+  e.scale_deg = 5;
   e.duration_s = 3.5;
   e.peak_score = 9.75;
   e.peak_azimuth_deg = 14;

@@ -7,7 +7,9 @@
 // (per-pixel noise, the threshold measured on the reference's leave-one-out
 // maps and event-free frames) stays within 3x of it and still finds a real
 // change. Also: the guard that keeps an event's run-up out of the null maps,
-// and the solve's robust step (clip) keeping hot pixels from starting events.
+// the solve's robust step (clip) keeping hot pixels from starting events,
+// the map without the gain compensation that tells a gain from a large
+// occluder, and the two scales of the matched filter.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -418,6 +420,167 @@ TEST(PipelineTails, CalibrateClipRemovesTheClipsMeanOffsetOnSkewedNoise) {
   const Eigen::MatrixXf y = SkewedFrame(w, 9);
   EXPECT_EQ(plain.solve.RightHandSide(y, plain.reference.reference(), 1.0f, &valid, &clipped),
             y - plain.reference.reference());
+}
+
+// A world whose image is A x of a sky (0.3 everywhere, a sun of 20x at one
+// texel) on a 16 x 32 env, 40 x 40 pixels, Gaussian noise; the pipeline's
+// solve (no robust step: linear), filter (no temporal filter) and detection
+// at the Bonferroni threshold, with the uncompensated map
+// (FilterStage::SetReferenceMap) as CameraPipeline wires it.
+struct SkyWorld {
+  SkyWorld() : model(testing::SmallLambertianModel(EnvGrid{16, 32}, 8, 40, 40, 5)) {
+    const auto& kept = model.transport.kept_texels;
+    sky = Eigen::VectorXd::Constant(static_cast<Eigen::Index>(kept.size()), 0.3);
+    sun = static_cast<int>(std::find(kept.begin(), kept.end(), model.transport.grid.Index(4, 20)) - kept.begin());
+    sky[sun] = 6.0;
+    scene = testing::Forward(model, sky);
+  }
+  // The texels within radius_deg of texel `centre`, dimmed by `fraction` of their light.
+  Eigen::VectorXd Occluder(int centre, double radius_deg, double fraction) const {
+    const EnvGrid& g = model.transport.grid;
+    const auto& kept = model.transport.kept_texels;
+    const Eigen::Vector3d c = g.CenterDirection(kept[centre] / g.width, kept[centre] % g.width);
+    Eigen::VectorXd dx = Eigen::VectorXd::Zero(sky.size());
+    for (size_t k = 0; k < kept.size(); ++k)
+      if (std::acos(std::clamp(c.dot(g.CenterDirection(kept[k] / g.width, kept[k] % g.width)), -1.0, 1.0)) * 180 / kPi <=
+          radius_deg)
+        dx[static_cast<Eigen::Index>(k)] = -fraction * sky[static_cast<Eigen::Index>(k)];
+    return dx;
+  }
+  Eigen::MatrixXf Frame(std::uint64_t index, double gain, const Eigen::VectorXd& change) const {
+    Random rng(index, 4);
+    Eigen::MatrixXf y(scene.size(), 1);
+    const Eigen::VectorXd clean = scene + testing::Forward(model, change);
+    for (Eigen::Index i = 0; i < y.rows(); ++i) y(i, 0) = static_cast<float>(gain * (clean[i] + 0.001 * rng.Gaussian()));
+    return y;
+  }
+  Model model;
+  Eigen::VectorXd sky, scene;
+  int sun = 0;
+};
+
+// The image's median gain cannot tell a global gain from a large occluder
+// that dims most pixels alike; the map can. A real gain change: the
+// compensated map is clean, the uncompensated one shows the whole sky (the
+// sun) changed. A large occluder: the compensated map shows the light it
+// did not block as revealed (the sun), the uncompensated one only the
+// occluder. DetectStage::Confirmed keeps what both show: the occluder, and
+// nothing for the gain. The uncompensated map is the solve of y - y_ref itself.
+TEST(PipelineGain, TheMapWithoutTheCompensationTellsAGainFromALargeOccluder) {
+  SkyWorld w;
+  const int m = w.model.kept_pixels(), n = w.model.kept_texels();
+  ReferenceStage reference(FixedOptions(), m);
+  for (int k = 0; k < kReference; ++k) reference.Collect(w.Frame(100 + k, 1, Eigen::VectorXd::Zero(n)), std::vector<std::uint8_t>(m, 1), 10);
+  ASSERT_TRUE(reference.ready());
+  SolveStage solve(&w.model, "test", RobustMode::kNone, 4);
+  solve.Fold(reference.base_valid());
+  FilterOptions none;
+  none.kind = FilterOptions::Kind::kNone;
+  FilterStage filter(w.model, 0, none);
+  Eigen::VectorXd var_frame, var_common;
+  reference.TexelVariances(filter.noise(), reference.PixelVariance(), &var_frame, &var_common);
+  filter.SetVariances(var_frame, var_common);
+  Eigen::MatrixXd ref_map;
+  ASSERT_TRUE(solve.SolveLinear(reference.reference(), reference.reference_valid(), &ref_map));
+  filter.SetReferenceMap(ref_map.col(0));
+  ASSERT_TRUE(filter.has_uncompensated());
+  const DetectStage detect(w.model, DetectionOptions{});
+  const double threshold = DetectionThreshold(n, 1e-3);
+  struct Maps {
+    double gain = 1;
+    std::vector<Blob> compensated, uncompensated, kept;
+  };
+  auto run = [&](const Eigen::MatrixXf& y) {
+    std::vector<std::uint8_t> valid(static_cast<size_t>(m), 1);
+    Maps out;
+    const GainResult gain = MeasureGain(y, reference.reference(), valid, GainOptions{});
+    out.gain = gain.gain;
+    const SolveOutcome solved = solve.Solve(y, reference.reference(), gain.applied, &valid);
+    EXPECT_TRUE(solved.ok) << solved.failure;
+    filter.Update(solved.luminance, gain.applied - 1.0);
+    const Eigen::VectorXd plain = testing::SolveWith(w.model, (y - reference.reference()).col(0).cast<double>());
+    EXPECT_LT((filter.uncompensated_mean() - plain).norm(), 1e-4 * plain.norm());
+    out.compensated = detect.Detect(filter.mean(), filter.variance(), threshold);
+    out.uncompensated = detect.Detect(filter.uncompensated_mean(), filter.variance(), threshold);
+    out.kept = detect.Confirmed(out.compensated, filter.uncompensated_mean(), filter.variance(), threshold, 25);
+    return out;
+  };
+  const Eigen::VectorXd nothing = Eigen::VectorXd::Zero(n);
+  // A global gain of 10%.
+  const Maps gain = run(w.Frame(1, 1.10, nothing));
+  EXPECT_NEAR(gain.gain, 1.10, 0.005);
+  EXPECT_TRUE(gain.compensated.empty());
+  EXPECT_FALSE(gain.uncompensated.empty()) << "without compensation a gain change is the whole sky's";
+  EXPECT_TRUE(gain.kept.empty());
+  // A large occluder (60 deg around a texel 90 deg of azimuth from the sun, all its light).
+  const int far = static_cast<int>(
+      std::find(w.model.transport.kept_texels.begin(), w.model.transport.kept_texels.end(),
+                w.model.transport.grid.Index(4, 4)) - w.model.transport.kept_texels.begin());
+  const Maps occluder = run(w.Frame(2, 1, w.Occluder(far, 60, 1.0)));
+  EXPECT_LT(occluder.gain, 0.99) << "the occluder must move the image's median, or this shows nothing";
+  auto count = [](const std::vector<Blob>& blobs, int sign) {
+    return std::count_if(blobs.begin(), blobs.end(), [&](const Blob& b) { return b.sign == sign; });
+  };
+  EXPECT_GE(count(occluder.compensated, +1), 1) << "compensating the occluder's gain shows revealed light";
+  EXPECT_EQ(count(occluder.kept, +1), 0);
+  ASSERT_GE(count(occluder.kept, -1), 1);
+  const Eigen::Vector3d centre = w.model.transport.grid.CenterDirection(4, 4);
+  const double centre_az = std::atan2(centre.y(), centre.x()) * 180 / kPi,
+               centre_el = 90 - std::acos(centre.z()) * 180 / kPi;
+  EXPECT_LT(AngularDistanceDeg(occluder.kept.front().azimuth_deg, occluder.kept.front().elevation_deg, centre_az,
+                               centre_el),
+            30);
+  // A compact occluder under a 3% gain: in both maps, kept.
+  const Maps both = run(w.Frame(3, 1.03, w.Occluder(far, 12, 1.0)));
+  EXPECT_GE(count(both.kept, -1), 1);
+}
+
+// Why a coarse scale: a matched filter gains the more, the larger the
+// change. Expected z (the noise-free map over its propagated sd) of the same
+// change at smoothing 0 and 20 deg: a 50 deg cap gains far more than one
+// texel (which the fine scale localises better).
+TEST(PipelineScales, TheCoarseScaleGainsMostOnALargeChange) {
+  SkyWorld w;
+  const int n = w.model.kept_texels();
+  FilterOptions none;
+  none.kind = FilterOptions::Kind::kNone;
+  FilterStage fine(w.model, 0, none), coarse(w.model, 20, none);
+  const Eigen::VectorXd pixel_var = Eigen::VectorXd::Constant(w.model.kept_pixels(), 1e-6);
+  auto peak_z = [&](FilterStage& f, const Eigen::VectorXd& change) {
+    const Eigen::VectorXd map = f.Smooth(testing::SolveWith(w.model, testing::Forward(w.model, change)));
+    const Eigen::VectorXd sd = f.noise().Variance(pixel_var).cwiseSqrt();
+    double best = 0;
+    for (Eigen::Index i = 0; i < map.size(); ++i) best = std::max(best, std::abs(map[i]) / sd[i]);
+    return best;
+  };
+  const int far = static_cast<int>(
+      std::find(w.model.transport.kept_texels.begin(), w.model.transport.kept_texels.end(),
+                w.model.transport.grid.Index(4, 4)) - w.model.transport.kept_texels.begin());
+  const Eigen::VectorXd large = w.Occluder(far, 50, 0.05), compact = Eigen::VectorXd::Unit(n, far) * -0.05;
+  const double large_ratio = peak_z(coarse, large) / peak_z(fine, large);
+  const double compact_ratio = peak_z(coarse, compact) / peak_z(fine, compact);
+  std::printf("coarse / fine peak z: large change %.2f, compact change %.2f\n", large_ratio, compact_ratio);
+  EXPECT_GT(large_ratio, 2.0);
+  EXPECT_GT(large_ratio, 1.5 * compact_ratio);
+}
+
+// The coarse scale's blobs join the fine ones unless a fine blob of the same
+// sign is near.
+TEST(PipelineScales, MergeScalesKeepsOneBlobPerChange) {
+  auto blob = [](double az, double el, int sign) {
+    Blob b;
+    b.azimuth_deg = az;
+    b.elevation_deg = el;
+    b.sign = sign;
+    return b;
+  };
+  const std::vector<Blob> fine = {blob(10, 20, -1)};
+  const std::vector<Blob> merged =
+      MergeScales(fine, {blob(25, 20, -1), blob(25, 20, +1), blob(120, 20, -1)}, 40);
+  ASSERT_EQ(merged.size(), 3u);
+  EXPECT_EQ(merged[0].azimuth_deg, 10);
+  EXPECT_EQ(merged[1].sign, +1);
+  EXPECT_EQ(merged[2].azimuth_deg, 120);
 }
 
 }  // namespace

@@ -183,10 +183,29 @@ TEST_F(DemoReplay, WalkingOccluderIsTrackedWithTemporalIntegration) {
   EXPECT_TRUE(fs::exists(out / "frames.csv"));
 }
 
-// The same frames without temporal integration: events, if any, do not track.
-TEST_F(DemoReplay, SingleFrameDetectionDoesNotTrack) {
-  const ReplaySummary s = Replay(Demo("walk").string(), testing::ScratchDir("umbrad_walk_none"), "none");
-  EXPECT_LT(s.tracked_fraction, 0.5) << "tracked " << s.tracked_frames << " of " << s.detectable_frames;
+// The same frames without temporal integration: at the fine scale alone
+// (detection.coarse_smoothing_deg 0) the single-frame maps do not track the
+// walker; the coarse scale's 20 deg matched filter sees more of each
+// frame's change, without a false event.
+TEST_F(DemoReplay, SingleFrameDetectionTracksOnlyWithTheCoarseScale) {
+  const ReplaySummary both = Replay(Demo("walk").string(), testing::ScratchDir("umbrad_walk_none"), "none");
+  const fs::path dir = testing::ScratchDir("umbrad_walk_none_fine");
+  const fs::path config = dir / "fine.yaml";
+  {
+    std::ofstream f(config);
+    f << "cameras:\n  - name: walk\n    model: " << model_.string() << "\n    source: " << Demo("walk").string()
+      << "\n    detection: {coarse_smoothing_deg: 0}\n";
+  }
+  ReplayOptions o;
+  o.model_or_config = config.string();
+  o.recording = Demo("walk").string();
+  o.output_dir = (dir / "out").string();
+  o.filter = "none";
+  const ReplaySummary fine = RunReplay(o);
+  EXPECT_LT(fine.tracked_fraction, 0.5) << "tracked " << fine.tracked_frames << " of " << fine.detectable_frames;
+  EXPECT_GT(both.tracked_fraction, fine.tracked_fraction + 0.2)
+      << "tracked " << both.tracked_frames << " of " << both.detectable_frames << " with both scales";
+  EXPECT_EQ(both.false_alarm_events, 0);
 }
 
 // The same frames at the scene's stronger lambdas (umbrad solves at weaker
