@@ -499,7 +499,9 @@ TEST(PipelineGain, TheMapWithoutTheCompensationTellsAGainFromALargeOccluder) {
     EXPECT_TRUE(solved.ok) << solved.failure;
     filter.Update(solved.luminance, gain.applied - 1.0);
     const Eigen::VectorXd plain = testing::SolveWith(w.model, (y - reference.reference()).col(0).cast<double>());
-    EXPECT_LT((filter.uncompensated_mean() - plain).norm(), 1e-4 * plain.norm());
+    // (equal up to the float32 right-hand sides, which the condition number
+    // of this model, about 1e4, amplifies: 1.2e-4 measured with clang -O1)
+    EXPECT_LT((filter.uncompensated_mean() - plain).norm(), 1e-3 * plain.norm());
     out.compensated = detect.Detect(filter.mean(), filter.variance(), threshold);
     out.uncompensated = detect.Detect(filter.uncompensated_mean(), filter.variance(), threshold);
     out.kept = detect.Confirmed(out.compensated, filter.uncompensated_mean(), filter.variance(), threshold, 25);
