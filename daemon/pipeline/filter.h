@@ -38,8 +38,9 @@ class FilterStage {
   // One solved map (luminance at kept texels). Returns the single-frame S dx.
   // gain_offset: g0 - 1 for the gain g0 the solve compensated; with a
   // reference map set, the map as it would be without that compensation,
-  // S dx + gain_offset S m_ref (the solve is linear), goes through a second
-  // temporal filter of its own (uncompensated_mean()).
+  // S dx + gain_offset S m_ref (the solve is linear; the robust clip, which
+  // acted on the compensated difference, only approximately so), goes
+  // through a second temporal filter of its own (uncompensated_mean()).
   Eigen::VectorXd Update(const Eigen::VectorXd& luminance, double gain_offset = 0);
   // m_ref: the reference frame's own map (luminance at kept texels), or empty
   // (no uncompensated map). Resets the uncompensated filter.
