@@ -264,9 +264,9 @@ void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
     if (const auto x = f.Get("process_noise")) c->filter.process_noise = Positive(*x);
   }
   if (const auto e = m.Get("detection")) {
-    const YamlMap d(*e, {"false_alarm", "min_texels", "smoothing_deg", "coarse_smoothing_deg", "coarse_revealed", "robust", "robust_sigma", "calibrate",
-                         "min_fit_samples", "max_below_bonferroni", "null_guard_frames", "tail_factors",
-                         "empirical_null", "empirical_null_window"});
+    const YamlMap d(*e, {"false_alarm", "min_texels", "smoothing_deg", "coarse_smoothing_deg", "coarse_revealed",
+                         "robust", "robust_sigma", "calibrate", "min_fit_samples", "max_below_bonferroni",
+                         "null_guard_frames", "tail_factors", "empirical_null", "empirical_null_window"});
     if (const auto x = d.Get("false_alarm")) {
       c->detection.false_alarm = x->Number();
       if (!(c->detection.false_alarm > 0 && c->detection.false_alarm < 1))

@@ -175,8 +175,8 @@ CameraPipeline::CameraPipeline(const CameraConfig& camera, Model model, const st
                 camera_.name, model_.ConditionEstimate());
   if (camera_.coarse_smoothing_deg > 0) {
     // (cut at 2 sigma, not 3: a 60 deg support made S dx cost a third of the solve)
-    coarse_filter_ = std::make_unique<FilterStage>(model_, camera_.coarse_smoothing_deg, camera_.filter, noise_cache_dir,
-                                                   kCoarseCutSigmas);
+    coarse_filter_ = std::make_unique<FilterStage>(model_, camera_.coarse_smoothing_deg, camera_.filter,
+                                                   noise_cache_dir, kCoarseCutSigmas);
     coarse_calibration_ = std::make_unique<CalibrationStage>(model_.kept_texels(), CalibrationOptionsOf(camera_),
                                                              camera_.calibrate, camera_.null_guard_frames,
                                                              camera_.empirical_null);

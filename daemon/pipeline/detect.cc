@@ -36,7 +36,8 @@ void DetectStage::Localise(Blob* blob, const Eigen::VectorXd& value, const Eigen
   const auto n = static_cast<Eigen::Index>(kept_texels_.size());
   if (value.size() != n || variance.size() != n || blob->sign == 0) return;
   const double cos_radius = std::cos(radius_deg * kPi / 180);
-  const Eigen::Vector3d centre = AnglesToDirection((90 - blob->elevation_deg) * kPi / 180, blob->azimuth_deg * kPi / 180);
+  const Eigen::Vector3d centre =
+      AnglesToDirection((90 - blob->elevation_deg) * kPi / 180, blob->azimuth_deg * kPi / 180);
   std::vector<std::pair<Eigen::Index, double>> near;  // (texel, |z|) of the blob's sign
   double peak = 0;
   for (Eigen::Index i = 0; i < n; ++i) {

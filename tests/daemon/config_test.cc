@@ -251,8 +251,9 @@ TEST_F(Config, UnknownKeysNameFileLineKeyAndTheAllowedOnes) {
                                   "    detection:\n      false_alarms: 0.01\n");
     EXPECT_EQ(e.line(), 6) << e.what();
     EXPECT_EQ(e.key(), "cameras[0].detection.false_alarms") << e.what();
-    EXPECT_TRUE(Contains(e.what(), "(allowed: false_alarm, min_texels, smoothing_deg, coarse_smoothing_deg, coarse_revealed, robust, robust_sigma, calibrate, "
-                                   "min_fit_samples, max_below_bonferroni, null_guard_frames, tail_factors, empirical_null, "
+    EXPECT_TRUE(Contains(e.what(), "(allowed: false_alarm, min_texels, smoothing_deg, coarse_smoothing_deg, "
+                                   "coarse_revealed, robust, robust_sigma, calibrate, min_fit_samples, "
+                                   "max_below_bonferroni, null_guard_frames, tail_factors, empirical_null, "
                                    "empirical_null_window)"))
         << e.what();
   }

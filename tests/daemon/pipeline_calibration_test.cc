@@ -441,17 +441,19 @@ struct SkyWorld {
     const auto& kept = model.transport.kept_texels;
     const Eigen::Vector3d c = g.CenterDirection(kept[centre] / g.width, kept[centre] % g.width);
     Eigen::VectorXd dx = Eigen::VectorXd::Zero(sky.size());
-    for (size_t k = 0; k < kept.size(); ++k)
-      if (std::acos(std::clamp(c.dot(g.CenterDirection(kept[k] / g.width, kept[k] % g.width)), -1.0, 1.0)) * 180 / kPi <=
-          radius_deg)
+    for (size_t k = 0; k < kept.size(); ++k) {
+      const Eigen::Vector3d d = g.CenterDirection(kept[k] / g.width, kept[k] % g.width);
+      if (std::acos(std::clamp(c.dot(d), -1.0, 1.0)) * 180 / kPi <= radius_deg)
         dx[static_cast<Eigen::Index>(k)] = -fraction * sky[static_cast<Eigen::Index>(k)];
+    }
     return dx;
   }
   Eigen::MatrixXf Frame(std::uint64_t index, double gain, const Eigen::VectorXd& change) const {
     Random rng(index, 4);
     Eigen::MatrixXf y(scene.size(), 1);
     const Eigen::VectorXd clean = scene + testing::Forward(model, change);
-    for (Eigen::Index i = 0; i < y.rows(); ++i) y(i, 0) = static_cast<float>(gain * (clean[i] + 0.001 * rng.Gaussian()));
+    for (Eigen::Index i = 0; i < y.rows(); ++i)
+      y(i, 0) = static_cast<float>(gain * (clean[i] + 0.001 * rng.Gaussian()));
     return y;
   }
   Model model;
@@ -470,7 +472,8 @@ TEST(PipelineGain, TheMapWithoutTheCompensationTellsAGainFromALargeOccluder) {
   SkyWorld w;
   const int m = w.model.kept_pixels(), n = w.model.kept_texels();
   ReferenceStage reference(FixedOptions(), m);
-  for (int k = 0; k < kReference; ++k) reference.Collect(w.Frame(100 + k, 1, Eigen::VectorXd::Zero(n)), std::vector<std::uint8_t>(m, 1), 10);
+  for (int k = 0; k < kReference; ++k)
+    reference.Collect(w.Frame(100 + k, 1, Eigen::VectorXd::Zero(n)), std::vector<std::uint8_t>(m, 1), 10);
   ASSERT_TRUE(reference.ready());
   SolveStage solve(&w.model, "test", RobustMode::kNone, 4);
   solve.Fold(reference.base_valid());
