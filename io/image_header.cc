@@ -195,9 +195,17 @@ HeaderWalk WalkExr(std::istream& in, long long file_size) {
 // header cut short, an IFD outside the file or running past its end, an entry
 // count libtiff refuses (0 or more than 4096), an IFD without either size
 // entry or with one of another type or count. Every entry of either tag is
-// bounded, so a duplicate cannot hide a larger size. BigTIFF (43, 64-bit
-// offsets) is refused: the formats recordings list are classic TIFF.
+// bounded, so a duplicate cannot hide a larger size. A tiled TIFF's
+// TileWidth (322) and TileLength (323), one SHORT or LONG each, must be
+// positive multiples of 16 (TIFF 6.0) no larger than the image's side
+// rounded up to 16 or 1024, whichever is larger (writers tile small images
+// with their usual tile, libtiff's tools with 256): libtiff allocates a
+// whole tile per read, so a small file stating 2^30 x 2^30 tiles over an
+// 8 x 8 image would ask for an exabyte.
+// BigTIFF (43, 64-bit offsets) is refused: the formats recordings list are
+// classic TIFF.
 constexpr long long kMaxTiffIfdEntries = 4096;  // libtiff's own sanity bound
+constexpr long long kMaxTiffTileSide = 1024;     // a tile side allowed whatever the image's
 
 HeaderWalk WalkTiff(std::istream& in, long long file_size) {
   HeaderWalk walk;
@@ -250,6 +258,10 @@ HeaderWalk WalkTiff(std::istream& in, long long file_size) {
     return walk;
   }
   long long sides[2] = {-1, -1};  // ImageWidth, ImageLength
+  long long tiles[2] = {-1, -1};  // TileWidth, TileLength
+  const auto tag_name = [](long long tag) {
+    return tag == 256 ? "ImageWidth" : tag == 257 ? "ImageLength" : tag == 322 ? "TileWidth" : "TileLength";
+  };
   for (long long i = 0; i < entries; ++i) {
     unsigned char entry[12];
     if (!in.read(reinterpret_cast<char*>(entry), 12)) {
@@ -257,14 +269,14 @@ HeaderWalk WalkTiff(std::istream& in, long long file_size) {
       return walk;
     }
     const long long tag = u16(entry);
-    if (tag != 256 && tag != 257) continue;
+    if (tag != 256 && tag != 257 && tag != 322 && tag != 323) continue;
     const long long type = u16(entry + 2), values = u32(entry + 4);
     if ((type != 3 && type != 4) || values != 1) {  // SHORT, LONG; inline, first in the 4-byte field
       walk.problem = fmt::format("TIFF {} (tag {}) is of type {} with {} values, not one SHORT (3) or LONG (4)",
-                                 tag == 256 ? "ImageWidth" : "ImageLength", tag, type, values);
+                                 tag_name(tag), tag, type, values);
       return walk;
     }
-    long long& side = sides[tag - 256];
+    long long& side = tag < 300 ? sides[tag - 256] : tiles[tag - 322];
     side = std::max(side, type == 3 ? u16(entry + 8) : u32(entry + 8));
   }
   for (const long long tag : {256, 257})
@@ -273,6 +285,17 @@ HeaderWalk WalkTiff(std::istream& in, long long file_size) {
           fmt::format("first TIFF IFD has no {} (tag {})", tag == 256 ? "ImageWidth" : "ImageLength", tag);
       return walk;
     }
+  for (const long long tag : {322, 323}) {
+    const long long tile = tiles[tag - 322], side = sides[tag - 322];
+    if (tile < 0) continue;  // (not tiled)
+    const long long most = std::max(kMaxTiffTileSide, (side + 15) / 16 * 16);
+    if (tile < 16 || tile % 16 != 0 || tile > most) {
+      walk.problem = fmt::format("TIFF {} (tag {}) is {}: a tile side must be a positive multiple of 16, at most "
+                                 "{} for an image {} of {}",
+                                 tag_name(tag), tag, tile, most, tag == 322 ? "width" : "length", side);
+      return walk;
+    }
+  }
   walk.size = ImageHeaderSize{sides[0], sides[1]};
   return walk;
 }

@@ -626,6 +626,46 @@ TEST_F(ImageIoTest, ABrokenTiffHeaderIsAnErrorNamingTheFile) {
   EXPECT_NO_THROW(LoadModelFrame(path.string(), MakeCamera(8, 8), Input(Encoding::kSrgb), 8, 8));
 }
 
+// libtiff allocates a whole tile per read: a tiled header whose tiles are
+// larger than its image rounded up to 16 and than 1024, or not multiples of
+// 16, is refused from the header; 16 x 32 or 256 x 256 tiles over a 40 x 30
+// image are not.
+TEST_F(ImageIoTest, ATiffWhoseTilesExceedItsImageIsRefused) {
+  auto tiled = [](std::uint32_t tile_width, std::uint32_t tile_length) {
+    // II, 42, IFD at 8: four entries, each one LONG: 256 = 40, 257 = 30, 322, 323.
+    std::vector<unsigned char> b = {'I', 'I', 42, 0, 8, 0, 0, 0, 4, 0};
+    for (const auto& [tag, value] : {std::pair<std::uint32_t, std::uint32_t>{256, 40}, {257, 30},
+                                     {322, tile_width}, {323, tile_length}}) {
+      for (int i = 0; i < 2; ++i) b.push_back(static_cast<unsigned char>(tag >> (8 * i)));
+      b.insert(b.end(), {4, 0, 1, 0, 0, 0});
+      for (int i = 0; i < 4; ++i) b.push_back(static_cast<unsigned char>(value >> (8 * i)));
+    }
+    b.insert(b.end(), {0, 0, 0, 0});
+    return b;
+  };
+  const std::pair<std::vector<unsigned char>, std::string> cases[] = {
+      {tiled(1u << 30, 16), "TIFF TileWidth (tag 322) is 1073741824: a tile side must be a positive multiple of 16, "
+                            "at most 1024 for an image width of 40"},
+      {tiled(16, 1040), "TIFF TileLength (tag 323) is 1040"},
+      {tiled(16, 40), "TIFF TileLength (tag 323) is 40"},
+      {tiled(16, 0), "TIFF TileLength (tag 323) is 0"}};
+  for (std::size_t i = 0; i < std::size(cases); ++i) {
+    const fs::path path = dir_ / ("tiled_" + std::to_string(i) + ".tif");
+    WriteFileBytes(path, cases[i].first);
+    const std::string error = ErrorOf([&] { CheckImageHeaderSize(path.string(), "frame"); });
+    EXPECT_NE(error.find(path.string()), std::string::npos) << error;
+    EXPECT_NE(error.find(cases[i].second), std::string::npos) << error;
+  }
+  for (const auto& [w, h] : {std::pair<std::uint32_t, std::uint32_t>{16, 32}, {256, 256}}) {
+    const fs::path fine = dir_ / ("tiled_" + std::to_string(w) + ".tif");
+    WriteFileBytes(fine, tiled(w, h));
+    const auto size = ReadImageHeaderSize(fine.string());
+    ASSERT_TRUE(size.has_value());
+    EXPECT_EQ(size->width, 40);
+    EXPECT_NO_THROW(CheckImageHeaderSize(fine.string(), "frame")) << w << " x " << h;
+  }
+}
+
 TEST(ResampleEquirect, ConstantMapStaysConstant) {
   EnvImage source = EnvImage::Zeros(100, 200, 3);  // 3.125 source rows per target row
   for (int r = 0; r < 100; ++r)
