@@ -732,9 +732,8 @@ FrameResult CameraPipeline::Process(const SourceFrame& frame) {
     // coarse sigmas): one occluder, one blob. Not beside an accepted near
     // change (the near blob explains the frame; its model error is the fine map's).
     if (coarse_filter_ && !near_accepted) {
-      r.coarse_threshold_z = coarse_calibration_->Threshold();
       std::vector<Blob> coarse = detect(*coarse_filter_, coarse_map_variance, *coarse_calibration_,
-                                        r.coarse_threshold_z, camera_.coarse_smoothing_deg);
+                                        coarse_calibration_->Threshold(), camera_.coarse_smoothing_deg);
       // Blocked light only, unless asked (detection.coarse_revealed): every
       // revealed coarse blob measured was the solve's response to a strong
       // blocked change elsewhere (the sun's antipode when the sun was

@@ -26,7 +26,6 @@ struct FrameResult {
   std::optional<Blob> filtered_peak, single_peak;
   int blobs = 0;
   double threshold_z = 0;  // solved: the |z| the maps were thresholded at (calibrate.h)
-  double coarse_threshold_z = 0;  // solved, with a coarse scale tested: the coarse map's threshold
   int coarse_blobs = 0;           // solved: blobs only the coarse scale found (after the fine ones in blobs)
   int gain_ambiguous_blobs = 0;   // solved: blobs dropped as not in the map without the gain compensation
   std::vector<TrackEvent> events;     // tracker output for this frame
