@@ -37,7 +37,13 @@
 #endif
 #endif
 #ifdef UMBRA_ASAN_HEAP
+// clang ships the sanitizer's public headers; Debian's GCC 12 does not (its
+// libasan has the function all the same), so declare it then.
+#if __has_include(<sanitizer/allocator_interface.h>)
 #include <sanitizer/allocator_interface.h>
+#else
+extern "C" size_t __sanitizer_get_current_allocated_bytes();
+#endif
 #endif
 
 namespace umbra {
