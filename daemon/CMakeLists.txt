@@ -35,13 +35,18 @@ umbra_library(umbra_monitoring SRCS mqtt.cc metrics.cc http_server.cc web_view.c
 # The daemon proper, and `umbrad`, a dependency-free launcher that blocks the
 # stop signals across the daemon's slow dynamic loading (umbrad_launcher.cc).
 umbra_executable(umbrad-main SRCS umbrad_main.cc DEPS umbra_daemon umbra_monitoring CLI11::CLI11)
-# Plain libc, statically linked where the toolchain allows (not under the
-# sanitizers, whose runtimes need dynamic linking), for baseline x86-64: it
-# must be running, with the stop signals blocked, within microseconds of exec.
+# Plain libc, statically linked, for baseline x86-64: it must be running,
+# with the stop signals blocked, within microseconds of exec.
+# Never instrumented: under the sanitizers it loaded their runtimes (and
+# libstdc++) before its main, and a SIGTERM 10 ms after exec met the default
+# disposition (umbrad_test SigtermRightAfterStartIsACleanStop). It makes
+# a few libc calls on fixed-size buffers and nothing else.
 add_executable(umbrad umbrad_launcher.cc)
-if(NOT CMAKE_BUILD_TYPE MATCHES "^(Asan|Fuzz)$")
-  target_link_options(umbrad PRIVATE -static)
+if(CMAKE_BUILD_TYPE MATCHES "^(Asan|Fuzz)$")
+  target_compile_options(umbrad PRIVATE -fno-sanitize=all)
+  target_link_options(umbrad PRIVATE -fno-sanitize=all)
 endif()
+target_link_options(umbrad PRIVATE -static)
 if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
   target_compile_options(umbrad PRIVATE -march=x86-64 -mtune=generic)
 endif()
