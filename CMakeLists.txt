@@ -98,9 +98,11 @@ if(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
   target_compile_options(umbra_isa_check PRIVATE -march=x86-64 -mtune=generic)
 endif()
 
-# umbra_test(NAME SRCS ... DEPS ... LABEL unit|integration|hardware)
+# umbra_test(NAME SRCS ... DEPS ... LABEL unit|integration|hardware [DEMO_MODEL])
+# DEMO_MODEL: the test reads the demo model that the demo_model fixture builds
+# (tests/CMakeLists.txt) instead of building its own.
 function(umbra_test name)
-  cmake_parse_arguments(ARG "" "LABEL;TIMEOUT" "SRCS;DEPS" ${ARGN})
+  cmake_parse_arguments(ARG "DEMO_MODEL" "LABEL;TIMEOUT" "SRCS;DEPS" ${ARGN})
   if(NOT ARG_LABEL)
     set(ARG_LABEL unit)
   endif()
@@ -111,8 +113,14 @@ function(umbra_test name)
   add_executable(${name} ${ARG_SRCS})
   target_link_libraries(${name} PRIVATE ${ARG_DEPS} umbra_test_support GTest::gtest GTest::gtest_main)
   add_test(NAME ${name} COMMAND ${name})
-  set_tests_properties(${name} PROPERTIES LABELS ${ARG_LABEL} TIMEOUT ${ARG_TIMEOUT}
-    ENVIRONMENT "UMBRA_SOURCE_DIR=${PROJECT_SOURCE_DIR};UMBRA_BINARY_DIR=${PROJECT_BINARY_DIR}")
+  # UMBRA_TEST_TIME_SCALE: the tests scale what they wait for by the same factor (testing::TimeScale()).
+  set(env "UMBRA_SOURCE_DIR=${PROJECT_SOURCE_DIR};UMBRA_BINARY_DIR=${PROJECT_BINARY_DIR}"
+    "UMBRA_TEST_TIME_SCALE=${UMBRA_TEST_TIMEOUT_FACTOR}")
+  if(ARG_DEMO_MODEL)
+    list(APPEND env "UMBRA_TEST_DEMO_MODEL=${UMBRA_TEST_DEMO_MODEL}")
+    set_tests_properties(${name} PROPERTIES FIXTURES_REQUIRED demo_model)
+  endif()
+  set_tests_properties(${name} PROPERTIES LABELS ${ARG_LABEL} TIMEOUT ${ARG_TIMEOUT} ENVIRONMENT "${env}")
 endfunction()
 
 function(umbra_benchmark name)

@@ -2,6 +2,17 @@ add_library(umbra_test_support STATIC support/test_support.cc)
 target_include_directories(umbra_test_support PUBLIC ${PROJECT_SOURCE_DIR})
 target_link_libraries(umbra_test_support PUBLIC GTest::gtest)
 
+# The demo model, built once per ctest run and read by the integration tests
+# that replay the demo recordings (umbra_test ... DEMO_MODEL): one build instead
+# of one per test program (each took 79 s under the sanitizers). --force: a
+# model left by an older build of the transport must not be read as current.
+set(UMBRA_TEST_DEMO_MODEL ${CMAKE_CURRENT_BINARY_DIR}/demo_model/demo.model)
+file(MAKE_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/demo_model)
+add_test(NAME demo_model COMMAND umbra build ${PROJECT_SOURCE_DIR}/scenes/demo/scene.yaml
+  -o ${UMBRA_TEST_DEMO_MODEL} --force -q)
+math(EXPR demo_model_timeout "600 * ${UMBRA_TEST_TIMEOUT_FACTOR}")
+set_tests_properties(demo_model PROPERTIES FIXTURES_SETUP demo_model LABELS integration TIMEOUT ${demo_model_timeout})
+
 umbra_test(conventions_test SRCS estimator/conventions_test.cc DEPS umbra_estimator)
 umbra_test(isa_check_test SRCS estimator/isa_check_test.cc DEPS umbra_isa_check)
 umbra_test(scene_test SRCS estimator/scene_test.cc DEPS umbra_estimator)
@@ -49,17 +60,17 @@ umbra_test(camera_moved_test SRCS daemon/camera_moved_test.cc DEPS umbra_daemon)
 umbra_test(pipeline_stages_test SRCS daemon/pipeline_stages_test.cc DEPS umbra_daemon)
 umbra_test(pipeline_calibration_test SRCS daemon/pipeline_calibration_test.cc DEPS umbra_daemon)
 umbra_test(residual_stage_test SRCS daemon/residual_stage_test.cc DEPS umbra_daemon)
-umbra_test(umbrad_test SRCS daemon/umbrad_test.cc DEPS umbra_cli LABEL integration TIMEOUT 900)
+umbra_test(umbrad_test SRCS daemon/umbrad_test.cc DEPS umbra_cli LABEL integration TIMEOUT 900 DEMO_MODEL)
 add_dependencies(umbrad_test umbrad)
 # Monitoring: each starts the real service (mosquitto / umbrad with /metrics) on a free loopback port.
-umbra_test(mqtt_test SRCS daemon/mqtt_test.cc DEPS umbra_cli umbra_monitoring LABEL integration TIMEOUT 900)
+umbra_test(mqtt_test SRCS daemon/mqtt_test.cc DEPS umbra_cli umbra_monitoring LABEL integration TIMEOUT 900 DEMO_MODEL)
 add_dependencies(mqtt_test umbrad)
-umbra_test(metrics_test SRCS daemon/metrics_test.cc DEPS umbra_cli umbra_monitoring LABEL integration TIMEOUT 600)
+umbra_test(metrics_test SRCS daemon/metrics_test.cc DEPS umbra_cli umbra_monitoring LABEL integration TIMEOUT 600 DEMO_MODEL)
 add_dependencies(metrics_test umbrad)
 # The web view and IP cameras (docs/WEB.md): umbrad with http:, headless Chromium; a local MJPEG server.
-umbra_test(web_test SRCS daemon/web_test.cc DEPS umbra_cli umbra_monitoring LABEL integration TIMEOUT 300)
+umbra_test(web_test SRCS daemon/web_test.cc DEPS umbra_cli umbra_monitoring LABEL integration TIMEOUT 300 DEMO_MODEL)
 add_dependencies(web_test umbrad)
-umbra_test(ip_source_test SRCS daemon/ip_source_test.cc DEPS umbra_cli umbra_daemon LABEL integration TIMEOUT 300)
+umbra_test(ip_source_test SRCS daemon/ip_source_test.cc DEPS umbra_cli umbra_daemon LABEL integration TIMEOUT 300 DEMO_MODEL)
 add_dependencies(ip_source_test umbrad)
 umbra_test(systemd_unit_test SRCS daemon/systemd_unit_test.cc DEPS umbra_test_support)
 target_compile_definitions(systemd_unit_test PRIVATE UMBRA_INSTALL_PREFIX="${CMAKE_INSTALL_PREFIX}")
@@ -71,7 +82,7 @@ umbra_test(scene_edit_test SRCS io/scene_edit_test.cc DEPS umbra_io)
 umbra_test(nelder_mead_test SRCS estimator/nelder_mead_test.cc DEPS umbra_estimator)
 umbra_test(pose_fit_test SRCS estimator/pose_fit_test.cc DEPS umbra_estimator)
 umbra_test(setup_cli_test SRCS cli/setup_cli_test.cc DEPS umbra_cli GTest::gmock LABEL integration)
-umbra_test(umbrad_v4l2_test SRCS daemon/umbrad_v4l2_test.cc daemon/emulated_v4l2.cc daemon/emulated_v4l2_ioctl.cc DEPS umbra_cli LABEL integration)
+umbra_test(umbrad_v4l2_test SRCS daemon/umbrad_v4l2_test.cc daemon/emulated_v4l2.cc daemon/emulated_v4l2_ioctl.cc DEPS umbra_cli LABEL integration DEMO_MODEL)
 
 # The include rule: each probe is compiled with the usage requirements of one
 # layer's library and includes a header of the layer above (never built by `all`).

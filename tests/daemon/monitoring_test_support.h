@@ -71,12 +71,15 @@ inline pid_t SpawnProcess(std::vector<std::string> args, const std::filesystem::
   pid_t pid = -1;
   const int rc = posix_spawn(&pid, argv[0], &actions, nullptr, argv.data(), environ);
   posix_spawn_file_actions_destroy(&actions);
-  return rc == 0 ? pid : -1;
+  if (rc != 0) return -1;
+  KillAtTestEnd(pid);
+  return pid;
 }
 
-// Waits for the process; its exit status, or -1 if it is still running after `seconds`.
+// Waits for the process; its exit status, or -1 if it is still running after
+// `seconds` (times TimeScale(): the sanitizer build runs slower).
 inline int WaitExit(pid_t pid, double seconds) {
-  const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds * TimeScale());
   while (true) {
     int status = 0;
     if (waitpid(pid, &status, WNOHANG) == pid) return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
@@ -95,8 +98,9 @@ inline void StopProcess(pid_t pid, double seconds = 10) {
   }
 }
 
+// Polls `condition` until it holds or `seconds` (times TimeScale()) have passed.
 inline bool WaitFor(const std::function<bool()>& condition, double seconds) {
-  const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);
+  const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds * TimeScale());
   while (std::chrono::steady_clock::now() < deadline) {
     if (condition()) return true;
     std::this_thread::sleep_for(std::chrono::milliseconds(50));
@@ -111,10 +115,11 @@ inline std::filesystem::path UmbradBinary() {
 
 inline std::filesystem::path DemoRecording(const std::string& name) { return SourceDir() / "recordings" / "demo" / name; }
 
-// The demo model, built once per test program into a scratch directory; "" (with a
-// failure recorded) if that fails.
+// The demo model: ctest's demo_model fixture's, else built once per test program
+// into a scratch directory; "" (with a failure recorded) if that fails.
 inline std::filesystem::path DemoModel() {
   static const std::filesystem::path model = [] {
+    if (std::filesystem::path prebuilt = PrebuiltDemoModel(); !prebuilt.empty()) return prebuilt;
     const std::filesystem::path out = ScratchDir("monitoring_model") / "demo.model";
     const int rc = RunUmbra({"umbra", "build", (SourceDir() / "scenes/demo/scene.yaml").string(), "-o", out.string(), "-q"});
     return rc == 0 ? out : std::filesystem::path();

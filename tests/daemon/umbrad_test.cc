@@ -72,6 +72,11 @@ class DemoReplay : public ::testing::Test {
     const fs::path bunny = testing::AssetPath("bunny.ply", &reason);
     if (bunny.empty()) return;
     shared_ = testing::ScratchDir("umbrad_model");
+    model_ = testing::PrebuiltDemoModel();  // ctest's demo_model fixture (read only)
+    if (!model_.empty()) {
+      built_ = true;
+      return;
+    }
     model_ = shared_ / "demo.model";
     built_ = RunUmbra({"umbra", "build", (testing::SourceDir() / "scenes/demo/scene.yaml").string(), "-o",
                        model_.string(), "-q"}) == 0;
@@ -529,12 +534,16 @@ pid_t Spawn(const std::vector<std::string>& args, const fs::path& log) {
   pid_t pid = -1;
   const int rc = posix_spawn(&pid, argv[0], &actions, nullptr, argv.data(), environ);
   posix_spawn_file_actions_destroy(&actions);
-  return rc == 0 ? pid : -1;
+  if (rc != 0) return -1;
+  testing::KillAtTestEnd(pid);
+  return pid;
 }
 
-// Waits for the process; returns its exit status, or -1 if it is still running after `seconds`.
+// Waits for the process; returns its exit status, or -1 if it is still running after
+// `seconds` (times testing::TimeScale(): the sanitizer build runs slower).
 int WaitExit(pid_t pid, double seconds) {
-  const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);
+  const auto deadline =
+      std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds * testing::TimeScale());
   while (std::chrono::steady_clock::now() < deadline) {
     int status = 0;
     if (waitpid(pid, &status, WNOHANG) == pid) return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
@@ -544,7 +553,8 @@ int WaitExit(pid_t pid, double seconds) {
 }
 
 bool WaitFor(const std::function<bool()>& condition, double seconds) {
-  const auto deadline = std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds);
+  const auto deadline =
+      std::chrono::steady_clock::now() + std::chrono::duration<double>(seconds * testing::TimeScale());
   while (std::chrono::steady_clock::now() < deadline) {
     if (condition()) return true;
     std::this_thread::sleep_for(std::chrono::milliseconds(100));

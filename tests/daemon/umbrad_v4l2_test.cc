@@ -57,9 +57,10 @@ std::string KindString(const std::vector<FrameResult::Kind>& kinds) {
   return s;
 }
 
-// The demo model, built once per test binary run.
+// The demo model: ctest's demo_model fixture's, else built once per test binary run.
 fs::path DemoModel() {
   static const fs::path path = [] {
+    if (fs::path prebuilt = testing::PrebuiltDemoModel(); !prebuilt.empty()) return prebuilt;
     const fs::path dir = testing::ScratchDir("umbrad_v4l2");
     const fs::path model_path = dir / "demo.model";
     EXPECT_EQ(RunUmbra({"umbra", "build", (testing::SourceDir() / "scenes/demo/scene.yaml").string(), "-o",

@@ -6,6 +6,7 @@ while the replay runs, and no request leaving the daemon's origin.
 
 usage: web_test.py URL CAMERA CHROMIUM CHROMEDRIVER PROFILE_DIR
 Exit 0 when every check passes; 1 with the reason on stderr."""
+import os
 import sys
 import time
 
@@ -25,7 +26,8 @@ def main():
     driver = webdriver.Chrome(service=Service(chromedriver), options=opts)
     try:
         driver.get(url)
-        deadline = time.time() + 40
+        # (scaled like the test's own waits: the sanitizer build runs slower)
+        deadline = time.time() + 40 * float(os.environ.get("UMBRA_TEST_TIME_SCALE", "1"))
         state = {}
         while time.time() < deadline:
             state = driver.execute_script("""

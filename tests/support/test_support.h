@@ -18,6 +18,20 @@ std::filesystem::path AssetPath(const std::string& relative, std::string* skip_r
 std::string ReadText(const std::filesystem::path& path);
 // A fresh empty directory under the system temp dir, removed by the caller if wanted.
 std::filesystem::path ScratchDir(const std::string& name);
+// How many times slower than a normal build this one runs (UMBRA_TEST_TIME_SCALE,
+// which ctest sets to the build's UMBRA_TEST_TIMEOUT_FACTOR: 4 under the
+// sanitizers; 1 if unset). Tests scale what they wait for by it (a process's
+// exit, a condition), never what they check.
+double TimeScale();
+// A child process the test started (umbrad, a broker, a server): if it is
+// still running when the test ends (a failed ASSERT returned before the
+// test stopped it), it gets SIGKILL and is reaped then, so that it cannot
+// loop on for the rest of the run holding a core.
+void KillAtTestEnd(int pid);
+// The demo scene's model that ctest's demo_model fixture built
+// (UMBRA_TEST_DEMO_MODEL), read by several test programs and written by none;
+// empty if unset or missing, and the test then builds its own.
+std::filesystem::path PrebuiltDemoModel();
 
 }  // namespace umbra::testing
 
