@@ -19,6 +19,8 @@
 # `UMBRA_FUZZ_BUILD_DIR=build-asan UMBRA_FUZZ_PREBUILT=1 scripts/fuzz.sh smoke`
 # needs no build of its own (what scripts/test.sh does in CI: one
 # instrumented build instead of two).
+# (GCC: Debian's GCC 12 ships no sanitizer headers; daemon/status.cc declares
+# the one function it needs then.)
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 BUILD="${UMBRA_ASAN_BUILD_DIR:-$ROOT/build-asan}"

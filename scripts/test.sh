@@ -31,7 +31,8 @@ if [[ -n "${CI:-}" || -n "${UMBRA_SANITIZE:-}" ]]; then
   # Left to the normal run above, to keep this part within the CI budget (docs/ROBUSTNESS.md, "CI time"):
   # the integration tests, and alignment_test and calibration_test, which path-trace 384 x 384 frames and
   # took 9.5 and 13 min under ASan on the loaded 2-core machine (15 s each normally; both passed).
-  # `scripts/sanitize.sh` without arguments builds and runs every test.
+  # `scripts/sanitize.sh -LE package` (GCC) builds and runs every test but the package's, and passes: 12 min
+  # after a 16 min cold build (docs/ROBUSTNESS.md, "The whole suite").
   UMBRA_ASAN_FUZZERS=1 UMBRA_ASAN_SELECTED_ONLY=1 bash "$ROOT/scripts/sanitize.sh" \
     -LE "integration|hardware|package" -E "^(alignment_test|calibration_test)$"
   UMBRA_FUZZ_BUILD_DIR="$ROOT/build-asan" UMBRA_FUZZ_PREBUILT=1 bash "$ROOT/scripts/fuzz.sh" smoke
