@@ -6,15 +6,15 @@
 # (scripts/make_deb.sh: its own portable release build, build-deb/) and runs
 # the package test on it (deb_package_test: contents, control data, lintian,
 # systemd-analyze verify); locally, run those two lines by hand.
-# Then, with CI set (or UMBRA_SANITIZE=1 locally), the instrumented run: one
-# clang-14 ASan+UBSan tree, build-asan/ (scripts/sanitize.sh), in which only
-# the unit tests' executables and the libFuzzer targets are built
+# Then, with CI set (or UMBRA_SANITIZE=1 locally), the instrumented runs
+# (scripts/sanitize.sh), which between them run every test but the package's
+# under ASan+UBSan+LeakSanitizer: a clang-14 tree, build-asan/, for the unit
+# tests and the libFuzzer targets (a smoke run of each, scripts/fuzz.sh
+# smoke), and a GCC tree, build-asan-gcc/, for the integration tests and the
+# two labelled slow. Each builds only its selection's executables
 # (UMBRA_ASAN_SELECTED_ONLY: the same ctest selection for the build and the
-# run, so nothing is "Not Run"); it runs every test not labelled
-# integration, hardware or package, but for the two slowest under ASan
-# (named below), under ASan+UBSan+LeakSanitizer, then a smoke run of every
-# fuzz target on that build (scripts/fuzz.sh smoke). Any report fails the
-# script, and so CI. Contents and measured times: docs/ROBUSTNESS.md, "CI time".
+# run, so nothing is "Not Run"). Any report fails the script, and so CI.
+# Contents and measured times: docs/ROBUSTNESS.md, "CI time".
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 bash "$ROOT/scripts/setup.sh"
@@ -28,12 +28,14 @@ if [[ -n "${CI:-}" ]]; then
   ctest --test-dir "$ROOT/build" --output-on-failure -L package
 fi
 if [[ -n "${CI:-}" || -n "${UMBRA_SANITIZE:-}" ]]; then
-  # Left to the normal run above, to keep this part within the CI budget (docs/ROBUSTNESS.md, "CI time"):
-  # the integration tests, and alignment_test and calibration_test, which path-trace 384 x 384 frames and
-  # took 9.5 and 13 min under ASan on the loaded 2-core machine (15 s each normally; both passed).
-  # `scripts/sanitize.sh -LE package` (GCC) builds and runs every test but the package's, and passes: 12 min
-  # after a 16 min cold build (docs/ROBUSTNESS.md, "The whole suite").
+  # Two instrumented trees, so that every test runs under ASan+UBSan+LeakSanitizer in one of them and the
+  # whole stays within the CI budget (docs/ROBUSTNESS.md, "CI time"). clang-14, build-asan/: the unit
+  # tests, and the fuzz targets built in the same tree. GCC, build-asan-gcc/: the integration tests and the
+  # two labelled slow, which clang's -O1 tree runs 2-3x slower than GCC's (Eigen left out of line).
+  # Only the selected tests' executables are built in each (UMBRA_ASAN_SELECTED_ONLY).
   UMBRA_ASAN_FUZZERS=1 UMBRA_ASAN_SELECTED_ONLY=1 bash "$ROOT/scripts/sanitize.sh" \
-    -LE "integration|hardware|package" -E "^(alignment_test|calibration_test)$"
+    -LE "integration|hardware|package|slow"
   UMBRA_FUZZ_BUILD_DIR="$ROOT/build-asan" UMBRA_FUZZ_PREBUILT=1 bash "$ROOT/scripts/fuzz.sh" smoke
+  UMBRA_ASAN_BUILD_DIR="$ROOT/build-asan-gcc" UMBRA_ASAN_SELECTED_ONLY=1 bash "$ROOT/scripts/sanitize.sh" \
+    -L "integration|slow|hardware"
 fi

@@ -78,6 +78,9 @@ umbra_test(solvers_test SRCS estimator/solvers_test.cc DEPS umbra_estimator)
 umbra_test(calibration_test SRCS io/calibration_test.cc DEPS umbra_io)
 umbra_test(chessboard_test SRCS io/chessboard_test.cc DEPS umbra_io)
 umbra_test(alignment_test SRCS io/alignment_test.cc DEPS umbra_io)
+# Both path-trace 384 x 384 frames: minutes under ASan at -O1. The label puts
+# them in CI's GCC sanitizer tree with the integration tests (scripts/test.sh).
+set_property(TEST calibration_test alignment_test APPEND PROPERTY LABELS slow)
 umbra_test(scene_edit_test SRCS io/scene_edit_test.cc DEPS umbra_io)
 umbra_test(nelder_mead_test SRCS estimator/nelder_mead_test.cc DEPS umbra_estimator)
 umbra_test(pose_fit_test SRCS estimator/pose_fit_test.cc DEPS umbra_estimator)
