@@ -62,7 +62,11 @@ build = os.path.realpath(sys.argv[1])
 for test in json.load(sys.stdin)["tests"]:
     command = test.get("command")
     if not command:
-        print(test["name"])  # not built yet: umbra_test names the test after its target
+        # Not built yet: umbra_test names the test after its target; any other test names its target in
+        # UMBRA_TEST_TARGET (tests/CMakeLists.txt).
+        env = [v for p in test.get("properties", []) if p["name"] == "ENVIRONMENT" for v in p["value"]]
+        target = [v.split("=", 1)[1] for v in env if v.startswith("UMBRA_TEST_TARGET=")]
+        print(target[0] if target else test["name"])
     elif os.path.realpath(command[0]).startswith(build + os.sep):
         print(os.path.basename(command[0]))
     # else a tool outside the build (include_rule_test: cmake, which builds its own probes)

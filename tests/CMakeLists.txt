@@ -11,7 +11,9 @@ file(MAKE_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/demo_model)
 add_test(NAME demo_model COMMAND umbra build ${PROJECT_SOURCE_DIR}/scenes/demo/scene.yaml
   -o ${UMBRA_TEST_DEMO_MODEL} --force -q)
 math(EXPR demo_model_timeout "600 * ${UMBRA_TEST_TIMEOUT_FACTOR}")
-set_tests_properties(demo_model PROPERTIES FIXTURES_SETUP demo_model LABELS integration TIMEOUT ${demo_model_timeout})
+# UMBRA_TEST_TARGET: what scripts/sanitize.sh builds for it before umbra exists (its name is not a target).
+set_tests_properties(demo_model PROPERTIES FIXTURES_SETUP demo_model LABELS integration TIMEOUT ${demo_model_timeout}
+  ENVIRONMENT "UMBRA_TEST_TARGET=umbra")
 
 umbra_test(conventions_test SRCS estimator/conventions_test.cc DEPS umbra_estimator)
 umbra_test(isa_check_test SRCS estimator/isa_check_test.cc DEPS umbra_isa_check)
