@@ -53,9 +53,7 @@ void CheckWhiteScene(const Model& model, bool allow_non_white) {
   if (scene.hash != model.scene_hash)
     Log()->warn("scene '{}' changed since the model was built (hash {} -> {}): its albedo is checked as it is now",
                 model.scene_source, model.scene_hash, scene.hash);
-  std::vector<std::string> not_white;
-  for (const Mesh& m : scene.surfaces)
-    if (m.albedo.texture || !(m.albedo.constant.array() == 1.0f).all()) not_white.push_back(m.name);
+  const std::vector<std::string> not_white = NonWhiteSurfaces(scene);
   if (not_white.empty()) return;
   std::string names;
   for (const std::string& n : not_white) names += (names.empty() ? "" : ", ") + n;
@@ -103,20 +101,7 @@ void ParseReferencePatch(const std::string& spec, const Transport& t, AlbedoScal
 
 void WriteAlbedo(const std::string& path, const Model& white, const AlbedoResult& r,
                  const std::map<std::string, std::string>& attributes) {
-  const Transport& t = white.transport;
-  EnvImage image = EnvImage::Zeros(t.image_height, t.image_width, 1);
-  image.mask.assign(static_cast<size_t>(t.image_width) * t.image_height, 0);
-  Eigen::MatrixXf values = Eigen::MatrixXf::Zero(static_cast<Eigen::Index>(image.mask.size()), 1);
-  for (size_t i = 0; i < t.kept_pixels.size(); ++i) {
-    const int p = t.kept_pixels[i];
-    image.data[static_cast<size_t>(p)] = static_cast<float>(r.albedo[static_cast<Eigen::Index>(i)]);
-    values(p, 0) = image.data[static_cast<size_t>(p)];
-    image.mask[static_cast<size_t>(p)] = r.fitted[i];
-  }
-  WriteEnvExr(path, image, attributes);
-  const int scale = std::max(1, 256 / std::max(t.image_width, t.image_height));
-  WriteModelImagePng(PreviewPathFor(path), values, t.image_width, t.image_height, image.mask, PreviewKind::kAbsolute,
-                     scale);
+  WriteAlbedoImage(path, white.transport, r.albedo, r.fitted, attributes);
 }
 
 // Channel mean of a [texels x C] env estimate.

@@ -14,6 +14,7 @@ umbra_library(umbra_config SRCS config.cc DEPS umbra_io umbra_v4l2)
 umbra_library(umbra_daemon SRCS source.cc ip_source.cc pipeline.cc
   pipeline/capture.cc pipeline/preprocess.cc pipeline/reference.cc pipeline/camera_moved.cc pipeline/gain.cc
   pipeline/solve.cc pipeline/residual.cc pipeline/filter.cc pipeline/calibrate.cc pipeline/detect.cc pipeline/track.cc pipeline/sink.cc pipeline/standard_sink.cc
+  pipeline/albedo_refresh.cc
   DEPS umbra_io umbra_v4l2 umbra_outputs umbra_config PkgConfig::SYSTEMD opencv_videoio opencv_video)
 # Monitoring (docs/MONITORING.md): MQTT through libmosquitto, Prometheus /metrics through cpp-httplib.
 pkg_check_modules(MOSQUITTO REQUIRED IMPORTED_TARGET libmosquitto)

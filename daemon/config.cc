@@ -74,6 +74,18 @@ std::vector<std::string> NearFieldConfig::Check() const {
   if (!(environment_scale > 0) || !std::isfinite(environment_scale)) e.push_back("environment_scale must be finite and > 0");
   return e;
 }
+std::vector<std::string> AlbedoRefreshOptions::Check() const {
+  std::vector<std::string> e;
+  if (frames < 2) e.push_back("frames must be >= 2 (one lighting cannot tell albedo from shading)");
+  if (!(sample_every_s > 0) || !std::isfinite(sample_every_s)) e.push_back("sample_every_s must be finite and > 0");
+  if (quiet_frames < 1) e.push_back("quiet_frames must be >= 1");
+  if (!(min_diversity >= 0 && min_diversity <= 1)) e.push_back("min_diversity must be in [0, 1]");
+  if (!(every_s > 0) || !std::isfinite(every_s)) e.push_back("every_s must be finite and > 0");
+  if (iterations < 1) e.push_back("iterations must be >= 1");
+  if (!(mean_albedo > 0 && mean_albedo <= 1)) e.push_back("mean_albedo must be in (0, 1]");
+  if (!(min_improvement >= 0 && min_improvement < 1)) e.push_back("min_improvement must be in [0, 1)");
+  return e;
+}
 std::vector<std::string> UnexplainedOptions::Check() const {
   std::vector<std::string> e;
   if (!(max_explained > 0 && max_explained <= 1)) e.push_back("max_explained must be in (0, 1]");
@@ -118,7 +130,7 @@ const std::vector<std::string> kCameraKeys = {"scene",     "model",  "source",  
                                               "loop",      "v4l2",   "reconnect", "reference", "gain",
                                               "filter",    "detection", "events", "maps",      "hooks",
                                               "status",    "queue",  "camera_moved", "regularization", "noise",
-                                              "unexplained", "near_field", "mqtt", "credentials_file"};
+                                              "unexplained", "near_field", "albedo", "mqtt", "credentials_file"};
 
 // --- value checks (the type checks are strict_yaml's; these add the ranges) ---
 
@@ -329,6 +341,29 @@ void Apply(const YamlMap& m, const fs::path& dir, CameraConfig* c) {
     if (const auto x = u.Get("environment")) o.environment = ExistingFile(*x, dir);
     if (const auto x = u.Get("environment_scale")) o.environment_scale = Positive(*x);
   }
+  if (const auto e = m.Get("albedo")) {
+    const YamlMap u(*e, {"refresh", "frames", "sample_every_s", "quiet_frames", "min_diversity", "every_s",
+                         "iterations", "mean_albedo", "min_improvement"});
+    AlbedoRefreshOptions& o = c->albedo;
+    if (const auto x = u.Get("refresh")) o.refresh = x->Boolean();
+    if (const auto x = u.Get("frames")) o.frames = IntAtLeast(*x, 2);
+    if (const auto x = u.Get("sample_every_s")) o.sample_every_s = Positive(*x);
+    if (const auto x = u.Get("quiet_frames")) o.quiet_frames = IntAtLeast(*x, 1);
+    if (const auto x = u.Get("min_diversity")) {
+      o.min_diversity = NonNegative(*x);
+      if (o.min_diversity > 1) x->Fail("must be in [0, 1], got " + DescribeYaml(x->node));
+    }
+    if (const auto x = u.Get("every_s")) o.every_s = Positive(*x);
+    if (const auto x = u.Get("iterations")) o.iterations = IntAtLeast(*x, 1);
+    if (const auto x = u.Get("mean_albedo")) {
+      o.mean_albedo = Positive(*x);
+      if (o.mean_albedo > 1) x->Fail("must be in (0, 1], got " + DescribeYaml(x->node));
+    }
+    if (const auto x = u.Get("min_improvement")) {
+      o.min_improvement = NonNegative(*x);
+      if (o.min_improvement >= 1) x->Fail("must be in [0, 1), got " + DescribeYaml(x->node));
+    }
+  }
   if (const auto e = m.Get("noise")) {
     const YamlMap nm(*e, {"prior_frames", "forgetting", "clip_sigma", "refresh_every"});
     if (const auto x = nm.Get("prior_frames")) c->noise.prior_frames = NonNegative(*x);
@@ -484,6 +519,8 @@ void CheckMerged(const YamlValue& item, const CameraConfig& c) {
   if (c.source.empty()) fail("source", "required key is missing (give it here or in defaults)");
   if (c.scene.empty() && c.model.empty())
     fail("scene", "give scene (a scene file) or model (a model file), or both, here or in defaults");
+  if (c.albedo.refresh && c.scene.empty())
+    fail("albedo.refresh", "needs `scene:` (the white-albedo scene whose model the refresh scales), here or in defaults");
   if (c.reference == ReferencePolicy::kFile && c.reference_file.empty())
     fail("reference.file", "required by reference.policy 'file' (give it here or in defaults)");
   if (c.v4l2.reconnect_max_s < c.v4l2.reconnect_initial_s)
@@ -512,6 +549,7 @@ void CheckMerged(const YamlValue& item, const CameraConfig& c) {
   check("detection", c.calibration.Check());
   check("unexplained", c.unexplained.Check());
   check("near_field", c.near_field.Check());
+  check("albedo", c.albedo.Check());
   if (c.is_v4l2()) check("v4l2", c.v4l2_options().Check());
 }
 
@@ -742,6 +780,17 @@ std::string DescribeConfig(const DaemonConfig& config) {
     number("max_amplitude", c.near_field.model.max_amplitude);
     if (!c.near_field.environment.empty()) key("environment") << c.near_field.environment;
     number("environment_scale", c.near_field.environment_scale);
+    out << YAML::EndMap;
+    key("albedo") << YAML::Flow << YAML::BeginMap;
+    boolean("refresh", c.albedo.refresh);
+    integer("frames", c.albedo.frames);
+    number("sample_every_s", c.albedo.sample_every_s);
+    integer("quiet_frames", c.albedo.quiet_frames);
+    number("min_diversity", c.albedo.min_diversity);
+    number("every_s", c.albedo.every_s);
+    integer("iterations", c.albedo.iterations);
+    number("mean_albedo", c.albedo.mean_albedo);
+    number("min_improvement", c.albedo.min_improvement);
     out << YAML::EndMap;
     key("noise") << YAML::Flow << YAML::BeginMap;
     number("prior_frames", c.noise.prior_frames);

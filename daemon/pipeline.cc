@@ -13,6 +13,7 @@
 #include <variant>
 
 #include "daemon/outputs.h"
+#include "daemon/pipeline/albedo_refresh.h"
 #include "daemon/pipeline/capture.h"
 #include "estimator/conventions.h"
 #include "io/model_file.h"
@@ -65,19 +66,47 @@ Model WithCameraRegularization(Model model, const CameraConfig& camera,
 
 }  // namespace
 
+std::string SceneModelPath(const CameraConfig& camera, const std::string& state_dir) {
+  return camera.model.empty() ? (fs::path(state_dir) / "model.umbramdl").string() : camera.model;
+}
+
 Model LoadOrBuildModel(const CameraConfig& camera, const std::string& state_dir,
                        const std::function<void(const std::string&)>& progress) {
   auto say = [&](const std::string& s) {
     Log()->info("camera '{}': {}", camera.name, s);
     if (progress) progress(s);
   };
-  std::string path = camera.model;
-  if (path.empty()) path = (fs::path(state_dir) / "model.umbramdl").string();
+  const std::string path = SceneModelPath(camera, state_dir);
   if (camera.scene.empty()) {
     say("loading model '" + path + "'");
     return WithCameraRegularization(LoadModel(path, /*derive_compact=*/false), camera, say);
   }
   const Scene scene = LoadScene(camera.scene);
+  if (camera.albedo.refresh) {
+    const std::vector<std::string> not_white = NonWhiteSurfaces(scene);
+    if (!not_white.empty()) {
+      std::string names;
+      for (const std::string& n : not_white) names += (names.empty() ? "" : ", ") + n;
+      throw std::runtime_error(fmt::format(
+          "albedo.refresh needs a scene with albedo 1 on every surface (the refresh estimates it), but surfaces "
+          "{} of '{}' have other albedo: set `albedo: 1` on them or turn the refresh off",
+          names, camera.scene));
+    }
+    const std::string refreshed = AlbedoRefresher::ModelPath(state_dir);
+    if (fs::exists(refreshed)) {
+      try {
+        Model model = LoadModel(refreshed, /*derive_compact=*/false);
+        if (model.scene_hash == scene.hash + "+albedo") {
+          say("loading the refreshed albedo model '" + refreshed + "' (of '" + camera.scene + "')");
+          return WithCameraRegularization(std::move(model), camera, say);
+        }
+        say("not using '" + refreshed + "': it was made from another version of '" + camera.scene +
+            "' (the next refresh replaces it)");
+      } catch (const ModelFileError& e) {
+        say(std::string("not using the refreshed albedo model: ") + e.what());
+      }
+    }
+  }
   std::string reason = "no model file yet";
   if (fs::exists(path)) {
     // Loaded once: the check of the scene hash is on the model in hand.

@@ -63,8 +63,15 @@ namespace umbra {
 // given), else builds it from the scene (progress logged through
 // `progress`) and saves it to camera.model, or to STATE/model.umbramdl when
 // no model path is configured. Throws on failure, naming the file.
+// With `albedo: {refresh: true}` the scene must be white (every surface's
+// albedo 1, else a std::runtime_error naming them), and the refresh's
+// STATE/albedo/albedo.model is loaded instead when it was made from this
+// scene's white model (daemon/pipeline/albedo_refresh.h).
 Model LoadOrBuildModel(const CameraConfig& camera, const std::string& state_dir,
                        const std::function<void(const std::string&)>& progress);
+// The file LoadOrBuildModel loads or builds the scene's model into:
+// camera.model, else STATE/model.umbramdl.
+std::string SceneModelPath(const CameraConfig& camera, const std::string& state_dir);
 
 // umbra's cache directory: $UMBRA_CACHE_DIR if set (empty = no cache),
 // else systemd's $CACHE_DIRECTORY (the unit's CacheDirectory=), else

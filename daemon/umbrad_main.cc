@@ -37,6 +37,7 @@
 #include "daemon/logging.h"
 #include "daemon/config.h"
 #include "daemon/pipeline.h"
+#include "daemon/pipeline/albedo_refresh.h"
 #include "daemon/pipeline/monitor_sink.h"
 #include "daemon/source.h"
 #include "io/scene_file.h"
@@ -74,6 +75,7 @@ struct CameraRun {
   std::atomic<bool> loading{true};  // still in the model load: no output file open yet
   std::atomic<int> exit_code{0};
   std::atomic<Clock::rep> last_frame{0};
+  std::atomic<bool> albedo_swap{false};  // the albedo refresh saved a model: restart this camera on it
   std::mutex status_mutex;
   std::string status = "starting";
   std::thread thread;
@@ -115,6 +117,13 @@ void RunOneCamera(CameraRun* run, const std::string& state_root) {
     if (run->stop.load()) throw StopRequested{};
     StandardSink standard(c, dir, /*keep_results=*/false);
     MonitorSink sink(c, &standard, g_monitoring);
+    // The albedo refresh sees every frame after the other sinks (docs/ALBEDO.md).
+    std::optional<AlbedoRefresher> refresher;
+    EventSink* top = &sink;
+    if (c.albedo.refresh) {
+      refresher.emplace(c, SceneModelPath(c, dir), dir, &sink, [run] { run->albedo_swap = true; });
+      top = &*refresher;
+    }
     run->loading = false;
     RunOptions options;
     options.on_ready = [run] { run->ready = true; };
@@ -122,7 +131,8 @@ void RunOneCamera(CameraRun* run, const std::string& state_root) {
     options.on_status = [run](const std::string& s) { SetStatus(run, s); };
     SetStatus(run, "running on " + source->Describe());
     // SIGTERM and reloads both reach the camera through run->stop (StopAll).
-    run->exit_code = RunCamera(c, std::move(model), source.get(), &sink, run->stop, options);
+    run->exit_code = RunCamera(c, std::move(model), source.get(), top, run->stop, options);
+    refresher.reset();  // a running refresh is cancelled (its longest step is one refactor)
     const bool complete = standard.FinishEventLog();
     const long written = standard.event_log().written();
     if (complete && standard.event_lines_unwritten() == 0) {
@@ -155,6 +165,16 @@ std::string StateRoot(const DaemonConfig& config) {
 
 bool Selected(const CameraConfig& c, const std::string& only) { return only.empty() || c.name == only; }
 
+// One camera's thread, with its model if one is given (else it loads it).
+std::unique_ptr<CameraRun> StartOne(const CameraConfig& c, const std::string& root, std::optional<Model> model) {
+  auto run = std::make_unique<CameraRun>();
+  run->config = c;
+  run->preloaded = std::move(model);
+  CameraRun* raw = run.get();
+  run->thread = std::thread([raw, root] { RunOneCamera(raw, root); });
+  return run;
+}
+
 // `models`: one per selected camera, in order (a reload's preloaded ones), or empty.
 std::vector<std::unique_ptr<CameraRun>> StartAll(const DaemonConfig& config, const std::string& only,
                                                  std::vector<Model> models = {}) {
@@ -162,13 +182,9 @@ std::vector<std::unique_ptr<CameraRun>> StartAll(const DaemonConfig& config, con
   std::size_t next_model = 0;
   for (const CameraConfig& c : config.cameras) {
     if (!Selected(c, only)) continue;
-    auto run = std::make_unique<CameraRun>();
-    run->config = c;
-    if (next_model < models.size()) run->preloaded = std::move(models[next_model++]);
-    CameraRun* raw = run.get();
-    const std::string root = StateRoot(config);
-    run->thread = std::thread([raw, root] { RunOneCamera(raw, root); });
-    runs.push_back(std::move(run));
+    std::optional<Model> model;
+    if (next_model < models.size()) model = std::move(models[next_model++]);
+    runs.push_back(StartOne(c, StateRoot(config), std::move(model)));
   }
   return runs;
 }
@@ -345,6 +361,26 @@ int Main(int argc, char** argv) {
         Log()->error("SIGHUP: new configuration refused, keeping the running one: {}", e.what());
       }
       sd_notify(0, "READY=1");
+    }
+    // A camera whose albedo refresh saved a model restarts on it (the new
+    // model loaded first: one that does not load keeps the running camera).
+    for (auto& run : runs) {
+      if (g_stop.load() || !run->albedo_swap.exchange(false)) continue;
+      const CameraConfig c = run->config;
+      try {
+        const std::atomic<bool> never{false};
+        Model model = LoadModelUnlessStopped(c, CameraStateDir(StateRoot(config), c), never, {});
+        std::vector<std::unique_ptr<CameraRun>> old;
+        old.push_back(std::move(run));
+        StopAll(&old);
+        run = StartOne(c, StateRoot(config), std::move(model));
+        Log()->info("camera '{}': restarted on its refreshed albedo model", c.name);
+      } catch (const StopRequested&) {
+        Log()->info("camera '{}': albedo swap abandoned, a stop was requested", c.name);
+      } catch (const std::exception& e) {
+        Log()->error("camera '{}': the refreshed albedo model does not load, keeping the running camera: {}",
+                     c.name, e.what());
+      }
     }
     const bool all_finished =
         std::all_of(runs.begin(), runs.end(), [](const auto& r) { return r->finished.load(); });

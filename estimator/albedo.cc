@@ -47,7 +47,7 @@ void CheckFrames(const Model& white, const std::vector<AlbedoFrame>& frames) {
 // mean, and a row with a wrong factor would bias the env map.
 void SolveEnvs(const Model& model, const std::vector<AlbedoFrame>& frames, const std::vector<std::uint8_t>& fitted,
                const NonNegativeOptions& solver, std::vector<Eigen::MatrixXd>* env,
-               std::vector<NonNegativeReport>* reports) {
+               std::vector<NonNegativeReport>* reports, const std::function<bool()>& should_stop) {
   env->assign(frames.size(), Eigen::MatrixXd());
   reports->assign(frames.size(), NonNegativeReport());
   for (size_t k = 0; k < frames.size(); ++k) {
@@ -56,6 +56,7 @@ void SolveEnvs(const Model& model, const std::vector<AlbedoFrame>& frames, const
       if (valid.empty()) valid.assign(fitted.size(), 1);
       for (size_t i = 0; i < valid.size(); ++i) valid[i] = valid[i] && fitted[i];
     }
+    if (should_stop && should_stop()) throw AlbedoCancelled();
     const SolveStatus status = EstimateNonNegative(model, frames[k].y, valid, solver, &(*env)[k], &(*reports)[k]);
     if (!status.ok()) throw NumericalError(fmt::format("albedo: env solve of frame {} failed: {}", k, status.message));
   }
@@ -119,6 +120,10 @@ std::vector<std::string> AlbedoOptions::Check(int kept_pixels) const {
     errors.push_back(fmt::format("relaxation must be in [1, 3], got {}", relaxation));
   if (!(min_relative_shading >= 0 && min_relative_shading < 1))
     errors.push_back(fmt::format("min_relative_shading must be in [0, 1), got {}", min_relative_shading));
+  if (initial.size() != 0 && initial.size() != kept_pixels)
+    errors.push_back(fmt::format("initial albedo has {} entries for {} kept pixels", initial.size(), kept_pixels));
+  else if (initial.size() != 0 && (!initial.allFinite() || initial.minCoeff() < 0))
+    errors.push_back("initial albedo must be finite and >= 0");
   for (int i : scale.patch)
     if (i < 0 || i >= kept_pixels) {
       errors.push_back(fmt::format("reference patch pixel {} is not a kept pixel index (0..{})", i, kept_pixels - 1));
@@ -191,14 +196,19 @@ AlbedoResult EstimateAlbedo(const Model& white, const std::vector<AlbedoFrame>& 
 
   // Start from a uniform albedo at the convention's value: (a) then gives
   // the white model's estimate divided by it (the problem is homogeneous).
+  // A given start goes through the convention (over every pixel: which
+  // ones are fitted is known after the first shading) and the clamp.
   Eigen::VectorXd rho = Eigen::VectorXd::Constant(pixels, o.scale.albedo);
+  if (o.initial.size() != 0 && o.initial.maxCoeff() > 0)
+    rho = ApplyScaleConvention(o.initial, std::vector<std::uint8_t>(static_cast<size_t>(pixels), 1), o).albedo;
   result.fitted.assign(static_cast<size_t>(pixels), 0);  // known after the first shading
   double white_norm = 0;
   for (int t = 0; t < o.iterations; ++t) {
     // (a) env maps for the current albedo.
+    if (o.should_stop && o.should_stop()) throw AlbedoCancelled();
     const Model scaled = WithPixelAlbedo(white, rho);
     SolveEnvs(scaled, frames, t == 0 ? std::vector<std::uint8_t>() : result.fitted, o.solver, &result.env,
-              &result.env_reports);
+              &result.env_reports, o.should_stop);
     if (t == 0)
       for (const Eigen::MatrixXd& x : result.env) white_norm += o.scale.albedo * x.norm();
     // (b) closed-form albedo per pixel with the white rows' shading.
@@ -258,8 +268,9 @@ AlbedoResult EstimateAlbedo(const Model& white, const std::vector<AlbedoFrame>& 
     }
   }
   // Final (a): the env maps and the model of the albedo returned.
+  if (o.should_stop && o.should_stop()) throw AlbedoCancelled();
   result.model = WithPixelAlbedo(white, rho);
-  SolveEnvs(result.model, frames, result.fitted, o.solver, &result.env, &result.env_reports);
+  SolveEnvs(result.model, frames, result.fitted, o.solver, &result.env, &result.env_reports, o.should_stop);
   double final_norm = 0;
   for (const Eigen::MatrixXd& x : result.env) final_norm += x.norm();
   result.env_gain = white_norm > 0 ? final_norm / white_norm : 1;
@@ -270,6 +281,27 @@ AlbedoResult EstimateAlbedo(const Model& white, const std::vector<AlbedoFrame>& 
   }
   result.albedo = std::move(rho);
   return result;
+}
+
+double RelativeResidual(const Model& model, const std::vector<AlbedoFrame>& frames,
+                        const std::vector<Eigen::MatrixXd>& env) {
+  if (env.size() != frames.size() || model.transport.A.empty())
+    throw std::invalid_argument(fmt::format("RelativeResidual: {} env maps for {} frames", env.size(), frames.size()));
+  CheckFrames(model, frames);
+  const Eigen::MatrixXf& a = model.transport.A[0];
+  double r = 0, y = 0;
+  for (size_t k = 0; k < frames.size(); ++k) {
+    if (env[k].rows() != a.cols() || env[k].cols() != frames[k].y.cols())
+      throw std::invalid_argument(fmt::format("RelativeResidual: env map {} is {}x{}, the model needs {}x{}", k,
+                                              env[k].rows(), env[k].cols(), a.cols(), frames[k].y.cols()));
+    const Eigen::MatrixXd shading = (a * env[k].cast<float>()).cast<double>();
+    for (Eigen::Index i = 0; i < shading.rows(); ++i) {
+      if (!Valid(frames[k], static_cast<int>(i))) continue;
+      r += (frames[k].y.row(i).cast<double>() - shading.row(i)).squaredNorm();
+      y += frames[k].y.row(i).cast<double>().squaredNorm();
+    }
+  }
+  return y > 0 ? r / y : 0;
 }
 
 Eigen::VectorXd RowAlbedoRatio(const Model& white, const Model& truth) {

@@ -26,6 +26,8 @@
 #pragma once
 
 #include <cstdint>
+#include <functional>
+#include <stdexcept>
 #include <string>
 #include <vector>
 
@@ -62,6 +64,14 @@ struct AlbedoOptions {
   double min_lighting_diversity = 0.02;
   AlbedoScale scale;
   NonNegativeOptions solver;
+  // Where the alternation starts: a previous estimate [kept_pixels] (a
+  // refresh from a good start needs one or two updates); empty = uniform at
+  // scale.albedo. Finite, >= 0; put through the convention and the clamp.
+  Eigen::VectorXd initial;
+  // Polled before every refactor and env solve; true ends the estimate
+  // with AlbedoCancelled (a daemon stopping; the longest wait is one
+  // refactor). Empty = never.
+  std::function<bool()> should_stop;
   // Every violation (empty = fine); `kept_pixels` bounds the patch indices.
   std::vector<std::string> Check(int kept_pixels) const;
 };
@@ -93,6 +103,11 @@ struct AlbedoResult {
   bool similar_lightings = false;      // lighting_diversity < options.min_lighting_diversity
 };
 
+// EstimateAlbedo stopped by AlbedoOptions::should_stop.
+struct AlbedoCancelled : std::runtime_error {
+  AlbedoCancelled() : std::runtime_error("albedo estimate cancelled") {}
+};
+
 // The measure of how different the frames' lightings are, applied to the
 // model's shading s_k = A x_k of the first env solve (the white rows, any
 // uniform albedo): sqrt(lambda_2 / lambda_1) of the K x K Gram matrix of the
@@ -113,6 +128,14 @@ double LightingDiversity(const std::vector<Eigen::VectorXd>& shadings);
 // system cannot be factored or an env solve fails (naming the frame).
 AlbedoResult EstimateAlbedo(const Model& white, const std::vector<AlbedoFrame>& frames,
                             const AlbedoOptions& options = {});
+
+// How well `model` explains the frames with their env maps `env` (per
+// frame [kept_texels x C]): sum over frames and valid pixels of
+// |y_ik - A_i x_k|^2 over the sum of |y_ik|^2 (0 when the frames are 0). An
+// albedo refresh is kept only if it lowers this on the frames it was fitted
+// to. Throws std::invalid_argument on shapes that do not fit.
+double RelativeResidual(const Model& model, const std::vector<AlbedoFrame>& frames,
+                        const std::vector<Eigen::MatrixXd>& env);
 
 // `model` with row i of A scaled by albedo[i] (kept pixels) and every
 // channel system formed and factored anew at the model's lambdas, exactly as

@@ -26,6 +26,13 @@ Eigen::MatrixXf GatherKeptPixels(const Transport& transport, const ModelFrame& f
 // Kept-pixel values scattered back to a full model image (others 0).
 Eigen::MatrixXf ScatterKeptPixels(const Transport& transport, const Eigen::MatrixXf& kept);
 
+// A per-pixel albedo [kept_pixels] as an EXR in model-image space (channel
+// Y, 0 where the model keeps no pixel; a mask channel from `fitted`, 1 =
+// fitted from frames) with `attributes`, and its PNG preview next to it
+// (FILE.png, auto-exposed). Throws like WriteEnvExr.
+void WriteAlbedoImage(const std::string& path, const Transport& transport, const Eigen::VectorXd& albedo,
+                      const std::vector<std::uint8_t>& fitted, const std::map<std::string, std::string>& attributes);
+
 // Header attributes for output maps: conventions version, kind, lambdas,
 // scene hash, env size.
 std::map<std::string, std::string> MapAttributes(const Model& model, const std::string& kind);

@@ -532,4 +532,11 @@ std::vector<std::string> SceneInputFiles(const std::string& path) {
   return files;
 }
 
+std::vector<std::string> NonWhiteSurfaces(const Scene& scene) {
+  std::vector<std::string> names;
+  for (const Mesh& m : scene.surfaces)
+    if (m.albedo.texture || !(m.albedo.constant.array() == 1.0f).all()) names.push_back(m.name);
+  return names;
+}
+
 }  // namespace umbra

@@ -69,6 +69,11 @@ namespace umbra {
 // the bytes of every file it names in order of appearance. Throws ConfigError.
 Scene LoadScene(const std::string& path);
 
+// The names of the scene's surfaces whose albedo is not 1 (a texture, or a
+// constant other than 1 in any channel): a model of an albedo estimate
+// (`umbra albedo`, the daemon's refresh) must be built with none.
+std::vector<std::string> NonWhiteSurfaces(const Scene& scene);
+
 // The scene file followed by every file it names (meshes, textures, mask) in
 // order of appearance, as paths resolved against the scene file's directory:
 // what the hash covers and what a reload should watch. Loads the scene to

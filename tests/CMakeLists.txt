@@ -107,6 +107,10 @@ umbra_test(report_test SRCS cli/report/report_test.cc DEPS umbra_cli GTest::gmoc
 umbra_test(report_spec_test SRCS cli/report/spec_test.cc DEPS umbra_cli GTest::gmock)
 umbra_test(albedo_test SRCS estimator/albedo_test.cc DEPS umbra_estimator)
 umbra_test(albedo_cli_test SRCS cli/albedo_cli_test.cc DEPS umbra_cli GTest::gmock LABEL integration)
+# umbrad's albedo refresh on a looped recording of three skies (daemon/pipeline/albedo_refresh.h).
+umbra_test(albedo_refresh_test SRCS daemon/albedo_refresh_test.cc DEPS umbra_cli umbra_daemon GTest::gmock
+  LABEL integration TIMEOUT 600)
+add_dependencies(albedo_refresh_test umbrad umbrad-main)
 umbra_test(report_plots_test SRCS cli/report/plots_test.cc DEPS umbra_cli)
 umbra_test(report_summary_test SRCS cli/report/summary_test.cc DEPS umbra_cli GTest::gmock)
 # The Debian package (cmake/packaging.cmake): checks the .deb that scripts/make_deb.sh

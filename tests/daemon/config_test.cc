@@ -623,6 +623,35 @@ TEST_F(Config, NearFieldKeysRoundTripAndAreChecked) {
   EXPECT_THROW(Load(camera + "    near_field: {environment_scale: 0}\n"), ConfigError);
 }
 
+TEST_F(Config, AlbedoRefreshKeysRoundTripAndAreChecked) {
+  const std::string camera = "cameras:\n  - name: a\n    source: /dev/null\n    scene: s.yaml\n";
+  const CameraConfig defaults = Load(camera).cameras[0];
+  EXPECT_FALSE(defaults.albedo.refresh);
+  EXPECT_EQ(defaults.albedo.frames, 4);
+  const DaemonConfig on = Load(camera + "    albedo: {refresh: true, frames: 6, sample_every_s: 30, quiet_frames: 50, "
+                                        "min_diversity: 0.1, every_s: 7200, iterations: 4, mean_albedo: 0.4, "
+                                        "min_improvement: 0.05}\n");
+  for (const CameraConfig& d : {on.cameras[0], LoadDaemonConfig(Write(DescribeConfig(on), "albedo.yaml")).cameras[0]}) {
+    EXPECT_TRUE(d.albedo.refresh);
+    EXPECT_EQ(d.albedo.frames, 6);
+    EXPECT_EQ(d.albedo.sample_every_s, 30);
+    EXPECT_EQ(d.albedo.quiet_frames, 50);
+    EXPECT_EQ(d.albedo.min_diversity, 0.1);
+    EXPECT_EQ(d.albedo.every_s, 7200);
+    EXPECT_EQ(d.albedo.iterations, 4);
+    EXPECT_EQ(d.albedo.mean_albedo, 0.4);
+    EXPECT_EQ(d.albedo.min_improvement, 0.05);
+  }
+  for (const char* bad : {"{frames: 1}", "{sample_every_s: 0}", "{quiet_frames: 0}", "{min_diversity: 1.5}",
+                          "{every_s: -1}", "{iterations: 0}", "{mean_albedo: 0}", "{mean_albedo: 1.2}",
+                          "{min_improvement: 1}", "{refresh: yes_please}", "{period: 3}"})
+    EXPECT_THROW(Load(camera + "    albedo: " + bad + "\n"), ConfigError) << bad;
+  // The refresh scales a white scene's model: a model alone is refused, naming the key.
+  const ConfigError no_scene =
+      ErrorOf("cameras:\n  - name: a\n    source: /dev/null\n    model: m.model\n    albedo: {refresh: true}\n");
+  EXPECT_EQ(no_scene.key(), "cameras[0].albedo.refresh") << no_scene.what();
+}
+
 TEST_F(Config, CoarseScaleKeysReachTheCameraAndRoundTrip) {
   const DaemonConfig c = Load("cameras:\n  - name: a\n    scene: s.yaml\n    source: r\n"
                               "    detection: {smoothing_deg: 3, coarse_smoothing_deg: 15, coarse_revealed: true}\n"

@@ -117,6 +117,58 @@ TEST(Albedo, OverRelaxationReachesTheSameAnswerInFewerUpdates) {
   EXPECT_THROW(EstimateAlbedo(white, frames, o), std::invalid_argument);
 }
 
+// A refresh starts from the last estimate: from the truth the first update
+// barely moves it, where the uniform start needs many updates.
+TEST(Albedo, StartsFromAGivenAlbedo) {
+  const Model white = WhiteModel();
+  const Eigen::VectorXd rho = TrueAlbedo(white.kept_pixels());
+  const std::vector<AlbedoFrame> frames = Frames(white, rho, Lightings(3, white.kept_texels()));
+  AlbedoOptions o = Exact();
+  o.scale.albedo = rho.mean();
+  o.iterations = 1;
+  const AlbedoResult uniform = EstimateAlbedo(white, frames, o);
+  o.initial = 3.0 * rho;  // any scale: the convention rescales the start
+  const AlbedoResult warm = EstimateAlbedo(white, frames, o);
+  EXPECT_LT(warm.changes.front(), 1e-3);
+  EXPECT_GT(uniform.changes.front(), 0.1);
+  EXPECT_LT(((warm.albedo - rho).array() / rho.array()).abs().maxCoeff(), 1e-3);
+  o.initial = Eigen::VectorXd::Ones(3);
+  EXPECT_THROW(EstimateAlbedo(white, frames, o), std::invalid_argument);
+  o.initial = -rho;
+  EXPECT_THROW(EstimateAlbedo(white, frames, o), std::invalid_argument);
+}
+
+TEST(Albedo, ShouldStopCancelsBetweenSteps) {
+  const Model white = WhiteModel();
+  const Eigen::VectorXd rho = TrueAlbedo(white.kept_pixels());
+  const std::vector<AlbedoFrame> frames = Frames(white, rho, Lightings(3, white.kept_texels()));
+  AlbedoOptions o = Exact();
+  int polls = 0;
+  o.should_stop = [&polls] { return ++polls > 5; };
+  EXPECT_THROW(EstimateAlbedo(white, frames, o), AlbedoCancelled);
+  EXPECT_EQ(polls, 6);  // stopped at the first poll that said so
+}
+
+// The refresh keeps a new albedo only if the frames' residual drops: 0 for
+// the model that made them, larger for the white one.
+TEST(Albedo, RelativeResidualMeasuresTheFit) {
+  const Model white = WhiteModel();
+  const Eigen::VectorXd rho = TrueAlbedo(white.kept_pixels());
+  const std::vector<Eigen::VectorXd> x = Lightings(3, white.kept_texels());
+  const std::vector<AlbedoFrame> frames = Frames(white, rho, x);
+  const Model truth = WithPixelAlbedo(white, rho);
+  std::vector<Eigen::MatrixXd> env;
+  for (const Eigen::VectorXd& xk : x) env.push_back(xk);
+  EXPECT_LT(RelativeResidual(truth, frames, env), 1e-10);
+  std::vector<Eigen::MatrixXd> white_env(frames.size());
+  NonNegativeReport report;
+  for (size_t k = 0; k < frames.size(); ++k)
+    ASSERT_TRUE(EstimateNonNegative(white, frames[k].y, {}, Exact().solver, &white_env[k], &report).ok());
+  EXPECT_GT(RelativeResidual(white, frames, white_env), 1e-3);
+  env.pop_back();
+  EXPECT_THROW(RelativeResidual(truth, frames, env), std::invalid_argument);
+}
+
 TEST(Albedo, ScaleConventionFixesMeanOrReferencePatch) {
   const Model white = WhiteModel();
   const Eigen::VectorXd rho = TrueAlbedo(white.kept_pixels());
