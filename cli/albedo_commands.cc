@@ -5,6 +5,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <memory>
+#include <optional>
 #include <sstream>
 #include <stdexcept>
 #include <string>
@@ -16,6 +17,7 @@
 
 #include "cli/command_support.h"
 #include "estimator/albedo.h"
+#include "estimator/conventions.h"
 #include "io/exr_io.h"
 #include "io/image_io.h"
 #include "io/model_file.h"
@@ -33,33 +35,45 @@ struct AlbedoCommandOptions {
   std::string model;
   std::vector<std::string> frames;
   std::string output, model_out, env_out, truth_model, truth_out;
+  std::string truth_white;  // evaluation: the direct white model the true factor is formed with (default: `model`)
+  std::string truth_env_model;  // evaluation: the true-albedo model the sky comparison is against (default: truth_model)
+  std::vector<std::string> truth_env;  // evaluation: each frame's HDRI (radiance), resampled to the model's env
   std::string reference_patch;  // "U0,V0,U1,V1,ALBEDO"
   bool allow_non_white = false;
   AlbedoOptions albedo;
 };
 
-// The model must have been built with albedo 1 everywhere: its rows are then
-// the white transport the alternation scales. The scene it names is loaded to
-// check; a scene that is gone or changed since the build can only be warned about.
-void CheckWhiteScene(const Model& model, bool allow_non_white) {
+// The model must have been built with one grey albedo on every surface:
+// white (1), or a grey m with bounces, whose rows then carry bounce light
+// from surroundings of albedo m (docs/ALBEDO.md). The alternation scales
+// those rows. The scene the model names is loaded to check; a scene that is
+// gone or changed since the build can only be warned about.
+void CheckUniformScene(const Model& model, bool allow_non_white) {
   Scene scene;
   try {
     scene = LoadScene(model.scene_source);
   } catch (const std::exception& e) {
-    Log()->warn("cannot check that the model was built with white albedo: its scene '{}' does not load ({})",
+    Log()->warn("cannot check that the model was built with one uniform albedo: its scene '{}' does not load ({})",
                 model.scene_source, e.what());
     return;
   }
   if (scene.hash != model.scene_hash)
     Log()->warn("scene '{}' changed since the model was built (hash {} -> {}): its albedo is checked as it is now",
                 model.scene_source, model.scene_hash, scene.hash);
-  const std::vector<std::string> not_white = NonWhiteSurfaces(scene);
-  if (not_white.empty()) return;
+  float value = 1;
+  const std::vector<std::string> bad = NonUniformAlbedoSurfaces(scene, &value);
+  if (bad.empty()) {
+    if (value != 1.0f)
+      Log()->info("model built with a uniform albedo {:g}: its bounce light comes from surroundings of that albedo; "
+                  "the estimate is the factor on each row, scaled by the convention",
+                  value);
+    return;
+  }
   std::string names;
-  for (const std::string& n : not_white) names += (names.empty() ? "" : ", ") + n;
+  for (const std::string& n : bad) names += (names.empty() ? "" : ", ") + n;
   const std::string message = fmt::format(
-      "model '{}' was not built with white albedo: surfaces {} of '{}' have albedo other than 1, so the "
-      "estimate would be relative to those values (set `albedo: 1` on every surface and rebuild{})",
+      "model '{}' was not built with one uniform albedo: surfaces {} of '{}' break it, so the estimate would be "
+      "relative to those values (set `albedo: 1` on every surface, or one grey value with bounces, and rebuild{})",
       model.scene_source, names, model.scene_source, allow_non_white ? "" : ", or pass --allow-non-white");
   if (!allow_non_white) throw std::runtime_error(message);
   Log()->warn("{}", message);
@@ -107,19 +121,42 @@ void WriteAlbedo(const std::string& path, const Model& white, const AlbedoResult
 // Channel mean of a [texels x C] env estimate.
 Eigen::VectorXd Grey(const Eigen::MatrixXd& x) { return x.rowwise().mean(); }
 
+// The HDRI at `path` at the model's env resolution, luminance at the kept texels.
+Eigen::VectorXd TrueEnvAtKeptTexels(const Transport& t, const std::string& path) {
+  const Eigen::MatrixXd rgb = EnvImageToKept(t, LoadHdriAsEnv(path, t.grid.height, t.grid.width));
+  if (rgb.cols() != 3) return rgb.rowwise().mean();
+  return kLuminanceR * rgb.col(0) + kLuminanceG * rgb.col(1) + kLuminanceB * rgb.col(2);
+}
+
 // The evaluation against a model of the true scene (same geometry and seed):
-// albedo error after the scale fit, and env maps against the true model's.
-void CompareWithTruth(const std::string& truth_path, const std::string& truth_out, const Model& white, const std::vector<AlbedoFrame>& frames,
+// albedo error after the scale fit, and env maps against the true model's
+// and (with --truth-env) against the true skies. The true factor is
+// RowAlbedoRatio(truth_white, truth): the input model's own rows unless
+// --truth-white names the direct white model (for an input model whose rows
+// are not white and direct, e.g. grey with a bounce pass). Comparisons that
+// need the same kept texels are left out when the two models' differ.
+void CompareWithTruth(const AlbedoCommandOptions& o, const Model& white, const std::vector<AlbedoFrame>& frames,
                       const AlbedoResult& r, const NonNegativeOptions& solver) {
-  const Model truth = LoadModel(truth_path);
-  const Eigen::VectorXd true_albedo = RowAlbedoRatio(white, truth);
+  const Model truth = LoadModel(o.truth_model);
+  const Eigen::VectorXd true_albedo =
+      o.truth_white.empty() ? RowAlbedoRatio(white, truth) : RowAlbedoRatio(LoadModel(o.truth_white), truth);
+  if (true_albedo.size() != r.albedo.size())
+    throw std::runtime_error(fmt::format("--truth-model keeps {} pixels, the model {}", true_albedo.size(),
+                                         r.albedo.size()));
+  const bool same_texels = truth.transport.kept_texels == white.transport.kept_texels;
+  std::optional<Model> env_truth_model;
+  if (!o.truth_env_model.empty()) env_truth_model = LoadModel(o.truth_env_model);
+  const Model* env_truth = env_truth_model ? &*env_truth_model : &truth;
   const double albedo_error = RelativeRmsAfterScale(r.albedo, true_albedo, r.fitted);
   const Eigen::VectorXd uniform = Eigen::VectorXd::Ones(true_albedo.size());
   const double uniform_error = RelativeRmsAfterScale(uniform, true_albedo, r.fitted);
   std::printf("truth %s: albedo relative RMS after the scale fit %.4f (a uniform albedo: %.4f) over %d fitted pixels\n",
-              truth_path.c_str(), albedo_error, uniform_error,
+              o.truth_model.c_str(), albedo_error, uniform_error,
               static_cast<int>(std::count(r.fitted.begin(), r.fitted.end(), 1)));
-  double worst = 0, worst_white = 0;
+  if (!same_texels)
+    std::printf("  (the true model keeps %zu texels, the model %zu: no oracle and no map-to-map comparison)\n",
+                truth.transport.kept_texels.size(), white.transport.kept_texels.size());
+  double worst = 0, worst_white = 0, worst_ratio = 0, worst_white_ratio = 0;
   // The oracle: step (b) once with the true model's env maps, the best the
   // per-pixel fit can do when the lightings are right (what is left is model
   // error: interreflections, the env map's resolution, noise).
@@ -130,36 +167,57 @@ void CompareWithTruth(const std::string& truth_path, const std::string& truth_ou
     if (!EstimateNonNegative(truth, frames[k].y, frames[k].valid, solver, &x_true, &report).ok() ||
         !EstimateNonNegative(white, frames[k].y, frames[k].valid, solver, &x_white, &report).ok())
       throw std::runtime_error(fmt::format("frame {}: the comparison solve failed", k));
-    const Eigen::MatrixXd shading = (white.transport.A[0] * x_true.cast<float>()).cast<double>();
-    for (Eigen::Index i = 0; i < num.size(); ++i)
-      if (frames[k].valid.empty() || frames[k].valid[static_cast<size_t>(i)]) {
-        num[i] += frames[k].y.row(i).cast<double>().dot(shading.row(i));
-        den[i] += shading.row(i).squaredNorm();
-      }
-    const double e = RelativeRmsAfterScale(Grey(r.env[k]), Grey(x_true), {});
-    const double e_white = RelativeRmsAfterScale(Grey(x_white), Grey(x_true), {});
-    worst = std::max(worst, e);
-    worst_white = std::max(worst_white, e_white);
-    std::printf("  frame %zu: env relative RMSE after the scale fit against the true-albedo model %.4f "
-                "(white model: %.4f)\n",
-                k, e, e_white);
+    if (same_texels) {
+      const Eigen::MatrixXd shading = (white.transport.A[0] * x_true.cast<float>()).cast<double>();
+      for (Eigen::Index i = 0; i < num.size(); ++i)
+        if (frames[k].valid.empty() || frames[k].valid[static_cast<size_t>(i)]) {
+          num[i] += frames[k].y.row(i).cast<double>().dot(shading.row(i));
+          den[i] += shading.row(i).squaredNorm();
+        }
+      const double e = RelativeRmsAfterScale(Grey(r.env[k]), Grey(x_true), {});
+      const double e_white = RelativeRmsAfterScale(Grey(x_white), Grey(x_true), {});
+      worst = std::max(worst, e);
+      worst_white = std::max(worst_white, e_white);
+      std::printf("  frame %zu: env relative RMSE after the scale fit against the true-albedo model %.4f "
+                  "(white model: %.4f)\n",
+                  k, e, e_white);
+    }
+    if (!o.truth_env.empty()) {
+      // Against the sky itself: the estimate's error over the true-albedo model's.
+      Eigen::MatrixXd x_sky_model = x_true;
+      if (env_truth != &truth &&
+          !EstimateNonNegative(*env_truth, frames[k].y, frames[k].valid, solver, &x_sky_model, &report).ok())
+        throw std::runtime_error(fmt::format("frame {}: the --truth-env-model solve failed", k));
+      const double s_est = RelativeRmsAfterScale(Grey(r.env[k]), TrueEnvAtKeptTexels(white.transport, o.truth_env[k]), {});
+      const double s_true =
+          RelativeRmsAfterScale(Grey(x_sky_model), TrueEnvAtKeptTexels(env_truth->transport, o.truth_env[k]), {});
+      const double s_white = RelativeRmsAfterScale(Grey(x_white), TrueEnvAtKeptTexels(white.transport, o.truth_env[k]), {});
+      worst_ratio = std::max(worst_ratio, s_est / s_true);
+      worst_white_ratio = std::max(worst_white_ratio, s_white / s_true);
+      std::printf("  frame %zu: env relative RMSE against the true sky '%s' %.4f (true-albedo model %.4f, input model "
+                  "with its own albedo %.4f): %.3f x the true-albedo model's\n",
+                  k, o.truth_env[k].c_str(), s_est, s_true, s_white, s_est / s_true);
+    }
   }
-  const Eigen::VectorXd oracle = num.cwiseQuotient(den.cwiseMax(1e-300));
-  const double oracle_error = RelativeRmsAfterScale(oracle, true_albedo, r.fitted);
+  const double oracle_error =
+      same_texels ? RelativeRmsAfterScale(num.cwiseQuotient(den.cwiseMax(1e-300)), true_albedo, r.fitted) : -1;
   std::printf("truth summary: albedo_rel_rms %.4f uniform_rel_rms %.4f oracle_rel_rms %.4f env_rel_rmse_max %.4f "
               "white_env_rel_rmse_max %.4f\n",
               albedo_error, uniform_error, oracle_error, worst, worst_white);
-  if (!truth_out.empty()) {
+  if (!o.truth_env.empty())
+    std::printf("truth sky summary: env_vs_sky_ratio_max %.4f white_env_vs_sky_ratio_max %.4f\n", worst_ratio,
+                worst_white_ratio);
+  if (!o.truth_out.empty()) {
     AlbedoResult t = r;
     t.albedo = true_albedo;
-    WriteAlbedo(truth_out, white, t, {{"kind", "true albedo factor (row sums of the true model / the white model)"}});
-    std::printf("wrote %s: the true albedo factor\n", truth_out.c_str());
+    WriteAlbedo(o.truth_out, white, t, {{"kind", "true albedo factor (row sums of the true model / the white model)"}});
+    std::printf("wrote %s: the true albedo factor\n", o.truth_out.c_str());
   }
 }
 
 int RunAlbedo(const AlbedoCommandOptions& o) {
   const Model white = LoadModel(o.model);
-  CheckWhiteScene(white, o.allow_non_white);
+  CheckUniformScene(white, o.allow_non_white);
   AlbedoOptions options = o.albedo;
   if (!o.reference_patch.empty()) ParseReferencePatch(o.reference_patch, white.transport, &options.scale);
   std::vector<AlbedoFrame> frames;
@@ -232,7 +290,11 @@ int RunAlbedo(const AlbedoCommandOptions& o) {
     }
     std::printf("wrote %zu env maps to %s\n", r.env.size(), o.env_out.c_str());
   }
-  if (!o.truth_model.empty()) CompareWithTruth(o.truth_model, o.truth_out, white, frames, r, options.solver);
+  if (!o.truth_env.empty() && o.truth_env.size() != frames.size())
+    throw std::runtime_error(fmt::format("--truth-env: {} HDRIs for {} frames (one per frame, in order)",
+                                         o.truth_env.size(), frames.size()));
+  if (!o.truth_model.empty())
+    CompareWithTruth(o, white, frames, r, options.solver);
   return 0;
 }
 
@@ -248,7 +310,7 @@ void AddAlbedoCommands(CLI::App& app, std::function<int()>& run) {
       ->required();
   a->add_option("--model-out", o->model_out, "also write the model with A's rows scaled by the albedo");
   a->add_option("--env-out", o->env_out, "also write each frame's env map (DIR/env_K.exr)");
-  a->add_option("--iterations", o->albedo.iterations, "albedo updates (default 3)")->check(CLI::PositiveNumber);
+  a->add_option("--iterations", o->albedo.iterations, "at most this many albedo updates (default 30; --tolerance stops earlier)")->check(CLI::PositiveNumber);
   a->add_option("--tolerance", o->albedo.tolerance, "stop earlier when the relative change of the albedo is below this")
       ->check(CLI::Range(0.0, 1.0));
   a->add_option("--mean-albedo", o->albedo.scale.albedo, "scale convention: mean albedo of the fitted pixels")
@@ -263,6 +325,18 @@ void AddAlbedoCommands(CLI::App& app, std::function<int()>& run) {
   a->add_option("--truth-model", o->truth_model,
                 "evaluate against a model built from the true scene (same geometry and seed)");
   a->add_option("--truth-out", o->truth_out, "with --truth-model: also write the true albedo factor as an EXR");
+  a->add_option("--truth-white", o->truth_white,
+                "with --truth-model: the direct white model to form the true factor with (default: the model)")
+      ->needs("--truth-model")
+      ->check(CLI::ExistingFile);
+  a->add_option("--truth-env-model", o->truth_env_model,
+                "with --truth-env: the true-albedo model the sky comparison is against (default: --truth-model)")
+      ->needs("--truth-model")
+      ->check(CLI::ExistingFile);
+  a->add_option("--truth-env", o->truth_env,
+                "with --truth-model: each frame's HDRI, in order: env maps compared with the true sky too")
+      ->needs("--truth-model")
+      ->check(CLI::ExistingFile);
   a->add_flag("--allow-non-white", o->allow_non_white, "warn instead of refusing a model not built with albedo 1");
   a->callback([o, &run] { run = [o] { return RunAlbedo(*o); }; });
 }

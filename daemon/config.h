@@ -139,15 +139,15 @@
 //                                 #   reference's absolute estimate. Experimental, off by default
 //                                 #   (docs/NEAR_FIELD.md: what it does not meet yet)
 //     albedo: {refresh: false, frames: 4, sample_every_s: 600, quiet_frames: 25, min_diversity: 0.05,
-//              every_s: 21600, iterations: 2, mean_albedo: 0.5, min_improvement: 0.01}
+//              every_s: 21600, iterations: 30, mean_albedo: 0.5, min_improvement: 0.01}
 //                                 # the albedo refresh (daemon/pipeline/albedo_refresh.h, docs/ALBEDO.md):
-//                                 #   needs `scene:` built with albedo 1 on every surface. Event-free
+//                                 #   needs `scene:` with one uniform grey albedo on every surface. Event-free
 //                                 #   frames (no event open or blob in the last quiet_frames >= 1 frames),
 //                                 #   one per sample_every_s > 0 of the source's time, go into a ring of
 //                                 #   frames >= 2 kept as different in lighting as it can be; once its
 //                                 #   lighting diversity reaches min_diversity in [0, 1] and every_s > 0
 //                                 #   (wall clock) passed since the last refresh, a low-priority thread
-//                                 #   runs `umbra albedo`'s alternation (iterations >= 1, the mean albedo
+//                                 #   runs `umbra albedo`'s alternation (at most iterations >= 1 updates, the mean albedo
 //                                 #   convention mean_albedo in (0, 1]) from the current albedo; the
 //                                 #   result is kept if the ring's relative residual drops by at least
 //                                 #   min_improvement in [0, 1), saved as NAME/albedo/albedo.model, and
@@ -258,7 +258,7 @@ struct AlbedoRefreshOptions {
   int quiet_frames = 25;          // no event open and no blob this many frames before a sample or the swap, >= 1
   double min_diversity = 0.05;    // the ring's LightingDiversity before a refresh, [0, 1]
   double every_s = 21600;         // wall-clock time between refreshes, > 0 (remembered across restarts)
-  int iterations = 2;             // albedo updates per refresh, >= 1
+  int iterations = 30;            // at most this many albedo updates per refresh (a change below 1e-3 stops it), >= 1
   double mean_albedo = 0.5;       // the scale convention, (0, 1]
   double min_improvement = 0.01;  // the relative residual must drop by this fraction, [0, 1)
   std::vector<std::string> Check() const;  // every violation; empty = fine

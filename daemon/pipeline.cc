@@ -83,13 +83,14 @@ Model LoadOrBuildModel(const CameraConfig& camera, const std::string& state_dir,
   }
   const Scene scene = LoadScene(camera.scene);
   if (camera.albedo.refresh) {
-    const std::vector<std::string> not_white = NonWhiteSurfaces(scene);
-    if (!not_white.empty()) {
+    const std::vector<std::string> bad = NonUniformAlbedoSurfaces(scene);
+    if (!bad.empty()) {
       std::string names;
-      for (const std::string& n : not_white) names += (names.empty() ? "" : ", ") + n;
+      for (const std::string& n : bad) names += (names.empty() ? "" : ", ") + n;
       throw std::runtime_error(fmt::format(
-          "albedo.refresh needs a scene with albedo 1 on every surface (the refresh estimates it), but surfaces "
-          "{} of '{}' have other albedo: set `albedo: 1` on them or turn the refresh off",
+          "albedo.refresh needs a scene with one uniform albedo on every surface (1, or one grey value with "
+          "bounces; the refresh estimates the rest), but surfaces {} of '{}' break it: set `albedo: 1` on every "
+          "surface or turn the refresh off",
           names, camera.scene));
     }
     const std::string refreshed = AlbedoRefresher::ModelPath(state_dir);

@@ -13,7 +13,7 @@
 //       s_ik = a_i . x_k (the white row, over every frame channel), a ridge
 //       of weight mu towards the current mean m, then the scale convention
 //       and the clamp to [min_albedo, max_albedo],
-// for a fixed number of albedo updates (default 3) or until the relative
+// for at most a number of albedo updates (default 30) or until the relative
 // change ||rho_t - rho_{t-1}|| / ||rho_{t-1}|| drops below the tolerance,
 // and ends with one more (a) so the env maps belong to the final albedo.
 //
@@ -47,7 +47,11 @@ struct AlbedoScale {
 };
 
 struct AlbedoOptions {
-  int iterations = 3;        // albedo updates (b), >= 1; each follows an env solve (a)
+  // Albedo updates (b), >= 1; each follows an env solve (a). The alternation
+  // converges linearly (each change about 0.9 of the last on the evaluation
+  // scene), and both the albedo and the env maps kept improving until the
+  // tolerance stopped it (docs/ALBEDO.md): so the count is a cap.
+  int iterations = 30;
   double tolerance = 1e-3;   // stop earlier when the relative change of rho is below this
   // mu = prior_weight * mean over fitted pixels of sum_k |s_ik|^2: the ridge
   // towards the mean, which keeps weakly lit pixels near it. >= 0.

@@ -532,11 +532,25 @@ std::vector<std::string> SceneInputFiles(const std::string& path) {
   return files;
 }
 
-std::vector<std::string> NonWhiteSurfaces(const Scene& scene) {
-  std::vector<std::string> names;
-  for (const Mesh& m : scene.surfaces)
-    if (m.albedo.texture || !(m.albedo.constant.array() == 1.0f).all()) names.push_back(m.name);
-  return names;
+std::vector<std::string> NonUniformAlbedoSurfaces(const Scene& scene, float* value) {
+  std::vector<std::string> bad;
+  std::vector<const Mesh*> grey;
+  for (const Mesh& m : scene.surfaces) {
+    const Eigen::Vector3f& c = m.albedo.constant;
+    if (m.albedo.texture)
+      bad.push_back(m.name + " (a texture)");
+    else if (!(c[0] == c[1] && c[1] == c[2]))
+      bad.push_back(m.name + " (colour)");
+    else
+      grey.push_back(&m);
+  }
+  const bool same = std::all_of(grey.begin(), grey.end(), [&](const Mesh* m) {
+    return m->albedo.constant[0] == grey.front()->albedo.constant[0];
+  });
+  if (!same)
+    for (const Mesh* m : grey) bad.push_back(fmt::format("{} ({:g})", m->name, m->albedo.constant[0]));
+  if (bad.empty() && value) *value = grey.empty() ? 1.0f : grey.front()->albedo.constant[0];
+  return bad;
 }
 
 }  // namespace umbra

@@ -69,10 +69,14 @@ namespace umbra {
 // the bytes of every file it names in order of appearance. Throws ConfigError.
 Scene LoadScene(const std::string& path);
 
-// The names of the scene's surfaces whose albedo is not 1 (a texture, or a
-// constant other than 1 in any channel): a model of an albedo estimate
-// (`umbra albedo`, the daemon's refresh) must be built with none.
-std::vector<std::string> NonWhiteSurfaces(const Scene& scene);
+// Empty when every surface of the scene has the same grey constant albedo
+// (then *value, if given, is it); else the surfaces that break that, each as
+// "NAME (a texture)", "NAME (colour)" or "NAME (0.6)" (the grey constants
+// are all listed when they differ). An albedo estimate (`umbra albedo`, the
+// daemon's refresh) scales the rows of a model built so: white (1), or one
+// grey m with bounces, whose bounce light then comes from surroundings of
+// albedo m.
+std::vector<std::string> NonUniformAlbedoSurfaces(const Scene& scene, float* value = nullptr);
 
 // The scene file followed by every file it names (meshes, textures, mask) in
 // order of appearance, as paths resolved against the scene file's directory:

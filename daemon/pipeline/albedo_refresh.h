@@ -103,7 +103,7 @@ std::string AlbedoRefreshJson(const AlbedoRefreshReport& r);
 
 class AlbedoRefresher : public EventSink {
  public:
-  // `inner` gets every call first. `white_model`: the camera's white-albedo
+  // `inner` gets every call first. `white_model`: the camera's uniform-albedo
   // model file; `state_dir` the camera's (albedo/ goes under it); `swap` is
   // called from the pipeline's thread, once, when a refreshed model is saved
   // and the camera is quiet: the camera should restart on it.

@@ -3,7 +3,8 @@
 // texture, path-traced with 4 bounces under three HDRIs with independent
 // seeds, against a model built from the white twin. Checks the outputs, that
 // the estimate beats a uniform albedo against the true scene's model, and the
-// refusals (one frame, a model not built with white albedo) and the warning
+// refusals (one frame, a model not built with one uniform albedo), a grey
+// model with a bounce pass, and the warning
 // for lightings that are too similar.
 #include <cstdio>
 #include <filesystem>
@@ -109,7 +110,7 @@ TEST_F(AlbedoCli, EstimatesTheAlbedoBetterThanAUniformOneAndWritesAUsableModel) 
                            (dir_ / "true.model").string()});
   const auto [code, text] = UmbraCaptured(args);
   ASSERT_EQ(code, 0) << text;
-  EXPECT_THAT(text, HasSubstr("3 albedo updates"));
+  EXPECT_THAT(text, HasSubstr("albedo updates (stopped: change below 1.0e-03)"));
   EXPECT_THAT(text, Not(HasSubstr("too similar")));
   const double error = Field(text, "albedo_rel_rms"), uniform = Field(text, "uniform_rel_rms");
   ASSERT_GT(error, 0) << text;
@@ -118,7 +119,7 @@ TEST_F(AlbedoCli, EstimatesTheAlbedoBetterThanAUniformOneAndWritesAUsableModel) 
               Field(text, "oracle_rel_rms"));
   // The texture's patches and stripe: a uniform albedo is far off; the
   // estimate must remove most of that (figures in docs/ALBEDO.md).
-  EXPECT_LT(error, 0.5 * uniform) << text;  // measured: 0.092 against 0.273
+  EXPECT_LT(error, 0.5 * uniform) << text;  // measured: 0.077 against 0.273
 
   const EnvImage albedo = ReadExr(out.string());
   ASSERT_EQ(albedo.width, 32);
@@ -152,6 +153,29 @@ TEST_F(AlbedoCli, EstimatesTheAlbedoBetterThanAUniformOneAndWritesAUsableModel) 
   EXPECT_EQ(estimate_code, 0) << estimate_text;
 }
 
+// One grey albedo with a bounce pass: the rows carry bounce light from
+// surroundings of that albedo, which the white direct rows lack.
+TEST_F(AlbedoCli, TakesAUniformGreyModelWithABouncePass) {
+  std::string scene = testing::ReadText(dir_ / "white.yaml");
+  scene = std::regex_replace(scene, std::regex("albedo: 1\n"), "albedo: 0.5\n");
+  scene = std::regex_replace(scene, std::regex("bounces: 0"), "bounces: 1");
+  std::ofstream(dir_ / "grey.yaml") << scene;
+  const auto [build_code, build_text] =
+      UmbraCaptured({"build", (dir_ / "grey.yaml").string(), "-o", (dir_ / "grey.model").string(), "-q"});
+  ASSERT_EQ(build_code, 0) << build_text;
+  std::vector<std::string> args = {"albedo", (dir_ / "grey.model").string()};
+  args.insert(args.end(), frames_.begin(), frames_.end());
+  args.insert(args.end(), {"-o", (dir_ / "grey.exr").string(), "--truth-model", (dir_ / "true.model").string(),
+                           "--truth-white", (dir_ / "white.model").string()});
+  const auto [code, text] = UmbraCaptured(args);
+  ASSERT_EQ(code, 0) << text;
+  EXPECT_THAT(text, HasSubstr("uniform albedo 0.5"));
+  const double error = Field(text, "albedo_rel_rms"), uniform = Field(text, "uniform_rel_rms");
+  ASSERT_GT(error, 0) << text;
+  std::printf("grey model with a bounce pass: albedo relative RMS %.4f, uniform albedo %.4f\n", error, uniform);
+  EXPECT_LT(error, 0.5 * uniform) << text;
+}
+
 TEST_F(AlbedoCli, RefusesOneFrame) {
   const auto [code, text] =
       UmbraCaptured({"albedo", (dir_ / "white.model").string(), frames_[0], "-o", (dir_ / "one.exr").string()});
@@ -160,12 +184,12 @@ TEST_F(AlbedoCli, RefusesOneFrame) {
   EXPECT_FALSE(fs::exists(dir_ / "one.exr"));
 }
 
-TEST_F(AlbedoCli, RefusesAModelNotBuiltWithWhiteAlbedo) {
+TEST_F(AlbedoCli, RefusesAModelWithoutOneUniformAlbedo) {
   const auto [code, text] = UmbraCaptured({"albedo", (dir_ / "true.model").string(), frames_[0], frames_[1], "-o",
                                            (dir_ / "nonwhite.exr").string()});
   EXPECT_EQ(code, 1);
-  EXPECT_THAT(text, HasSubstr("not built with white albedo"));
-  EXPECT_THAT(text, HasSubstr("bunny, ground"));
+  EXPECT_THAT(text, HasSubstr("not built with one uniform albedo"));
+  EXPECT_THAT(text, HasSubstr("surfaces ground (a texture) of"));
 }
 
 TEST_F(AlbedoCli, WarnsWhenTheLightingsAreTheSame) {

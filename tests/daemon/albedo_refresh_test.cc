@@ -305,8 +305,8 @@ TEST_F(AlbedoRefreshDaemon, ASceneThatIsNotWhiteIsRefusedNamingItsSurfaces) {
   const std::string text = testing::ReadText(log);
   EXPECT_NE(rc, 0) << text;
   EXPECT_NE(rc, -1) << text;
-  EXPECT_THAT(text, HasSubstr("albedo.refresh needs a scene with albedo 1 on every surface"));
-  EXPECT_THAT(text, HasSubstr("bunny, ground"));
+  EXPECT_THAT(text, HasSubstr("albedo.refresh needs a scene with one uniform albedo on every surface"));
+  EXPECT_THAT(text, HasSubstr("surfaces ground (a texture) of"));
 }
 
 }  // namespace
