@@ -23,6 +23,7 @@
 
 #include "io/model_file.h"
 #include "tests/daemon/monitoring_test_support.h"
+#include "tests/support/albedo_scene.h"
 #include "tests/support/test_support.h"
 #include "tests/support/umbra_cli.h"
 
@@ -108,22 +109,7 @@ TEST(AlbedoRefreshJson, IsOneObjectWithNullsForWhatIsNotKnown) {
 
 // --------------------------------------------------------- umbrad end to end
 
-// The scene at a 64x64 camera and a 32x32 model, env 16x32 (as albedo_cli_test).
-std::string Scene(const fs::path& bunny, const fs::path& texture, bool white) {
-  const std::string bunny_albedo = white ? "1" : "0.6";
-  const std::string ground_albedo = white ? "1" : "{texture: " + texture.string() + ", encoding: linear}";
-  return "camera:\n  width: 64\n  height: 64\n  fx: 175.0\n  fy: 175.0\n  cx: 31.5\n  cy: 31.5\n"
-         "  R: [[1.0, 0.0, 0.0], [0.0, -0.64278761, -0.766044443], [0.0, 0.766044443, -0.64278761]]\n"
-         "  t: [0.0, 0.068944, 1.257850885]\n"
-         "model:\n  width: 32\n  height: 32\n  env: {height: 16, width: 32}\n  samples_per_pixel: 4\n"
-         "  samples_per_texel: 8\n  bounces: 0\n  seed: 1\n"
-         "surfaces:\n  - mesh: " + bunny.string() + "\n    name: bunny\n    albedo: " + bunny_albedo + "\n"
-         "  - plane: {center: [0, 0, 0], normal: [0, 0, 1], size: 1.6}\n    name: ground\n    albedo: " +
-         ground_albedo + "\n"
-         "regularization: {lambda_s: 1.0, lambda_r: 1.0e-2}\n"
-         "input: {encoding: linear, mono: true}\n";
-}
-
+// The scene is testing::SmallAlbedoScene.
 constexpr int kSkies = 3, kSeeds = 4, kBlock = 12;
 constexpr const char* kHdris[kSkies] = {"park", "sunset", "city"};
 constexpr const char* kExposures[kSkies] = {"0.5", "0.6", "0.5"};  // every frame below the clip level
@@ -141,8 +127,8 @@ class AlbedoRefreshDaemon : public ::testing::Test {
     if (bunny.empty()) return;
     dir_ = testing::ScratchDir("albedo_refresh");
     const fs::path texture = testing::SourceDir() / "scenes/eval/albedo/ground_albedo.png";
-    std::ofstream(dir_ / "white.yaml") << Scene(bunny, texture, true);
-    std::ofstream(dir_ / "true.yaml") << Scene(bunny, texture, false);
+    std::ofstream(dir_ / "white.yaml") << testing::SmallAlbedoScene(bunny, texture, true);
+    std::ofstream(dir_ / "true.yaml") << testing::SmallAlbedoScene(bunny, texture, false);
     for (const char* kind : {"white", "true"}) {
       const auto [code, text] = UmbraCaptured({"build", (dir_ / (std::string(kind) + ".yaml")).string(), "-o",
                                                (dir_ / (std::string(kind) + ".model")).string(), "-q"});
