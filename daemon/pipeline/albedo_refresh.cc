@@ -251,10 +251,8 @@ void AlbedoRefresher::StartJob() {
       r.accepted = r.residual_after <= (1 - o.min_improvement) * r.residual_before;
       if (r.accepted && !job->cancel.load()) {
         fs::create_directories(dir);
-        Model out = std::move(result.model);
-        // Never taken for the scene's own model by a build.
-        out.scene_hash = white.scene_hash + "+albedo";
-        SaveModel(out, model_path);
+        // The picture first, the model last: a failure before the model is
+        // written (a full disk) leaves the running model the current one.
         std::map<std::string, std::string> attributes = MapAttributes(white, "albedo");
         attributes["albedo_mean"] = fmt::format("{:.6g}", result.mean_albedo);
         attributes["albedo_convention"] = "mean over fitted pixels";
@@ -262,6 +260,10 @@ void AlbedoRefresher::StartJob() {
         attributes["albedo_frames"] = std::to_string(job->frames.size());
         WriteAlbedoImage((fs::path(dir) / "albedo.exr").string(), white.transport, result.albedo, result.fitted,
                          attributes);
+        Model out = std::move(result.model);
+        // Never taken for the scene's own model by a build.
+        out.scene_hash = white.scene_hash + "+albedo";
+        SaveModel(out, model_path);
       }
     } catch (const AlbedoCancelled&) {
       r.error = "cancelled: the camera stopped";
