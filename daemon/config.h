@@ -147,8 +147,9 @@
 //                                 #   frames >= 2 kept as different in lighting as it can be; once its
 //                                 #   lighting diversity reaches min_diversity in [0, 1] and every_s > 0
 //                                 #   (wall clock) passed since the last refresh, a low-priority thread
-//                                 #   runs `umbra albedo`'s alternation (at most iterations >= 1 updates, the mean albedo
-//                                 #   convention mean_albedo in (0, 1]) from the current albedo; the
+//                                 #   runs `umbra albedo`'s alternation (at most iterations >= 1
+//                                 #   updates, the mean albedo convention mean_albedo in (0, 1]) from
+//                                 #   the current albedo; the
 //                                 #   result is kept if the ring's relative residual drops by at least
 //                                 #   min_improvement in [0, 1), saved as NAME/albedo/albedo.model, and
 //                                 #   the camera restarts on it once no event is open
