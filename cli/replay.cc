@@ -122,6 +122,11 @@ CameraConfig ResolveCamera(const ReplayOptions& o) {
   c.source = o.recording;
   c.realtime = o.realtime;
   c.loop = false;
+  if (c.albedo.refresh) {
+    // A replay judges one model; umbrad's refreshed one is not this run's to make or load.
+    Log()->info("camera '{}': albedo.refresh is umbrad's; the replay uses the configured model as it is", c.name);
+    c.albedo.refresh = false;
+  }
   if (o.fps > 0) c.fps = o.fps;
   if (!o.filter.empty()) {
     if (!ParseFilterKind(o.filter, &c.filter.kind))
