@@ -69,8 +69,7 @@ void CheckUniformScene(const Model& model, bool allow_non_white) {
                   value);
     return;
   }
-  std::string names;
-  for (const std::string& n : bad) names += (names.empty() ? "" : ", ") + n;
+  const std::string names = fmt::format("{}", fmt::join(bad, ", "));
   const std::string message = fmt::format(
       "model '{}' was not built with one uniform albedo: surfaces {} of '{}' break it, so the estimate would be "
       "relative to those values (set `albedo: 1` on every surface, or one grey value with bounces, and rebuild{})",

@@ -85,8 +85,7 @@ Model LoadOrBuildModel(const CameraConfig& camera, const std::string& state_dir,
   if (camera.albedo.refresh) {
     const std::vector<std::string> bad = NonUniformAlbedoSurfaces(scene);
     if (!bad.empty()) {
-      std::string names;
-      for (const std::string& n : bad) names += (names.empty() ? "" : ", ") + n;
+      const std::string names = fmt::format("{}", fmt::join(bad, ", "));
       throw std::runtime_error(fmt::format(
           "albedo.refresh needs a scene with one uniform albedo on every surface (1, or one grey value with "
           "bounces; the refresh estimates the rest), but surfaces {} of '{}' break it: set `albedo: 1` on every "

@@ -16,17 +16,16 @@ void WriteAlbedoImage(const std::string& path, const Transport& t, const Eigen::
                       const std::vector<std::uint8_t>& fitted, const std::map<std::string, std::string>& attributes) {
   EnvImage image = EnvImage::Zeros(t.image_height, t.image_width, 1);
   image.mask.assign(static_cast<size_t>(t.image_width) * t.image_height, 0);
-  Eigen::MatrixXf values = Eigen::MatrixXf::Zero(static_cast<Eigen::Index>(image.mask.size()), 1);
   for (size_t i = 0; i < t.kept_pixels.size(); ++i) {
     const int p = t.kept_pixels[i];
     image.data[static_cast<size_t>(p)] = static_cast<float>(albedo[static_cast<Eigen::Index>(i)]);
-    values(p, 0) = image.data[static_cast<size_t>(p)];
     image.mask[static_cast<size_t>(p)] = i < fitted.size() ? fitted[i] : 0;
   }
   WriteEnvExr(path, image, attributes);
   const int scale = std::max(1, 256 / std::max(t.image_width, t.image_height));
   std::filesystem::path preview(path);
   preview.replace_extension(".png");
+  const Eigen::Map<const Eigen::MatrixXf> values(image.data.data(), static_cast<Eigen::Index>(image.data.size()), 1);
   WriteModelImagePng(preview.string(), values, t.image_width, t.image_height, image.mask, PreviewKind::kAbsolute,
                      scale);
 }

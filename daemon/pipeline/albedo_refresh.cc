@@ -17,6 +17,7 @@
 #include <spdlog/spdlog.h>
 
 #include "daemon/logging.h"
+#include "daemon/outputs.h"
 #include "io/model_file.h"
 #include "io/model_images.h"
 
@@ -30,7 +31,7 @@ std::shared_ptr<spdlog::logger> Log() { return DaemonLogger(); }
 
 // ------------------------------------------------------------------ sampler
 
-bool RefreshSampler::Observe(long /*index*/, double timestamp_s, bool busy) {
+bool RefreshSampler::Observe(double timestamp_s, bool busy) {
   quiet_run_ = busy ? 0 : quiet_run_ + 1;
   // A source that starts over (a looped recording) moves time back: measure from there.
   if (have_sample_ && timestamp_s < last_sample_s_) have_sample_ = false;
@@ -79,26 +80,15 @@ bool LightingRing::Offer(AlbedoFrame frame, Eigen::VectorXd shading, long index)
 std::string AlbedoRefreshJson(const AlbedoRefreshReport& r) {
   std::string frames;
   for (long f : r.frames) frames += (frames.empty() ? "" : ",") + std::to_string(f);
-  std::string error;
-  for (char ch : r.error) {
-    if (ch == '"' || ch == '\\') error += '\\';
-    if (static_cast<unsigned char>(ch) < 0x20) continue;
-    error += ch;
-  }
-  auto num = [](double x) { return std::isfinite(x) ? fmt::format("{:.9g}", x) : std::string("null"); };
   return fmt::format(
-      "{{\"wall_time\": {}, \"frames\": [{}], \"diversity\": {}, \"residual_before\": {}, \"residual_after\": {}, "
+      "{{\"wall_time\": {:.3f}, \"frames\": [{}], \"diversity\": {}, \"residual_before\": {}, \"residual_after\": {}, "
       "\"accepted\": {}, \"iterations\": {}, \"mean_albedo\": {}, \"seconds\": {}, \"error\": {}}}",
-      fmt::format("{:.3f}", r.wall_time), frames, num(r.diversity), num(r.residual_before), num(r.residual_after),
-      r.accepted ? "true" : "false", r.iterations, num(r.mean_albedo), num(r.seconds),
-      r.error.empty() ? std::string("null") : "\"" + error + "\"");
+      r.wall_time, frames, JsonNumber(r.diversity), JsonNumber(r.residual_before), JsonNumber(r.residual_after),
+      r.accepted ? "true" : "false", r.iterations, JsonNumber(r.mean_albedo), JsonNumber(r.seconds),
+      r.error.empty() ? std::string("null") : JsonString(r.error));
 }
 
 namespace {
-
-double WallNow() {
-  return std::chrono::duration<double>(std::chrono::system_clock::now().time_since_epoch()).count();
-}
 
 // The wall_time of refresh.jsonl's last line; 0 if there is none.
 double LastRefreshWallTime(const std::string& path) {
@@ -140,6 +130,7 @@ AlbedoRefresher::AlbedoRefresher(const CameraConfig& camera, std::string white_m
       camera_name_(camera.name),
       white_model_(std::move(white_model)),
       dir_(Dir(state_dir)),
+      model_path_(ModelPath(state_dir)),
       inner_(inner),
       swap_(std::move(swap)),
       sampler_(camera.albedo.quiet_frames, camera.albedo.sample_every_s),
@@ -157,7 +148,7 @@ void AlbedoRefresher::OnFrame(const FrameResult& result, const PipelineView& vie
   const bool busy = result.kind != FrameResult::Kind::kSolved || view.events_open || view.camera_moved ||
                     !result.events.empty() || result.blobs > 0 || result.unexplained || result.camera_moved ||
                     result.rebaselined;
-  const bool take = sampler_.Observe(result.index, result.timestamp_s, busy);
+  const bool take = sampler_.Observe(result.timestamp_s, busy);
   if (job_ && job_->done.load()) Finish();
   if (pending_swap_ && !swapped_ && sampler_.quiet()) {
     swapped_ = true;
@@ -167,7 +158,7 @@ void AlbedoRefresher::OnFrame(const FrameResult& result, const PipelineView& vie
   if (swapped_) return;  // a restart is asked for: nothing more to collect here
   if (take && view.image && view.model) Sample(result, view);
   if (!job_ && ring_.size() >= options_.frames && ring_.diversity() >= options_.min_diversity &&
-      (last_refresh_wall_ == 0 || WallNow() - last_refresh_wall_ >= options_.every_s))
+      (last_refresh_wall_ == 0 || NowUnix() - last_refresh_wall_ >= options_.every_s))
     StartJob();
 }
 
@@ -200,12 +191,12 @@ void AlbedoRefresher::StartJob() {
   job->indices = ring_.indices();
   job->diversity = ring_.diversity();
   job_ = job;
-  last_refresh_wall_ = WallNow();  // a failed job is not retried before every_s either
+  last_refresh_wall_ = NowUnix();  // a failed job is not retried before every_s either
   Log()->info("camera '{}': albedo refresh started on {} frames (lighting diversity {:.3g}), at low priority",
               camera_name_, job->frames.size(), job->diversity);
   const AlbedoRefreshOptions o = options_;
-  const std::string white_path = white_model_, dir = dir_;
-  thread_ = std::thread([job, o, white_path, dir] {
+  const std::string white_path = white_model_, dir = dir_, model_path = model_path_;
+  thread_ = std::thread([job, o, white_path, dir, model_path] {
     // The lowest CPU priority for this thread alone (Linux: a thread's nice value is its own).
     setpriority(PRIO_PROCESS, static_cast<id_t>(syscall(SYS_gettid)), 19);
     const auto start = std::chrono::steady_clock::now();
@@ -214,7 +205,6 @@ void AlbedoRefresher::StartJob() {
     r.diversity = job->diversity;
     try {
       const Model white = LoadModel(white_path, /*derive_compact=*/false);
-      const std::string model_path = (fs::path(dir) / "albedo.model").string();
       AlbedoOptions options;
       options.iterations = o.iterations;
       options.scale.albedo = o.mean_albedo;
@@ -273,7 +263,7 @@ void AlbedoRefresher::StartJob() {
       r.accepted = false;
     }
     r.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-    r.wall_time = WallNow();
+    r.wall_time = NowUnix();
     try {
       fs::create_directories(dir);
       std::ofstream log((fs::path(dir) / "refresh.jsonl").string(), std::ios::app);
@@ -305,7 +295,7 @@ void AlbedoRefresher::Finish() {
   Log()->info("camera '{}': albedo refreshed from {} frames in {:.1f} s ({} updates, mean albedo {:.3g}): the ring's "
               "relative residual {:.4g} -> {:.4g}; '{}' written, restarting the camera on it once no event is open",
               camera_name_, r.frames.size(), r.seconds, r.iterations, r.mean_albedo, r.residual_before,
-              r.residual_after, ModelPath(fs::path(dir_).parent_path().string()));
+              r.residual_after, model_path_);
   pending_swap_ = true;
 }
 

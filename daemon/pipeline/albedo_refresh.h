@@ -52,7 +52,7 @@ class RefreshSampler {
   // or starting or ending, a blob, an unexplained change, a camera move, a
   // reference or failed frame). True when this frame is to be sampled; the
   // caller then calls Sampled() if it took it.
-  bool Observe(long index, double timestamp_s, bool busy);
+  bool Observe(double timestamp_s, bool busy);
   void Sampled(double timestamp_s);
   // The last quiet_frames frames (this one included) were all quiet.
   bool quiet() const { return quiet_run_ >= quiet_frames_; }
@@ -128,7 +128,7 @@ class AlbedoRefresher : public EventSink {
   void Finish();
 
   AlbedoRefreshOptions options_;
-  std::string camera_name_, white_model_, dir_;
+  std::string camera_name_, white_model_, dir_, model_path_;
   EventSink* inner_;
   std::function<void()> swap_;
   RefreshSampler sampler_;

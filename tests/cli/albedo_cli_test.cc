@@ -160,6 +160,16 @@ TEST_F(AlbedoCli, TakesAUniformGreyModelWithABouncePass) {
   EXPECT_LT(error, 0.5 * uniform) << text;
 }
 
+TEST_F(AlbedoCli, RefusesTruthSkiesThatDoNotMatchTheFrames) {
+  std::vector<std::string> args = {"albedo", (dir_ / "white.model").string()};
+  args.insert(args.end(), frames_.begin(), frames_.end());
+  args.insert(args.end(), {"-o", (dir_ / "skies.exr").string(), "--iterations", "1", "--truth-model",
+                           (dir_ / "true.model").string(), "--truth-env", hdris_[0].string()});
+  const auto [code, text] = UmbraCaptured(args);
+  EXPECT_EQ(code, 1) << text;
+  EXPECT_THAT(text, HasSubstr("--truth-env: 1 HDRIs for 3 frames (one per frame, in order)"));
+}
+
 TEST_F(AlbedoCli, RefusesOneFrame) {
   const auto [code, text] =
       UmbraCaptured({"albedo", (dir_ / "white.model").string(), frames_[0], "-o", (dir_ / "one.exr").string()});

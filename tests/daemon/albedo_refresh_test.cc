@@ -42,7 +42,7 @@ TEST(RefreshSampler, SamplesOnlyAfterQuietFramesAndAtTheInterval) {
   double t = 0;
   auto observe = [&](bool busy) {
     t += 0.1;
-    return s.Observe(0, t, busy);
+    return s.Observe(t, busy);
   };
   EXPECT_FALSE(observe(false));
   EXPECT_FALSE(observe(false));
@@ -62,10 +62,10 @@ TEST(RefreshSampler, SamplesOnlyAfterQuietFramesAndAtTheInterval) {
 
 TEST(RefreshSampler, ASourceThatStartsOverIsMeasuredFromThere) {
   RefreshSampler s(1, 10.0);
-  ASSERT_TRUE(s.Observe(0, 50.0, false));
+  ASSERT_TRUE(s.Observe(50.0, false));
   s.Sampled(50.0);
-  EXPECT_FALSE(s.Observe(1, 55.0, false));
-  EXPECT_TRUE(s.Observe(2, 0.0, false));  // time went back: not 10 s of waiting from 50
+  EXPECT_FALSE(s.Observe(55.0, false));
+  EXPECT_TRUE(s.Observe(0.0, false));  // time went back: not 10 s of waiting from 50
 }
 
 // --------------------------------------------------------------- the ring
@@ -104,7 +104,7 @@ TEST(AlbedoRefreshJson, IsOneObjectWithNullsForWhatIsNotKnown) {
   EXPECT_EQ(AlbedoRefreshJson(r),
             "{\"wall_time\": 1.500, \"frames\": [3,9], \"diversity\": 0, \"residual_before\": 0.25, "
             "\"residual_after\": null, \"accepted\": false, \"iterations\": 0, \"mean_albedo\": 0, \"seconds\": 0, "
-            "\"error\": \"bad \\\"model\\\"\"}");
+            "\"error\": \"bad \\\"model\\\"\\n\"}");
 }
 
 // --------------------------------------------------------- umbrad end to end
