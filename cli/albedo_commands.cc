@@ -16,8 +16,10 @@
 #include <spdlog/spdlog.h>
 
 #include "cli/command_support.h"
+#include "cli/progress_printer.h"
 #include "estimator/albedo.h"
 #include "estimator/conventions.h"
+#include "estimator/transport.h"
 #include "io/exr_io.h"
 #include "io/image_io.h"
 #include "io/model_file.h"
@@ -40,6 +42,10 @@ struct AlbedoCommandOptions {
   std::vector<std::string> truth_env;  // evaluation: each frame's HDRI (radiance), resampled to the model's env
   std::string reference_patch;  // "U0,V0,U1,V1,ALBEDO"
   bool allow_non_white = false;
+  int rebuilds = 0;         // transport rebuilds with the estimated albedo on the bounce points
+  int rebuild_bounces = 2;  // bounces of those rebuilds when the model's scene has none
+  int rebuild_indirect_samples = 16;  // continuation paths per sub-pixel point in those rebuilds
+  bool quiet = false;
   AlbedoOptions albedo;
 };
 
@@ -134,15 +140,18 @@ Eigen::VectorXd TrueEnvAtKeptTexels(const Transport& t, const std::string& path)
 // --truth-white names the direct white model (for an input model whose rows
 // are not white and direct, e.g. grey with a bounce pass). Comparisons that
 // need the same kept texels are left out when the two models' differ.
-void CompareWithTruth(const AlbedoCommandOptions& o, const Model& white, const std::vector<AlbedoFrame>& frames,
-                      const AlbedoResult& r, const NonNegativeOptions& solver) {
+void CompareWithTruth(const AlbedoCommandOptions& o, const Model& white, const Model& base,
+                      const std::vector<AlbedoFrame>& frames, const AlbedoResult& r,
+                      const NonNegativeOptions& solver) {
   const Model truth = LoadModel(o.truth_model);
   const Eigen::VectorXd true_albedo =
       o.truth_white.empty() ? RowAlbedoRatio(white, truth) : RowAlbedoRatio(LoadModel(o.truth_white), truth);
   if (true_albedo.size() != r.albedo.size())
     throw std::runtime_error(fmt::format("--truth-model keeps {} pixels, the model {}", true_albedo.size(),
                                          r.albedo.size()));
-  const bool same_texels = truth.transport.kept_texels == white.transport.kept_texels;
+  // r.env is on base's texels (the input model's, or a rebuild's).
+  const bool same_texels = truth.transport.kept_texels == white.transport.kept_texels &&
+                           base.transport.kept_texels == white.transport.kept_texels;
   std::optional<Model> env_truth_model;
   if (!o.truth_env_model.empty()) env_truth_model = LoadModel(o.truth_env_model);
   const Model* env_truth = env_truth_model ? &*env_truth_model : &truth;
@@ -155,7 +164,7 @@ void CompareWithTruth(const AlbedoCommandOptions& o, const Model& white, const s
   if (!same_texels)
     std::printf("  (the true model keeps %zu texels, the model %zu: no oracle and no map-to-map comparison)\n",
                 truth.transport.kept_texels.size(), white.transport.kept_texels.size());
-  double worst = 0, worst_white = 0, worst_ratio = 0, worst_white_ratio = 0;
+  double worst = 0, worst_white = 0, worst_ratio = 0, worst_white_ratio = 0, worst_env_model = -1;
   // The oracle: step (b) once with the true model's env maps, the best the
   // per-pixel fit can do when the lightings are right (what is left is model
   // error: interreflections, the env map's resolution, noise).
@@ -187,7 +196,7 @@ void CompareWithTruth(const AlbedoCommandOptions& o, const Model& white, const s
       if (env_truth != &truth &&
           !EstimateNonNegative(*env_truth, frames[k].y, frames[k].valid, solver, &x_sky_model, &report).ok())
         throw std::runtime_error(fmt::format("frame {}: the --truth-env-model solve failed", k));
-      const double s_est = RelativeRmsAfterScale(Grey(r.env[k]), TrueEnvAtKeptTexels(white.transport, o.truth_env[k]), {});
+      const double s_est = RelativeRmsAfterScale(Grey(r.env[k]), TrueEnvAtKeptTexels(base.transport, o.truth_env[k]), {});
       const double s_true =
           RelativeRmsAfterScale(Grey(x_sky_model), TrueEnvAtKeptTexels(env_truth->transport, o.truth_env[k]), {});
       const double s_white = RelativeRmsAfterScale(Grey(x_white), TrueEnvAtKeptTexels(white.transport, o.truth_env[k]), {});
@@ -196,6 +205,14 @@ void CompareWithTruth(const AlbedoCommandOptions& o, const Model& white, const s
       std::printf("  frame %zu: env relative RMSE against the true sky '%s' %.4f (true-albedo model %.4f, input model "
                   "with its own albedo %.4f): %.3f x the true-albedo model's\n",
                   k, o.truth_env[k].c_str(), s_est, s_true, s_white, s_est / s_true);
+      // Map to map against the --truth-env-model's own estimate, when the
+      // texels agree (the rebuild against a true model with bounces).
+      if (env_truth != &truth && env_truth->transport.kept_texels == base.transport.kept_texels) {
+        const double e = RelativeRmsAfterScale(Grey(r.env[k]), Grey(x_sky_model), {});
+        worst_env_model = std::max(worst_env_model, e);
+        std::printf("  frame %zu: env relative RMSE after the scale fit against the --truth-env-model's map %.4f\n", k,
+                    e);
+      }
     }
   }
   const double oracle_error =
@@ -204,14 +221,50 @@ void CompareWithTruth(const AlbedoCommandOptions& o, const Model& white, const s
               "white_env_rel_rmse_max %.4f\n",
               albedo_error, uniform_error, oracle_error, worst, worst_white);
   if (!o.truth_env.empty())
-    std::printf("truth sky summary: env_vs_sky_ratio_max %.4f white_env_vs_sky_ratio_max %.4f\n", worst_ratio,
-                worst_white_ratio);
+    std::printf("truth sky summary: env_vs_sky_ratio_max %.4f white_env_vs_sky_ratio_max %.4f "
+                "env_vs_env_model_rel_rmse_max %.4f\n",
+                worst_ratio, worst_white_ratio, worst_env_model);
   if (!o.truth_out.empty()) {
     AlbedoResult t = r;
     t.albedo = true_albedo;
     WriteAlbedo(o.truth_out, white, t, {{"kind", "true albedo factor (row sums of the true model / the white model)"}});
     std::printf("wrote %s: the true albedo factor\n", o.truth_out.c_str());
   }
+}
+
+// One step of the outer loop (docs/ALBEDO.md, "Rebuilding the transport"):
+// the model's own scene, with the albedo estimate on every point a bounce
+// reaches (Scene::bounce_albedo) and at least one bounce, built anew. The
+// first hits keep the scene's uniform albedo, so the alternation goes on
+// scaling rows, which now carry the bounce light of the estimated
+// surroundings instead of uniform ones.
+Model RebuildWithAlbedo(const Model& input, const AlbedoResult& r, const AlbedoCommandOptions& o, int round,
+                        int* bounces) {
+  Scene scene = LoadScene(input.scene_source);
+  if (scene.hash != input.scene_hash)
+    throw std::runtime_error(fmt::format(
+        "--rebuilds: scene '{}' changed since model '{}' was built (hash {} -> {}): rebuild the model first",
+        input.scene_source, o.model, input.scene_hash, scene.hash));
+  if (scene.model.bounces == 0) scene.model.bounces = o.rebuild_bounces;
+  // The bounce term's own noise is a model error in every row that the
+  // per-pixel factor absorbs (4 paths: 5.3%, 16: 4.3%, docs/ALBEDO.md).
+  scene.model.indirect_samples = std::max(scene.model.indirect_samples, o.rebuild_indirect_samples);
+  *bounces = scene.model.bounces;
+  auto map = std::make_shared<PixelAlbedoMap>();
+  map->width = input.transport.image_width;
+  map->height = input.transport.image_height;
+  map->albedo.assign(static_cast<size_t>(map->width) * map->height, std::numeric_limits<float>::quiet_NaN());
+  for (size_t i = 0; i < input.transport.kept_pixels.size(); ++i)
+    if (r.fitted[i]) map->albedo[static_cast<size_t>(input.transport.kept_pixels[i])] = static_cast<float>(r.albedo[static_cast<Eigen::Index>(i)]);
+  scene.bounce_albedo = map;
+  Transport transport =
+      BuildTransport(scene, MakeProgressPrinter(fmt::format("rebuild {}/{}", round, o.rebuilds), "px", o.quiet));
+  if (transport.kept_pixels != input.transport.kept_pixels)
+    throw std::runtime_error(fmt::format("--rebuilds: the rebuilt transport of '{}' keeps {} pixels, the model {}",
+                                         input.scene_source, transport.kept_pixels.size(), input.kept_pixels()));
+  Model model = BuildModel(std::move(transport), scene);
+  model.scene_hash = input.scene_hash;
+  return model;
 }
 
 int RunAlbedo(const AlbedoCommandOptions& o) {
@@ -238,7 +291,24 @@ int RunAlbedo(const AlbedoCommandOptions& o) {
     frames.push_back(std::move(f));
   }
   const auto start = std::chrono::steady_clock::now();
-  const AlbedoResult r = EstimateAlbedo(white, frames, options);
+  AlbedoResult r = EstimateAlbedo(white, frames, options);
+  // `base`: the model whose rows the final albedo scales (the input, or the
+  // last rebuild).
+  std::optional<Model> rebuilt;
+  for (int round = 1; round <= o.rebuilds; ++round) {
+    const int updates = r.iterations;
+    const double mean = r.mean_albedo;
+    int bounces = 0;
+    rebuilt = RebuildWithAlbedo(white, r, o, round, &bounces);
+    options.initial = r.albedo;
+    const Eigen::VectorXd previous = r.albedo;
+    r = EstimateAlbedo(*rebuilt, frames, options);
+    std::printf("  rebuild %d/%d (%d bounces): after %d updates (mean %.4f), %d more; relative change of the "
+                "albedo %.3g\n",
+                round, o.rebuilds, bounces, updates, mean, r.iterations,
+                (r.albedo - previous).norm() / std::max(previous.norm(), 1e-300));
+  }
+  const Model& base = rebuilt ? *rebuilt : white;
   const double seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   if (r.similar_lightings)
     Log()->warn("the {} lightings are too similar to tell albedo from shading: lighting diversity {:.3g} "
@@ -256,7 +326,8 @@ int RunAlbedo(const AlbedoCommandOptions& o) {
       options.scale.patch.empty() ? "mean over fitted pixels" : "mean over the reference patch " + o.reference_patch;
   attributes["albedo_iterations"] = std::to_string(r.iterations);
   attributes["albedo_frames"] = std::to_string(frames.size());
-  WriteAlbedo(o.output, white, r, attributes);
+  attributes["albedo_rebuilds"] = std::to_string(o.rebuilds);
+  WriteAlbedo(o.output, base, r, attributes);
   std::string changes;
   for (double c : r.changes) changes += fmt::format("{}{:.2g}", changes.empty() ? "" : ", ", c);
   std::printf("wrote %s and %s (%zu frames, %.1f s)\n", o.output.c_str(), PreviewPathFor(o.output).c_str(),
@@ -283,7 +354,7 @@ int RunAlbedo(const AlbedoCommandOptions& o) {
     fs::create_directories(o.env_out);
     for (size_t k = 0; k < r.env.size(); ++k) {
       const std::string path = (fs::path(o.env_out) / fmt::format("env_{}.exr", k)).string();
-      const EnvImage map = KeptToEnvImage(white.transport, r.env[k]);
+      const EnvImage map = KeptToEnvImage(base.transport, r.env[k]);
       WriteEnvExr(path, map, MapAttributes(r.model, "absolute"));
       WriteEnvPreviewPng(PreviewPathFor(path), map, PreviewKind::kAbsolute);
     }
@@ -293,7 +364,7 @@ int RunAlbedo(const AlbedoCommandOptions& o) {
     throw std::runtime_error(fmt::format("--truth-env: {} HDRIs for {} frames (one per frame, in order)",
                                          o.truth_env.size(), frames.size()));
   if (!o.truth_model.empty())
-    CompareWithTruth(o, white, frames, r, options.solver);
+    CompareWithTruth(o, white, base, frames, r, options.solver);
   return 0;
 }
 
@@ -336,6 +407,17 @@ void AddAlbedoCommands(CLI::App& app, std::function<int()>& run) {
                 "with --truth-model: each frame's HDRI, in order: env maps compared with the true sky too")
       ->needs("--truth-model")
       ->check(CLI::ExistingFile);
+  a->add_option("--rebuilds", o->rebuilds,
+                "rebuild the transport this many times with the estimate as the albedo the bounces reach, "
+                "estimating again after each (default 0)")
+      ->check(CLI::Range(0, 5));
+  a->add_option("--rebuild-bounces", o->rebuild_bounces,
+                "bounces of the rebuilds when the model's scene has none (default 2)")
+      ->check(CLI::Range(1, 3));
+  a->add_option("--rebuild-indirect-samples", o->rebuild_indirect_samples,
+                "continuation paths per sub-pixel point in the rebuilds, at least (default 16)")
+      ->check(CLI::Range(1, 256));
+  a->add_flag("-q,--quiet", o->quiet, "no progress bar for the rebuilds");
   a->add_flag("--allow-non-white", o->allow_non_white, "warn instead of refusing a model not built with albedo 1");
   a->callback([o, &run] { run = [o] { return RunAlbedo(*o); }; });
 }

@@ -178,6 +178,11 @@ Eigen::MatrixXf RenderImage(const Scene& scene, const EnvironmentLight& env, con
     throw std::invalid_argument("render options: " + join(errors));
   const CameraModel& camera = scene.camera;
   if (const auto errors = camera.Check(); !errors.empty()) throw std::invalid_argument("camera: " + join(errors));
+  // A stand-in for the surfaces' albedo that only the transport builder
+  // knows how to use: rendering with it would not be the scene's image.
+  if (scene.bounce_albedo)
+    throw std::invalid_argument("scene '" + scene.source + "' carries a bounce albedo map: the path tracer renders "
+                                "the surfaces' own albedo only");
 
   const auto start = std::chrono::steady_clock::now();
   const EmbreeScene embree(scene.surfaces);

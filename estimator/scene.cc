@@ -218,6 +218,24 @@ std::vector<std::string> Scene::Check() const {
         break;
       }
   }
+  if (bounce_albedo) append(bounce_albedo->Check(model.width, model.height));
+  return errors;
+}
+
+std::vector<std::string> PixelAlbedoMap::Check(int model_width, int model_height) const {
+  std::vector<std::string> errors;
+  if (width != model_width || height != model_height ||
+      albedo.size() != static_cast<size_t>(width) * static_cast<size_t>(height)) {
+    errors.push_back("bounce albedo map is " + std::to_string(width) + "x" + std::to_string(height) + " with " +
+                     std::to_string(albedo.size()) + " values, the model image " + std::to_string(model_width) + "x" +
+                     std::to_string(model_height));
+    return errors;
+  }
+  // NaN = unknown; a known value must lie in [0, 1].
+  if (std::any_of(albedo.begin(), albedo.end(), [](float a) { return !std::isnan(a) && !(a >= 0.0f && a <= 1.0f); }))
+    errors.push_back("bounce albedo map has values outside [0, 1]");
+  if (std::all_of(albedo.begin(), albedo.end(), [](float a) { return std::isnan(a); }))
+    errors.push_back("bounce albedo map has no known pixel");
   return errors;
 }
 

@@ -117,6 +117,16 @@ struct InputOptions {
   std::vector<std::string> Check() const;
 };
 
+// A grey albedo as the camera sees it: one value per model-image pixel
+// (row-major, the model's width x height), NaN where unknown. `umbra albedo
+// --rebuilds` estimates one per pixel and rebuilds the transport with it as
+// the albedo of the surfaces a bounce reaches (docs/ALBEDO.md).
+struct PixelAlbedoMap {
+  int width = 0, height = 0;
+  std::vector<float> albedo;  // in [0, 1] or NaN
+  std::vector<std::string> Check(int model_width, int model_height) const;
+};
+
 struct Scene {
   CameraModel camera;
   ModelOptions model;
@@ -126,6 +136,15 @@ struct Scene {
   // Hash of the scene file and every file it names (io fills it), hex.
   std::string hash;
   std::string source;  // path of the scene file, for messages
+  // Set only by code, never by a scene file. When set, the transport builder
+  // takes the albedo of every surface point a bounce reaches from this map:
+  // the value of the model pixel the point projects to, when the camera
+  // sees the point there; else the mean of the known pixels on the point's
+  // surface (of all known pixels when none of its surface is known). The
+  // points the pixels see first keep their surface's albedo, so each row
+  // stays a surface albedo times a transport whose bounce light comes from
+  // surroundings of the mapped albedo. The path tracer refuses it.
+  std::shared_ptr<const PixelAlbedoMap> bounce_albedo;
   // True if every surface albedo is grey (or the camera is mono): one transport channel suffices.
   bool NeedsOneChannel() const;
   std::vector<std::string> Check() const;

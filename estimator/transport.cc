@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstring>
 #include <numeric>
+#include <optional>
 #include <stdexcept>
 
 #include <spdlog/spdlog.h>
@@ -79,6 +80,7 @@ class FastTracer {
     for (int r = 0; r < grid_.height; ++r)
       for (int c = 0; c < grid_.width; ++c)
         texel_geometry_[grid_.Index(r, c)] = transport_detail::MakeTexelGeometry(grid_, r, c);
+    if (scene.bounce_albedo) bounce_.emplace(embree_, camera_, *scene.bounce_albedo);
   }
 
   // Fills row `pixel` of every A[c]; see ReferenceTracer::TracePixel.
@@ -128,7 +130,8 @@ class FastTracer {
             const SurfaceHit hit = embree_.Intersect(current.origin, dir);
             ++*rays;
             if (!hit.hit) break;  // escaped: that light is the direct term's
-            const SurfacePoint next = transport_detail::MakePoint(embree_, grid_, hit, channels_, scene_.input.mono);
+            const SurfacePoint next = transport_detail::MakePoint(embree_, grid_, hit, channels_, scene_.input.mono,
+                                                                      bounce_ ? &*bounce_ : nullptr);
             IntegrateTexels(&next, 1, spt2, rng, scratch, rays);
             for (int texel = 0; texel < texels; ++texel) {
               const double integral = scratch->integral[texel];
@@ -255,6 +258,7 @@ class FastTracer {
   int channels_;
   double phi_step_;  // 2 pi / env width, as EnvGrid::DirectionUniform computes it
   std::vector<TexelGeometry> texel_geometry_;
+  std::optional<transport_detail::BounceAlbedoLookup> bounce_;  // with scene.bounce_albedo
 };
 
 }  // namespace

@@ -113,9 +113,54 @@ HorizonClass Classify(const TexelGeometry& g, int texel, const Eigen::Vector3d& 
   return HorizonClass::kStraddle;
 }
 
+BounceAlbedoLookup::BounceAlbedoLookup(const EmbreeScene& embree, const CameraModel& camera,
+                                       const PixelAlbedoMap& map)
+    : embree_(embree), camera_(camera), map_(map), eye_(camera.CenterInWorld()) {
+  const size_t surfaces = embree.meshes().size();
+  std::vector<double> sum(surfaces, 0.0);
+  std::vector<int> count(surfaces, 0);
+  double all_sum = 0;
+  int all_count = 0;
+  for (int v = 0; v < map.height; ++v)
+    for (int u = 0; u < map.width; ++u) {
+      const float a = map.albedo[static_cast<size_t>(v) * map.width + u];
+      if (std::isnan(a)) continue;
+      all_sum += a;
+      ++all_count;
+      const SurfaceHit hit = embree.Intersect(eye_, camera.RayDirectionInWorld(u, v));
+      if (!hit.hit) continue;
+      sum[static_cast<size_t>(hit.surface)] += a;
+      ++count[static_cast<size_t>(hit.surface)];
+    }
+  const float all_mean = all_count > 0 ? static_cast<float>(all_sum / all_count) : 0.5f;
+  surface_mean_.resize(surfaces);
+  for (size_t s = 0; s < surfaces; ++s)
+    surface_mean_[s] = count[s] > 0 ? static_cast<float>(sum[s] / count[s]) : all_mean;
+}
+
+float BounceAlbedoLookup::At(const SurfaceHit& hit) const {
+  const float fallback = surface_mean_[static_cast<size_t>(hit.surface)];
+  const Eigen::Vector3d to_eye = eye_ - hit.point;
+  const double distance = to_eye.norm();
+  if (!(distance > 0) || hit.normal.dot(to_eye) <= 0) return fallback;  // faces away (normal faces the ray)
+  double u, v;
+  if (!camera_.Project(hit.point, &u, &v)) return fallback;
+  const long col = std::lround(u), row = std::lround(v);
+  if (col < 0 || row < 0 || col >= map_.width || row >= map_.height) return fallback;
+  const float a = map_.albedo[static_cast<size_t>(row) * map_.width + static_cast<size_t>(col)];
+  if (std::isnan(a)) return fallback;
+  // Seen there only if the eye ray towards the point meets it first.
+  const SurfaceHit first = embree_.Intersect(eye_, -to_eye / distance);
+  if (!first.hit || first.surface != hit.surface || std::abs(first.distance - distance) > 1e-3 * distance)
+    return fallback;
+  return a;
+}
+
 SurfacePoint MakePoint(const EmbreeScene& embree, const EnvGrid& grid, const SurfaceHit& hit, int channels,
-                       bool mono) {
-  SurfacePoint p{embree.OffsetOrigin(hit), hit.normal, ChannelAlbedo(embree.AlbedoAt(hit), channels, mono)};
+                       bool mono, const BounceAlbedoLookup* bounce) {
+  const Eigen::Vector3f rho =
+      bounce ? Eigen::Vector3f::Constant(bounce->At(hit)) : ChannelAlbedo(embree.AlbedoAt(hit), channels, mono);
+  SurfacePoint p{embree.OffsetOrigin(hit), hit.normal, rho};
   int r, c;
   grid.TexelOf(hit.normal, &r, &c);
   p.texel_of_normal = grid.Index(r, c);

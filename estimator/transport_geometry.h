@@ -35,8 +35,32 @@ struct SurfacePoint {
 // mono camera) replicated.
 Eigen::Vector3f ChannelAlbedo(const Eigen::Vector3f& rgb, int channels, bool mono);
 
+// The albedo of the points a bounce reaches under Scene::bounce_albedo: the
+// value of the model pixel a point projects to when the camera sees the
+// point there (the eye ray through the projection meets it first, within
+// 1e-3 of the distance, and the point faces the camera); else the mean of
+// the known pixels whose centre ray meets the point's surface, or of all
+// known pixels. Built once per transport; At is thread-safe.
+class BounceAlbedoLookup {
+ public:
+  // `camera` at the model resolution; `map` passed Check.
+  BounceAlbedoLookup(const EmbreeScene& embree, const CameraModel& camera, const PixelAlbedoMap& map);
+  float At(const SurfaceHit& hit) const;
+  // The answer for a point of `surface` the camera does not see there.
+  float SurfaceMean(int surface) const { return surface_mean_[static_cast<size_t>(surface)]; }
+
+ private:
+  const EmbreeScene& embree_;
+  CameraModel camera_;
+  const PixelAlbedoMap& map_;
+  Eigen::Vector3d eye_;
+  std::vector<float> surface_mean_;
+};
+
+// `bounce`: when given, the point's albedo is its answer (grey) instead of
+// the surface's.
 SurfacePoint MakePoint(const EmbreeScene& embree, const EnvGrid& grid, const SurfaceHit& hit, int channels,
-                       bool mono);
+                       bool mono, const BounceAlbedoLookup* bounce = nullptr);
 
 // Cosine-weighted direction about n (Malley's method), u1, u2 in [0, 1).
 Eigen::Vector3d SampleCosine(const Eigen::Vector3d& n, double u1, double u2);

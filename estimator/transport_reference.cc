@@ -15,6 +15,7 @@ ReferenceTracer::ReferenceTracer(const Scene& scene, const EmbreeScene& embree, 
   texel_geometry_.resize(grid_.size());
   for (int r = 0; r < grid_.height; ++r)
     for (int c = 0; c < grid_.width; ++c) texel_geometry_[grid_.Index(r, c)] = MakeTexelGeometry(grid_, r, c);
+  if (scene.bounce_albedo) bounce_.emplace(embree_, camera_, *scene.bounce_albedo);
 }
 
 // Estimates, for each footprint point k, the integral over the texel of
@@ -128,7 +129,7 @@ PixelFate ReferenceTracer::TracePixel(int pixel, std::vector<PixelRows>* A, std:
           const SurfaceHit hit = embree_.Intersect(current.origin, dir);
           ++*rays;
           if (!hit.hit) break;  // escaped: that light is the direct term's
-          const SurfacePoint next = MakePoint(embree_, grid_, hit, channels_, scene_.input.mono);
+          const SurfacePoint next = MakePoint(embree_, grid_, hit, channels_, scene_.input.mono, bounce_ ? &*bounce_ : nullptr);
           for (int texel = 0; texel < grid_.size(); ++texel) {
             const int row = texel / grid_.width, col = texel % grid_.width;
             Stratified2D(spt2, rng, &strata);

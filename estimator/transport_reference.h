@@ -6,6 +6,7 @@
 #pragma once
 
 #include <cstdint>
+#include <optional>
 #include <vector>
 
 #include <Eigen/Core>
@@ -34,6 +35,7 @@ class ReferenceTracer {
   CameraModel camera_;
   int channels_;
   std::vector<TexelGeometry> texel_geometry_;
+  std::optional<BounceAlbedoLookup> bounce_;  // with scene.bounce_albedo
 };
 
 }  // namespace umbra::transport_detail

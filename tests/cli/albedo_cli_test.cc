@@ -4,7 +4,7 @@
 // seeds, against a model built from the white twin. Checks the outputs, that
 // the estimate beats a uniform albedo against the true scene's model, and the
 // refusals (one frame, a model not built with one uniform albedo), a grey
-// model with a bounce pass, and the warning
+// model with a bounce pass, the rebuild with the estimated albedo, and the warning
 // for lightings that are too similar.
 #include <cstdio>
 #include <filesystem>
@@ -158,6 +158,48 @@ TEST_F(AlbedoCli, TakesAUniformGreyModelWithABouncePass) {
   ASSERT_GT(error, 0) << text;
   std::printf("grey model with a bounce pass: albedo relative RMS %.4f, uniform albedo %.4f\n", error, uniform);
   EXPECT_LT(error, 0.5 * uniform) << text;
+}
+
+// The outer loop: the transport rebuilt with the estimate on the points the
+// bounces reach. On 4-bounce frames it must beat the direct white rows, and
+// the model it writes is the rebuilt one (a bounce pass, its own rows).
+TEST_F(AlbedoCli, RebuildsTheTransportWithTheEstimatedAlbedo) {
+  std::vector<std::string> args = {"albedo", (dir_ / "white.model").string()};
+  args.insert(args.end(), frames_.begin(), frames_.end());
+  args.insert(args.end(), {"--truth-model", (dir_ / "true.model").string(), "-q"});
+  std::vector<std::string> plain = args, rebuilt = args;
+  plain.insert(plain.end(), {"-o", (dir_ / "plain.exr").string()});
+  rebuilt.insert(rebuilt.end(), {"-o", (dir_ / "rebuilt.exr").string(), "--rebuilds", "1", "--model-out",
+                                 (dir_ / "rebuilt.model").string()});
+  const auto [plain_code, plain_text] = UmbraCaptured(plain);
+  ASSERT_EQ(plain_code, 0) << plain_text;
+  const auto [code, text] = UmbraCaptured(rebuilt);
+  ASSERT_EQ(code, 0) << text;
+  EXPECT_THAT(text, HasSubstr("rebuild 1/1 (2 bounces)"));
+  const double error = Field(text, "albedo_rel_rms"), plain_error = Field(plain_text, "albedo_rel_rms");
+  ASSERT_GT(error, 0) << text;
+  ASSERT_GT(plain_error, 0) << plain_text;
+  std::printf("albedo relative RMS: direct white rows %.4f, one rebuild %.4f\n", plain_error, error);
+  EXPECT_LT(error, 0.9 * plain_error) << text;
+  const Model white = LoadModel((dir_ / "white.model").string());
+  const Model model = LoadModel((dir_ / "rebuilt.model").string());
+  EXPECT_TRUE(model.transport.stats.bounce_pass);
+  EXPECT_EQ(model.transport.kept_pixels, white.transport.kept_pixels);
+  EXPECT_EQ(model.scene_hash, white.scene_hash + "+albedo");
+
+  // A scene edited since the build would be rebuilt as it is now: refused.
+  fs::copy_file(dir_ / "white.yaml", dir_ / "edited.yaml", fs::copy_options::overwrite_existing);
+  const auto [build_code, build_text] =
+      UmbraCaptured({"build", (dir_ / "edited.yaml").string(), "-o", (dir_ / "edited.model").string(), "-q"});
+  ASSERT_EQ(build_code, 0) << build_text;
+  std::ofstream(dir_ / "edited.yaml", std::ios::app) << "# edited\n";
+  std::vector<std::string> edited = {"albedo", (dir_ / "edited.model").string()};
+  edited.insert(edited.end(), frames_.begin(), frames_.end());
+  edited.insert(edited.end(), {"-o", (dir_ / "edited.exr").string(), "--rebuilds", "1", "--iterations", "1", "-q"});
+  const auto [edited_code, edited_text] = UmbraCaptured(edited);
+  EXPECT_EQ(edited_code, 1) << edited_text;
+  EXPECT_THAT(edited_text, HasSubstr("changed since model"));
+  EXPECT_THAT(edited_text, HasSubstr("edited.yaml"));
 }
 
 TEST_F(AlbedoCli, RefusesTruthSkiesThatDoNotMatchTheFrames) {

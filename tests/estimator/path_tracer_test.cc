@@ -286,6 +286,15 @@ TEST(PathTracer, BadOptionsAreRejectedWithAReason) {
   Scene broken = scene;
   broken.camera.fx = 0;
   EXPECT_THROW(RenderImage(broken, env, RenderOptions{}), std::invalid_argument);
+  // A bounce albedo map is the transport builder's stand-in for the
+  // surfaces' albedo: a render with it would not be the scene's image.
+  Scene mapped = scene;
+  auto map = std::make_shared<PixelAlbedoMap>();
+  map->width = scene.model.width;
+  map->height = scene.model.height;
+  map->albedo.assign(static_cast<size_t>(map->width) * map->height, 0.5f);
+  mapped.bounce_albedo = map;
+  EXPECT_THROW(RenderImage(mapped, env, RenderOptions{}), std::invalid_argument);
 }
 
 // ---------------------------------------------------------------- cross-check

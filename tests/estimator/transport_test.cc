@@ -5,11 +5,15 @@
 
 #include <cmath>
 #include <cstdio>
+#include <limits>
+#include <memory>
 
 #include <gtest/gtest.h>
 #include <tbb/global_control.h>
 
 #include "estimator/conventions.h"
+#include "estimator/embree_scene.h"
+#include "estimator/transport_geometry.h"
 
 namespace umbra {
 namespace {
@@ -269,6 +273,127 @@ TEST(Transport, FastPathMatchesScalarReference) {
     EXPECT_LE(max_diff, 1e-5 * max_a) << "bounces " << bounces << ": max |dA| " << max_diff << " of max |A| " << max_a;
     EXPECT_EQ(fast.stats.rays, reference.stats.rays) << "bounces " << bounces;
   }
+}
+
+// ------------------------------------------------- bounce albedo map
+
+std::shared_ptr<PixelAlbedoMap> UniformMap(const Scene& scene, float value) {
+  auto map = std::make_shared<PixelAlbedoMap>();
+  map->width = scene.model.width;
+  map->height = scene.model.height;
+  map->albedo.assign(static_cast<size_t>(map->width) * map->height, value);
+  return map;
+}
+
+// The map decides the albedo of every point a bounce reaches and nothing
+// else: at the surfaces' own 0.8 it changes no bit of A, and with one bounce
+// the indirect part is linear in it (A = D + m B1), so halving it halves
+// A - D while the direct part D stays.
+TEST(Transport, BounceAlbedoMapSetsTheAlbedoOfEveryBounceVertex) {
+  const Transport direct = BuildTransport(SphereOnPlane(0));
+  Scene scene = SphereOnPlane(1);
+  const Transport own = BuildTransport(scene);
+  scene.bounce_albedo = UniformMap(scene, 0.8f);
+  const Transport same = BuildTransport(scene);
+  scene.bounce_albedo = UniformMap(scene, 0.4f);
+  const Transport half = BuildTransport(scene);
+  ASSERT_EQ(own.kept_pixels, same.kept_pixels);
+  ASSERT_EQ(own.kept_pixels, half.kept_pixels);
+  ASSERT_EQ(own.kept_pixels, direct.kept_pixels);
+  EXPECT_EQ((own.A[0] - same.A[0]).cwiseAbs().maxCoeff(), 0.0f);
+  const Eigen::MatrixXf bounce_own = own.A[0] - direct.A[0], bounce_half = half.A[0] - direct.A[0];
+  ASSERT_GT(bounce_own.cwiseAbs().maxCoeff(), 1e-4f) << "no bounce light to scale";
+  EXPECT_LE((bounce_half - 0.5f * bounce_own).cwiseAbs().maxCoeff(), 1e-6f * own.A[0].cwiseAbs().maxCoeff());
+}
+
+// A point the camera sees is answered from the pixel it projects to; one it
+// does not see there (behind the sphere, or facing away) from the mean of
+// the known pixels on its surface.
+TEST(Transport, BounceAlbedoLookupUsesThePixelOnlyWhereTheCameraSeesThePoint) {
+  Scene scene = SphereOnPlane(1);
+  const CameraModel camera = scene.camera.Rescaled(scene.model.width, scene.model.height);
+  const EmbreeScene embree(scene.surfaces);
+  PixelAlbedoMap map;
+  map.width = scene.model.width;
+  map.height = scene.model.height;
+  map.albedo.assign(static_cast<size_t>(map.width) * map.height, std::numeric_limits<float>::quiet_NaN());
+  double ground_sum = 0, sphere_sum = 0;
+  int ground_count = 0, sphere_count = 0;
+  for (int v = 0; v < map.height; ++v)
+    for (int u = 0; u < map.width; ++u) {
+      const SurfaceHit hit = embree.Intersect(camera.CenterInWorld(), camera.RayDirectionInWorld(u, v));
+      if (!hit.hit) continue;
+      // Every pixel's value says where it is: a wrong pixel or a mean
+      // answered where a pixel was due (or the reverse) shows.
+      const float a = hit.surface == 0 ? 0.3f + 0.02f * static_cast<float>(u)
+                                       : 0.1f + 0.004f * static_cast<float>(u + v);
+      map.albedo[static_cast<size_t>(v) * map.width + u] = a;
+      (hit.surface == 0 ? ground_sum : sphere_sum) += a;
+      ++(hit.surface == 0 ? ground_count : sphere_count);
+    }
+  ASSERT_GT(ground_count, 0);
+  ASSERT_GT(sphere_count, 0);
+  const transport_detail::BounceAlbedoLookup lookup(embree, camera, map);
+  EXPECT_NEAR(lookup.SurfaceMean(0), ground_sum / ground_count, 1e-5);
+  EXPECT_NEAR(lookup.SurfaceMean(1), sphere_sum / sphere_count, 1e-5);
+  // Seen: the ground where the centre ray of pixel (3, 20) meets it.
+  const SurfaceHit seen = embree.Intersect(camera.CenterInWorld(), camera.RayDirectionInWorld(3, 20));
+  ASSERT_TRUE(seen.hit);
+  ASSERT_EQ(seen.surface, 0);
+  EXPECT_FLOAT_EQ(lookup.At(seen), 0.3f + 0.02f * 3);
+  // Hidden: the ground just behind the sphere, reached from above.
+  const SurfaceHit behind = embree.Intersect({0, 0.13, 1.0}, {0, 0, -1});
+  ASSERT_TRUE(behind.hit);
+  ASSERT_EQ(behind.surface, 0);
+  double u, v;
+  ASSERT_TRUE(camera.Project(behind.point, &u, &v));
+  ASSERT_TRUE(u >= 0 && v >= 0 && u < map.width && v < map.height) << "the hidden point must project into the image";
+  const float over = map.albedo[static_cast<size_t>(std::lround(v)) * map.width + std::lround(u)];
+  ASSERT_GT(std::abs(over - lookup.SurfaceMean(0)), 1e-4f) << "the test cannot tell the pixel from the mean";
+  EXPECT_FLOAT_EQ(lookup.At(behind), lookup.SurfaceMean(0));
+  // Facing away: the sphere's far side, reached from behind it.
+  const SurfaceHit back = embree.Intersect({0, 1.0, 0.1}, {0, -1, 0});
+  ASSERT_TRUE(back.hit);
+  ASSERT_EQ(back.surface, 1);
+  ASSERT_TRUE(camera.Project(back.point, &u, &v));
+  const float front = map.albedo[static_cast<size_t>(std::lround(v)) * map.width + std::lround(u)];
+  ASSERT_FALSE(std::isnan(front));
+  ASSERT_GT(std::abs(front - lookup.SurfaceMean(1)), 1e-4f) << "the test cannot tell the front pixel from the mean";
+  EXPECT_FLOAT_EQ(lookup.At(back), lookup.SurfaceMean(1));
+}
+
+// With a map that varies, the fast builder still draws the reference's rays.
+TEST(Transport, FastPathMatchesScalarReferenceWithABounceAlbedoMap) {
+  Scene scene = SphereOnPlane(2);
+  scene.model.indirect_samples = 2;
+  auto map = UniformMap(scene, 0.f);
+  for (size_t i = 0; i < map->albedo.size(); ++i) map->albedo[i] = 0.2f + 0.6f * static_cast<float>(i % 7) / 6;
+  scene.bounce_albedo = map;
+  const Transport fast = BuildTransport(scene, {}, RayQueries::kPackets16);
+  const Transport reference = BuildTransport(scene, {}, RayQueries::kReference);
+  ASSERT_EQ(fast.kept_pixels, reference.kept_pixels);
+  const double max_a = reference.A[0].cwiseAbs().maxCoeff();
+  EXPECT_LE((fast.A[0] - reference.A[0]).cwiseAbs().maxCoeff(), 1e-5 * max_a);
+  scene.bounce_albedo = nullptr;
+  const Transport unmapped = BuildTransport(scene);
+  EXPECT_GT((unmapped.A[0] - fast.A[0]).cwiseAbs().maxCoeff(), 1e-4 * max_a) << "the map changed nothing";
+}
+
+TEST(Transport, BounceAlbedoMapOfTheWrongSizeIsRefused) {
+  Scene scene = SphereOnPlane(1);
+  auto map = UniformMap(scene, 0.5f);
+  map->width -= 1;
+  scene.bounce_albedo = map;
+  try {
+    BuildTransport(scene);
+    FAIL() << "a map of the wrong size was accepted";
+  } catch (const std::runtime_error& e) {
+    EXPECT_NE(std::string(e.what()).find("bounce albedo map"), std::string::npos) << e.what();
+  }
+  auto bad = UniformMap(scene, 1.5f);
+  EXPECT_EQ(bad->Check(scene.model.width, scene.model.height).size(), 1u);
+  auto unknown = UniformMap(scene, std::numeric_limits<float>::quiet_NaN());
+  EXPECT_EQ(unknown->Check(scene.model.width, scene.model.height).size(), 1u);
 }
 
 TEST(Transport, ColouredAlbedoNeedsThreeChannels) {
