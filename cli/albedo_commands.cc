@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <memory>
@@ -41,6 +42,7 @@ struct AlbedoCommandOptions {
   std::string truth_env_model;  // evaluation: the true-albedo model the sky comparison is against (default: truth_model)
   std::vector<std::string> truth_env;  // evaluation: each frame's HDRI (radiance), resampled to the model's env
   std::string reference_patch;  // "U0,V0,U1,V1,ALBEDO"
+  std::string initial;          // an albedo EXR as -o writes it: where the alternation starts
   bool allow_non_white = false;
   int rebuilds = 0;         // transport rebuilds with the estimated albedo on the bounce points
   int rebuild_bounces = 2;  // bounces of those rebuilds when the model's scene has none
@@ -116,6 +118,25 @@ void ParseReferencePatch(const std::string& spec, const Transport& t, AlbedoScal
     }
   if (scale->patch.empty())
     throw std::runtime_error(fmt::format("--reference-patch '{}': no kept model pixel lies in it", spec));
+}
+
+// An albedo in model-image space (as -o writes it) at the kept pixels.
+Eigen::VectorXd ReadInitialAlbedo(const std::string& path, const Transport& t) {
+  const EnvImage image = ReadExr(path);
+  if (image.width != t.image_width || image.height != t.image_height || image.channels != 1)
+    throw std::runtime_error(fmt::format("--initial '{}': {}x{} with {} channels, the model image is {}x{} with 1",
+                                         path, image.width, image.height, image.channels, t.image_width,
+                                         t.image_height));
+  Eigen::VectorXd albedo(static_cast<Eigen::Index>(t.kept_pixels.size()));
+  for (size_t i = 0; i < t.kept_pixels.size(); ++i) {
+    const int p = t.kept_pixels[i];
+    const float a = image.data[static_cast<size_t>(p)];
+    if (!(std::isfinite(a) && a >= 0))
+      throw std::runtime_error(fmt::format("--initial '{}': pixel ({}, {}) holds {}, not a finite albedo >= 0", path,
+                                           p % t.image_width, p / t.image_width, a));
+    albedo[static_cast<Eigen::Index>(i)] = a;
+  }
+  return albedo;
 }
 
 void WriteAlbedo(const std::string& path, const Model& white, const AlbedoResult& r,
@@ -272,6 +293,7 @@ int RunAlbedo(const AlbedoCommandOptions& o) {
   CheckUniformScene(white, o.allow_non_white);
   AlbedoOptions options = o.albedo;
   if (!o.reference_patch.empty()) ParseReferencePatch(o.reference_patch, white.transport, &options.scale);
+  if (!o.initial.empty()) options.initial = ReadInitialAlbedo(o.initial, white.transport);
   std::vector<AlbedoFrame> frames;
   for (const std::string& path : o.frames) {
     const ModelFrame frame = LoadFrameForModel(white, path);
@@ -406,6 +428,9 @@ void AddAlbedoCommands(CLI::App& app, std::function<int()>& run) {
   a->add_option("--truth-env", o->truth_env,
                 "with --truth-model: each frame's HDRI, in order: env maps compared with the true sky too")
       ->needs("--truth-model")
+      ->check(CLI::ExistingFile);
+  a->add_option("--initial", o->initial,
+                "start from this albedo (an EXR as -o writes it, e.g. an earlier estimate) instead of a uniform one")
       ->check(CLI::ExistingFile);
   a->add_option("--rebuilds", o->rebuilds,
                 "rebuild the transport this many times with the estimate as the albedo the bounces reach, "

@@ -4,8 +4,8 @@
 // seeds, against a model built from the white twin. Checks the outputs, that
 // the estimate beats a uniform albedo against the true scene's model, and the
 // refusals (one frame, a model not built with one uniform albedo), a grey
-// model with a bounce pass, the rebuild with the estimated albedo, and the warning
-// for lightings that are too similar.
+// model with a bounce pass, the rebuild with the estimated albedo, the start
+// from an earlier estimate, and the warning for lightings that are too similar.
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -200,6 +200,40 @@ TEST_F(AlbedoCli, RebuildsTheTransportWithTheEstimatedAlbedo) {
   EXPECT_EQ(edited_code, 1) << edited_text;
   EXPECT_THAT(edited_text, HasSubstr("changed since model"));
   EXPECT_THAT(edited_text, HasSubstr("edited.yaml"));
+}
+
+// --initial: an earlier estimate as the start. Started from its own result
+// the alternation is already at its fixed point and stops within a few
+// updates, at the same error; an image that is not an albedo in model-image
+// space is refused, naming the file.
+TEST_F(AlbedoCli, StartsFromAnEarlierEstimate) {
+  std::vector<std::string> args = {"albedo", (dir_ / "white.model").string()};
+  args.insert(args.end(), frames_.begin(), frames_.end());
+  args.insert(args.end(), {"--truth-model", (dir_ / "true.model").string()});
+  std::vector<std::string> first = args, again = args, wrong = args;
+  first.insert(first.end(), {"-o", (dir_ / "first.exr").string()});
+  const auto [first_code, first_text] = UmbraCaptured(first);
+  ASSERT_EQ(first_code, 0) << first_text;
+  again.insert(again.end(), {"-o", (dir_ / "again.exr").string(), "--initial", (dir_ / "first.exr").string()});
+  const auto [code, text] = UmbraCaptured(again);
+  ASSERT_EQ(code, 0) << text;
+  std::smatch m1, m2;
+  const std::regex updates("([0-9]+) albedo updates");
+  ASSERT_TRUE(std::regex_search(first_text, m1, updates)) << first_text;
+  ASSERT_TRUE(std::regex_search(text, m2, updates)) << text;
+  const int n_first = std::stoi(m1[1]), n_again = std::stoi(m2[1]);
+  std::printf("updates from a uniform start %d, from the earlier estimate %d\n", n_first, n_again);
+  EXPECT_LE(n_again, 3) << text;
+  EXPECT_LT(n_again, n_first) << first_text;
+  const double error = Field(text, "albedo_rel_rms"), first_error = Field(first_text, "albedo_rel_rms");
+  ASSERT_GT(error, 0) << text;
+  EXPECT_NEAR(error, first_error, 0.1 * first_error) << text;
+
+  wrong.insert(wrong.end(), {"-o", (dir_ / "wrong.exr").string(), "--initial", frames_[0]});
+  const auto [wrong_code, wrong_text] = UmbraCaptured(wrong);
+  EXPECT_EQ(wrong_code, 1) << wrong_text;
+  EXPECT_THAT(wrong_text, HasSubstr("--initial '" + frames_[0] + "'"));
+  EXPECT_FALSE(fs::exists(dir_ / "wrong.exr"));
 }
 
 TEST_F(AlbedoCli, RefusesTruthSkiesThatDoNotMatchTheFrames) {
