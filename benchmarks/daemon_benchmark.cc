@@ -152,7 +152,7 @@ void BM_NearFieldFit(benchmark::State& state) {
   state.counters["azimuth_deg"] = fit.azimuth_deg;
   state.SetLabel("near-field fit, 128x128 model image x 4 footprint points, 32x64 env, truth (2.5, 0.7) m: 2.60 m, 15.6 deg");
 }
-BENCHMARK(BM_NearFieldFit)->Unit(benchmark::kMillisecond)->UseRealTime();
+BENCHMARK(BM_NearFieldFit)->Unit(benchmark::kMillisecond)->MeasureProcessCPUTime()->UseRealTime();
 
 // The empirical null's per-frame cost (daemon/pipeline/calibrate.h) at the
 // demo's 1088 kept texels, once it applies: one null map added (its texel

@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <functional>
 #include <limits>
 #include <stdexcept>
 
@@ -49,6 +50,44 @@ void ForEachBoxTexel(const std::vector<double>& cos_edge, const std::vector<int>
   }
 }
 
+// The env rows a polar band cos(theta) in [cos_bottom, cos_top] overlaps:
+// r = floor(acos(c) / dtheta) for the two bounds, found among the rows'
+// edge cosines (descending) instead of by acos; a bound within rounding of
+// an edge may take the neighbouring row, whose overlap is then ~0.
+int RowOf(const std::vector<double>& cos_edge, double c) {
+  const auto it = std::upper_bound(cos_edge.begin(), cos_edge.end(), c, std::greater<>());
+  return static_cast<int>(it - cos_edge.begin()) - 1;
+}
+
+// The fit of dy by a p, from the weighted sums num = <p, W dy>,
+// den = <p, W p> and, with a gain direction r, pr = <p, W r>, rr = <r, W r>,
+// rd = <r, W dy>.
+struct Sums {
+  double num = 0, den = 0, pr = 0, rr = 0, rd = 0;
+};
+
+// The amplitude a minimising sum w (dy - a p)^2 within its bounds, with the
+// gain direction profiled out (p and dy minus their projections on r), and
+// the chi2 it removes, 2 a num - a^2 den (num^2 / den when a is inside
+// them): z = sqrt of that, negative when even the best amplitude adds chi2.
+template <typename Score>
+Score FinishScore(Sums s, bool has_r, double min_amplitude, double max_amplitude) {
+  double gain = 0;
+  if (has_r && s.rr > 0) {
+    gain = s.pr / s.rr;
+    s.num -= s.pr * s.rd / s.rr;
+    s.den -= s.pr * s.pr / s.rr;
+  }
+  Score out;
+  if (s.den > 0 && std::isfinite(s.num) && s.num > 0) {
+    out.amplitude = std::clamp(s.num / s.den, min_amplitude, max_amplitude);
+    const double removed = 2 * out.amplitude * s.num - out.amplitude * out.amplitude * s.den;
+    out.z = removed > 0 ? std::sqrt(removed) : -std::sqrt(-removed);
+    out.gain = gain;
+  }
+  return out;
+}
+
 }  // namespace
 
 std::vector<std::string> NearFieldOptions::Check() const {
@@ -82,9 +121,42 @@ NearFieldModel::NearFieldModel(const Model& model, const Scene& scene, NearField
   points_per_pixel_ = std::max(1, scene.model.samples_per_pixel);
   kept_of_texel_.assign(static_cast<size_t>(grid_.size()), -1);
   for (int r = 0; r <= grid_.height; ++r) cos_edge_.push_back(std::cos(r * kPi / grid_.height));
-  for (int c = 0; c < 3; ++c)
-    channel_a_.push_back(t.A[t.channels > 1 ? std::min<size_t>(static_cast<size_t>(c), t.A.size() - 1) : 0].data());
+  for (int c = 0; c < 3; ++c) {
+    a_of_channel_.push_back(t.channels > 1 ? std::min(c, static_cast<int>(t.A.size()) - 1) : 0);
+    channel_a_.push_back(t.A[static_cast<size_t>(a_of_channel_.back())].data());
+  }
   for (size_t n = 0; n < t.kept_texels.size(); ++n) kept_of_texel_[static_cast<size_t>(t.kept_texels[n])] = static_cast<int>(n);
+  coarse_stride_ = std::clamp(kept_pixels_ / 2048, 1, 8);
+  refine_stride_ = std::clamp(kept_pixels_ / 4096, 1, 4);
+
+  if (options_.fast_search && !t.kept_texels.empty()) {
+    // The pixel-major band: the search reads a few texel boxes per pixel,
+    // which in the column-major A are a cache miss each.
+    const int W = grid_.width;
+    const auto [lo, hi] = std::minmax_element(t.kept_texels.begin(), t.kept_texels.end());
+    band_r0_ = *lo / W;
+    band_rows_ = *hi / W - band_r0_ + 1;
+    const size_t band_size = static_cast<size_t>(band_rows_) * W;
+    std::vector<int>& pixel_of_slot = pixel_of_slot_;
+    slot_of_pixel_.assign(static_cast<size_t>(kept_pixels_), -1);
+    for (int i = 0; i < kept_pixels_; ++i)
+      if (i % coarse_stride_ == 0 || i % refine_stride_ == 0) {
+        slot_of_pixel_[static_cast<size_t>(i)] = static_cast<int>(pixel_of_slot.size());
+        pixel_of_slot.push_back(i);
+      }
+    const size_t n_a = t.channels > 1 ? t.A.size() : 1;
+    band_slots_ = static_cast<int>(pixel_of_slot.size());
+    band_.assign(pixel_of_slot.size() * n_a * band_size, 0.0f);
+    tbb::parallel_for(0, static_cast<int>(t.kept_texels.size()), [&](int n) {
+      const int texel = t.kept_texels[static_cast<size_t>(n)];
+      const size_t at = static_cast<size_t>(texel / W - band_r0_) * W + static_cast<size_t>(texel % W);
+      for (size_t a = 0; a < n_a; ++a) {
+        const float* column = t.A[a].data() + static_cast<size_t>(n) * static_cast<size_t>(kept_pixels_);
+        for (size_t slot = 0; slot < pixel_of_slot.size(); ++slot)
+          band_[(a * band_size + at) * pixel_of_slot.size() + slot] = column[pixel_of_slot[slot]];
+      }
+    });
+  }
 
   // The transport's own footprint points: each pixel's stream seeded by
   // (seed, pixel) and its footprint drawn first, as BuildTransport does.
@@ -113,16 +185,24 @@ void NearFieldModel::SetEnvironment(const Eigen::MatrixXd& environment) {
       (model_.transport.channels > 1 && environment.cols() != model_.transport.channels))
     throw std::invalid_argument("near_field: environment must be [kept_texels x channels]");
   environment_ = environment.unaryExpr([](double v) { return std::isfinite(v) && v > 0 ? v : 0.0; });
+  if (!band_.empty()) {
+    const Transport& t = model_.transport;
+    const int W = grid_.width;
+    const size_t C = static_cast<size_t>(environment_.cols());
+    env_band_.assign(static_cast<size_t>(band_rows_) * W * C, 0.0);
+    for (size_t n = 0; n < t.kept_texels.size(); ++n) {
+      const int texel = t.kept_texels[n];
+      const size_t at = static_cast<size_t>(texel / W - band_r0_) * W + static_cast<size_t>(texel % W);
+      for (size_t c = 0; c < C; ++c) env_band_[at * C + c] = environment_(static_cast<Eigen::Index>(n), static_cast<Eigen::Index>(c));
+    }
+  }
 }
 
 void NearFieldModel::AccumulateBox(int pixel, double phi0, double half, double cos_top, double cos_bottom,
                                    double* out) const {
   const int H = grid_.height, W = grid_.width;
-  const double dth = kPi / H;
-  const double theta_top = std::acos(std::clamp(cos_top, -1.0, 1.0));
-  const double theta_bottom = std::acos(std::clamp(cos_bottom, -1.0, 1.0));
-  const int r0 = std::max(0, static_cast<int>(std::floor(theta_top / dth)));
-  const int r1 = std::min(H - 1, static_cast<int>(std::floor(theta_bottom / dth)));
+  const int r0 = std::max(0, RowOf(cos_edge_, cos_top));
+  const int r1 = std::min(H - 1, RowOf(cos_edge_, cos_bottom));
   const int C = static_cast<int>(environment_.cols());
   const size_t rows = static_cast<size_t>(model_.kept_pixels());
   ForEachBoxTexel(cos_edge_, kept_of_texel_, W, r0, r1, cos_top, cos_bottom, phi0 - half, phi0 + half,
@@ -133,46 +213,177 @@ void NearFieldModel::AccumulateBox(int pixel, double phi0, double half, double c
                   });
 }
 
+void NearFieldModel::AccumulateBand(int slot, double phi0, double half, double cos_top, double cos_bottom,
+                                    double* out) const {
+  // The texels and fractions of AccumulateBox (a pruned texel adds an exact
+  // 0), from the pixel's contiguous band: the box's columns and their
+  // azimuth overlaps once, then per row one weighted sum (the row's polar
+  // fraction factored out, so the sums agree with AccumulateBox's to
+  // rounding, not to the bit).
+  const int H = grid_.height, W = grid_.width;
+  const double dph = 2 * kPi / W;
+  const int r0 = std::max(band_r0_, RowOf(cos_edge_, cos_top));
+  const int r1 = std::min({H - 1, band_r0_ + band_rows_ - 1, RowOf(cos_edge_, cos_bottom)});
+  if (r1 < r0) return;
+  const double a0 = phi0 - half, a1 = phi0 + half;
+  const int j0 = static_cast<int>(std::floor(a0 / dph)), j1 = static_cast<int>(std::floor(a1 / dph));
+  constexpr int kMaxColumns = 64;
+  if (j1 - j0 + 1 > kMaxColumns) {  // wider than any capsule the search tries: the general path
+    AccumulateBox(pixel_of_slot_[static_cast<size_t>(slot)], phi0, half, cos_top, cos_bottom, out);
+    return;
+  }
+  std::array<int, kMaxColumns> columns;
+  std::array<double, kMaxColumns> overlaps;
+  size_t n_columns = 0;
+  int col = ((j0 % W) + W) % W;
+  for (int j = j0; j <= j1; ++j, col = col + 1 == W ? 0 : col + 1) {
+    const double b = std::min(a1, (j + 1) * dph) - std::max(a0, j * dph);
+    if (b <= 0) continue;
+    columns[n_columns] = col;
+    overlaps[n_columns++] = b;
+  }
+  const int C = static_cast<int>(environment_.cols());
+  const size_t band_size = static_cast<size_t>(band_rows_) * W;
+  const size_t slots = static_cast<size_t>(band_slots_);
+  for (int r = r0; r <= r1; ++r) {
+    const double c_hi = cos_edge_[static_cast<size_t>(r)], c_lo = cos_edge_[static_cast<size_t>(r) + 1];
+    const double dcos = std::min(cos_top, c_hi) - std::max(cos_bottom, c_lo);
+    if (dcos <= 0) continue;
+    const double row_fraction = dcos / (dph * (c_hi - c_lo));
+    const size_t row = static_cast<size_t>(r - band_r0_) * W;
+    for (int c = 0; c < C; ++c) {
+      const float* a =
+          band_.data() + (static_cast<size_t>(a_of_channel_[static_cast<size_t>(c)]) * band_size + row) * slots + static_cast<size_t>(slot);
+      const double* e = env_band_.data() + row * static_cast<size_t>(C) + static_cast<size_t>(c);
+      double sum = 0;
+      for (size_t k = 0; k < n_columns; ++k) {
+        const size_t col = static_cast<size_t>(columns[k]);
+        sum += overlaps[k] * a[col * slots] * e[col * static_cast<size_t>(C)];
+      }
+      out[c] += row_fraction * sum;
+    }
+  }
+}
+
+bool NearFieldModel::PredictPixel(int i, double x, double y, int points, double* out) const {
+  const int C = static_cast<int>(std::max<Eigen::Index>(1, environment_.cols()));
+  const int slot = slot_of_pixel_.empty() ? -1 : slot_of_pixel_[static_cast<size_t>(i)];
+  const double R = options_.radius_m, H = options_.height_m;
+  std::array<double, 3> acc{};
+  int used = 0;
+  const int K = points > 0 ? std::min(points, points_per_pixel_) : points_per_pixel_;
+  for (int k = 0; k < K; ++k) {
+    const Eigen::Vector3f& q = points_[static_cast<size_t>(i) * points_per_pixel_ + k];
+    if (!std::isfinite(q.x())) continue;
+    ++used;
+    const double dx = x - q.x(), dy = y - q.y();
+    const double d = std::sqrt(dx * dx + dy * dy);
+    if (!(d > 1.02 * R)) continue;  // the point is inside the capsule's footprint: no such position
+    const double h0 = q.z() - options_.ground_z;
+    // Foot: the capsule's base at the ground, seen from a point h0 above it.
+    const double cos_bottom = -h0 / std::sqrt(d * d + h0 * h0);  // cos(theta) = sin(elevation)
+    // Top: the highest point of the top cap (a sphere of radius R at height H - R).
+    const double hc = H - R - h0, L = std::sqrt(d * d + hc * hc);
+    const double sa = hc / L, ca = d / L, sb = std::min(1.0, R / L), cb = std::sqrt(std::max(0.0, 1 - sb * sb));
+    const double cos_top = std::min(1.0, sa * cb + ca * sb);
+    const double phi0 = std::atan2(dy, dx);
+    const double half = std::asin(std::min(1.0, R / d));
+    if (slot >= 0)
+      AccumulateBand(slot, phi0 < 0 ? phi0 + 2 * kPi : phi0, half, cos_top, cos_bottom, acc.data());
+    else
+      AccumulateBox(i, phi0 < 0 ? phi0 + 2 * kPi : phi0, half, cos_top, cos_bottom, acc.data());
+  }
+  if (used == 0) return false;
+  for (int c = 0; c < C; ++c) out[c] = -acc[static_cast<size_t>(c)] / used;
+  return true;
+}
+
 Eigen::MatrixXf NearFieldModel::Predict(double x, double y, int stride, int points) const {
   const int C = static_cast<int>(std::max<Eigen::Index>(1, environment_.cols()));
   Eigen::MatrixXf p = Eigen::MatrixXf::Zero(kept_pixels_, C);
   if (!has_environment()) return p;
   stride = std::max(1, stride);
-  const double R = options_.radius_m, H = options_.height_m;
   // Pixels are independent: in parallel over blocks of strided pixels (the
   // fit's cost is hundreds of these; each pixel's sum is the same whatever
   // the split, so the result does not depend on the thread count).
   const int n = (kept_pixels_ + stride - 1) / stride;
   tbb::parallel_for(tbb::blocked_range<int>(0, n, 256), [&](const tbb::blocked_range<int>& block) {
-  std::array<double, 3> acc{};
-  for (int j = block.begin(); j < block.end(); ++j) {
-    const int i = j * stride;
-    acc.fill(0);
-    int used = 0;
-    const int K = points > 0 ? std::min(points, points_per_pixel_) : points_per_pixel_;
-    for (int k = 0; k < K; ++k) {
-      const Eigen::Vector3f& q = points_[static_cast<size_t>(i) * points_per_pixel_ + k];
-      if (!std::isfinite(q.x())) continue;
-      ++used;
-      const double dx = x - q.x(), dy = y - q.y();
-      const double d = std::sqrt(dx * dx + dy * dy);
-      if (!(d > 1.02 * R)) continue;  // the point is inside the capsule's footprint: no such position
-      const double h0 = q.z() - options_.ground_z;
-      // Foot: the capsule's base at the ground, seen from a point h0 above it.
-      const double cos_bottom = -h0 / std::sqrt(d * d + h0 * h0);  // cos(theta) = sin(elevation)
-      // Top: the highest point of the top cap (a sphere of radius R at height H - R).
-      const double hc = H - R - h0, L = std::sqrt(d * d + hc * hc);
-      const double sa = hc / L, ca = d / L, sb = std::min(1.0, R / L), cb = std::sqrt(std::max(0.0, 1 - sb * sb));
-      const double cos_top = std::min(1.0, sa * cb + ca * sb);
-      const double phi0 = std::atan2(dy, dx);
-      const double half = std::asin(std::min(1.0, R / d));
-      AccumulateBox(i, phi0 < 0 ? phi0 + 2 * kPi : phi0, half, cos_top, cos_bottom, acc.data());
+    std::array<double, 3> value{};
+    for (int j = block.begin(); j < block.end(); ++j) {
+      const int i = j * stride;
+      if (!PredictPixel(i, x, y, points, value.data())) continue;
+      for (int c = 0; c < C; ++c) p(i, c) = static_cast<float>(value[static_cast<size_t>(c)]);
     }
-    if (used == 0) continue;
-    for (int c = 0; c < C; ++c) p(i, c) = static_cast<float>(-acc[static_cast<size_t>(c)] / used);
-  }
   });
   return p;
+}
+
+std::vector<NearFieldModel::Score> NearFieldModel::ScorePositions(const std::vector<Eigen::Vector2d>& positions,
+                                                                  const Eigen::MatrixXf& dy, const Eigen::VectorXd& w,
+                                                                  int stride, int points, double min_amplitude,
+                                                                  double max_amplitude, const Eigen::MatrixXf* r) const {
+  // Pixel-outer: each pixel's footprint points and band are read once for
+  // all positions, and the score's sums are accumulated without forming the
+  // predictions. Fixed blocks summed in order, so the result does not
+  // depend on the thread count; the sums are those of ScoreOf(Predict(...))
+  // in another order (equal to rounding).
+  const size_t G = positions.size();
+  const int C = static_cast<int>(std::min<Eigen::Index>(std::max<Eigen::Index>(1, environment_.cols()), dy.cols()));
+  stride = std::max(1, stride);
+  const int n = (kept_pixels_ + stride - 1) / stride;
+  constexpr int kBlock = 128;
+  const int n_blocks = (n + kBlock - 1) / kBlock;
+  std::vector<std::vector<Sums>> partial(static_cast<size_t>(n_blocks), std::vector<Sums>(G));
+  std::vector<Sums> common(static_cast<size_t>(n_blocks));
+  tbb::parallel_for(0, n_blocks, [&](int block) {
+    std::vector<Sums>& sums = partial[static_cast<size_t>(block)];
+    std::array<double, 3> value{};
+    for (int j = block * kBlock; j < std::min(n, (block + 1) * kBlock); ++j) {
+      const int i = j * stride;
+      const double wi = w[i];
+      if (!(wi > 0)) continue;
+      bool any = false;
+      for (int c = 0; c < C; ++c) {
+        const double di = dy(i, c);
+        if (!std::isfinite(di)) continue;
+        any = true;
+        if (r) {
+          const double ri = (*r)(i, c);
+          common[static_cast<size_t>(block)].rr += ri * wi * ri;
+          common[static_cast<size_t>(block)].rd += ri * wi * di;
+        }
+      }
+      if (!any) continue;
+      for (size_t g = 0; g < G; ++g) {
+        if (!PredictPixel(i, positions[g].x(), positions[g].y(), points, value.data())) continue;
+        Sums& s = sums[g];
+        for (int c = 0; c < C; ++c) {
+          const double di = dy(i, c);
+          if (!std::isfinite(di)) continue;
+          const double pi = static_cast<float>(value[static_cast<size_t>(c)]);  // as Predict stores it
+          s.num += pi * wi * di;
+          s.den += pi * wi * pi;
+          if (r) s.pr += pi * wi * (*r)(i, c);
+        }
+      }
+    }
+  });
+  Sums total_common;
+  for (const Sums& c : common) {
+    total_common.rr += c.rr;
+    total_common.rd += c.rd;
+  }
+  std::vector<Score> scores(G);
+  for (size_t g = 0; g < G; ++g) {
+    Sums s = total_common;
+    for (const auto& block : partial) {
+      s.num += block[g].num;
+      s.den += block[g].den;
+      s.pr += block[g].pr;
+    }
+    scores[g] = FinishScore<Score>(s, r != nullptr, min_amplitude, max_amplitude);
+  }
+  return scores;
 }
 
 Eigen::MatrixXf NearFieldModel::PredictDistant(double azimuth_deg, double half_width_deg, double top_deg,
@@ -204,7 +415,8 @@ Eigen::MatrixXf NearFieldModel::PredictDistant(double azimuth_deg, double half_w
 NearFieldModel::Score NearFieldModel::ScoreOf(const Eigen::MatrixXf& p, const Eigen::MatrixXf& dy,
                                               const Eigen::VectorXd& w, int stride, double min_amplitude,
                                               double max_amplitude, const Eigen::MatrixXf* r) const {
-  double num = 0, den = 0, pr = 0, rr = 0, rd = 0;
+  Sums sums;
+  double &num = sums.num, &den = sums.den, &pr = sums.pr, &rr = sums.rr, &rd = sums.rd;
   const int C = static_cast<int>(std::min(p.cols(), dy.cols()));
   for (int i = 0; i < kept_pixels_; i += stride) {
     const double wi = w[i];
@@ -222,24 +434,103 @@ NearFieldModel::Score NearFieldModel::ScoreOf(const Eigen::MatrixXf& p, const Ei
       }
     }
   }
-  // The gain direction profiled out: p and dy minus their projections on r.
-  double gain = 0;
-  if (r && rr > 0) {
-    gain = pr / rr;
-    num -= pr * rd / rr;
-    den -= pr * pr / rr;
+  return FinishScore<Score>(sums, r != nullptr, min_amplitude, max_amplitude);
+}
+
+std::vector<NearFieldModel::Score> NearFieldModel::ScoreBoxes(const std::vector<Box>& boxes, const Eigen::MatrixXf& dy,
+                                                              const Eigen::VectorXd& w, int stride,
+                                                              double max_amplitude, const Eigen::MatrixXf* r) const {
+  // A box's change is p = -A_S g with g_n = f_n x_n on the texels S it
+  // covers, so <p, W dy> = -g . (A_S^T W dy), <p, W p> = g^T (A_S^T W A_S) g
+  // and <p, W r> = -g . (A_S^T W r): one Gram matrix over the union of the
+  // boxes' texels replaces a pass over A's columns per box.
+  const int H = grid_.height, W = grid_.width;
+  const int C = static_cast<int>(std::min<Eigen::Index>(std::max<Eigen::Index>(1, environment_.cols()), dy.cols()));
+  std::vector<int> local_of_kept(static_cast<size_t>(model_.kept_texels()), -1), universe;
+  std::vector<std::vector<std::pair<int, double>>> members(boxes.size());
+  for (size_t b = 0; b < boxes.size(); ++b) {
+    const double cos_top = std::sin(std::clamp(boxes[b].top_deg, 0.0, 90.0) * kDeg);
+    const double phi0 = WrapDegrees(boxes[b].azimuth_deg) * kDeg;
+    const double half = std::clamp(boxes[b].half_width_deg, 0.0, 180.0) * kDeg;
+    ForEachBoxTexel(cos_edge_, kept_of_texel_, W, 0, H / 2 - 1, cos_top, 0, phi0 - half, phi0 + half,
+                    [&](int kept, double f) {
+                      int& local = local_of_kept[static_cast<size_t>(kept)];
+                      if (local < 0) {
+                        local = static_cast<int>(universe.size());
+                        universe.push_back(kept);
+                      }
+                      members[b].emplace_back(local, f);
+                    });
   }
-  // The amplitude a minimising sum w (dy - a p)^2 within its bounds, and the
-  // chi2 it removes, 2 a num - a^2 den (num^2 / den when a is inside them):
-  // z = sqrt of that, negative when even the best amplitude adds chi2.
-  Score s;
-  if (den > 0 && std::isfinite(num) && num > 0) {
-    s.amplitude = std::clamp(num / den, min_amplitude, max_amplitude);
-    const double removed = 2 * s.amplitude * num - s.amplitude * s.amplitude * den;
-    s.z = removed > 0 ? std::sqrt(removed) : -std::sqrt(-removed);
-    s.gain = gain;
+  std::vector<int> pixels;  // the strided pixels with a weight, as ScoreOf takes them
+  for (int i = 0; i < kept_pixels_; i += stride)
+    if (w[i] > 0) pixels.push_back(i);
+  const Eigen::Index P = static_cast<Eigen::Index>(pixels.size()), S = static_cast<Eigen::Index>(universe.size());
+  // Per frame channel: u = A_S^T W dy, v = A_S^T W r, M = A_S^T W A_S
+  // (W without the pixels whose dy is not finite in that channel), rr, rd.
+  std::vector<Eigen::VectorXd> u(static_cast<size_t>(C)), v(static_cast<size_t>(C));
+  std::vector<Eigen::MatrixXd> M(static_cast<size_t>(C));
+  std::vector<Eigen::VectorXf> mask(static_cast<size_t>(C));
+  Sums common;
+  for (int c = 0; c < C; ++c) {
+    const float* a = channel_a_[static_cast<size_t>(c)];
+    Eigen::MatrixXf As(P, S);
+    for (Eigen::Index s = 0; s < S; ++s) {
+      const float* column = a + static_cast<size_t>(universe[static_cast<size_t>(s)]) * static_cast<size_t>(kept_pixels_);
+      for (Eigen::Index q = 0; q < P; ++q) As(q, s) = column[pixels[static_cast<size_t>(q)]];
+    }
+    Eigen::VectorXf& m = mask[static_cast<size_t>(c)];
+    m.resize(P);
+    Eigen::VectorXd wdy(P), wr = Eigen::VectorXd::Zero(P);
+    for (Eigen::Index q = 0; q < P; ++q) {
+      const int i = pixels[static_cast<size_t>(q)];
+      const double di = dy(i, c);
+      const bool use = std::isfinite(di);
+      m[q] = use ? static_cast<float>(w[i]) : 0.0f;
+      wdy[q] = use ? w[i] * di : 0;
+      if (r && use) {
+        const double ri = (*r)(i, c);
+        wr[q] = w[i] * ri;
+        common.rr += ri * w[i] * ri;
+        common.rd += ri * w[i] * di;
+      }
+    }
+    u[static_cast<size_t>(c)] = As.cast<double>().transpose() * wdy;
+    if (r) v[static_cast<size_t>(c)] = As.cast<double>().transpose() * wr;
+    int same = -1;  // an earlier channel with the same rows of A and the same weights
+    for (int e = 0; e < c && same < 0; ++e)
+      if (a_of_channel_[static_cast<size_t>(e)] == a_of_channel_[static_cast<size_t>(c)] && mask[static_cast<size_t>(e)] == m)
+        same = e;
+    if (same >= 0) {
+      M[static_cast<size_t>(c)] = M[static_cast<size_t>(same)];
+    } else {
+      const Eigen::MatrixXf weighted = m.cwiseSqrt().asDiagonal() * As;
+      Eigen::MatrixXf gram = Eigen::MatrixXf::Zero(S, S);
+      gram.selfadjointView<Eigen::Lower>().rankUpdate(weighted.transpose());
+      M[static_cast<size_t>(c)] = gram.selfadjointView<Eigen::Lower>().toDenseMatrix().cast<double>();
+    }
   }
-  return s;
+  std::vector<Score> scores(boxes.size());
+  tbb::parallel_for(0, static_cast<int>(boxes.size()), [&](int b) {
+    const auto& box = members[static_cast<size_t>(b)];
+    Sums sums = common;
+    std::vector<double> g(box.size());
+    for (int c = 0; c < C; ++c) {
+      for (size_t k = 0; k < box.size(); ++k)
+        g[k] = box[k].second * environment_(universe[static_cast<size_t>(box[k].first)], c);
+      const Eigen::MatrixXd& Mc = M[static_cast<size_t>(c)];
+      for (size_t k = 0; k < box.size(); ++k) {
+        const int n = box[k].first;
+        sums.num -= g[k] * u[static_cast<size_t>(c)][n];
+        if (r) sums.pr -= g[k] * v[static_cast<size_t>(c)][n];
+        double row = 0;
+        for (size_t l = 0; l < box.size(); ++l) row += Mc(n, box[l].first) * g[l];
+        sums.den += g[k] * row;
+      }
+    }
+    scores[static_cast<size_t>(b)] = FinishScore<Score>(sums, r != nullptr, 0, max_amplitude);
+  });
+  return scores;
 }
 
 NearFieldFit NearFieldModel::Fit(const Eigen::MatrixXf& dy, const Eigen::VectorXd& w, double seed_azimuth_deg,
@@ -255,8 +546,8 @@ NearFieldFit NearFieldModel::Fit(const Eigen::MatrixXf& dy, const Eigen::VectorX
   // kCoarseStride-th pixel (at least 2048 of them) with one footprint point,
   // the simplex on every kRefineStride-th (at least 4096) with two, the
   // final change at every pixel with all.
-  const int kCoarseStride = std::clamp(kept_pixels_ / 2048, 1, 8);
-  const int kRefineStride = std::clamp(kept_pixels_ / 4096, 1, 4);
+  const int kCoarseStride = coarse_stride_;
+  const int kRefineStride = refine_stride_;
   const double lo = options_.min_amplitude, hi = options_.max_amplitude;
   const double seed = WrapDegrees(seed_azimuth_deg);
   const double span = options_.search_half_width_deg, step = options_.azimuth_step_deg;
@@ -268,11 +559,19 @@ NearFieldFit NearFieldModel::Fit(const Eigen::MatrixXf& dy, const Eigen::VectorX
 
   // Coarse near grid (every kCoarseStride-th pixel), in parallel over positions.
   std::vector<Score> coarse(static_cast<size_t>(n_az) * n_d);
-  tbb::parallel_for(0, n_az * n_d, [&](int g) {
+  std::vector<Eigen::Vector2d> grid_positions(coarse.size());
+  for (int g = 0; g < n_az * n_d; ++g) {
     const double az = azimuth_at(g / n_d) * kDeg, d = distance_at(g % n_d);
-    coarse[static_cast<size_t>(g)] =
-        ScoreOf(Predict(d * std::cos(az), d * std::sin(az), kCoarseStride, 1), dy, w, kCoarseStride, lo, hi, r);
-  });
+    grid_positions[static_cast<size_t>(g)] = {d * std::cos(az), d * std::sin(az)};
+  }
+  if (options_.fast_search) {
+    coarse = ScorePositions(grid_positions, dy, w, kCoarseStride, 1, lo, hi, r);
+  } else {
+    tbb::parallel_for(0, n_az * n_d, [&](int g) {
+      const Eigen::Vector2d& q = grid_positions[static_cast<size_t>(g)];
+      coarse[static_cast<size_t>(g)] = ScoreOf(Predict(q.x(), q.y(), kCoarseStride, 1), dy, w, kCoarseStride, lo, hi, r);
+    });
+  }
   int best = -1;
   for (int g = 0; g < n_az * n_d; ++g)
     if (coarse[static_cast<size_t>(g)].z > 0 && (best < 0 || coarse[static_cast<size_t>(g)].z > coarse[static_cast<size_t>(best)].z))
@@ -282,14 +581,22 @@ NearFieldFit NearFieldModel::Fit(const Eigen::MatrixXf& dy, const Eigen::VectorX
   const std::array<double, 6> halves{2, 3.5, 5, 7.5, 11, 16};
   const std::array<double, 5> tops{10, 20, 30, 45, 60};
   const int n_box = n_az * static_cast<int>(halves.size() * tops.size());
-  std::vector<Score> boxes(static_cast<size_t>(n_box));
-  tbb::parallel_for(0, n_box, [&](int g) {
+  std::vector<Box> box_list(static_cast<size_t>(n_box));
+  for (int g = 0; g < n_box; ++g) {
     const int a = g / static_cast<int>(halves.size() * tops.size()), rest = g % static_cast<int>(halves.size() * tops.size());
-    boxes[static_cast<size_t>(g)] = ScoreOf(
-        PredictDistant(azimuth_at(a), halves[static_cast<size_t>(rest / tops.size())], tops[static_cast<size_t>(rest % tops.size())],
-                       kCoarseStride),
-        dy, w, kCoarseStride, 0, hi, r);
-  });
+    box_list[static_cast<size_t>(g)] = {azimuth_at(a), halves[static_cast<size_t>(rest / tops.size())],
+                                        tops[static_cast<size_t>(rest % tops.size())]};
+  }
+  std::vector<Score> boxes(static_cast<size_t>(n_box));
+  if (options_.fast_search) {
+    boxes = ScoreBoxes(box_list, dy, w, kCoarseStride, hi, r);
+  } else {
+    tbb::parallel_for(0, n_box, [&](int g) {
+      const Box& b = box_list[static_cast<size_t>(g)];
+      boxes[static_cast<size_t>(g)] =
+          ScoreOf(PredictDistant(b.azimuth_deg, b.half_width_deg, b.top_deg, kCoarseStride), dy, w, kCoarseStride, 0, hi, r);
+    });
+  }
   fit.evaluations += n_box;
   int best_box = -1;
   for (int g = 0; g < n_box; ++g)
@@ -350,6 +657,8 @@ NearFieldFit NearFieldModel::Fit(const Eigen::MatrixXf& dy, const Eigen::VectorX
           v << u[0] * 0.05 / 1.5, u[1];
           double x, y;
           position(v, &x, &y);
+          if (options_.fast_search)
+            return -ScorePositions({Eigen::Vector2d(x, y)}, dy, w, kRefineStride, 2, lo, hi, r)[0].z;
           return -ScoreOf(Predict(x, y, kRefineStride, 2), dy, w, kRefineStride, lo, hi, r).z;
         },
         scaled0, 1.5, 0.1, 40);

@@ -49,6 +49,13 @@ struct NearFieldOptions {
   // that its angular size, and with it its distance, is measured: a person
   // reflects a little light and the reference's environment is an estimate.
   double min_amplitude = 0.7, max_amplitude = 1.4;
+  // The search's fast paths: a pixel-major copy of A's rows for the pixels
+  // the search's grids and simplex use (every 4th at the demo size: about
+  // 19 MB per transport channel), and the distant boxes of the coarse grid
+  // scored through the Gram matrix of their texels. false: the direct sums
+  // over A's columns (the same predictions to the bit, the same fit up to
+  // rounding; less memory, several times slower).
+  bool fast_search = true;
   std::vector<std::string> Check() const;          // every violation; empty = fine
 };
 
@@ -124,6 +131,23 @@ class NearFieldModel {
                 double min_amplitude, double max_amplitude, const Eigen::MatrixXf* r) const;
   // Adds sum_n A(pixel, n) x(n) f(n) for the box of azimuths phi0 +- half and cos(theta) in [cos_bottom, cos_top].
   void AccumulateBox(int pixel, double phi0, double half, double cos_top, double cos_bottom, double* out) const;
+  // The same from slot `slot` of the pixel-major band (fast_search).
+  void AccumulateBand(int slot, double phi0, double half, double cos_top, double cos_bottom, double* out) const;
+  // The prediction of pixel i (sum over its first `points` footprint
+  // points, 0 = all) into out[C]; false when none of them hit a surface.
+  bool PredictPixel(int i, double x, double y, int points, double* out) const;
+  // ScoreOf(Predict(x, y, stride, points)) for many positions at once (fast_search).
+  std::vector<Score> ScorePositions(const std::vector<Eigen::Vector2d>& positions, const Eigen::MatrixXf& dy,
+                                    const Eigen::VectorXd& w, int stride, int points, double min_amplitude,
+                                    double max_amplitude, const Eigen::MatrixXf* r) const;
+  // The coarse grid's distant boxes, scored through the Gram matrix of the
+  // texels they cover (fast_search): the scores ScoreOf(PredictDistant(...))
+  // gives, up to rounding.
+  struct Box {
+    double azimuth_deg, half_width_deg, top_deg;
+  };
+  std::vector<Score> ScoreBoxes(const std::vector<Box>& boxes, const Eigen::MatrixXf& dy, const Eigen::VectorXd& w,
+                                int stride, double max_amplitude, const Eigen::MatrixXf* r) const;
 
   const Model& model_;
   NearFieldOptions options_;
@@ -133,7 +157,20 @@ class NearFieldModel {
   std::vector<int> kept_of_texel_;       // env texel -> kept column, -1 if pruned
   std::vector<double> cos_edge_;         // cos of the rows' polar edges, [env height + 1]
   std::vector<const float*> channel_a_;  // A's data per frame channel (the one channel of a grey model for all)
+  std::vector<int> a_of_channel_;        // frame channel -> transport channel
   Eigen::MatrixXd environment_;          // [kept_texels x C], >= 0
+  // The search's pixel subsets: every coarse_stride_-th and every
+  // refine_stride_-th kept pixel (Fit's schedule).
+  int coarse_stride_ = 1, refine_stride_ = 1;
+  // fast_search: A restricted to those pixels (the slots), on the env
+  // grid's rows band_r0_ .. band_r0_ + band_rows_ - 1 (every row that has a
+  // kept texel) with 0 at pruned texels: [transport channel][band_rows_ * W][slot].
+  // Slot-minor, so that the neighbouring pixels a sweep visits share cache lines.
+  int band_r0_ = 0, band_rows_ = 0, band_slots_ = 0;
+  std::vector<int> slot_of_pixel_;      // kept pixel -> slot, -1 = not copied
+  std::vector<int> pixel_of_slot_;
+  std::vector<float> band_;
+  std::vector<double> env_band_;        // [band_rows_ * W][C], 0 at pruned texels (SetEnvironment)
 };
 
 }  // namespace umbra

@@ -9,6 +9,7 @@
 
 #include <cmath>
 #include <cstdio>
+#include <limits>
 #include <vector>
 
 #include <gtest/gtest.h>
@@ -163,6 +164,47 @@ TEST(NearField, FitRecoversTheRenderedCapsulesPosition) {
     EXPECT_GT(fit.log_likelihood_ratio, 0) << "a near capsule is better explained as near";
     EXPECT_GT(fit.amplitude, 0.7 - 1e-9);
     EXPECT_LT(fit.amplitude, 1.4 + 1e-9);
+  }
+}
+
+// fast_search (the pixel-major band, the batched grid, the distant boxes
+// through their Gram matrix) against the direct sums over A's columns:
+// the same predictions and the same fit up to rounding, on three channels
+// with a pixel whose dy is not finite in one of them (so the channels'
+// weights differ) and with a gain direction profiled out.
+TEST(NearField, FastSearchAgreesWithTheDirectSums) {
+  World w = MakeWorld(275);
+  NearFieldOptions direct_options;
+  direct_options.fast_search = false;
+  NearFieldModel fast(w.model, w.scene), direct(w.model, w.scene, direct_options);
+  Eigen::MatrixXd x3(w.x.rows(), 3);
+  x3 << w.x, 0.8 * w.x, 1.3 * w.x;
+  fast.SetEnvironment(x3);
+  direct.SetEnvironment(x3);
+  for (const auto& [px, py] : std::vector<std::pair<double, double>>{{0.2, -2.0}, {-2.5, 1.0}, {0.9, 0.1}})
+    for (const auto& [stride, points] : std::vector<std::pair<int, int>>{{1, 0}, {3, 1}, {2, 2}}) {
+      const Eigen::MatrixXf a = fast.Predict(px, py, stride, points), b = direct.Predict(px, py, stride, points);
+      ASSERT_GT(b.norm(), 0);
+      EXPECT_LT((a - b).norm(), 1e-6 * b.norm()) << px << ", " << py << " stride " << stride;
+    }
+  const double x = 2.0 * std::cos(275 * kDeg), y = 2.0 * std::sin(275 * kDeg);
+  Eigen::MatrixXf dy = direct.Predict(x, y);
+  Random rng(7, 1);
+  for (int i = 0; i < dy.rows(); ++i)
+    for (int c = 0; c < 3; ++c) dy(i, c) += static_cast<float>(0.001 * rng.Gaussian());
+  dy(5, 1) = std::numeric_limits<float>::quiet_NaN();
+  const Eigen::VectorXd weight = Eigen::VectorXd::Constant(dy.rows(), 1e6);
+  const Eigen::MatrixXf reference = Eigen::MatrixXf::Constant(dy.rows(), 3, 0.5f);
+  for (const Eigen::MatrixXf* gain : {static_cast<const Eigen::MatrixXf*>(nullptr), &reference}) {
+    const NearFieldFit a = fast.Fit(dy, weight, 280, gain), b = direct.Fit(dy, weight, 280, gain);
+    ASSERT_TRUE(a.ok);
+    ASSERT_TRUE(b.ok);
+    EXPECT_NEAR(a.x_m, b.x_m, 1e-3);
+    EXPECT_NEAR(a.y_m, b.y_m, 1e-3);
+    EXPECT_NEAR(a.z_near, b.z_near, 1e-6 * b.z_near);
+    EXPECT_NEAR(a.z_distant, b.z_distant, 1e-6 * b.z_distant);
+    EXPECT_NEAR(a.distant_azimuth_deg, b.distant_azimuth_deg, 1e-3);
+    EXPECT_EQ(a.evaluations, b.evaluations);
   }
 }
 
