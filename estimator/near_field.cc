@@ -130,32 +130,20 @@ NearFieldModel::NearFieldModel(const Model& model, const Scene& scene, NearField
   refine_stride_ = std::clamp(kept_pixels_ / 4096, 1, 4);
 
   if (options_.fast_search && !t.kept_texels.empty()) {
-    // The pixel-major band: the search reads a few texel boxes per pixel,
-    // which in the column-major A are a cache miss each.
+    // The band's slots and rows (its values come with the environment): the
+    // search reads a few texel boxes per pixel, which in the column-major A
+    // are a cache miss each.
     const int W = grid_.width;
     const auto [lo, hi] = std::minmax_element(t.kept_texels.begin(), t.kept_texels.end());
     band_r0_ = *lo / W;
     band_rows_ = *hi / W - band_r0_ + 1;
-    const size_t band_size = static_cast<size_t>(band_rows_) * W;
-    std::vector<int>& pixel_of_slot = pixel_of_slot_;
     slot_of_pixel_.assign(static_cast<size_t>(kept_pixels_), -1);
     for (int i = 0; i < kept_pixels_; ++i)
       if (i % coarse_stride_ == 0 || i % refine_stride_ == 0) {
-        slot_of_pixel_[static_cast<size_t>(i)] = static_cast<int>(pixel_of_slot.size());
-        pixel_of_slot.push_back(i);
+        slot_of_pixel_[static_cast<size_t>(i)] = static_cast<int>(pixel_of_slot_.size());
+        pixel_of_slot_.push_back(i);
       }
-    const size_t n_a = t.channels > 1 ? t.A.size() : 1;
-    band_slots_ = static_cast<int>(pixel_of_slot.size());
-    band_.assign(pixel_of_slot.size() * n_a * band_size, 0.0f);
-    tbb::parallel_for(0, static_cast<int>(t.kept_texels.size()), [&](int n) {
-      const int texel = t.kept_texels[static_cast<size_t>(n)];
-      const size_t at = static_cast<size_t>(texel / W - band_r0_) * W + static_cast<size_t>(texel % W);
-      for (size_t a = 0; a < n_a; ++a) {
-        const float* column = t.A[a].data() + static_cast<size_t>(n) * static_cast<size_t>(kept_pixels_);
-        for (size_t slot = 0; slot < pixel_of_slot.size(); ++slot)
-          band_[(a * band_size + at) * pixel_of_slot.size() + slot] = column[pixel_of_slot[slot]];
-      }
-    });
+    band_slots_ = static_cast<int>(pixel_of_slot_.size());
   }
 
   // The transport's own footprint points: each pixel's stream seeded by
@@ -185,16 +173,24 @@ void NearFieldModel::SetEnvironment(const Eigen::MatrixXd& environment) {
       (model_.transport.channels > 1 && environment.cols() != model_.transport.channels))
     throw std::invalid_argument("near_field: environment must be [kept_texels x channels]");
   environment_ = environment.unaryExpr([](double v) { return std::isfinite(v) && v > 0 ? v : 0.0; });
-  if (!band_.empty()) {
+  if (band_slots_ > 0) {
+    // The lit band: A(i, n) x(n, c) for the slots' pixels, per frame channel.
     const Transport& t = model_.transport;
     const int W = grid_.width;
     const size_t C = static_cast<size_t>(environment_.cols());
-    env_band_.assign(static_cast<size_t>(band_rows_) * W * C, 0.0);
-    for (size_t n = 0; n < t.kept_texels.size(); ++n) {
-      const int texel = t.kept_texels[n];
+    const size_t band_size = static_cast<size_t>(band_rows_) * W, slots = static_cast<size_t>(band_slots_);
+    band_.assign(C * band_size * slots, 0.0f);
+    tbb::parallel_for(0, static_cast<int>(t.kept_texels.size()), [&](int n) {
+      const int texel = t.kept_texels[static_cast<size_t>(n)];
       const size_t at = static_cast<size_t>(texel / W - band_r0_) * W + static_cast<size_t>(texel % W);
-      for (size_t c = 0; c < C; ++c) env_band_[at * C + c] = environment_(static_cast<Eigen::Index>(n), static_cast<Eigen::Index>(c));
-    }
+      for (size_t c = 0; c < C; ++c) {
+        const float* column = channel_a_[c] + static_cast<size_t>(n) * static_cast<size_t>(kept_pixels_);
+        const double x = environment_(n, static_cast<Eigen::Index>(c));
+        float* out = band_.data() + (c * band_size + at) * slots;
+        for (size_t slot = 0; slot < slots; ++slot)
+          out[slot] = static_cast<float>(column[pixel_of_slot_[slot]] * x);
+      }
+    });
   }
 }
 
@@ -245,6 +241,7 @@ void NearFieldModel::AccumulateBand(int slot, double phi0, double half, double c
   const int C = static_cast<int>(environment_.cols());
   const size_t band_size = static_cast<size_t>(band_rows_) * W;
   const size_t slots = static_cast<size_t>(band_slots_);
+  const float* lit = band_.data() + static_cast<size_t>(slot);
   for (int r = r0; r <= r1; ++r) {
     const double c_hi = cos_edge_[static_cast<size_t>(r)], c_lo = cos_edge_[static_cast<size_t>(r) + 1];
     const double dcos = std::min(cos_top, c_hi) - std::max(cos_bottom, c_lo);
@@ -252,14 +249,9 @@ void NearFieldModel::AccumulateBand(int slot, double phi0, double half, double c
     const double row_fraction = dcos / (dph * (c_hi - c_lo));
     const size_t row = static_cast<size_t>(r - band_r0_) * W;
     for (int c = 0; c < C; ++c) {
-      const float* a =
-          band_.data() + (static_cast<size_t>(a_of_channel_[static_cast<size_t>(c)]) * band_size + row) * slots + static_cast<size_t>(slot);
-      const double* e = env_band_.data() + row * static_cast<size_t>(C) + static_cast<size_t>(c);
+      const float* a = lit + (static_cast<size_t>(c) * band_size + row) * slots;
       double sum = 0;
-      for (size_t k = 0; k < n_columns; ++k) {
-        const size_t col = static_cast<size_t>(columns[k]);
-        sum += overlaps[k] * a[col * slots] * e[col * static_cast<size_t>(C)];
-      }
+      for (size_t k = 0; k < n_columns; ++k) sum += overlaps[k] * a[static_cast<size_t>(columns[k]) * slots];
       out[c] += row_fraction * sum;
     }
   }

@@ -49,9 +49,9 @@ struct NearFieldOptions {
   // that its angular size, and with it its distance, is measured: a person
   // reflects a little light and the reference's environment is an estimate.
   double min_amplitude = 0.7, max_amplitude = 1.4;
-  // The search's fast paths: a pixel-major copy of A's rows for the pixels
-  // the search's grids and simplex use (every 4th at the demo size: about
-  // 19 MB per transport channel), and the distant boxes of the coarse grid
+  // The search's fast paths: a copy of A's rows times the environment for
+  // the pixels the search's grids and simplex use (every 4th at the demo
+  // size: about 19 MB per frame channel), and the distant boxes of the coarse grid
   // scored through the Gram matrix of their texels. false: the direct sums
   // over A's columns (the same predictions to the bit, the same fit up to
   // rounding; less memory, several times slower).
@@ -131,7 +131,7 @@ class NearFieldModel {
                 double min_amplitude, double max_amplitude, const Eigen::MatrixXf* r) const;
   // Adds sum_n A(pixel, n) x(n) f(n) for the box of azimuths phi0 +- half and cos(theta) in [cos_bottom, cos_top].
   void AccumulateBox(int pixel, double phi0, double half, double cos_top, double cos_bottom, double* out) const;
-  // The same from slot `slot` of the pixel-major band (fast_search).
+  // The same from slot `slot` of the lit band (fast_search).
   void AccumulateBand(int slot, double phi0, double half, double cos_top, double cos_bottom, double* out) const;
   // The prediction of pixel i (sum over its first `points` footprint
   // points, 0 = all) into out[C]; false when none of them hit a surface.
@@ -162,15 +162,15 @@ class NearFieldModel {
   // The search's pixel subsets: every coarse_stride_-th and every
   // refine_stride_-th kept pixel (Fit's schedule).
   int coarse_stride_ = 1, refine_stride_ = 1;
-  // fast_search: A restricted to those pixels (the slots), on the env
-  // grid's rows band_r0_ .. band_r0_ + band_rows_ - 1 (every row that has a
-  // kept texel) with 0 at pruned texels: [transport channel][band_rows_ * W][slot].
-  // Slot-minor, so that the neighbouring pixels a sweep visits share cache lines.
+  // fast_search: the lit transport A(i, n) x(n, c) of those pixels (the
+  // slots), on the env grid's rows band_r0_ .. band_r0_ + band_rows_ - 1
+  // (every row that has a kept texel), 0 at pruned texels, formed by
+  // SetEnvironment: [frame channel][band_rows_ * W][slot]. Slot-minor, so
+  // that the neighbouring pixels a sweep visits share cache lines.
   int band_r0_ = 0, band_rows_ = 0, band_slots_ = 0;
   std::vector<int> slot_of_pixel_;      // kept pixel -> slot, -1 = not copied
   std::vector<int> pixel_of_slot_;
   std::vector<float> band_;
-  std::vector<double> env_band_;        // [band_rows_ * W][C], 0 at pruned texels (SetEnvironment)
 };
 
 }  // namespace umbra
