@@ -169,9 +169,9 @@ NearFieldModel::NearFieldModel(const Model& model, const Scene& scene, NearField
 }
 
 void NearFieldModel::SetEnvironment(const Eigen::MatrixXd& environment) {
-  if (environment.rows() != model_.kept_texels() || environment.cols() < 1 ||
+  if (environment.rows() != model_.kept_texels() || environment.cols() < 1 || environment.cols() > 3 ||
       (model_.transport.channels > 1 && environment.cols() != model_.transport.channels))
-    throw std::invalid_argument("near_field: environment must be [kept_texels x channels]");
+    throw std::invalid_argument("near_field: environment must be [kept_texels x channels], 1 to 3 channels");
   environment_ = environment.unaryExpr([](double v) { return std::isfinite(v) && v > 0 ? v : 0.0; });
   if (band_slots_ > 0) {
     // The lit band: A(i, n) x(n, c) for the slots' pixels, per frame channel.

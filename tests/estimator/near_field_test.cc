@@ -105,6 +105,9 @@ TEST(NearField, TracesTheTransportsFootprintPoints) {
   Scene other = w.scene;
   other.model.width = 12;
   EXPECT_THROW(NearFieldModel(w.model, other), std::invalid_argument);
+  NearFieldModel settable(w.model, w.scene);  // more channels than a frame has, or the wrong texel count
+  EXPECT_THROW(settable.SetEnvironment(Eigen::MatrixXd::Ones(w.model.kept_texels(), 4)), std::invalid_argument);
+  EXPECT_THROW(settable.SetEnvironment(Eigen::MatrixXd::Ones(w.model.kept_texels() + 1, 1)), std::invalid_argument);
   NearFieldOptions bad;
   bad.radius_m = 2;  // wider than half the height
   EXPECT_THROW(NearFieldModel(w.model, w.scene, bad), std::invalid_argument);
