@@ -212,7 +212,7 @@ void NearFieldModel::AccumulateBox(int pixel, double phi0, double half, double c
 void NearFieldModel::AccumulateBand(int slot, double phi0, double half, double cos_top, double cos_bottom,
                                     double* out) const {
   // The texels and fractions of AccumulateBox (a pruned texel adds an exact
-  // 0), from the pixel's contiguous band: the box's columns and their
+  // 0), from the lit band (A x, float): the box's columns and their
   // azimuth overlaps once, then per row one weighted sum (the row's polar
   // fraction factored out, so the sums agree with AccumulateBox's to
   // rounding, not to the bit).
@@ -487,8 +487,9 @@ std::vector<NearFieldModel::Score> NearFieldModel::ScoreBoxes(const std::vector<
         common.rd += ri * w[i] * di;
       }
     }
-    u[static_cast<size_t>(c)] = As.cast<double>().transpose() * wdy;
-    if (r) v[static_cast<size_t>(c)] = As.cast<double>().transpose() * wr;
+    const Eigen::MatrixXd As_d = As.cast<double>();
+    u[static_cast<size_t>(c)] = As_d.transpose() * wdy;
+    if (r) v[static_cast<size_t>(c)] = As_d.transpose() * wr;
     int same = -1;  // an earlier channel with the same rows of A and the same weights
     for (int e = 0; e < c && same < 0; ++e)
       if (a_of_channel_[static_cast<size_t>(e)] == a_of_channel_[static_cast<size_t>(c)] && mask[static_cast<size_t>(e)] == m)
@@ -549,7 +550,8 @@ NearFieldFit NearFieldModel::Fit(const Eigen::MatrixXf& dy, const Eigen::VectorX
   auto distance_at = [&](int k) { return n_d == 1 ? options_.min_distance_m : std::exp(log_min + (log_max - log_min) * k / (n_d - 1)); };
   auto azimuth_at = [&](int a) { return seed + (a - (n_az - 1) / 2) * step; };
 
-  // Coarse near grid (every kCoarseStride-th pixel), in parallel over positions.
+  // Coarse near grid (every kCoarseStride-th pixel): in parallel over pixel
+  // blocks for all positions at once (fast_search), else over positions.
   std::vector<Score> coarse(static_cast<size_t>(n_az) * n_d);
   std::vector<Eigen::Vector2d> grid_positions(coarse.size());
   for (int g = 0; g < n_az * n_d; ++g) {

@@ -53,8 +53,8 @@ struct NearFieldOptions {
   // the pixels the search's grids and simplex use (every 4th at the demo
   // size: about 19 MB per frame channel), and the distant boxes of the coarse grid
   // scored through the Gram matrix of their texels. false: the direct sums
-  // over A's columns (the same predictions to the bit, the same fit up to
-  // rounding; less memory, several times slower).
+  // over A's columns (the same predictions and fit up to rounding: the
+  // band is float; less memory, 1.6x slower on the demo's fit).
   bool fast_search = true;
   std::vector<std::string> Check() const;          // every violation; empty = fine
 };

@@ -170,7 +170,7 @@ TEST(NearField, FitRecoversTheRenderedCapsulesPosition) {
   }
 }
 
-// fast_search (the pixel-major band, the batched grid, the distant boxes
+// fast_search (the lit band, the batched grid, the distant boxes
 // through their Gram matrix) against the direct sums over A's columns:
 // the same predictions and the same fit up to rounding, on three channels
 // with a pixel whose dy is not finite in one of them (so the channels'
