@@ -7,24 +7,30 @@
 #   scripts/make_deb.sh [BUILD_DIR]   (default build-deb; the .deb is left there)
 #
 # It costs a full release build of the libraries, umbra and umbrad (no tests,
-# no benchmarks): nothing of build/ can be shared, since that one is compiled
-# for this machine's CPU (-march=native) without the hardening flags, so
-# ccache holds none of these objects. Measured (docs/WEB.md, "The Debian
-# package"): cold 13 min of CPU, 6-7 min on two idle cores; warm 14 s.
+# no benchmarks), unless ccache holds the objects: a local build/ is compiled
+# for this machine's CPU (-march=native) without the hardening flags and shares
+# nothing, but CI's build/ is compiled with this script's flags
+# (scripts/setup.sh), so there the package build is all ccache hits.
+# Measured (docs/WEB.md, "The Debian package"): cold 13 min of CPU, 6-7 min
+# on two idle cores; warm 14 s.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 BUILD="${1:-$ROOT/build-deb}"
 say() { printf '\033[1m[make_deb]\033[0m %s\n' "$*" >&2; }
-# Hardening: Debian's flags; the optimisation (-O2) stays the project's Release one.
-CXXFLAGS_DEB="$(dpkg-buildflags --get CPPFLAGS) $(dpkg-buildflags --get CXXFLAGS | sed 's/-O[0-9s]//; s/-g //; s/-ffile-prefix-map=[^ ]*//')"
-# -z now as well (lintian hardening-no-bindnow): a daemon, resolved at start-up once.
-LDFLAGS_DEB="$(dpkg-buildflags --get LDFLAGS) -Wl,-z,now"
+# Hardening: Debian's flags (scripts/deb_flags.sh, shared with the CI build of build/).
+source "$ROOT/scripts/deb_flags.sh"
 launcher=()
 command -v ccache >/dev/null 2>&1 && launcher=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache)
+# Relative paths in ccache's hash: an object of build/ compiled with the same flags is a hit here.
+export CCACHE_BASEDIR="$ROOT"
+# CI: -Werror as in build/ (scripts/setup.sh), which also keeps the two trees' command lines equal.
+werror=OFF
+if [[ -n "${CI:-}" ]]; then werror=ON; fi
 say "configuring $BUILD (portable, prefix /usr)"
 cmake -S "$ROOT" -B "$BUILD" -G Ninja -DCMAKE_BUILD_TYPE=Release -DUMBRA_NATIVE=OFF \
   -DUMBRA_BUILD_TESTS=OFF -DUMBRA_BUILD_BENCHMARKS=OFF -DCMAKE_INSTALL_PREFIX=/usr \
-  -DCMAKE_CXX_FLAGS="$CXXFLAGS_DEB" -DCMAKE_EXE_LINKER_FLAGS="$LDFLAGS_DEB" "${launcher[@]}"
+  -DUMBRA_WERROR=$werror \
+  -DCMAKE_CXX_FLAGS="$UMBRA_DEB_CXXFLAGS" -DCMAKE_EXE_LINKER_FLAGS="$UMBRA_DEB_LDFLAGS" "${launcher[@]}"
 say "building umbra and umbrad"
 cmake --build "$BUILD" -j"${JOBS:-2}"
 say "packaging"

@@ -14,6 +14,8 @@
 # same selection, so a test is never left unbuilt and then "Not Run"; a
 # selected test whose target is missing fails the run before the build.
 # scripts/test.sh uses it in CI (docs/ROBUSTNESS.md, "CI time").
+# UMBRA_ASAN_DEMO_MODEL=FILE: the demo_model fixture copies FILE (a demo model
+# the normal build made from the same checkout) instead of building it.
 # UMBRA_ASAN_FUZZERS=1: compile with clang-14 and -fsanitize=fuzzer-no-link
 # too, and build the libFuzzer targets in the same directory, so that
 # `UMBRA_FUZZ_BUILD_DIR=build-asan UMBRA_FUZZ_PREBUILT=1 scripts/fuzz.sh smoke`
@@ -38,7 +40,9 @@ CMAKE_ARGS=(-G Ninja -DCMAKE_BUILD_TYPE=Asan -DCMAKE_CXX_COMPILER="$CXX_ASAN" "$
   "-DCMAKE_CXX_FLAGS_ASAN=$SAN_FLAGS" "-DCMAKE_EXE_LINKER_FLAGS_ASAN=-fsanitize=address,undefined"
   -DUMBRA_NATIVE=OFF -DUMBRA_BUILD_BENCHMARKS=OFF -DUMBRA_BUILD_TESTS=ON
   # ASan multiplies run time by ~2-5: every test's timeout by 4 (never a skip).
-  -DUMBRA_TEST_TIMEOUT_FACTOR=4)
+  -DUMBRA_TEST_TIMEOUT_FACTOR=4
+  # UMBRA_ASAN_DEMO_MODEL: the demo_model fixture copies this model instead of building it (tests/CMakeLists.txt).
+  "-DUMBRA_TEST_DEMO_MODEL_FROM=${UMBRA_ASAN_DEMO_MODEL:-}")
 if command -v ccache >/dev/null 2>&1; then CMAKE_ARGS+=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache); fi
 # A tree configured with the other compiler would be wiped and rebuilt in full by CMake: refuse instead.
 if [[ -f "$BUILD/CMakeCache.txt" ]]; then

@@ -49,9 +49,21 @@ CMAKE_ARGS=(-G Ninja -DCMAKE_BUILD_TYPE=Release)
 # CI (CI set in the environment) builds with -Werror: a new warning fails the run.
 # Otherwise the build keeps what it had (off for a new build), so that a local
 # run after a CI-style one does not change the flags and rebuild everything.
-if [[ -n "${CI:-}" ]]; then CMAKE_ARGS+=(-DUMBRA_WERROR=ON); fi
+# CI also compiles build/ portable with the Debian package's hardening flags
+# (scripts/deb_flags.sh): the suite then tests the objects the package ships,
+# and scripts/make_deb.sh finds all of them in ccache instead of compiling the
+# libraries, umbra and umbrad a second time (6-7 min on two cores, cold).
+if [[ -n "${CI:-}" ]]; then
+  source "$ROOT/scripts/deb_flags.sh"
+  CMAKE_ARGS+=(-DUMBRA_WERROR=ON -DUMBRA_NATIVE=OFF "-DCMAKE_CXX_FLAGS=$UMBRA_DEB_CXXFLAGS"
+    "-DCMAKE_EXE_LINKER_FLAGS=$UMBRA_DEB_LDFLAGS")
+fi
 # ccache, when installed, makes rebuilds after a checkout cheap; the build does not need it.
-if command -v ccache >/dev/null 2>&1; then CMAKE_ARGS+=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache); fi
+# CCACHE_BASEDIR: paths in the hash relative to the checkout, so other trees of it share objects.
+if command -v ccache >/dev/null 2>&1; then
+  CMAKE_ARGS+=(-DCMAKE_CXX_COMPILER_LAUNCHER=ccache)
+  export CCACHE_BASEDIR="$ROOT"
+fi
 cmake -S "$ROOT" -B "$ROOT/build" "${CMAKE_ARGS[@]}" >/dev/null
 cmake --build "$ROOT/build" -j"$(nproc)"
 

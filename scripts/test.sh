@@ -36,6 +36,8 @@ if [[ -n "${CI:-}" || -n "${UMBRA_SANITIZE:-}" ]]; then
   UMBRA_ASAN_FUZZERS=1 UMBRA_ASAN_SELECTED_ONLY=1 bash "$ROOT/scripts/sanitize.sh" \
     -LE "integration|hardware|package|slow"
   UMBRA_FUZZ_BUILD_DIR="$ROOT/build-asan" UMBRA_FUZZ_PREBUILT=1 bash "$ROOT/scripts/fuzz.sh" smoke
+  # The demo model: the one the normal run above built (tests/CMakeLists.txt, UMBRA_TEST_DEMO_MODEL_FROM).
+  UMBRA_ASAN_DEMO_MODEL="$ROOT/build/tests/demo_model/demo.model" \
   UMBRA_ASAN_BUILD_DIR="$ROOT/build-asan-gcc" UMBRA_ASAN_SELECTED_ONLY=1 bash "$ROOT/scripts/sanitize.sh" \
     -L "integration|slow|hardware"
 fi

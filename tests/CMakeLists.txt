@@ -8,8 +8,20 @@ target_link_libraries(umbra_test_support PUBLIC GTest::gtest)
 # model left by an older build of the transport must not be read as current.
 set(UMBRA_TEST_DEMO_MODEL ${CMAKE_CURRENT_BINARY_DIR}/demo_model/demo.model)
 file(MAKE_DIRECTORY ${CMAKE_CURRENT_BINARY_DIR}/demo_model)
-add_test(NAME demo_model COMMAND umbra build ${PROJECT_SOURCE_DIR}/scenes/demo/scene.yaml
-  -o ${UMBRA_TEST_DEMO_MODEL} --force -q)
+# UMBRA_TEST_DEMO_MODEL_FROM (scripts/test.sh, for the GCC sanitizer tree): copy
+# that model, which the normal build's run has just built from the same
+# sources, instead of building it again under ASan (179 s on the critical
+# path of that tree's run). Byte-equal, it also keys the daemon's noise
+# cache (daemon/pipeline/filter.cc) the same, so the instrumented daemons
+# read the propagations the normal run formed. cli_test still builds
+# models under ASan.
+set(UMBRA_TEST_DEMO_MODEL_FROM "" CACHE FILEPATH "A demo model to copy for the demo_model fixture instead of building it")
+if(UMBRA_TEST_DEMO_MODEL_FROM)
+  add_test(NAME demo_model COMMAND ${CMAKE_COMMAND} -E copy ${UMBRA_TEST_DEMO_MODEL_FROM} ${UMBRA_TEST_DEMO_MODEL})
+else()
+  add_test(NAME demo_model COMMAND umbra build ${PROJECT_SOURCE_DIR}/scenes/demo/scene.yaml
+    -o ${UMBRA_TEST_DEMO_MODEL} --force -q)
+endif()
 math(EXPR demo_model_timeout "600 * ${UMBRA_TEST_TIMEOUT_FACTOR}")
 # UMBRA_TEST_TARGET: what scripts/sanitize.sh builds for it before umbra exists (its name is not a target).
 set_tests_properties(demo_model PROPERTIES FIXTURES_SETUP demo_model LABELS integration TIMEOUT ${demo_model_timeout}

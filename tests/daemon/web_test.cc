@@ -65,11 +65,24 @@ TEST(WebView, ChromiumRendersThePageAndEventsArriveLive) {
   if (browser_rc == -1) testing::StopProcess(browser, 5);
 
   // /api/events?since=ID: the lines after ID, the same as in the whole ring.
+  // The browser is done once one event arrived live; the looping walk adds more, so
+  // wait (not assert at once) until the ring holds at least 4 lines to split.
   httplib::Client client("127.0.0.1", port);
-  const auto all = client.Get("/api/events?since=0");
-  ASSERT_TRUE(all) << "no answer from /api/events";
-  const std::vector<long> all_seqs = Seqs(all->body);
-  ASSERT_GE(all_seqs.size(), 4u) << all->body.substr(0, 2000);
+  bool answered = false;
+  std::string all_body;
+  std::vector<long> all_seqs;
+  testing::WaitFor(
+      [&] {
+        const auto all = client.Get("/api/events?since=0");
+        if (!all) return false;
+        answered = true;
+        all_body = all->body;
+        all_seqs = Seqs(all_body);
+        return all_seqs.size() >= 4;
+      },
+      60);
+  ASSERT_TRUE(answered) << "no answer from /api/events";
+  ASSERT_GE(all_seqs.size(), 4u) << all_body.substr(0, 2000);
   const long middle = all_seqs[all_seqs.size() / 2];
   const auto after = client.Get(("/api/events?since=" + std::to_string(middle)).c_str());
   ASSERT_TRUE(after);
@@ -85,7 +98,7 @@ TEST(WebView, ChromiumRendersThePageAndEventsArriveLive) {
     return a == std::string::npos ? std::string() : body.substr(a, body.find("}},", a) - a);
   };
   EXPECT_FALSE(line_of(after->body).empty());
-  EXPECT_EQ(line_of(after->body), line_of(all->body));
+  EXPECT_EQ(line_of(after->body), line_of(all_body));
   EXPECT_EQ(client.Get("/api/events?since=x")->status, 400);
   EXPECT_EQ(client.Get("/api/cameras/nosuch/diff.png")->status, 404);
   const auto status = client.Get("/api/status");
