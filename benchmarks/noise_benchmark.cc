@@ -6,6 +6,7 @@
 //   RobustSolve with k reweighting passes (each one forward product A dx and
 //     one solve; tolerance 0 so that all k run);
 //   the residual test: the forward product y_hat = A dx plus TestResidual;
+//   TexelNoise::Variance: one re-propagation of the pixel variances;
 //   NullCalibrator: adding a map's maximum and the threshold lookup, with n
 //     maxima stored (a sorted insertion and an O(n) refit per added map).
 // The transport is synthesised like solve_benchmark.cc's (a Lambertian term
@@ -19,7 +20,9 @@
 #include <benchmark/benchmark.h>
 #include <spdlog/spdlog.h>
 
+#include "estimator/bf16_matrix.h"
 #include "estimator/conventions.h"
+#include "estimator/detector.h"
 #include "estimator/equirect.h"
 #include "estimator/model.h"
 #include "estimator/null_calibration.h"
@@ -114,6 +117,26 @@ void BM_PixelNoiseVariance(benchmark::State& state) {
   FramesPerSecond(state);
 }
 BENCHMARK(BM_PixelNoiseVariance)->Unit(benchmark::kMicrosecond);
+
+// One re-propagation of the pixel variances to the texels (TexelNoise::
+// Variance: G∘G, bfloat16, times the variances), which umbrad runs every
+// noise.refresh_every event-free frames for each scale. The propagation is
+// synthetic (its values do not change the cost): 1088 x 16384, as the demo's.
+void BM_TexelNoiseVariance(benchmark::State& state) {
+  const Eigen::Index n = kEnvWidth * kKeptRows, m = kImageSize * kImageSize;
+  Eigen::MatrixXf block(n, 256);
+  Bf16Matrix g(n, m);
+  for (Eigen::Index p0 = 0; p0 < m; p0 += 256) {
+    block = (1e-3 * (1.0 + Eigen::ArrayXXf::Random(n, 256))).matrix();
+    g.SetColumns(p0, block);
+  }
+  const TexelNoise noise(std::move(g), 0.0);
+  const Eigen::VectorXd var = (kSigma * kSigma * (1.0 + Noise(m, 5).array().abs() / kSigma)).matrix();
+  for (auto _ : state) benchmark::DoNotOptimize(noise.Variance(var));
+  state.counters["MB"] = static_cast<double>(noise.bytes()) / 1048576.0;
+  state.counters["GB/s"] = benchmark::Counter(static_cast<double>(noise.bytes()) / 1e9, benchmark::Counter::kIsIterationInvariantRate);
+}
+BENCHMARK(BM_TexelNoiseVariance)->Unit(benchmark::kMillisecond);
 
 void BM_PixelNoiseUpdate(benchmark::State& state) {
   PixelNoise noise = ReferenceNoise(kImageSize * kImageSize);

@@ -247,7 +247,7 @@ TexelNoise::TexelNoise(const Model& model, const Eigen::SparseMatrix<double>& sm
         model.kept_pixels(), model.kept_texels(), factor.L.rows(), factor.L.cols()));
 
   const auto start = std::chrono::steady_clock::now();
-  Eigen::MatrixXf gain_squared(n, m);
+  Bf16Matrix gain_squared = Bf16Matrix::Uninitialised(n, m);
   // G = B^-1 A^T, block by block of pixels (columns of G): the block's rows
   // of A, transposed, go through the two triangular solves in double.
   constexpr Eigen::Index kBlock = 256;
@@ -261,13 +261,13 @@ TexelNoise::TexelNoise(const Model& model, const Eigen::SparseMatrix<double>& sm
       factor.SolveInPlace(&rhs);
       if (smoothing.rows() == n && smoothing.cols() == n) {
         const Eigen::MatrixXd smoothed = smoothing * rhs;
-        gain_squared.middleCols(p0, cols) = smoothed.array().square().cast<float>().matrix();
+        gain_squared.SetColumns(p0, smoothed.array().square().cast<float>().matrix());
       } else {
-        gain_squared.middleCols(p0, cols) = rhs.array().square().cast<float>().matrix();
+        gain_squared.SetColumns(p0, rhs.array().square().cast<float>().matrix());
       }
     }
   });
-  gain_squared_ = std::make_shared<const Eigen::MatrixXf>(std::move(gain_squared));
+  gain_squared_ = std::make_shared<const Bf16Matrix>(std::move(gain_squared));
   seconds_ = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   if (auto logger = spdlog::get("estimator"))
     logger->info("texel noise: G∘G [{} texels x {} pixels] formed in {:.2f} s, {:.1f} MB", n, m, seconds_,
@@ -312,7 +312,7 @@ Eigen::SparseMatrix<double> SphereSmoothing(const EnvGrid& grid, const std::vect
   return s;
 }
 
-std::size_t TexelNoise::bytes() const { return static_cast<std::size_t>(gain_squared_->size()) * sizeof(float); }
+std::size_t TexelNoise::bytes() const { return gain_squared_->bytes(); }
 
 Eigen::VectorXd TexelNoise::Variance(const Eigen::VectorXd& pixel_variance) const {
   const Eigen::Index n = gain_squared_->rows(), m = gain_squared_->cols();
@@ -335,14 +335,10 @@ Eigen::VectorXd TexelNoise::Variance(const Eigen::VectorXd& pixel_variance) cons
     bad[i] = ok ? 0.0f : 1.0f;
     any_bad |= !ok;
   }
-  Eigen::VectorXf sum_f(n);
-  sum_f.noalias() = *gain_squared_ * clean;
+  const Eigen::VectorXf sum_f = gain_squared_->Multiply(clean);
   Eigen::VectorXd out = sum_f.cast<double>() * scale;
   Eigen::VectorXf reach;
-  if (any_bad) {
-    reach.resize(n);
-    reach.noalias() = *gain_squared_ * bad;
-  }
+  if (any_bad) reach = gain_squared_->Multiply(bad);
   for (Eigen::Index k = 0; k < n; ++k) {
     if (any_bad && !(reach[k] == 0)) out[k] = kInf;  // also catches NaN in G
     if (!std::isfinite(out[k]) || out[k] < 0) out[k] = kInf;

@@ -30,6 +30,7 @@
 #include <Eigen/Core>
 #include <Eigen/SparseCore>
 
+#include "estimator/bf16_matrix.h"
 #include "estimator/equirect.h"
 #include "estimator/model.h"
 
@@ -90,9 +91,12 @@ class PixelNoiseModel {
 // G = B^-1 A^T (W = I): Var(dx_n) = sum_i G_ni^2 var_i for
 // independent pixel noise. G∘G is formed once at construction from the
 // model's factor (triangular solves on blocks of A's rows, in parallel) and
-// kept as float: [kept_texels x kept_pixels], about 4 N M bytes (71 MB at
-// 1088 x 16384). Construction time and memory are logged on the "estimator"
-// logger if one is registered.
+// kept as bfloat16 (estimator/bf16_matrix.h): [kept_texels x kept_pixels],
+// 2 N M bytes (35.7 MB at 1088 x 16384, half of A). Each entry is within
+// 2^-8 of its float value, and a variance is a sum of non-negative terms, so
+// Variance() is within 0.39 % of the float product (a sigma within 0.2 %).
+// Construction time and memory are logged on the "estimator" logger if one
+// is registered.
 //
 // For dy = y_t - y_ref, call it twice: Variance(var_pixel) is the part that is
 // independent between frames, Variance(var_ref) (var_pixel / K for a
@@ -106,13 +110,13 @@ class TexelNoise {
   // disagree.
   explicit TexelNoise(const Model& model, int channel = 0);
   // One formed before ([kept_texels x kept_pixels], e.g. read from a cache).
-  TexelNoise(Eigen::MatrixXf gain_squared, double seconds)
-      : gain_squared_(std::make_shared<const Eigen::MatrixXf>(std::move(gain_squared))), seconds_(seconds) {}
+  TexelNoise(Bf16Matrix gain_squared, double seconds)
+      : gain_squared_(std::make_shared<const Bf16Matrix>(std::move(gain_squared))), seconds_(seconds) {}
   // One held by others too (cameras of one model share it: it is never modified).
-  TexelNoise(std::shared_ptr<const Eigen::MatrixXf> gain_squared, double seconds)
+  TexelNoise(std::shared_ptr<const Bf16Matrix> gain_squared, double seconds)
       : gain_squared_(std::move(gain_squared)), seconds_(seconds) {}
-  const Eigen::MatrixXf& gain_squared() const { return *gain_squared_; }
-  const std::shared_ptr<const Eigen::MatrixXf>& shared_gain_squared() const { return gain_squared_; }
+  const Bf16Matrix& gain_squared() const { return *gain_squared_; }
+  const std::shared_ptr<const Bf16Matrix>& shared_gain_squared() const { return gain_squared_; }
   // The same for the map S dx (S: [kept_texels x kept_texels], e.g.
   // SphereSmoothing): (S G)∘(S G), so Variance() is exactly the diagonal of
   // S Cov(dx) S^T, correlations between texels included.
@@ -127,7 +131,7 @@ class TexelNoise {
   int pixels() const { return static_cast<int>(gain_squared_->cols()); }
 
  private:
-  std::shared_ptr<const Eigen::MatrixXf> gain_squared_;  // never null
+  std::shared_ptr<const Bf16Matrix> gain_squared_;  // never null
   double seconds_ = 0;
 };
 

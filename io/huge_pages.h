@@ -1,5 +1,5 @@
-// Large buffers filled once at start-up (the model's A, the cached noise
-// propagation: 71 MB each for the demo) are first touched page by page; on
+// Large buffers filled once at start-up (the model's A, 71 MB for the demo,
+// and the cached noise propagation, 36 MB) are first touched page by page; on
 // the 2-core VM each 4 KB page fault costs microseconds in the hypervisor,
 // about 17 000 of them per buffer. Where the kernel's transparent huge pages
 // are in `madvise` mode (Debian's default), AdviseHugePages asks for 2 MB

@@ -15,13 +15,13 @@ namespace umbra {
 namespace {
 
 constexpr char kMagic[8] = {'U', 'M', 'B', 'R', 'A', 'M', 'X', 'C'};
-constexpr std::uint32_t kVersion = 1;
+constexpr std::uint32_t kVersion = 2;  // 1: float32 entries
 constexpr std::size_t kHeaderBytes = 8 + 4 + 8 + 8 + 8;
 
 }  // namespace
 
 bool ReadMatrixCache(const std::string& path, std::uint64_t key, Eigen::Index rows, Eigen::Index cols,
-                     Eigen::MatrixXf* m, std::string* why) {
+                     Bf16Matrix* m, std::string* why) {
   std::ifstream in(path, std::ios::binary);
   if (!in) {
     *why = "no cache file '" + path + "'";
@@ -44,23 +44,21 @@ bool ReadMatrixCache(const std::string& path, std::uint64_t key, Eigen::Index ro
     *why = fmt::format("'{}' holds another model, lambdas or smoothing (key {:016x}, {} x {})", path, stored_key, r, c);
     return false;
   }
-  Eigen::MatrixXf read(rows, cols);
-  AdviseHugePages(read.data(), sizeof(float) * static_cast<std::size_t>(rows * cols));
+  Bf16Matrix read = Bf16Matrix::Uninitialised(rows, cols);
+  const std::size_t bytes = read.bytes();
+  AdviseHugePages(read.data(), bytes);
   // Read, hashed and checked for finiteness 1 MB at a time, while each piece
   // is in the cache (one pass over memory instead of three).
-  const std::size_t bytes = sizeof(float) * static_cast<std::size_t>(rows * cols);
   FastHasher hasher;
   bool finite = true;
   char* out = reinterpret_cast<char*>(read.data());
   for (std::size_t done = 0; done < bytes && in;) {
-    const std::size_t k = std::min<std::size_t>(1 << 20, bytes - done);  // a whole number of floats
+    const std::size_t k = std::min<std::size_t>(1 << 20, bytes - done);  // a whole number of entries
     in.read(out + done, static_cast<std::streamsize>(k));
     if (!in) break;
     hasher.Feed(out + done, k);
-    finite = finite && Eigen::Map<const Eigen::ArrayXf>(reinterpret_cast<const float*>(out + done),
-                                                         static_cast<Eigen::Index>(k / sizeof(float)))
-                           .isFinite()
-                           .all();
+    const std::uint16_t* entries = read.data() + done / sizeof(std::uint16_t);
+    for (std::size_t i = 0; i < k / sizeof(std::uint16_t); ++i) finite &= (entries[i] & 0x7F80u) != 0x7F80u;
     done += k;
   }
   std::uint64_t stored = 0;
@@ -72,14 +70,14 @@ bool ReadMatrixCache(const std::string& path, std::uint64_t key, Eigen::Index ro
   std::uint64_t sum = FastHash64(header, sizeof header);
   sum ^= hasher.Digest() * 0xC2B2AE3D27D4EB4Full;
   if (sum != stored || !finite) {
-    *why = "'" + path + "' is corrupt (checksum mismatch)";
+    *why = "'" + path + "' is corrupt (checksum mismatch" + std::string(finite ? ")" : ", or a non-finite entry)");
     return false;
   }
   *m = std::move(read);
   return true;
 }
 
-void WriteMatrixCache(const std::string& path, std::uint64_t key, const Eigen::MatrixXf& m) {
+void WriteMatrixCache(const std::string& path, std::uint64_t key, const Bf16Matrix& m) {
   std::vector<char> file(kHeaderBytes);
   std::memcpy(file.data(), kMagic, 8);
   const std::int64_t r = m.rows(), c = m.cols();
@@ -87,7 +85,7 @@ void WriteMatrixCache(const std::string& path, std::uint64_t key, const Eigen::M
   std::memcpy(file.data() + 12, &key, 8);
   std::memcpy(file.data() + 20, &r, 8);
   std::memcpy(file.data() + 28, &c, 8);
-  const std::size_t bytes = sizeof(float) * static_cast<std::size_t>(m.size());
+  const std::size_t bytes = m.bytes();
   std::uint64_t sum = FastHash64(file.data(), kHeaderBytes);
   sum ^= FastHash64(m.data(), bytes) * 0xC2B2AE3D27D4EB4Full;
   file.resize(kHeaderBytes + bytes + 8);

@@ -37,6 +37,7 @@ umbra_test(model_solve_test SRCS estimator/model_solve_test.cc DEPS umbra_estima
 umbra_test(batched_product_test SRCS estimator/batched_product_test.cc DEPS umbra_estimator)
 umbra_test(model_nonnegative_test SRCS estimator/model_nonnegative_test.cc DEPS umbra_estimator)
 umbra_test(fixed16_test SRCS estimator/fixed16_test.cc DEPS umbra_estimator)
+umbra_test(bf16_matrix_test SRCS estimator/bf16_matrix_test.cc DEPS umbra_estimator)
 umbra_test(environment_test SRCS estimator/environment_test.cc DEPS umbra_estimator)
 umbra_test(path_tracer_test SRCS estimator/path_tracer_test.cc DEPS umbra_estimator opencv_calib3d)
 umbra_test(sensor_test SRCS estimator/sensor_test.cc DEPS umbra_estimator)

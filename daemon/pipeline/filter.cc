@@ -21,7 +21,9 @@ namespace umbra {
 namespace {
 namespace fs = std::filesystem;
 
-constexpr int kCachedFiles = 8;  // noise caches kept per directory (the newest; two per model with the coarse scale)
+// Noise caches kept per directory, the most recently used (two per model
+// and lambdas with the coarse scale; 36 MB each for the demo, bfloat16).
+constexpr int kCachedFiles = 16;
 
 // Everything the propagation depends on: the model file's contents, the
 // lambdas its factor was made at, the smoothing, the shapes.
@@ -58,13 +60,13 @@ void PruneCaches(const fs::path& dir) {
 }
 
 // Cameras of one model (the same file, lambdas and smoothing) in one process
-// share one propagation: it is never modified, and it is as large as A (71
-// MB for the demo). Per key, the first camera forms (or reads) it while the
+// share one propagation: it is never modified, and it is half as large as A
+// (35.7 MB for the demo). Per key, the first camera forms (or reads) it while the
 // others wait for it instead of forming their own copy; an entry whose last
 // holder is gone is formed again. Entries stay (a process has few models).
 struct SharedNoise {
   std::mutex mutex;
-  std::weak_ptr<const Eigen::MatrixXf> held;
+  std::weak_ptr<const Bf16Matrix> held;
 };
 
 std::shared_ptr<SharedNoise> SharedNoiseFor(std::uint64_t key) {
@@ -88,7 +90,7 @@ TexelNoise MakeNoise(const Model& model, const Eigen::SparseMatrix<double>& smoo
   const std::uint64_t key = NoiseKey(model, smoothing_deg, cut_sigmas);
   const std::shared_ptr<SharedNoise> shared = SharedNoiseFor(key);
   const std::lock_guard<std::mutex> lock(shared->mutex);
-  if (std::shared_ptr<const Eigen::MatrixXf> held = shared->held.lock();
+  if (std::shared_ptr<const Bf16Matrix> held = shared->held.lock();
       held && held->rows() == model.kept_texels() && held->cols() == model.kept_pixels()) {
     *note = "shared with another camera of this model";
     return TexelNoise(std::move(held), 0.0);
@@ -106,9 +108,12 @@ TexelNoise FormOrReadNoise(const Model& model, const Eigen::SparseMatrix<double>
   }
   const fs::path path = fs::path(cache_dir) / fmt::format("noise-{:016x}.umbracache", key);
   const auto start = std::chrono::steady_clock::now();
-  Eigen::MatrixXf cached;
+  Bf16Matrix cached;
   std::string why;
   if (ReadMatrixCache(path.string(), key, model.kept_texels(), model.kept_pixels(), &cached, &why)) {
+    // Used now: PruneCaches removes the least recently used, not the oldest formed.
+    std::error_code ec;
+    fs::last_write_time(path, fs::file_time_type::clock::now(), ec);
     *note = "read from " + path.string();
     return TexelNoise(std::move(cached), std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
   }

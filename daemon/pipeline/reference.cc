@@ -153,16 +153,19 @@ double ReferenceStage::DifferenceVarianceFactor() const {
 
 void ReferenceStage::TexelVariances(const TexelNoise& noise, const Eigen::VectorXd& pixel_variance,
                                     Eigen::VectorXd* var_frame, Eigen::VectorXd* var_common) const {
+  // Variance() is linear in the pixel variances (and +infinity stays so under
+  // a positive factor), so the shared part is var_frame scaled: one pass over
+  // the propagation instead of two.
   *var_frame = noise.Variance(pixel_variance);
   switch (options_.policy) {
     case ReferencePolicy::kFixed:
-      *var_common = noise.Variance(pixel_variance / collected_);
+      *var_common = *var_frame / std::max(1, collected_);
       break;
     case ReferencePolicy::kFile:  // a reference from another time: its noise is unknown, assume one frame's
       *var_common = *var_frame;
       break;
     case ReferencePolicy::kEma:
-      *var_common = noise.Variance(pixel_variance * (ema_alpha_ / (2 - ema_alpha_)));
+      *var_common = *var_frame * (ema_alpha_ / (2 - ema_alpha_));
       break;
     case ReferencePolicy::kLag:  // the reference is one other frame, independent of this one
       *var_frame = 2 * *var_frame;

@@ -195,7 +195,7 @@ TEST(PipelineFilter, CamerasOfOneModelShareTheNoisePropagation) {
   EXPECT_EQ(a.noise().shared_gain_squared().get(), b.noise().shared_gain_squared().get());
   EXPECT_NE(a.noise().shared_gain_squared().get(), other.noise().shared_gain_squared().get());
   EXPECT_EQ(b.noise_note(), "shared with another camera of this model");
-  std::weak_ptr<const Eigen::MatrixXf> gone;
+  std::weak_ptr<const Bf16Matrix> gone;
   {
     const FilterStage only(w.model, 3, options);
     gone = only.noise().shared_gain_squared();

@@ -142,7 +142,7 @@ TEST(TexelNoise, MatchesTheExactPropagatedVariance) {
   const int n = model.kept_texels(), m = model.kept_pixels();
   EXPECT_EQ(noise.texels(), n);
   EXPECT_EQ(noise.pixels(), m);
-  EXPECT_EQ(noise.bytes(), static_cast<std::size_t>(n) * m * sizeof(float));
+  EXPECT_EQ(noise.bytes(), static_cast<std::size_t>(n) * m * sizeof(std::uint16_t));  // bfloat16
 
   // G = B^-1 A^T in double, independently of the factor.
   const Eigen::MatrixXd G = model.systems[0].B.llt().solve(model.transport.A[0].cast<double>().transpose());
@@ -153,7 +153,10 @@ TEST(TexelNoise, MatchesTheExactPropagatedVariance) {
   const Eigen::VectorXd got = noise.Variance(pixel_var);
   ASSERT_EQ(got.size(), n);
   const double worst = ((got - want).array() / want.array()).abs().maxCoeff();
-  EXPECT_LT(worst, 1e-4) << "worst relative error";
+  // G∘G is held in bfloat16: each entry within 2^-8 (0.39 %) of its value, so
+  // a sum of non-negative terms is too; the float sum adds a little.
+  EXPECT_LT(worst, 4e-3) << "worst relative error";
+  EXPECT_GT(worst, 0) << "not rounded at all: is G∘G still float?";
 }
 
 TEST(TexelNoise, MatchesMonteCarloVarianceOfTheDifferentialSolve) {

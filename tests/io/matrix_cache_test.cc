@@ -13,20 +13,22 @@ namespace umbra {
 namespace {
 namespace fs = std::filesystem;
 
-Eigen::MatrixXf Sample() {
+// Entries that bfloat16 holds exactly.
+Bf16Matrix Sample() {
   Eigen::MatrixXf m(7, 5);
   for (Eigen::Index j = 0; j < m.cols(); ++j)
     for (Eigen::Index i = 0; i < m.rows(); ++i) m(i, j) = 0.25f * static_cast<float>(i) - static_cast<float>(j);
-  return m;
+  return Bf16Matrix(m);
 }
 
 TEST(MatrixCache, RoundTrip) {
   const fs::path path = testing::ScratchDir("matrix_cache") / "m.umbracache";
   WriteMatrixCache(path.string(), 42, Sample());
-  Eigen::MatrixXf back;
+  Bf16Matrix back;
   std::string why;
   ASSERT_TRUE(ReadMatrixCache(path.string(), 42, 7, 5, &back, &why)) << why;
-  EXPECT_EQ(back, Sample());
+  EXPECT_TRUE(back == Sample());
+  EXPECT_EQ(back(6, 4), 1.5f - 4.0f);
 }
 
 // Another key or shape, a flipped byte, a short file: refused with a
@@ -35,7 +37,7 @@ TEST(MatrixCache, RefusesWhatDoesNotMatch) {
   const fs::path dir = testing::ScratchDir("matrix_cache_bad");
   const fs::path path = dir / "m.umbracache";
   WriteMatrixCache(path.string(), 42, Sample());
-  Eigen::MatrixXf back;
+  Bf16Matrix back;
   std::string why;
   EXPECT_FALSE(ReadMatrixCache(path.string(), 43, 7, 5, &back, &why));
   EXPECT_NE(why.find("another model"), std::string::npos) << why;
@@ -62,6 +64,17 @@ TEST(MatrixCache, RefusesWhatDoesNotMatch) {
   EXPECT_FALSE(ReadMatrixCache(path.string(), 42, 7, 5, &back, &why));
   EXPECT_NE(why.find("truncated"), std::string::npos) << why;
   EXPECT_EQ(back.size(), 0);
+
+  // A version-1 file (float32 entries, before bfloat16) is refused, not misread.
+  WriteMatrixCache(path.string(), 42, Sample());
+  {
+    std::fstream f(path, std::ios::in | std::ios::out | std::ios::binary);
+    f.seekp(8);
+    const std::uint32_t v1 = 1;
+    f.write(reinterpret_cast<const char*>(&v1), 4);
+  }
+  EXPECT_FALSE(ReadMatrixCache(path.string(), 42, 7, 5, &back, &why));
+  EXPECT_NE(why.find("version"), std::string::npos) << why;
 }
 
 TEST(FastHash64, EveryByteMatters) {
