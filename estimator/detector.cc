@@ -252,15 +252,25 @@ TexelNoise::TexelNoise(const Model& model, const Eigen::SparseMatrix<double>& sm
   // of A, transposed, go through the two triangular solves in double.
   constexpr Eigen::Index kBlock = 256;
   const Eigen::Index blocks = (m + kBlock - 1) / kBlock;
+  // S G block by block as row-major sparse times row-major dense: each of S's
+  // entries adds a contiguous row of the block (a vectorised axpy), where the
+  // column-major product scattered one entry at a time (2.3 s of the coarse
+  // scale's 3.8 s at the demo size).
+  const bool smooth = smoothing.rows() == n && smoothing.cols() == n;
+  const Eigen::SparseMatrix<double, Eigen::RowMajor> smoothing_rows =
+      smooth ? Eigen::SparseMatrix<double, Eigen::RowMajor>(smoothing) : Eigen::SparseMatrix<double, Eigen::RowMajor>();
+  using RowMajorXd = Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>;
   tbb::parallel_for(tbb::blocked_range<Eigen::Index>(0, blocks), [&](const tbb::blocked_range<Eigen::Index>& range) {
     Eigen::MatrixXd rhs;
+    RowMajorXd rhs_rows, smoothed;
     for (Eigen::Index b = range.begin(); b != range.end(); ++b) {
       const Eigen::Index p0 = b * kBlock;
       const Eigen::Index cols = std::min(kBlock, m - p0);
       rhs = A.middleRows(p0, cols).transpose().cast<double>();
       factor.SolveInPlace(&rhs);
-      if (smoothing.rows() == n && smoothing.cols() == n) {
-        const Eigen::MatrixXd smoothed = smoothing * rhs;
+      if (smooth) {
+        rhs_rows = rhs;
+        smoothed.noalias() = smoothing_rows * rhs_rows;
         gain_squared.SetColumns(p0, smoothed.array().square().cast<float>().matrix());
       } else {
         gain_squared.SetColumns(p0, rhs.array().square().cast<float>().matrix());

@@ -159,6 +159,28 @@ TEST(TexelNoise, MatchesTheExactPropagatedVariance) {
   EXPECT_GT(worst, 0) << "not rounded at all: is G∘G still float?";
 }
 
+// The propagation of a smoothed map S dx: (S G)∘(S G), correlations between
+// texels included, against the product formed densely.
+TEST(TexelNoise, SmoothedPropagationMatchesTheDenseProduct) {
+  const EnvGrid grid{8, 16};
+  const Model model = SmallModel(grid, 5, 300, 23);
+  const Eigen::SparseMatrix<double> s = SphereSmoothing(grid, model.transport.kept_texels, 40.0, 2.0);
+  ASSERT_GT(s.nonZeros(), 4 * model.kept_texels()) << "a smoothing that smooths";
+  const TexelNoise noise(model, s);
+  const Eigen::MatrixXd G = model.systems[0].B.llt().solve(model.transport.A[0].cast<double>().transpose());
+  const Eigen::MatrixXd SG = Eigen::MatrixXd(s) * G;
+  Random rng(24, 0);
+  Eigen::VectorXd pixel_var(model.kept_pixels());
+  for (Eigen::Index i = 0; i < pixel_var.size(); ++i) pixel_var[i] = 1e-5 * (0.2 + rng.Uniform());
+  const Eigen::VectorXd want = SG.array().square().matrix() * pixel_var;
+  const Eigen::VectorXd got = noise.Variance(pixel_var);
+  ASSERT_EQ(got.size(), want.size());
+  EXPECT_LT(((got - want).array() / want.array()).abs().maxCoeff(), 4e-3);  // bfloat16 entries
+  // And it is not the unsmoothed one.
+  const Eigen::VectorXd plain = TexelNoise(model).Variance(pixel_var);
+  EXPECT_GT(((plain - want).array() / want.array()).abs().maxCoeff(), 0.1);
+}
+
 TEST(TexelNoise, MatchesMonteCarloVarianceOfTheDifferentialSolve) {
   const EnvGrid grid{8, 16};
   const Model model = SmallModel(grid, 5, 300, 31);
