@@ -7,6 +7,7 @@
 //     one solve; tolerance 0 so that all k run);
 //   the residual test: the forward product y_hat = A dx plus TestResidual;
 //   TexelNoise::Variance: one re-propagation of the pixel variances;
+//   the matched filter S dx of one map at the fine and the coarse scale;
 //   NullCalibrator: adding a map's maximum and the threshold lookup, with n
 //     maxima stored (a sorted insertion and an O(n) refit per added map).
 // The transport is synthesised like solve_benchmark.cc's (a Lambertian term
@@ -137,6 +138,32 @@ void BM_TexelNoiseVariance(benchmark::State& state) {
   state.counters["GB/s"] = benchmark::Counter(static_cast<double>(noise.bytes()) / 1e9, benchmark::Counter::kIsIterationInvariantRate);
 }
 BENCHMARK(BM_TexelNoiseVariance)->Unit(benchmark::kMillisecond);
+
+// The matched filter S dx of one map, per scale: first arg 5 = the fine scale
+// (detection.smoothing_deg, cut at 3 sigma), 20 = the coarse one (cut at 2
+// sigma, as the pipeline's kCoarseCutSigmas); second arg 1 = SphereSmoother
+// (what FilterStage::Update applies), 0 = the same S as a sparse matrix.
+void BM_SmoothMap(benchmark::State& state) {
+  const Model& model = DemoSizeModel();
+  const double sigma = static_cast<double>(state.range(0));
+  const Eigen::SparseMatrix<double, Eigen::RowMajor> s =
+      SphereSmoothing(model.transport.grid, model.transport.kept_texels, sigma, sigma >= 20 ? 2.0 : 3.0);
+  const Eigen::VectorXd x = Noise(model.kept_texels(), 3);
+  if (state.range(1) == 1) {  // what FilterStage does: SphereSmoother, the grid's symmetry
+    const SphereSmoother smoother(model.transport.grid, model.transport.kept_texels, sigma, sigma >= 20 ? 2.0 : 3.0);
+    for (auto _ : state) {
+      Eigen::VectorXd d = smoother.Apply(x);
+      benchmark::DoNotOptimize(d.data());
+    }
+  } else {  // the sparse matrix, row by row (what it did before)
+    for (auto _ : state) {
+      Eigen::VectorXd d = s * x;
+      benchmark::DoNotOptimize(d.data());
+    }
+  }
+  state.counters["nonzeros"] = static_cast<double>(s.nonZeros());
+}
+BENCHMARK(BM_SmoothMap)->Args({5, 0})->Args({5, 1})->Args({20, 0})->Args({20, 1})->Unit(benchmark::kMicrosecond);
 
 void BM_PixelNoiseUpdate(benchmark::State& state) {
   PixelNoise noise = ReferenceNoise(kImageSize * kImageSize);

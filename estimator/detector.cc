@@ -286,37 +286,88 @@ TexelNoise::TexelNoise(const Model& model, const Eigen::SparseMatrix<double>& sm
 
 Eigen::SparseMatrix<double> SphereSmoothing(const EnvGrid& grid, const std::vector<int>& kept_texels,
                                             double sigma_deg, double cut_sigmas) {
-  const int n = static_cast<int>(kept_texels.size());
+  return SphereSmoother(grid, kept_texels, sigma_deg, cut_sigmas).Matrix();
+}
+
+SphereSmoother::SphereSmoother(const EnvGrid& grid, const std::vector<int>& kept_texels, double sigma_deg,
+                               double cut_sigmas)
+    : width_(grid.width), height_(grid.height), identity_(!(sigma_deg > 0)), kept_(kept_texels) {
+  const int n = static_cast<int>(kept_.size());
+  kept_of_texel_.assign(static_cast<size_t>(width_) * height_, -1);
+  std::vector<char> row_used(static_cast<size_t>(height_), 0);
+  for (int k = 0; k < n; ++k) {
+    const int t = kept_[static_cast<size_t>(k)];
+    if (t < 0 || t >= width_ * height_) throw std::invalid_argument(fmt::format("SphereSmoother: kept texel {} is not on the {} x {} grid", t, height_, width_));
+    kept_of_texel_[static_cast<size_t>(t)] = k;
+    row_used[static_cast<size_t>(t / width_)] = 1;
+  }
+  for (int r = 0; r < height_; ++r)
+    if (row_used[static_cast<size_t>(r)]) rows_.push_back(r);
+  if (identity_) return;
+  // The angle between texel centres (theta_1, phi) and (theta_2, phi + dphi):
+  // cos a = sin t1 sin t2 cos(dphi) + cos t1 cos t2, dphi a whole number of
+  // columns (the grid's columns are uniform in azimuth).
+  const double sigma = sigma_deg * kPi / 180, cos_cut = std::cos(std::min(kPi, std::max(1.0, cut_sigmas) * sigma));
+  auto centre_theta = [&](int row) { return 0.5 * (grid.ThetaEdge(row) + grid.ThetaEdge(row + 1)); };
+  taps_.assign(static_cast<size_t>(height_), {});
+  for (int r1 : rows_) {
+    const double t1 = centre_theta(r1);
+    for (int r2 : rows_) {
+      const double t2 = centre_theta(r2), area = grid.SolidAngle(r2);
+      for (int shift = 0; shift < width_; ++shift) {
+        const double c = std::sin(t1) * std::sin(t2) * std::cos(2.0 * kPi * shift / width_) + std::cos(t1) * std::cos(t2);
+        if (c < cos_cut) continue;
+        const double a = std::acos(std::clamp(c, -1.0, 1.0));
+        taps_[static_cast<size_t>(r1)].push_back({r2, shift, std::exp(-a * a / (2 * sigma * sigma)) * area});
+      }
+    }
+  }
+  // Each kept texel's total over the kept texels its taps reach.
+  Eigen::VectorXd mask = Eigen::VectorXd::Ones(n);
+  inv_total_ = Eigen::VectorXd::Ones(n);
+  const Eigen::VectorXd total = Apply(mask);
+  for (int k = 0; k < n; ++k) inv_total_[k] = total[k] > 0 ? 1.0 / total[k] : 0.0;
+}
+
+Eigen::VectorXd SphereSmoother::Apply(const Eigen::VectorXd& x) const {
+  const int n = static_cast<int>(kept_.size());
+  if (x.size() != n) return Eigen::VectorXd::Constant(n, std::numeric_limits<double>::quiet_NaN());
+  if (identity_) return x;
+  // The map on the grid, each row twice over so that a shifted row is one
+  // contiguous segment.
+  Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor> full =
+      Eigen::Matrix<double, Eigen::Dynamic, Eigen::Dynamic, Eigen::RowMajor>::Zero(height_, 2 * width_);
+  for (int k = 0; k < n; ++k) {
+    const int t = kept_[static_cast<size_t>(k)], r = t / width_, c = t % width_;
+    full(r, c) = full(r, c + width_) = x[k];
+  }
+  Eigen::VectorXd out(n);
+  Eigen::VectorXd row(width_);
+  for (int r1 : rows_) {
+    row.setZero();
+    for (const Tap& tap : taps_[static_cast<size_t>(r1)]) row += tap.weight * full.row(tap.row).segment(tap.shift, width_).transpose();
+    for (int c = 0; c < width_; ++c) {
+      const int k = kept_of_texel_[static_cast<size_t>(r1 * width_ + c)];
+      if (k >= 0) out[k] = row[c] * inv_total_[k];
+    }
+  }
+  return out;
+}
+
+Eigen::SparseMatrix<double> SphereSmoother::Matrix() const {
+  const int n = static_cast<int>(kept_.size());
   Eigen::SparseMatrix<double> s(n, n);
   std::vector<Eigen::Triplet<double>> entries;
-  if (!(sigma_deg > 0)) {
+  if (identity_) {
     for (int i = 0; i < n; ++i) entries.emplace_back(i, i, 1.0);
-    s.setFromTriplets(entries.begin(), entries.end());
-    return s;
-  }
-  const double sigma = sigma_deg * kPi / 180, cos_cut = std::cos(std::min(kPi, std::max(1.0, cut_sigmas) * sigma));
-  std::vector<Eigen::Vector3d> dir(n);
-  std::vector<double> area(n);
-  for (int i = 0; i < n; ++i) {
-    const int row = kept_texels[i] / grid.width, col = kept_texels[i] % grid.width;
-    const double th = 0.5 * (grid.ThetaEdge(row) + grid.ThetaEdge(row + 1));
-    const double ph = 0.5 * (grid.PhiEdge(col) + grid.PhiEdge(col + 1));
-    dir[i] = Eigen::Vector3d(std::sin(th) * std::cos(ph), std::sin(th) * std::sin(ph), std::cos(th));
-    area[i] = grid.SolidAngle(row);
-  }
-  for (int i = 0; i < n; ++i) {
-    double total = 0;
-    const size_t first = entries.size();
-    for (int j = 0; j < n; ++j) {
-      const double c = dir[i].dot(dir[j]);
-      if (c < cos_cut) continue;
-      const double a = std::acos(std::clamp(c, -1.0, 1.0));
-      const double w = std::exp(-a * a / (2 * sigma * sigma)) * area[j];
-      entries.emplace_back(i, j, w);
-      total += w;
+  } else {
+    for (int i = 0; i < n; ++i) {
+      const int t = kept_[static_cast<size_t>(i)], r1 = t / width_, c1 = t % width_;
+      for (const Tap& tap : taps_[static_cast<size_t>(r1)]) {
+        const int j = kept_of_texel_[static_cast<size_t>(tap.row * width_ + (c1 + tap.shift) % width_)];
+        if (j >= 0) entries.emplace_back(i, j, tap.weight * inv_total_[i]);
+      }
     }
-    for (size_t k = first; k < entries.size(); ++k)
-      entries[k] = Eigen::Triplet<double>(i, entries[k].col(), entries[k].value() / total);
   }
   s.setFromTriplets(entries.begin(), entries.end());
   return s;

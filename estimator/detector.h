@@ -145,6 +145,39 @@ class TexelNoise {
 Eigen::SparseMatrix<double> SphereSmoothing(const EnvGrid& grid, const std::vector<int>& kept_texels,
                                             double sigma_deg, double cut_sigmas = 3);
 
+// The same operator, applied to a map by the grid's symmetry: its weight
+// between two texels depends only on their rows and the difference of their
+// columns, so each row of the result is a sum of whole grid rows of the map
+// (zero at texels not kept), shifted and weighted, which vectorises, where
+// the sparse product gathers one entry at a time (the coarse scale's 20 deg
+// at the demo size: 300 000 entries per map). Matrix() is SphereSmoothing's
+// matrix, built from the same weights and cut, so the noise propagated
+// through that matrix is the one of the maps Apply() makes (equal to
+// rounding).
+class SphereSmoother {
+ public:
+  // sigma_deg <= 0: the identity.
+  SphereSmoother(const EnvGrid& grid, const std::vector<int>& kept_texels, double sigma_deg, double cut_sigmas = 3);
+  // x: one value per kept texel. A wrong size gives NaN everywhere.
+  Eigen::VectorXd Apply(const Eigen::VectorXd& x) const;
+  Eigen::SparseMatrix<double> Matrix() const;
+  bool identity() const { return identity_; }
+
+ private:
+  struct Tap {
+    int row;       // grid row of the map's texels
+    int shift;     // their column minus the result's, mod width, in [0, width)
+    double weight; // exp(-a^2 / (2 sigma^2)) times the row's solid angle
+  };
+  int width_ = 0, height_ = 0;
+  bool identity_ = true;
+  std::vector<int> kept_;            // grid texel of each kept texel
+  std::vector<int> kept_of_texel_;   // kept index of each grid texel, -1 if not kept
+  std::vector<int> rows_;            // grid rows holding kept texels, ascending
+  std::vector<std::vector<Tap>> taps_;  // per grid row: its taps onto rows_
+  Eigen::VectorXd inv_total_;        // per kept texel: 1 / its row's weight over kept texels
+};
+
 struct FilterOptions {
   enum class Kind { kNone, kMean, kKalman } kind = Kind::kKalman;
   int window = 8;                 // kMean: frames in the sliding mean, >= 1

@@ -40,7 +40,9 @@ std::uint64_t NoiseKey(const Model& model, double smoothing_deg, double cut_sigm
   if (cut_sigmas != 3) add(cut_sigmas);  // (3, every cache before the cut was a parameter: their keys stay)
   add(static_cast<std::int64_t>(model.kept_texels()));
   add(static_cast<std::int64_t>(model.kept_pixels()));
-  const char tag[] = "texel-noise-1";  // bump when TexelNoise's formula changes
+  // Bump when TexelNoise's formula or S changes. 2: S from SphereSmoother (a
+  // texel on the cut's edge may fall the other side of it than before).
+  const char tag[] = "texel-noise-2";
   bytes.insert(bytes.end(), tag, tag + sizeof tag);
   return FastHash64(bytes.data(), bytes.size());
 }
@@ -134,15 +136,14 @@ TexelNoise FormOrReadNoise(const Model& model, const Eigen::SparseMatrix<double>
 
 FilterStage::FilterStage(const Model& model, double smoothing_deg, const FilterOptions& options,
                          const std::string& cache_dir, double cut_sigmas)
-    : smoothing_(SphereSmoothing(model.transport.grid, model.transport.kept_texels, smoothing_deg, cut_sigmas)),
-      smoothing_rows_(smoothing_),
+    : smoother_(model.transport.grid, model.transport.kept_texels, smoothing_deg, cut_sigmas),
+      smoothing_(smoother_.Matrix()),
       noise_(MakeNoise(model, smoothing_, smoothing_deg, cut_sigmas, cache_dir, &noise_note_)),
       filter_(options),
       uncompensated_(options) {}
 
 void FilterStage::SetReferenceMap(const Eigen::VectorXd& reference_map) {
-  reference_smooth_ = reference_map.size() == smoothing_.cols() ? Eigen::VectorXd(smoothing_ * reference_map)
-                                                                 : Eigen::VectorXd();
+  reference_smooth_ = reference_map.size() == smoothing_.cols() ? smoother_.Apply(reference_map) : Eigen::VectorXd();
   uncompensated_.Reset();
 }
 
@@ -152,7 +153,7 @@ void FilterStage::SetVariances(Eigen::VectorXd var_frame, Eigen::VectorXd var_co
 }
 
 Eigen::VectorXd FilterStage::Update(const Eigen::VectorXd& luminance, double gain_offset) {
-  Eigen::VectorXd d = smoothing_rows_ * luminance;
+  Eigen::VectorXd d = smoother_.Apply(luminance);
   filter_.Update(d, var_frame_, var_common_);
   if (reference_smooth_.size() == d.size())
     uncompensated_.Update(d + (std::isfinite(gain_offset) ? gain_offset : 0.0) * reference_smooth_, var_frame_,

@@ -48,7 +48,7 @@ class FilterStage {
   bool has_uncompensated() const { return reference_smooth_.size() > 0; }
   const Eigen::VectorXd& uncompensated_mean() const { return uncompensated_.mean(); }
   // S luminance without touching the temporal filter (the calibration's null maps).
-  Eigen::VectorXd Smooth(const Eigen::VectorXd& luminance) const { return smoothing_rows_ * luminance; }
+  Eigen::VectorXd Smooth(const Eigen::VectorXd& luminance) const { return smoother_.Apply(luminance); }
   const Eigen::VectorXd& mean() const { return filter_.mean(); }        // filtered map
   Eigen::VectorXd variance() const { return filter_.variance(); }       // its per-texel variance
   Eigen::VectorXd single_frame_variance() const { return var_frame_ + var_common_; }  // of Update's return
@@ -59,10 +59,12 @@ class FilterStage {
   }
 
  private:
-  Eigen::SparseMatrix<double> smoothing_;  // S (identity at smoothing_deg 0)
-  // S row by row: S dx per frame walks each row once (a third less time
-  // than the column-major product at the coarse scale's support)
-  Eigen::SparseMatrix<double, Eigen::RowMajor> smoothing_rows_;
+  // S (identity at smoothing_deg 0), applied per map by the grid's symmetry
+  // (BM_SmoothMap: 4x faster than the sparse product at the coarse scale,
+  // 2.7x at the fine one), and as the matrix the noise propagation is formed
+  // with.
+  SphereSmoother smoother_;
+  Eigen::SparseMatrix<double> smoothing_;
   std::string noise_note_;                 // (before noise_: its constructor sets it)
   TexelNoise noise_;                       // of S dx
   TemporalFilter filter_;

@@ -181,6 +181,62 @@ TEST(TexelNoise, SmoothedPropagationMatchesTheDenseProduct) {
   EXPECT_GT(((plain - want).array() / want.array()).abs().maxCoeff(), 0.1);
 }
 
+// SphereSmoother: Apply() is Matrix() times the map, on a kept set with holes
+// (whole rows and single texels missing), at both of the pipeline's scales;
+// Matrix() is the Gaussian of the texels' angle, normalised over the kept ones.
+TEST(SphereSmoother, ApplyIsTheMatrixAndTheMatrixIsTheNormalisedGaussian) {
+  const EnvGrid grid{16, 32};
+  std::vector<int> kept;
+  Random rng(61, 0);
+  for (int t = 0; t < grid.width * grid.height; ++t)
+    if (t / grid.width != 3 && t / grid.width < 12 && rng.Uniform() > 0.15) kept.push_back(t);
+  const int n = static_cast<int>(kept.size());
+  auto direction = [&](int t) {
+    const int r = t / grid.width, c = t % grid.width;
+    const double th = 0.5 * (grid.ThetaEdge(r) + grid.ThetaEdge(r + 1)), ph = 0.5 * (grid.PhiEdge(c) + grid.PhiEdge(c + 1));
+    return Eigen::Vector3d(std::sin(th) * std::cos(ph), std::sin(th) * std::sin(ph), std::cos(th));
+  };
+  for (const auto& [sigma_deg, cut] : {std::pair{5.0, 3.0}, std::pair{20.0, 2.0}, std::pair{60.0, 3.0}}) {
+    const SphereSmoother smoother(grid, kept, sigma_deg, cut);
+    const Eigen::SparseMatrix<double> s = smoother.Matrix();
+    ASSERT_EQ(s.rows(), n);
+    Eigen::VectorXd x(n);
+    for (int k = 0; k < n; ++k) x[k] = rng.Uniform() - 0.5;
+    const Eigen::VectorXd want = s * x;
+    const Eigen::VectorXd got = smoother.Apply(x);
+    EXPECT_LT((got - want).cwiseAbs().maxCoeff(), 1e-13) << sigma_deg;
+    const Eigen::VectorXd row_sums = s * Eigen::VectorXd::Ones(n);
+    EXPECT_LT((row_sums.array() - 1).abs().maxCoeff(), 1e-12) << sigma_deg;
+    // Entries in proportion to exp(-a^2 / 2 sigma^2) times the texel's solid angle.
+    const double sigma = sigma_deg * kPi / 180;
+    const Eigen::MatrixXd dense(s);
+    for (int i = 0; i < n; i += 7) {
+      const int ti = kept[static_cast<size_t>(i)];
+      int ref = -1;
+      for (int j = 0; j < n; ++j) {
+        const int tj = kept[static_cast<size_t>(j)];
+        const double a = std::acos(std::clamp(direction(ti).dot(direction(tj)), -1.0, 1.0));
+        const double g = std::exp(-a * a / (2 * sigma * sigma)) * grid.SolidAngle(tj / grid.width);
+        if (a < 0.95 * cut * sigma) {
+          ASSERT_GT(dense(i, j), 0) << "inside the cut";
+          if (ref < 0) ref = j;
+          const int tr = kept[static_cast<size_t>(ref)];
+          const double ar = std::acos(std::clamp(direction(ti).dot(direction(tr)), -1.0, 1.0));
+          const double gr = std::exp(-ar * ar / (2 * sigma * sigma)) * grid.SolidAngle(tr / grid.width);
+          EXPECT_NEAR(dense(i, j) / dense(i, ref), g / gr, 1e-9 * g / gr);
+        } else if (a > 1.05 * cut * sigma) {
+          EXPECT_EQ(dense(i, j), 0) << "outside the cut";
+        }
+      }
+    }
+  }
+  const SphereSmoother identity(grid, kept, 0.0);
+  Eigen::VectorXd x = Eigen::VectorXd::LinSpaced(n, -1, 1);
+  EXPECT_EQ(identity.Apply(x), x);
+  EXPECT_TRUE(identity.Apply(Eigen::VectorXd::Ones(3)).hasNaN()) << "a wrong size";
+  EXPECT_THROW(SphereSmoother(grid, {grid.width * grid.height}, 5.0), std::invalid_argument);
+}
+
 TEST(TexelNoise, MatchesMonteCarloVarianceOfTheDifferentialSolve) {
   const EnvGrid grid{8, 16};
   const Model model = SmallModel(grid, 5, 300, 31);
