@@ -111,6 +111,12 @@ function(umbra_test name)
   endif()
   math(EXPR ARG_TIMEOUT "${ARG_TIMEOUT} * ${UMBRA_TEST_TIMEOUT_FACTOR}")
   add_executable(${name} ${ARG_SRCS})
+  # The test programs' own code at -O1 in a release build: the libraries they
+  # test keep -O2, and -O1 compiles test files (gtest's macros, Eigen in
+  # the checks) about a fifth faster, which CI's cold builds pay for.
+  if(CMAKE_BUILD_TYPE STREQUAL "Release")
+    target_compile_options(${name} PRIVATE -O1)
+  endif()
   target_link_libraries(${name} PRIVATE ${ARG_DEPS} umbra_test_support GTest::gtest GTest::gtest_main)
   add_test(NAME ${name} COMMAND ${name})
   # UMBRA_TEST_TIME_SCALE: the tests scale what they wait for by the same factor (testing::TimeScale()).

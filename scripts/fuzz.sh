@@ -2,7 +2,8 @@
 # libFuzzer runs of the parsers (tests/fuzz/README.md): builds build-fuzz/
 # with clang-14 (-fsanitize=fuzzer-no-link,address,undefined over the whole
 # project's libraries), then runs every target from its seed corpus.
-#   scripts/fuzz.sh smoke [TARGET...]   each target ~20 s (UMBRA_FUZZ_SMOKE_SECONDS); scripts/test.sh in CI
+#   scripts/fuzz.sh smoke [TARGET...]   each target ~20 s (UMBRA_FUZZ_SMOKE_SECONDS), one per core at a
+#                                       time (UMBRA_FUZZ_JOBS); scripts/test.sh in CI
 #   scripts/fuzz.sh long  [TARGET...]   each target up to 10^6 executions (UMBRA_FUZZ_LONG_RUNS) or
 #                                       UMBRA_FUZZ_LONG_SECONDS (default 1800), whichever comes first
 #                                       (one process per target, one at a time: 2 shared cores)
@@ -27,7 +28,8 @@ build() {
     say "using the fuzz targets already built in $BUILD"
     return
   fi
-  local flags="-O1 -g -fno-omit-frame-pointer -fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined"
+  # Line tables only: what a finding's stack needs (scripts/sanitize.sh says why not -g).
+  local flags="-O1 -gline-tables-only -fno-omit-frame-pointer -fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=undefined"
   local args=(-G Ninja -DCMAKE_BUILD_TYPE=Fuzz -DCMAKE_CXX_COMPILER="$CXX_FUZZ"
     "-DCMAKE_CXX_FLAGS_FUZZ=$flags" "-DCMAKE_EXE_LINKER_FLAGS_FUZZ=-fsanitize=address,undefined"
     -DUMBRA_NATIVE=OFF -DUMBRA_BUILD_TESTS=OFF -DUMBRA_BUILD_BENCHMARKS=OFF -DUMBRA_BUILD_FUZZERS=ON)
@@ -83,12 +85,25 @@ case "$mode" in
     ((${#targets[@]})) || targets=("${ALL_TARGETS[@]}")
     build
     failed=()
-    for t in "${targets[@]}"; do
-      if [[ $mode == smoke ]]; then
-        run "$t" -max_total_time="${UMBRA_FUZZ_SMOKE_SECONDS:-20}" || failed+=("$t")
-      else
-        run "$t" -runs="${UMBRA_FUZZ_LONG_RUNS:-1000000}" -max_total_time="${UMBRA_FUZZ_LONG_SECONDS:-1800}" || failed+=("$t")
-      fi
+    # Smoke runs are bounded in time, not in executions: one per core at a
+    # time (UMBRA_FUZZ_JOBS), so the 8 targets take 4 x 20 s on two cores.
+    # Long runs stay one at a time.
+    jobs_max=1
+    if [[ $mode == smoke ]]; then jobs_max="${UMBRA_FUZZ_JOBS:-$(nproc)}"; fi
+    for ((i = 0; i < ${#targets[@]}; i += jobs_max)); do
+      group=("${targets[@]:i:jobs_max}")
+      pids=()
+      for t in "${group[@]}"; do
+        if [[ $mode == smoke ]]; then
+          run "$t" -max_total_time="${UMBRA_FUZZ_SMOKE_SECONDS:-20}" &
+        else
+          run "$t" -runs="${UMBRA_FUZZ_LONG_RUNS:-1000000}" -max_total_time="${UMBRA_FUZZ_LONG_SECONDS:-1800}" &
+        fi
+        pids+=($!)
+      done
+      for k in "${!pids[@]}"; do
+        wait "${pids[$k]}" || failed+=("${group[$k]}")
+      done
     done
     if ((${#failed[@]})); then
       say "findings in: ${failed[*]}"
