@@ -53,6 +53,8 @@ CMAKE_ARGS=(-G Ninja -DCMAKE_BUILD_TYPE=Release)
 # (scripts/deb_flags.sh): the suite then tests the objects the package ships,
 # and scripts/make_deb.sh finds all of them in ccache instead of compiling the
 # libraries, umbra and umbrad a second time (6-7 min on two cores, cold).
+# Like -Werror, a later run without CI keeps these flags in build/'s cache:
+# remove build/ to compile it for this machine's CPU again.
 if [[ -n "${CI:-}" ]]; then
   source "$ROOT/scripts/deb_flags.sh"
   CMAKE_ARGS+=(-DUMBRA_WERROR=ON -DUMBRA_NATIVE=OFF "-DCMAKE_CXX_FLAGS=$UMBRA_DEB_CXXFLAGS"
