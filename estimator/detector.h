@@ -98,11 +98,12 @@ class PixelNoiseModel {
 // Construction time and memory are logged on the "estimator" logger if one
 // is registered.
 //
-// For dy = y_t - y_ref, call it twice: Variance(var_pixel) is the part that is
-// independent between frames, Variance(var_ref) (var_pixel / K for a
-// reference averaged over K frames) the part shared by all frames
-// (TemporalFilter's var_common). Pixels excluded per frame by the solve are
-// not accounted for (a small change of G).
+// For dy = y_t - y_ref: Variance(var_pixel) is the part that is independent
+// between frames, Variance(var_ref) (var_pixel / K for a reference averaged
+// over K frames) the part shared by all frames (TemporalFilter's var_common).
+// Variance() is linear, so the second is the first scaled (what
+// ReferenceStage::TexelVariances does). Pixels excluded per frame by the
+// solve are not accounted for (a small change of G).
 class TexelNoise {
  public:
   // channel: which transport channel's A and factor. Throws
@@ -161,7 +162,6 @@ class SphereSmoother {
   // x: one value per kept texel. A wrong size gives NaN everywhere.
   Eigen::VectorXd Apply(const Eigen::VectorXd& x) const;
   Eigen::SparseMatrix<double> Matrix() const;
-  bool identity() const { return identity_; }
 
  private:
   struct Tap {
