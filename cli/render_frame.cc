@@ -6,7 +6,6 @@
 #include <stdexcept>
 
 #include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
 #include <spdlog/fmt/fmt.h>
 #include <spdlog/spdlog.h>
 
@@ -16,6 +15,7 @@
 #include "io/model_images.h"
 #include "estimator/conventions.h"
 #include "io/atomic_file.h"
+#include "io/image_codec.h"
 #include "io/image_io.h"
 
 namespace umbra {
@@ -38,8 +38,7 @@ void WriteEncodedPng8(const std::string& path, const Eigen::MatrixXf& encoded, i
         row[u * channels + (channels == 1 ? 0 : 2 - c)] = static_cast<std::uint8_t>(
             std::lround(255.0 * std::clamp(encoded(static_cast<Eigen::Index>(v) * width + u, c), 0.0f, 1.0f)));
   }
-  std::vector<std::uint8_t> bytes;
-  if (!cv::imencode(".png", png, bytes)) throw std::runtime_error("cannot encode '" + path + "' as PNG");
+  const std::vector<std::uint8_t> bytes = EncodePng(png, path);
   WriteFileAtomically(path, bytes.data(), bytes.size());
 }
 

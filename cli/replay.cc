@@ -14,7 +14,6 @@
 #include <optional>
 #include <sstream>
 
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
 #include "daemon/pipeline.h"
@@ -22,6 +21,7 @@
 #include "estimator/conventions.h"
 #include "estimator/limits.h"
 #include "io/atomic_file.h"
+#include "io/image_codec.h"
 #include "io/bounded_read.h"
 #include "io/recording.h"
 
@@ -222,8 +222,7 @@ void DrawTracking(const std::string& path, const std::vector<FrameResult>& resul
   cv::putText(img, "frame 0", {left, h - 20}, cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(0, 0, 0), 1);
   cv::putText(img, "frame " + std::to_string(std::max(0L, n - 1)), {w - right - 70, h - 20}, cv::FONT_HERSHEY_SIMPLEX,
               0.4, cv::Scalar(0, 0, 0), 1);
-  std::vector<std::uint8_t> bytes;
-  cv::imencode(".png", img, bytes);
+  const std::vector<std::uint8_t> bytes = EncodePng(img, path);
   WriteFileAtomically(path, bytes.data(), bytes.size());
 }
 

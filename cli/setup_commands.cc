@@ -8,12 +8,12 @@
 
 #include <CLI/CLI.hpp>
 #include <Eigen/Geometry>
-#include <opencv2/imgcodecs.hpp>
 #include <spdlog/fmt/fmt.h>
 #include <spdlog/spdlog.h>
 
 #include "estimator/conventions.h"
 #include "io/atomic_file.h"
+#include "io/image_codec.h"
 #include "io/calibration.h"
 #include "io/scene_file.h"
 
@@ -117,8 +117,7 @@ int RunCalibrate(const CalibrateCliOptions& o) {
     if (!(o.fx > 0 && o.fy > 0 && o.cx >= 0 && o.cy >= 0))
       throw std::invalid_argument("known intrinsics need all of --fx, --fy, --cx and --cy (native pixels)");
     if (!fs::is_regular_file(o.ground)) throw std::runtime_error(o.ground + ": no such file");
-    const cv::Mat ground = cv::imread(o.ground, cv::IMREAD_UNCHANGED);
-    if (ground.empty()) throw std::runtime_error(o.ground + ": cannot read the image");
+    const cv::Mat ground = DecodeImageFile(o.ground, ImageColour::kUnchanged, "ground image");
     CameraModel k;
     k.width = ground.cols;
     k.height = ground.rows;
@@ -196,9 +195,8 @@ int RunCalibrate(const CalibrateCliOptions& o) {
 int RunAlign(const AlignCliOptions& o) {
   if (o.output.empty()) throw std::invalid_argument("-o SCENE_OUT.yaml is required");
   const Scene scene = LoadScene(o.scene);
-  const cv::Mat frame = cv::imread(o.frame, cv::IMREAD_UNCHANGED);
-  if (frame.empty())
-    throw std::runtime_error(o.frame + (fs::exists(o.frame) ? ": cannot read the image" : ": no such file"));
+  if (!fs::exists(o.frame)) throw std::runtime_error(o.frame + ": no such file");
+  const cv::Mat frame = DecodeImageFile(o.frame, ImageColour::kUnchanged, "frame");
   AlignOptions options;
   options.object = o.object;
   options.fit_scale = o.fit_scale;

@@ -2,7 +2,7 @@
 # V4L2 capture: every ioctl/mmap/poll goes through daemon/v4l2_device.h so
 # tests can drive it with an emulated device.
 umbra_library(umbra_v4l2 SRCS v4l2_device.cc v4l2_capture.cc
-  DEPS spdlog::spdlog opencv_core opencv_imgproc opencv_imgcodecs)
+  DEPS umbra_io spdlog::spdlog opencv_core opencv_imgproc)
 # Logging sinks (journald through libsystemd), event log, map retention, hooks, status snapshot.
 find_package(PkgConfig REQUIRED)
 pkg_check_modules(SYSTEMD REQUIRED IMPORTED_TARGET libsystemd)
@@ -15,7 +15,7 @@ umbra_library(umbra_daemon SRCS source.cc ip_source.cc pipeline.cc
   pipeline/capture.cc pipeline/preprocess.cc pipeline/reference.cc pipeline/camera_moved.cc pipeline/gain.cc
   pipeline/solve.cc pipeline/residual.cc pipeline/filter.cc pipeline/calibrate.cc pipeline/detect.cc pipeline/track.cc pipeline/sink.cc pipeline/standard_sink.cc
   pipeline/albedo_refresh.cc
-  DEPS umbra_io umbra_v4l2 umbra_outputs umbra_config PkgConfig::SYSTEMD opencv_videoio opencv_video)
+  DEPS umbra_io umbra_v4l2 umbra_outputs umbra_config PkgConfig::SYSTEMD opencv_video)
 # Monitoring (docs/MONITORING.md): MQTT through libmosquitto, Prometheus /metrics through cpp-httplib.
 pkg_check_modules(MOSQUITTO REQUIRED IMPORTED_TARGET libmosquitto)
 # Debian's cpp-httplib is a compiled library (libcpp-httplib.so), not header-only.

@@ -6,12 +6,13 @@
 #include <chrono>
 #include <cstdio>
 #include <fstream>
-#include <opencv2/videoio.hpp>
+#include <opencv2/videoio.hpp>  // the CAP_* constants (the library: io/cv_plugin.h)
 #include <stdexcept>
 #include <thread>
 
 #include "daemon/config.h"
 #include "daemon/outputs.h"
+#include "io/cv_plugin.h"
 
 namespace umbra {
 namespace {
@@ -74,10 +75,10 @@ class IpSource final : public FrameSource {
 
   SourceStatus Next(SourceFrame* out, const std::atomic<bool>& stop) override {
     if (stop.load()) return SourceStatus::kStopped;
-    if (!capture_.isOpened()) return SourceStatus::kLost;
+    if (!capture_ || !capture_->IsOpened()) return SourceStatus::kLost;
     cv::Mat image;
     // The read blocks at most the read timeout (FFmpeg's), so `stop` is seen within timeout_s.
-    const bool ok = capture_.read(image);
+    const bool ok = capture_->Read(&image);
     if (stop.load()) return SourceStatus::kStopped;
     const double now = SteadyS();
     if (!ok) {
@@ -146,26 +147,27 @@ class IpSource final : public FrameSource {
  private:
   // Opens the stream and reads its first frame (which fixes the size); throws naming the redacted URL.
   void Open() {
-    capture_.release();
+    if (!capture_) capture_ = NewVideoStream("source '" + redacted_ + "'");
+    capture_->Release();
     const std::vector<int> params = {cv::CAP_PROP_OPEN_TIMEOUT_MSEC, timeout_ms_, cv::CAP_PROP_READ_TIMEOUT_MSEC,
                                      timeout_ms_};
-    if (!capture_.open(url_, cv::CAP_FFMPEG, params)) throw std::runtime_error("the stream did not open");
+    if (!capture_->Open(url_, cv::CAP_FFMPEG, params)) throw std::runtime_error("the stream did not open");
     cv::Mat first;
-    if (!capture_.read(first) || first.empty()) {
-      capture_.release();
+    if (!capture_->Read(&first) || first.empty()) {
+      capture_->Release();
       throw std::runtime_error("the stream opened but delivered no frame within " + std::to_string(timeout_ms_) +
                                " ms");
     }
     width_ = first.cols;
     height_ = first.rows;
-    stream_fps_ = capture_.get(cv::CAP_PROP_FPS);
+    stream_fps_ = capture_->Get(cv::CAP_PROP_FPS);
     if (!(stream_fps_ > 0 && stream_fps_ < 1000)) stream_fps_ = 0;
-    backend_ = capture_.getBackendName();
+    backend_ = capture_->BackendName();
     last_frame_s_ = SteadyS();
   }
 
   SourceStatus Lost() {
-    capture_.release();
+    if (capture_) capture_->Release();
     return SourceStatus::kLost;
   }
 
@@ -174,7 +176,7 @@ class IpSource final : public FrameSource {
   double fps_;
   int timeout_ms_;
   double initial_s_, max_s_;
-  cv::VideoCapture capture_;
+  std::unique_ptr<VideoStream> capture_;  // OpenCV's videoio, through the module
   int width_ = 0, height_ = 0;
   double stream_fps_ = 0;
   std::string backend_;

@@ -21,8 +21,9 @@
 #include <spdlog/fmt/fmt.h>
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+
+#include "io/image_codec.h"
 
 namespace umbra {
 namespace {
@@ -591,8 +592,8 @@ bool V4l2Capture::Convert(const Buffer& buffer, std::uint32_t bytesused, Capture
     cv::Mat decoded;
     if (used > 0) {
       try {
-        decoded = cv::imdecode(cv::Mat(1, static_cast<int>(used), CV_8UC1, buffer.start), cv::IMREAD_COLOR);
-      } catch (const cv::Exception&) {
+        decoded = DecodeImageBytes(static_cast<const std::uint8_t*>(buffer.start), used, ImageColour::kBgr, dev);
+      } catch (const std::exception&) {
         decoded.release();
       }
     }

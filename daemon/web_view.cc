@@ -6,12 +6,12 @@
 #include <cmath>
 #include <filesystem>
 #include <fstream>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
 
 #include "daemon/logging.h"
 #include "daemon/web_assets.h"
+#include "io/image_codec.h"
 #include "io/image_io.h"
 
 namespace umbra {
@@ -96,9 +96,8 @@ cv::Mat Annotate(const cv::Mat& preview) {
   return canvas;
 }
 
-std::string EncodePng(const cv::Mat& image) {
-  std::vector<unsigned char> bytes;
-  if (!cv::imencode(".png", image, bytes)) throw std::runtime_error("cannot encode a PNG");
+std::string PngString(const cv::Mat& image) {
+  const std::vector<std::uint8_t> bytes = EncodePng(image, "the web view's map");
   return std::string(bytes.begin(), bytes.end());
 }
 
@@ -248,7 +247,7 @@ HttpResponse WebView::Frame(const std::string& name) {
   if (c->frame.empty()) return Text(404, "no frame yet\n");
   const double now = WebNowS();
   if (c->frame_png_version != c->frame_version && now - c->frame_png_at_s >= kSnapshotIntervalS) {
-    c->frame_png = EncodePng(c->frame);
+    c->frame_png = PngString(c->frame);
     c->frame_png_version = c->frame_version;
     c->frame_png_at_s = now;
   }
@@ -275,9 +274,8 @@ HttpResponse WebView::Diff(const std::string& name) {
   std::string png;
   try {
     WriteEnvPreviewPng(scratch, map, PreviewKind::kDifferential, kMapScale);
-    const cv::Mat preview = cv::imread(scratch, cv::IMREAD_COLOR);
-    if (preview.empty()) throw std::runtime_error("cannot read back '" + scratch + "'");
-    png = EncodePng(Annotate(preview));
+    const cv::Mat preview = DecodeImageFile(scratch, ImageColour::kBgr, "map preview");
+    png = PngString(Annotate(preview));
   } catch (const std::exception& e) {
     Log()->warn("web: camera '{}': cannot draw the map: {}", name, e.what());
     return Text(500, "cannot draw the map\n");

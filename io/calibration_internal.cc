@@ -4,11 +4,11 @@
 #include <stdexcept>
 
 #include <Eigen/Geometry>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <spdlog/fmt/fmt.h>
 
 #include "io/atomic_file.h"
+#include "io/image_codec.h"
 #include "io/image_header.h"
 
 namespace umbra::calibration_internal {
@@ -68,17 +68,13 @@ cv::Mat ToBgr8(const cv::Mat& image) {
 }
 
 void WritePngAtomically(const std::string& path, const cv::Mat& image) {
-  std::vector<unsigned char> bytes;
-  if (!cv::imencode(".png", image, bytes)) throw std::runtime_error(path + ": cannot encode the PNG");
+  const std::vector<std::uint8_t> bytes = EncodePng(image, path);
   WriteFileAtomically(path, bytes.data(), bytes.size());
 }
 
 cv::Mat ReadImage(const std::string& path) {
   if (!fs::is_regular_file(path)) throw std::runtime_error(path + ": no such file");
-  CheckImageHeaderSize(path, "image");
-  cv::Mat image = cv::imread(path, cv::IMREAD_UNCHANGED);
-  if (image.empty()) throw std::runtime_error(path + ": cannot read the image");
-  return image;
+  return DecodeImageFile(path, ImageColour::kUnchanged, "image");
 }
 
 cv::Mat CameraMatrix(const CameraModel& c) {

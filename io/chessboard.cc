@@ -17,7 +17,6 @@
 
 #include <Eigen/Geometry>
 #include <opencv2/calib3d.hpp>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <spdlog/fmt/fmt.h>
 #include <yaml-cpp/yaml.h>
@@ -25,6 +24,7 @@
 #include "estimator/conventions.h"
 #include "estimator/path_tracer.h"
 #include "io/atomic_file.h"
+#include "io/image_codec.h"
 #include "io/calibration_internal.h"
 #include "io/scene_file.h"
 #include "io/strict_yaml.h"
@@ -124,8 +124,7 @@ PatternImage MakeChessboardImage(const ChessboardSpec& spec, double dpi, double 
 }
 
 void WritePatternPng(const std::string& path, const PatternImage& pattern) {
-  std::vector<unsigned char> png;
-  if (!cv::imencode(".png", pattern.image, png)) throw std::runtime_error(path + ": cannot encode the PNG");
+  std::vector<std::uint8_t> png = EncodePng(pattern.image, path);
   // Insert a pHYs chunk (pixels per metre, unit 1 = metre) right after IHDR:
   // 8 signature bytes + IHDR (4 length + 4 type + 13 data + 4 CRC).
   constexpr std::size_t kAfterIhdr = 8 + 4 + 4 + 13 + 4;

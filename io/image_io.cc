@@ -12,7 +12,6 @@
 #include <limits>
 #include <mutex>
 #include <opencv2/calib3d.hpp>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
 #include <system_error>
@@ -21,6 +20,7 @@
 
 #include "estimator/conventions.h"
 #include "io/atomic_file.h"
+#include "io/image_codec.h"
 #include "io/image_header.h"
 
 namespace umbra {
@@ -387,17 +387,8 @@ std::string Lowercase(std::string text) {
 
 // --------------------------------------------------------------- previews
 
-
-
 void WritePngAtomically(const std::string& path, const cv::Mat& image) {
-  std::vector<uchar> bytes;
-  bool ok = false;
-  try {
-    ok = cv::imencode(".png", image, bytes);
-  } catch (const cv::Exception& e) {
-    throw std::runtime_error("cannot encode PNG '" + path + "': " + e.what());
-  }
-  if (!ok) throw std::runtime_error("cannot encode PNG '" + path + "'");
+  const std::vector<std::uint8_t> bytes = EncodePng(image, path);
   WriteFileAtomically(path, bytes.data(), bytes.size());
 }
 
@@ -517,9 +508,9 @@ ModelFrame LoadModelFrame(const std::string& path, const CameraModel& camera_nat
   std::error_code ec;
   if (!std::filesystem::is_regular_file(path, ec))
     throw std::runtime_error("cannot read frame '" + path + "': no such file");
-  CheckImageHeaderSize(path, "frame");  // before decoding: a small file may decode to gigabytes
   const std::string extension = Lowercase(std::filesystem::path(path).extension().string());
   if (extension == ".exr") {
+    CheckImageHeaderSize(path, "frame");  // before decoding: a small file may decode to gigabytes
     const EnvImage exr = ReadExr(path);
     cv::Mat image(exr.height, exr.width, CV_32FC(exr.channels), const_cast<float*>(exr.data.data()));
     cv::Mat mask;
@@ -530,11 +521,10 @@ ModelFrame LoadModelFrame(const std::string& path, const CameraModel& camera_nat
   }
   cv::Mat image;
   try {
-    image = cv::imread(path, cv::IMREAD_UNCHANGED | cv::IMREAD_ANYDEPTH | cv::IMREAD_ANYCOLOR);
-  } catch (const cv::Exception& e) {
-    throw std::runtime_error("cannot read frame '" + path + "': " + e.what());
+    image = DecodeImageFile(path, ImageColour::kUnchanged, "frame");  // checks the header's size first
+  } catch (const std::runtime_error& e) {
+    throw std::runtime_error(std::string("cannot read frame: ") + e.what());
   }
-  if (image.empty()) throw std::runtime_error("cannot read frame '" + path + "': not a readable image");
   return Prepare(image, /*rgb_order=*/false, /*is_linear_float=*/false, cv::Mat(), camera_native, input,
                  model_width, model_height, path);
 }

@@ -11,7 +11,6 @@
 #include <set>
 #include <stdexcept>
 
-#include <opencv2/imgcodecs.hpp>
 #include <tbb/parallel_for.h>
 #include <opencv2/videoio.hpp>
 #include <spdlog/fmt/fmt.h>
@@ -20,6 +19,8 @@
 #include "estimator/limits.h"
 #include "io/atomic_file.h"
 #include "io/exr_io.h"
+#include "io/cv_plugin.h"
+#include "io/image_codec.h"
 #include "io/image_header.h"
 #include "io/image_io.h"
 #include "io/scene_file.h"
@@ -224,7 +225,7 @@ void WriteRecordingYaml(const std::string& yaml_path, const RecordingInfo& info)
 }
 
 struct RecordingReader::Video {
-  cv::VideoCapture capture;
+  std::unique_ptr<VideoStream> capture;  // OpenCV's videoio, loaded for the first video (io/cv_plugin.h)
 
   // A file through OpenCV's file backends only, in this order. cv::CAP_ANY
   // would go on to the camera backends with the file name when FFmpeg and
@@ -233,8 +234,9 @@ struct RecordingReader::Video {
   // many libusb device lists leaked inside libgphoto2; recording_test under
   // LeakSanitizer found it).
   bool Open(const std::string& path) {
+    capture = NewVideoStream("'" + path + "'");
     for (const int api : {cv::CAP_FFMPEG, cv::CAP_GSTREAMER, cv::CAP_OPENCV_MJPEG})
-      if (capture.open(path, api) && capture.isOpened()) return true;
+      if (capture->Open(path, api, {})) return true;
     return false;
   }
 };
@@ -310,10 +312,10 @@ RecordingReader RecordingReader::Open(const std::string& path, double fps_overri
     if (!reader.video_->Open(video_path))
       throw std::runtime_error("'" + video_path + "': cannot open the video (no OpenCV backend decodes it, or "
                                "the file is corrupt)");
-    const double count = reader.video_->capture.get(cv::CAP_PROP_FRAME_COUNT);
+    const double count = reader.video_->capture->Get(cv::CAP_PROP_FRAME_COUNT);
     info.frame_count = count > 0 ? static_cast<int>(std::lround(count)) : 0;
     if (info.source == RecordingInfo::Source::kVideo) {
-      const double fps = reader.video_->capture.get(cv::CAP_PROP_FPS);
+      const double fps = reader.video_->capture->Get(cv::CAP_PROP_FPS);
       info.fps = fps >= limits::kMinFps && fps <= limits::kMaxFps ? fps : 0;
     }
   }
@@ -346,10 +348,7 @@ cv::Mat DecodeFrameFile(const std::string& name, bool* linear) {
     return image;
   }
   if (!fs::is_regular_file(name)) throw std::runtime_error("'" + name + "': frame file is missing");
-  CheckImageHeaderSize(name, "frame");
-  image = cv::imread(name, cv::IMREAD_UNCHANGED);
-  if (image.empty()) throw std::runtime_error("'" + name + "': cannot decode the frame (corrupt or unsupported image file)");
-  return image;
+  return DecodeImageFile(name, ImageColour::kUnchanged, "frame");  // checks the header's size first
 }
 
 }  // namespace
@@ -365,7 +364,7 @@ bool RecordingReader::Next(Frame* frame) {
   std::string name;
   bool linear = false;
   if (video_) {
-    if (!video_->capture.read(image) || image.empty()) return false;
+    if (!video_->capture->Read(&image) || image.empty()) return false;
     name = fmt::format("{}#{}", info_.video, next_);
     ++next_;
   } else {

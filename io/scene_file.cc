@@ -11,7 +11,6 @@
 #include <Eigen/Geometry>
 #include <Eigen/SVD>
 #include <opencv2/core.hpp>
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <spdlog/fmt/fmt.h>
 #include <yaml-cpp/yaml.h>
@@ -19,6 +18,7 @@
 #include "estimator/conventions.h"
 #include "estimator/limits.h"
 #include "io/hash.h"
+#include "io/image_codec.h"
 #include "io/image_header.h"
 #include "io/mesh_io.h"
 #include "io/strict_yaml.h"
@@ -118,6 +118,15 @@ class Loader {
 void CheckImageHeader(const YamlValue& v, const std::string& path, const char* what) {
   try {
     CheckImageHeaderSize(path, what);
+  } catch (const std::runtime_error& e) {
+    v.Fail(e.what());
+  }
+}
+
+// The decoded image (io/image_codec.h), a failure at the key's line.
+cv::Mat ReadImage(const YamlValue& v, const std::string& path, const char* what) {
+  try {
+    return DecodeImageFile(path, ImageColour::kUnchanged, what);
   } catch (const std::runtime_error& e) {
     v.Fail(e.what());
   }
@@ -232,8 +241,7 @@ void Loader::LoadModel(const YamlValue& v, ModelOptions* model) {
 std::vector<std::uint8_t> Loader::LoadMask(const YamlValue& v, int width, int height) {
   const std::string path = FilePath(v);
   CheckImageHeader(v, path, "mask");
-  const cv::Mat image = cv::imread(path, cv::IMREAD_UNCHANGED);
-  if (image.empty()) v.Fail("cannot read the image " + path);
+  const cv::Mat image = ReadImage(v, path, "mask");
   // Nonzero in any colour channel (alpha ignored) = use the pixel.
   std::vector<cv::Mat> channels;
   cv::split(image, channels);
@@ -254,8 +262,7 @@ std::vector<std::uint8_t> Loader::LoadMask(const YamlValue& v, int width, int he
 std::shared_ptr<const Texture> Loader::LoadTexture(const YamlValue& v, bool srgb) {
   const std::string path = FilePath(v);
   CheckImageHeader(v, path, "texture");
-  const cv::Mat image = cv::imread(path, cv::IMREAD_UNCHANGED);
-  if (image.empty()) v.Fail("cannot read the image " + path);
+  const cv::Mat image = ReadImage(v, path, "texture");
   double full_scale = 0;
   if (image.depth() == CV_8U) {
     full_scale = 255.0;

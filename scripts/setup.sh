@@ -9,7 +9,7 @@ cd "$ROOT"
 say() { printf '\033[1m[setup]\033[0m %s\n' "$*" >&2; }
 
 PACKAGES=(cmake ninja-build g++ pkg-config ccache
-  libembree-dev libeigen3-dev libopencv-dev libopenexr-dev libspdlog-dev libyaml-cpp-dev libcli11-dev
+  libembree-dev libeigen3-dev libopencv-dev libpng-dev libjpeg62-turbo-dev libopenexr-dev libspdlog-dev libyaml-cpp-dev libcli11-dev
   libgtest-dev libgmock-dev libbenchmark-dev libtbb-dev libsystemd-dev python3-numpy python3-scipy
   systemd  # systemd-analyze verifies the installed unit (tests/daemon/systemd_unit_test.cc)
   # umbrad's monitoring (docs/MONITORING.md): MQTT client library, the broker and

@@ -133,3 +133,12 @@ if(UMBRA_DPKG_DEB)
   add_test(NAME deb_package_test COMMAND bash ${PROJECT_SOURCE_DIR}/tests/packaging/deb_test.sh ${PROJECT_SOURCE_DIR}/build-deb)
   set_tests_properties(deb_package_test PROPERTIES LABELS package TIMEOUT 120)
 endif()
+
+# Tests that make or read their fixtures with OpenCV's own codecs (the
+# programs under test load them only through io/cv_plugin.h).
+foreach(t scene_file_test image_io_test recording_test v4l2_capture_test umbrad_test ip_source_test calibration_test
+          chessboard_test setup_cli_test umbrad_v4l2_test report_test report_plots_test)
+  target_link_libraries(${t} PRIVATE opencv_imgcodecs opencv_videoio)
+endforeach()
+umbra_test(image_codec_test SRCS io/image_codec_test.cc DEPS umbra_io opencv_imgcodecs)
+add_dependencies(image_codec_test umbra umbrad-main)

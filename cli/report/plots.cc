@@ -8,11 +8,11 @@
 #include <cstdlib>
 #include <stdexcept>
 
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <spdlog/fmt/fmt.h>
 
 #include "io/atomic_file.h"
+#include "io/image_codec.h"
 
 namespace umbra::report {
 namespace {
@@ -246,8 +246,7 @@ cv::Mat RenderPlot(const PlotSpec& spec) {
 }
 
 void WritePlot(const PlotSpec& spec, const std::string& path) {
-  std::vector<unsigned char> png;
-  if (!cv::imencode(".png", RenderPlot(spec), png)) throw std::runtime_error("'" + path + "': cannot encode the plot");
+  const std::vector<std::uint8_t> png = EncodePng(RenderPlot(spec), path);
   WriteFileAtomically(path, reinterpret_cast<const char*>(png.data()), png.size());
 }
 
