@@ -214,6 +214,17 @@ CameraPipeline::CameraPipeline(const CameraConfig& camera, Model model, const st
                 coarse_filter_->noise().bytes() / 1e6, coarse_filter_->noise_note());
   }
   SetUpNearField();
+  // Everything that needs A's float entries is set up (B, the propagations,
+  // the near-field model, which keeps reading them): the per-frame products
+  // can use the 16-bit copy the solve already uses.
+  if (near_) return;
+  double megabytes = 0;
+  for (const Eigen::MatrixXf& a : model_.transport.A) megabytes += static_cast<double>(a.size()) * sizeof(float) / 1e6;
+  if (const std::string why = ReleaseFloatTransport(&model_); why.empty())
+    Log()->info("camera '{}': float transport released ({:.1f} MB): per-frame products use its 16-bit copy",
+                camera_.name, megabytes);
+  else
+    Log()->info("camera '{}': keeping the float transport ({:.1f} MB): {}", camera_.name, megabytes, why);
 }
 
 void CameraPipeline::SetUpNearField() {

@@ -132,4 +132,57 @@ void Fixed16Matrix::TransposeTimes(const Eigen::Ref<const Eigen::MatrixXf>& y, E
   for (Eigen::Index k = 0; k < y.cols(); ++k) TransposeTimes(y.col(k).data(), z->col(k).data());
 }
 
+void Fixed16Matrix::Times(const float* x, float* y) const {
+  std::fill(y, y + rows_, 0.0f);
+  // Four columns per pass over y (which stays in cache; the matrix streams once).
+  std::vector<float> c;
+  std::vector<const std::int16_t*> q;
+  c.reserve(4);
+  q.reserve(4);
+  auto flush = [&] {
+    const Eigen::Index n = rows_;
+    switch (c.size()) {
+      case 4: {
+        const float c0 = c[0], c1 = c[1], c2 = c[2], c3 = c[3];
+        const std::int16_t *q0 = q[0], *q1 = q[1], *q2 = q[2], *q3 = q[3];
+        for (Eigen::Index i = 0; i < n; ++i)
+          y[i] += c0 * static_cast<float>(q0[i]) + c1 * static_cast<float>(q1[i]) + c2 * static_cast<float>(q2[i]) +
+                  c3 * static_cast<float>(q3[i]);
+        break;
+      }
+      default:
+        for (size_t k = 0; k < c.size(); ++k)
+          for (Eigen::Index i = 0; i < n; ++i) y[i] += c[k] * static_cast<float>(q[k][i]);
+    }
+    c.clear();
+    q.clear();
+  };
+  for (Eigen::Index j = 0; j < cols_; ++j) {
+    const float coefficient = x[j] * scale_[static_cast<std::size_t>(j)];
+    if (coefficient == 0.0f) continue;  // (a zero column, or x_j = 0: nothing to add)
+    c.push_back(coefficient);
+    q.push_back(data_.data() + j * stride_);
+    if (c.size() == 4) flush();
+  }
+  flush();
+}
+
+void Fixed16Matrix::Times(const Eigen::Ref<const Eigen::MatrixXf>& x, Eigen::MatrixXf* y) const {
+  if (x.rows() != cols_)
+    throw std::invalid_argument("Fixed16Matrix: the vector has " + std::to_string(x.rows()) + " rows, the matrix " +
+                                std::to_string(cols_) + " columns");
+  y->resize(rows_, x.cols());
+  for (Eigen::Index k = 0; k < x.cols(); ++k) Times(x.col(k).data(), y->col(k).data());
+}
+
+Eigen::MatrixXd Fixed16Matrix::DecodedRows(const std::vector<int>& rows) const {
+  Eigen::MatrixXd out(static_cast<Eigen::Index>(rows.size()), cols_);
+  for (size_t k = 0; k < rows.size(); ++k) {
+    if (rows[k] < 0 || rows[k] >= rows_)
+      throw std::invalid_argument("Fixed16Matrix: row " + std::to_string(rows[k]) + " of " + std::to_string(rows_));
+    for (Eigen::Index j = 0; j < cols_; ++j) out(static_cast<Eigen::Index>(k), j) = Decoded(rows[k], j);
+  }
+  return out;
+}
+
 }  // namespace umbra

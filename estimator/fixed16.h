@@ -43,6 +43,14 @@ class Fixed16Matrix {
   void TransposeTimes(const float* y, float* z) const;
   // The same for the columns of y [rows() x K] into z [cols() x K].
   void TransposeTimes(const Eigen::Ref<const Eigen::MatrixXf>& y, Eigen::MatrixXf* z) const;
+  // y = A x with float accumulation, reading the matrix once: x has cols()
+  // entries, y rows(). Each entry is within one step of its column's
+  // largest magnitude, so y is within sum_j |x_j| s_j of the float product.
+  void Times(const float* x, float* y) const;
+  // The same for the columns of x [cols() x K] into y [rows() x K].
+  void Times(const Eigen::Ref<const Eigen::MatrixXf>& x, Eigen::MatrixXf* y) const;
+  // Rows `rows` decoded, in double: [rows.size() x cols()].
+  Eigen::MatrixXd DecodedRows(const std::vector<int>& rows) const;
 
   // The stored value of entry (i, j), s_j q_ij (exact in double).
   double Decoded(Eigen::Index i, Eigen::Index j) const {

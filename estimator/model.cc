@@ -58,7 +58,10 @@ void Factor::SolveInPlace(Eigen::MatrixXd* rhs) const {
 Factor FactorSpd(const Eigen::MatrixXd& B, const std::string& what, std::string* note) {
   Factor f;
   if (!B.allFinite()) throw NumericalError(what + ": the system matrix has non-finite entries (bad transport?)");
-  Eigen::LLT<Eigen::MatrixXd> llt(B);
+  // In place in f.L (the same arithmetic as a separate LLT): a copy of L
+  // less at the peak, 9.5 MB at the demo's N = 1088.
+  f.L = B;
+  Eigen::LLT<Eigen::Ref<Eigen::MatrixXd>> llt(f.L);
   if (llt.info() == Eigen::Success) {
     f.kind = FactorKind::kLlt;
     f.rcond = llt.rcond();
@@ -67,10 +70,11 @@ Factor FactorSpd(const Eigen::MatrixXd& B, const std::string& what, std::string*
           "{}: the regularised system is numerically singular (estimated condition number {:.3g}, limit {:.0e}); "
           "raise regularization.lambda_r or lambda_s",
           what, 1.0 / f.rcond, 1.0 / kRefuseRcond));
-    f.L = llt.matrixL();
+    f.L.triangularView<Eigen::StrictlyUpper>().setZero();  // (B's upper half: L is lower triangular)
     if (note) *note = fmt::format("LLT, rcond {:.3g}", f.rcond);
     return f;
   }
+  f.L.resize(0, 0);
   Logger()->warn("{}: Cholesky (LLT) failed: the matrix is not numerically positive definite; "
                  "falling back to pivoted LDLT",
                  what);
@@ -99,6 +103,7 @@ void Model::DeriveCompactTransport() {
 }
 
 ProductPrecision ResolvePrecision(const Model& model, int system, ProductPrecision requested) {
+  if (model.float_transport_released) return ProductPrecision::kFixed16;  // the only copy left
   const bool has_compact = static_cast<int>(model.compact_a.size()) > system &&
                            model.compact_a[system].rows() == model.transport.A[system].rows() &&
                            model.compact_a[system].cols() == model.transport.A[system].cols();
@@ -135,6 +140,43 @@ double TransposeProductBytes(const Model& model, int system, ProductPrecision re
   if (ResolvePrecision(model, system, requested) == ProductPrecision::kFixed16)
     return static_cast<double>(model.compact_a[system].bytes());
   return static_cast<double>(model.transport.A[system].size()) * sizeof(float);
+}
+
+std::string ReleaseFloatTransport(Model* model) {
+  if (model->float_transport_released) return "";
+  if (model->transport.A.empty() || model->compact_a.size() != model->transport.A.size() ||
+      model->systems.size() != model->transport.A.size())
+    return "no 16-bit copy of the transport";
+  for (std::size_t c = 0; c < model->transport.A.size(); ++c) {
+    const Fixed16Matrix& q = model->compact_a[c];
+    if (q.rows() != model->transport.A[c].rows() || q.cols() != model->transport.A[c].cols())
+      return "the 16-bit copy does not match the transport";
+    if (q.relative_error() > kFixed16MaxRelativeError)
+      return fmt::format("the 16-bit copy is not faithful enough (relative error {:.2g})", q.relative_error());
+    if (model->systems[c].factor.rcond < kFixed16Rcond)
+      return fmt::format("the system is too ill-conditioned for 16-bit products (condition {:.3g})",
+                         1.0 / model->systems[c].factor.rcond);
+  }
+  for (Eigen::MatrixXf& a : model->transport.A) Eigen::MatrixXf().swap(a);
+  model->float_transport_released = true;
+  return "";
+}
+
+Eigen::MatrixXd TransportRows(const Model& model, int system, const std::vector<int>& rows) {
+  if (model.float_transport_released) return model.compact_a[static_cast<std::size_t>(system)].DecodedRows(rows);
+  const Eigen::MatrixXf& A = model.transport.A[static_cast<std::size_t>(system)];
+  Eigen::MatrixXd out(static_cast<Eigen::Index>(rows.size()), A.cols());
+  for (std::size_t k = 0; k < rows.size(); ++k) out.row(static_cast<Eigen::Index>(k)) = A.row(rows[k]).cast<double>();
+  return out;
+}
+
+Eigen::MatrixXf TransportTimes(const Model& model, int system, const Eigen::Ref<const Eigen::MatrixXf>& x) {
+  if (model.float_transport_released) {
+    Eigen::MatrixXf y;
+    model.compact_a[static_cast<std::size_t>(system)].Times(x, &y);
+    return y;
+  }
+  return model.transport.A[static_cast<std::size_t>(system)] * x;
 }
 
 double Model::ConditionEstimate() const {
@@ -262,10 +304,8 @@ Eigen::MatrixXd Correlate(const Model& model, int g, const Eigen::Ref<const Eige
   for (int i : excluded) y.row(i).setZero();
   return TransposeProduct(model, g, y, requested);
 }
-// B without the excluded pixels' rows of A: exact removal from A^T A.
-Eigen::MatrixXd Downdated(const ChannelSystem& sys, const Eigen::MatrixXf& A, const std::vector<int>& excluded) {
-  Eigen::MatrixXd bad(static_cast<Eigen::Index>(excluded.size()), A.cols());
-  for (size_t k = 0; k < excluded.size(); ++k) bad.row(static_cast<Eigen::Index>(k)) = A.row(excluded[k]).cast<double>();
+// B without the excluded pixels' rows of A (`bad`, TransportRows): exact removal from A^T A.
+Eigen::MatrixXd Downdated(const ChannelSystem& sys, const Eigen::MatrixXd& bad) {
   Eigen::MatrixXd B = sys.B;
   B.noalias() -= bad.transpose() * bad;
   return B;
@@ -310,11 +350,9 @@ namespace {
 // (rcond below 1e-8): the caller refactors instead.
 class WoodburySolver {
  public:
-  WoodburySolver(const ChannelSystem& sys, const Eigen::MatrixXf& A, const std::vector<int>& excluded)
-      : sys_(sys) {
-    const auto k = static_cast<Eigen::Index>(excluded.size());
-    Ut_.resize(A.cols(), k);  // U^T: [N x k]
-    for (Eigen::Index j = 0; j < k; ++j) Ut_.col(j) = A.row(excluded[j]).transpose().cast<double>();
+  // bad: the excluded pixels' rows of A (TransportRows), U.
+  WoodburySolver(const ChannelSystem& sys, const Eigen::MatrixXd& bad) : sys_(sys) {
+    Ut_ = bad.transpose();  // U^T: [N x k]
     W_ = Ut_;  // B^-1 U^T
     sys.factor.SolveInPlace(&W_);
     Eigen::MatrixXd C = -Ut_.transpose() * W_;
@@ -352,7 +390,6 @@ SolveStatus SolveDifferential(const Model& model, const Eigen::Ref<const Eigen::
   bool refined = false;
   status = ForEachGroup(model, static_cast<int>(dy.cols()), [&](int g, const std::vector<int>& cols) -> SolveStatus {
     const ChannelSystem& sys = model.systems[g];
-    const Eigen::MatrixXf& A = model.transport.A[g];
     const Eigen::MatrixXd rhs = Correlate(model, g, dy, cols, excluded, options.product);
     const int k = static_cast<int>(excluded.size());
     // Picks the path once; `solve` then applies it to any right-hand side
@@ -360,17 +397,19 @@ SolveStatus SolveDifferential(const Model& model, const Eigen::Ref<const Eigen::
     Exclusion path = Exclusion::kNone;
     Factor refactored;
     std::unique_ptr<WoodburySolver> woodbury;
+    Eigen::MatrixXd bad;  // the excluded pixels' rows of A [k x N]
     if (k > 0) {
       if (k > options.max_woodbury_rank && !options.refactor_above_rank) {
         path = Exclusion::kZeroRhs;
       } else {
-        if (k <= options.max_woodbury_rank) woodbury = std::make_unique<WoodburySolver>(sys, A, excluded);
+        bad = TransportRows(model, g, excluded);
+        if (k <= options.max_woodbury_rank) woodbury = std::make_unique<WoodburySolver>(sys, bad);
         if (woodbury && woodbury->ok()) {
           path = Exclusion::kWoodbury;
         } else {
           path = Exclusion::kRefactor;
           try {
-            refactored = FactorSpd(Downdated(sys, A, excluded), "model without excluded pixels");
+            refactored = FactorSpd(Downdated(sys, bad), "model without excluded pixels");
           } catch (const NumericalError& e) {
             return {SolveCode::kSingular, e.what()};
           }
@@ -395,11 +434,7 @@ SolveStatus SolveDifferential(const Model& model, const Eigen::Ref<const Eigen::
         Eigen::MatrixXd r = rhs;
         // B is symmetric: reading one triangle halves the bytes of the check.
         for (Eigen::Index c = 0; c < x.cols(); ++c) r.col(c).noalias() -= sys.B.selfadjointView<Eigen::Lower>() * x.col(c);
-        if (path == Exclusion::kWoodbury || path == Exclusion::kRefactor)
-          for (int i : excluded) {
-            const Eigen::VectorXd a = A.row(i).transpose().cast<double>();
-            r.noalias() += a * (a.transpose() * x);
-          }
+        if (path == Exclusion::kWoodbury || path == Exclusion::kRefactor) r.noalias() += bad.transpose() * (bad * x);
         return r;
       };
       const double b_norm = sys.b_norm > 0 ? sys.b_norm : sys.B.norm();  // Frobenius: bounds the 2-norm
@@ -501,12 +536,11 @@ SolveStatus EstimateNonNegative(const Model& model, const Eigen::Ref<const Eigen
   const int excluded_count = status.excluded_pixels;
   status = ForEachGroup(model, static_cast<int>(y.cols()), [&](int g, const std::vector<int>& cols) -> SolveStatus {
     const ChannelSystem& sys = model.systems[g];
-    const Eigen::MatrixXf& A = model.transport.A[g];
     // The ADMM iterations re-use b many times: its accuracy matters more than one product's cost.
     const Eigen::MatrixXd b = Correlate(model, g, y, cols, excluded,
                                         sys.factor.rcond < kDoubleAccumulationRcond ? ProductPrecision::kFloat64
                                                                                    : ProductPrecision::kFloat32);
-    Eigen::MatrixXd B = excluded.empty() ? sys.B : Downdated(sys, A, excluded);
+    Eigen::MatrixXd B = excluded.empty() ? sys.B : Downdated(sys, TransportRows(model, g, excluded));
     // rho = sqrt(lambda_min lambda_max) of B balances ADMM's convergence over
     // the spectrum (Ghadimi et al., "Optimal parameter selection for ADMM",
     // 2015, for quadratic objectives); lambda_max by power iteration,

@@ -71,6 +71,9 @@ struct Model {
   // derived on build and load, not stored in files: the per-frame product
   // A^T dy of well-conditioned models. Empty = the float32 path is used.
   std::vector<Fixed16Matrix> compact_a;
+  // True once ReleaseFloatTransport freed transport.A's float copies: each
+  // transport.A[c] is then 0 x 0 and compact_a is the transport.
+  bool float_transport_released = false;
 
   int kept_pixels() const { return static_cast<int>(transport.kept_pixels.size()); }
   int kept_texels() const { return static_cast<int>(transport.kept_texels.size()); }
@@ -79,6 +82,25 @@ struct Model {
   // (Re)makes compact_a from transport.A.
   void DeriveCompactTransport();
 };
+
+// Frees the float transport.A (half of a monitoring process's memory for the
+// demo model: 71 MB) where every per-frame product can use compact_a, the
+// 16-bit copy the solve already forms A^T dy from: every channel's copy is
+// faithful (relative error <= kFixed16MaxRelativeError) and every system is
+// conditioned for it (rcond >= kFixed16Rcond), so ResolvePrecision's choice
+// and hence the solve are unchanged. Afterwards A x (TransportTimes) and the
+// rows of excluded pixels (TransportRows) come from compact_a; whatever needs
+// the float entries themselves (forming B, the noise propagation, the
+// near-field model, the albedo refresh) must run before. Returns "" when
+// released, else why not (nothing changed).
+std::string ReleaseFloatTransport(Model* model);
+// Rows `rows` of system `system`'s transport in double [rows.size() x N]:
+// from the float A, or decoded from compact_a once it is released.
+Eigen::MatrixXd TransportRows(const Model& model, int system, const std::vector<int>& rows);
+// A x for the columns of x [N x C] with system `system`'s transport: the
+// float A, or compact_a once released (within one step of each column's
+// largest entry per term: about 1e-5 relative on the demo model).
+Eigen::MatrixXf TransportTimes(const Model& model, int system, const Eigen::Ref<const Eigen::MatrixXf>& x);
 
 // Forms and factors B for a transport. Throws NumericalError (singular) or
 // std::invalid_argument (bad regularisation).

@@ -176,7 +176,7 @@ void AlbedoRefresher::Sample(const FrameResult& result, const PipelineView& view
   if (prepared.y.cols() != 1) prepared.y = Luminance(prepared.y);
   Eigen::MatrixXd x;
   if (!SolveDifferential(model, prepared.y, prepared.valid, &x).ok()) return;
-  const Eigen::VectorXd shading = (model.transport.A[0] * x.cast<float>()).cast<double>().rowwise().mean();
+  const Eigen::VectorXd shading = TransportTimes(model, 0, x.cast<float>()).cast<double>().rowwise().mean();
   sampler_.Sampled(result.timestamp_s);
   AlbedoFrame f{std::move(prepared.y), std::move(prepared.valid)};
   const bool kept = ring_.Offer(std::move(f), shading, result.index);

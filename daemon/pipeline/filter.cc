@@ -80,14 +80,16 @@ std::shared_ptr<SharedNoise> SharedNoiseFor(std::uint64_t key) {
   return entry;
 }
 
-TexelNoise FormOrReadNoise(const Model& model, const Eigen::SparseMatrix<double>& smoothing, std::uint64_t key,
+TexelNoise FormOrReadNoise(const Model& model, const SphereSmoother& smoother, std::uint64_t key,
                            const std::string& cache_dir, std::string* note);
 
-TexelNoise MakeNoise(const Model& model, const Eigen::SparseMatrix<double>& smoothing, double smoothing_deg,
-                     double cut_sigmas, const std::string& cache_dir, std::string* note) {
+// S as a sparse matrix only where the propagation is formed (3.6 MB at the
+// fine scale: not kept).
+TexelNoise MakeNoise(const Model& model, const SphereSmoother& smoother, double smoothing_deg, double cut_sigmas,
+                     const std::string& cache_dir, std::string* note) {
   if (model.content_hash == 0) {
     *note = "formed (the model is not from a file: not cached)";
-    return TexelNoise(model, smoothing);
+    return TexelNoise(model, smoother.Matrix());
   }
   const std::uint64_t key = NoiseKey(model, smoothing_deg, cut_sigmas);
   const std::shared_ptr<SharedNoise> shared = SharedNoiseFor(key);
@@ -97,16 +99,16 @@ TexelNoise MakeNoise(const Model& model, const Eigen::SparseMatrix<double>& smoo
     *note = "shared with another camera of this model";
     return TexelNoise(std::move(held), 0.0);
   }
-  TexelNoise noise = FormOrReadNoise(model, smoothing, key, cache_dir, note);
+  TexelNoise noise = FormOrReadNoise(model, smoother, key, cache_dir, note);
   shared->held = noise.shared_gain_squared();
   return noise;
 }
 
-TexelNoise FormOrReadNoise(const Model& model, const Eigen::SparseMatrix<double>& smoothing, std::uint64_t key,
+TexelNoise FormOrReadNoise(const Model& model, const SphereSmoother& smoother, std::uint64_t key,
                            const std::string& cache_dir, std::string* note) {
   if (cache_dir.empty()) {
     *note = "formed (no cache directory)";
-    return TexelNoise(model, smoothing);
+    return TexelNoise(model, smoother.Matrix());
   }
   const fs::path path = fs::path(cache_dir) / fmt::format("noise-{:016x}.umbracache", key);
   const auto start = std::chrono::steady_clock::now();
@@ -119,7 +121,7 @@ TexelNoise FormOrReadNoise(const Model& model, const Eigen::SparseMatrix<double>
     *note = "read from " + path.string();
     return TexelNoise(std::move(cached), std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count());
   }
-  TexelNoise noise(model, smoothing);
+  TexelNoise noise(model, smoother.Matrix());
   try {
     std::error_code ec;
     fs::create_directories(cache_dir, ec);
@@ -137,13 +139,13 @@ TexelNoise FormOrReadNoise(const Model& model, const Eigen::SparseMatrix<double>
 FilterStage::FilterStage(const Model& model, double smoothing_deg, const FilterOptions& options,
                          const std::string& cache_dir, double cut_sigmas)
     : smoother_(model.transport.grid, model.transport.kept_texels, smoothing_deg, cut_sigmas),
-      smoothing_(smoother_.Matrix()),
-      noise_(MakeNoise(model, smoothing_, smoothing_deg, cut_sigmas, cache_dir, &noise_note_)),
+      texels_(model.kept_texels()),
+      noise_(MakeNoise(model, smoother_, smoothing_deg, cut_sigmas, cache_dir, &noise_note_)),
       filter_(options),
       uncompensated_(options) {}
 
 void FilterStage::SetReferenceMap(const Eigen::VectorXd& reference_map) {
-  reference_smooth_ = reference_map.size() == smoothing_.cols() ? smoother_.Apply(reference_map) : Eigen::VectorXd();
+  reference_smooth_ = reference_map.size() == texels_ ? smoother_.Apply(reference_map) : Eigen::VectorXd();
   uncompensated_.Reset();
 }
 

@@ -62,9 +62,9 @@ class FilterStage {
   // S (identity at smoothing_deg 0), applied per map by the grid's symmetry
   // (BM_SmoothMap: 4x faster than the sparse product at the coarse scale,
   // 2.7x at the fine one), and as the matrix the noise propagation is formed
-  // with.
+  // with (made only then).
   SphereSmoother smoother_;
-  Eigen::SparseMatrix<double> smoothing_;
+  Eigen::Index texels_;                    // kept texels
   std::string noise_note_;                 // (before noise_: its constructor sets it)
   TexelNoise noise_;                       // of S dx
   TemporalFilter filter_;

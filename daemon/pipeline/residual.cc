@@ -78,7 +78,7 @@ ResidualCheck ResidualStage::Test(const Eigen::MatrixXf& dy, const Eigen::Matrix
   if (t.A.empty() || (t.A.size() != 1 && static_cast<Eigen::Index>(t.A.size()) != channels)) return check;
   Eigen::MatrixXf y_hat(m, channels);
   for (Eigen::Index c = 0; c < channels; ++c)
-    y_hat.col(c).noalias() = t.A[t.A.size() == 1 ? 0 : static_cast<size_t>(c)] * dx.col(c).cast<float>();
+    y_hat.col(c) = TransportTimes(*model_, t.A.size() == 1 ? 0 : static_cast<int>(c), dx.col(c).cast<float>());
   const Eigen::VectorXd lum_hat = LuminanceOf(y_hat);
   const ResidualResult r = TestResidual(lum, lum_hat, scaled_, static_cast<double>(m), t.kept_pixels,
                                         t.image_width, t.image_height, test_options_);

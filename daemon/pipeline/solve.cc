@@ -104,9 +104,11 @@ bool SolveStage::SolveIrls(const Eigen::MatrixXf& dy, const std::vector<std::uin
       }
       return Eigen::VectorXd(out.col(transport_channels == 1 ? 0 : ch));
     };
-    const Eigen::MatrixXf& a = model_->transport.A[transport_channels == 1 ? 0 : ch];
+    const int system = transport_channels == 1 ? 0 : static_cast<int>(ch);
     const ForwardModel forward = [&](const Eigen::VectorXd& x) {
-      Eigen::VectorXd y = a.cast<double>() * x;
+      Eigen::VectorXd y = model_->float_transport_released
+                              ? Eigen::VectorXd(TransportTimes(*model_, system, x.cast<float>()).cast<double>())
+                              : Eigen::VectorXd(model_->transport.A[static_cast<size_t>(system)].cast<double>() * x);
       for (Eigen::Index i = 0; i < m; ++i)
         if (!valid[i]) y[i] = 0;  // an excluded pixel has no residual
       return y;
@@ -121,11 +123,39 @@ bool SolveStage::SolveIrls(const Eigen::MatrixXf& dy, const std::vector<std::uin
   return true;
 }
 
+// The systems are changed in place, B -= A_bad^T A_bad and back, each
+// refactored: the model holds one B and one factor per channel at any time
+// (no copy of the unreduced ones: 19 MB for the demo), and a Restore costs a
+// refactor (about 0.1 s at N = 1088) at a reference rebuild. B after a Fold and
+// its Restore equals the original to rounding (about 1e-16 relative).
+void SolveStage::Refold(const std::vector<int>& rows, double sign, const std::string& what) {
+  auto apply = [&](size_t c, double to_add) {
+    ChannelSystem& sys = model_->systems[c];
+    const Eigen::MatrixXd a = TransportRows(*model_, static_cast<int>(c), rows);
+    sys.B.noalias() += to_add * (a.transpose() * a);
+    sys.b_norm = sys.B.norm();
+    sys.factor = Factor();  // (the old factor is not kept beside the new one)
+    sys.factor = FactorSpd(sys.B, what);
+  };
+  for (size_t c = 0; c < model_->systems.size(); ++c) {
+    try {
+      apply(c, sign);
+    } catch (const std::exception&) {
+      // Channels 0..c back as they were (each was factored so before), then the error.
+      for (size_t k = 0; k <= c; ++k) apply(k, -sign);
+      throw;
+    }
+  }
+}
+
 void SolveStage::Restore() {
   ++version_;
-  if (!original_systems_.empty()) model_->systems = std::move(original_systems_);
-  original_systems_.clear();
+  if (folded_rows_.empty()) return;
+  const std::vector<int> rows = std::move(folded_rows_);
+  folded_rows_.clear();
   folded_.clear();
+  // B with its pixels back is the model's as loaded (to rounding), SPD as it was.
+  Refold(rows, +1.0, fmt::format("camera '{}' with its {} reference-excluded pixels back", camera_name_, rows.size()));
 }
 
 void SolveStage::Fold(const std::vector<std::uint8_t>& ref_valid) {
@@ -135,17 +165,8 @@ void SolveStage::Fold(const std::vector<std::uint8_t>& ref_valid) {
     if (!ref_valid[i]) bad.push_back(static_cast<int>(i));
   if (bad.empty()) return;
   const auto start = std::chrono::steady_clock::now();
-  std::vector<ChannelSystem> reduced = model_->systems;
   try {
-    for (size_t c = 0; c < reduced.size(); ++c) {
-      const Eigen::MatrixXf& A = model_->transport.A[c];
-      Eigen::MatrixXd rows(static_cast<Eigen::Index>(bad.size()), A.cols());
-      for (size_t k = 0; k < bad.size(); ++k) rows.row(static_cast<Eigen::Index>(k)) = A.row(bad[k]).cast<double>();
-      reduced[c].B.noalias() -= rows.transpose() * rows;
-      reduced[c].b_norm = reduced[c].B.norm();
-      reduced[c].factor = FactorSpd(reduced[c].B, fmt::format("camera '{}' without {} reference-excluded pixels",
-                                                              camera_name_, bad.size()));
-    }
+    Refold(bad, -1.0, fmt::format("camera '{}' without {} reference-excluded pixels", camera_name_, bad.size()));
   } catch (const std::exception& e) {
     // Keep the full model: those pixels then go through the per-frame update.
     DaemonLogger()->warn("camera '{}': cannot remove the reference's {} unusable pixels from the model ({}); they are "
@@ -153,8 +174,7 @@ void SolveStage::Fold(const std::vector<std::uint8_t>& ref_valid) {
                          camera_name_, bad.size(), e.what());
     return;
   }
-  original_systems_ = std::move(model_->systems);
-  model_->systems = std::move(reduced);
+  folded_rows_ = bad;
   folded_.assign(ref_valid.size(), 0);
   for (int i : bad) folded_[i] = 1;
   DaemonLogger()->info("camera '{}': {} model pixels unusable in the reference (saturated or invalid) removed from "

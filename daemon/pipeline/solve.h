@@ -5,7 +5,7 @@
 // Pixels the reference cannot use (saturated or invalid in it) are removed
 // from the model once, by refactoring B - A_bad^T A_bad (about 0.1 s; Fold),
 // instead of by a Woodbury update in every frame (about 2 N^2 k per frame);
-// Restore puts the unmodified systems back.
+// Restore adds them back (both in place: no copy of the systems is kept).
 //
 // Robustness (detection.robust): a pixel far outside its noise (hot pixel,
 // firefly, glint) must not reach the map. clip (the default, O(pixels)):
@@ -113,8 +113,11 @@ class SolveStage {
   Eigen::VectorXf sigma_;               // sqrt(Var(dy_i)); empty = no robust step
   Eigen::VectorXf clip_bias_;           // SetClipBias (empty: none)
   std::vector<int> neighbours_;         // [kept_pixels x 8] kept 3x3 neighbours (row-major), -1 = none
+  // sign * A_rows^T A_rows added to every system's B, each refactored; throws NumericalError.
+  void Refold(const std::vector<int>& rows, double sign, const std::string& what);
+
   std::vector<std::uint8_t> folded_;
-  std::vector<ChannelSystem> original_systems_;  // the unmodified systems while a reduced one is in use
+  std::vector<int> folded_rows_;  // the kept pixels removed from the model's systems (Fold)
   std::uint64_t version_ = 0;
 };
 

@@ -590,3 +590,61 @@ TEST(PipelineScales, MergeScalesKeepsOneBlobPerChange) {
 
 }  // namespace
 }  // namespace umbra
+
+namespace umbra {
+namespace {
+
+// Fold removes the reference's unusable pixels from the model's systems in
+// place and Restore adds them back, with no copy of the systems kept: the
+// folded solve is the solve without those pixels, the restored model solves
+// as the original did (to rounding).
+TEST(PipelineSolve, FoldAndRestoreChangeTheSystemsInPlaceAndBack) {
+  World w = MakeWorld();
+  const Model original = w.model;
+  const int m = w.model.kept_pixels();
+  std::vector<std::uint8_t> ref_valid(static_cast<size_t>(m), 1);
+  for (int i : {5, 77, 400, 1599}) ref_valid[static_cast<size_t>(i)] = 0;
+  SolveStage solve(&w.model, "test", RobustMode::kNone, 4);
+  const std::uint64_t v0 = solve.version();
+  solve.Fold(ref_valid);
+  EXPECT_NE(solve.version(), v0);
+  ASSERT_EQ(solve.folded().size(), static_cast<size_t>(m));
+  EXPECT_EQ(std::count(solve.folded().begin(), solve.folded().end(), 1), 4);
+  const Eigen::MatrixXf y = Frame(w, 3);
+  // Folded: the original model's exact exclusion of those pixels (the
+  // folded model gets them as the pipeline passes them: zero, valid).
+  Eigen::MatrixXf y_folded = y;
+  for (int i = 0; i < m; ++i)
+    if (!ref_valid[static_cast<size_t>(i)]) y_folded.row(i).setZero();
+  Eigen::MatrixXd folded_dx, excluded_dx;
+  ASSERT_TRUE(SolveDifferential(w.model, y_folded, {}, &folded_dx).ok());
+  ASSERT_TRUE(SolveDifferential(original, y, ref_valid, &excluded_dx).ok());
+  EXPECT_LE((folded_dx - excluded_dx).norm(), 1e-9 * excluded_dx.norm());
+  // Restored: B back to rounding, and the solves with it.
+  solve.Restore();
+  EXPECT_TRUE(solve.folded().empty());
+  EXPECT_LE((w.model.systems[0].B - original.systems[0].B).norm(), 1e-13 * original.systems[0].B.norm());
+  Eigen::MatrixXd restored_dx, original_dx;
+  ASSERT_TRUE(SolveDifferential(w.model, y, {}, &restored_dx).ok());
+  ASSERT_TRUE(SolveDifferential(original, y, {}, &original_dx).ok());
+  EXPECT_LE((restored_dx - original_dx).norm(), 1e-9 * original_dx.norm());
+  // Restore without a fold changes nothing; a second Fold is the first one.
+  solve.Restore();
+  EXPECT_LE((w.model.systems[0].B - original.systems[0].B).norm(), 1e-13 * original.systems[0].B.norm());
+  solve.Fold(ref_valid);
+  Eigen::MatrixXd again;
+  ASSERT_TRUE(SolveDifferential(w.model, y_folded, {}, &again).ok());
+  EXPECT_LE((again - folded_dx).norm(), 1e-9 * folded_dx.norm());
+  // All but one pixel folded away (B is then little more than the
+  // regulariser, still SPD), and back.
+  solve.Restore();
+  std::vector<std::uint8_t> almost_none(static_cast<size_t>(m), 0);
+  almost_none[0] = 1;
+  solve.Fold(almost_none);
+  EXPECT_EQ(std::count(solve.folded().begin(), solve.folded().end(), 1), m - 1);
+  solve.Restore();
+  EXPECT_LE((w.model.systems[0].B - original.systems[0].B).norm(), 1e-12 * original.systems[0].B.norm());
+}
+
+}  // namespace
+}  // namespace umbra

@@ -7,6 +7,7 @@
 #include <limits>
 #include <random>
 #include <stdexcept>
+#include <vector>
 
 #include <gtest/gtest.h>
 
@@ -95,6 +96,52 @@ TEST(Fixed16Matrix, ProductEqualsTheDecodedMatrixsProductForEveryShape) {
       }
     }
   }
+}
+
+// A x (the forward product that replaces the float A once it is released,
+// estimator/model.h ReleaseFloatTransport): the decoded matrix's product to
+// float accumulation, for every shape, with zero entries of x skipped, and
+// several columns at once; DecodedRows are the decoded entries.
+TEST(Fixed16Matrix, ForwardProductEqualsTheDecodedMatrixsProduct) {
+  for (int rows : {1, 7, 16, 17, 100}) {
+    for (int cols : {1, 3, 4, 5, 8, 9, 17}) {
+      const Eigen::MatrixXf a = RandomMatrix(rows, cols, 300 + rows * 31 + cols, true);
+      const Fixed16Matrix q(a);
+      Eigen::MatrixXd decoded(rows, cols);
+      for (int j = 0; j < cols; ++j)
+        for (int i = 0; i < rows; ++i) decoded(i, j) = q.Decoded(i, j);
+      Eigen::MatrixXf x(cols, 2);
+      x.col(0) = RandomVector(cols, 11 + cols);
+      x.col(1) = RandomVector(cols, 13 + cols);
+      x(0, 1) = 0.0f;  // a skipped column
+      Eigen::MatrixXf y;
+      q.Times(x, &y);
+      ASSERT_EQ(y.rows(), rows);
+      ASSERT_EQ(y.cols(), 2);
+      const Eigen::MatrixXd want = decoded * x.cast<double>();
+      const Eigen::MatrixXd magnitude = decoded.cwiseAbs() * x.cast<double>().cwiseAbs();
+      for (int k = 0; k < 2; ++k)
+        for (int i = 0; i < rows; ++i)
+          EXPECT_LE(std::fabs(y(i, k) - want(i, k)), 1e-5 * magnitude(i, k) + 1e-30)
+              << rows << " x " << cols << ", row " << i << ", column " << k;
+      // And within the stated bound of the float matrix's own product: one
+      // step of each column's largest entry per term.
+      const Eigen::VectorXd exact = a.cast<double>() * x.col(0).cast<double>();
+      Eigen::VectorXd bound = Eigen::VectorXd::Zero(rows);
+      for (int j = 0; j < cols; ++j)
+        bound.array() += std::fabs(x(j, 0)) * a.col(j).cwiseAbs().maxCoeff() * Fixed16Matrix::kRelativeStep;
+      for (int i = 0; i < rows; ++i)
+        EXPECT_LE(std::fabs(y(i, 0) - exact(i)), bound(i) + 1e-5 * magnitude(i, 0) + 1e-30) << rows << " x " << cols;
+      const std::vector<int> pick = {rows - 1, 0};
+      const Eigen::MatrixXd picked = q.DecodedRows(pick);
+      EXPECT_EQ(picked.row(0), decoded.row(rows - 1));
+      EXPECT_EQ(picked.row(1), decoded.row(0));
+    }
+  }
+  const Fixed16Matrix q(RandomMatrix(5, 3, 9, true));
+  EXPECT_THROW(q.DecodedRows({5}), std::invalid_argument);
+  Eigen::MatrixXf y;
+  EXPECT_THROW(q.Times(Eigen::MatrixXf::Ones(4, 1), &y), std::invalid_argument);
 }
 
 TEST(Fixed16Matrix, ProductIsWithinTheRoundingBoundOfTheFloatMatrix) {

@@ -176,6 +176,53 @@ TEST(SolveDifferential, RgbTransportUsesEachChannelsSystem) {
   }
 }
 
+// Releasing the float transport (estimator/model.h ReleaseFloatTransport):
+// only where the solve already forms A^T dy from the 16-bit copy; then the
+// solve without exclusions is the same bits, with exclusions (the rows then
+// decoded from the copy) and A x within the copy's rounding.
+TEST(SolveDifferential, ReleasedFloatTransportKeepsTheSolveAndTheProducts) {
+  const int m = 300;
+  const Eigen::MatrixXf A = LambertianMatrix(kGrid, m, 37);
+  const Model good = BuildModel(MakeTransport(kGrid, {A}), SceneWith(1.0, 1e-1));
+  ASSERT_EQ(ResolvePrecision(good, 0, ProductPrecision::kAuto), ProductPrecision::kFixed16);
+  Model released = good;
+  ASSERT_EQ(ReleaseFloatTransport(&released), "");
+  EXPECT_TRUE(released.float_transport_released);
+  EXPECT_EQ(released.transport.A[0].size(), 0);
+  EXPECT_EQ(ResolvePrecision(released, 0, ProductPrecision::kFloat64), ProductPrecision::kFixed16);
+
+  std::mt19937_64 rng(38);
+  std::normal_distribution<float> n01;
+  Eigen::MatrixXf dy(m, 1);
+  for (int i = 0; i < m; ++i) dy(i) = 0.02f * n01(rng) + 0.05f * std::sin(0.1f * static_cast<float>(i));
+  Eigen::MatrixXd before, after;
+  ASSERT_TRUE(SolveDifferential(good, dy, {}, &before).ok());
+  ASSERT_TRUE(SolveDifferential(released, dy, {}, &after).ok());
+  EXPECT_EQ((after - before).cwiseAbs().maxCoeff(), 0.0);
+  std::vector<std::uint8_t> valid(m, 1);
+  for (int i : {3, 50, 51, 299}) valid[static_cast<size_t>(i)] = 0;
+  SolveStatus s1 = SolveDifferential(good, dy, valid, &before), s2 = SolveDifferential(released, dy, valid, &after);
+  ASSERT_TRUE(s1.ok() && s2.ok()) << s1.message << s2.message;
+  EXPECT_EQ(s2.exclusion, Exclusion::kWoodbury);
+  EXPECT_LE(RelErr(after, before), 1e-4);
+  const std::vector<int> rows = {3, 51};
+  EXPECT_LE(RelErr(TransportRows(released, 0, rows), TransportRows(good, 0, rows)), 1e-4);
+  const Eigen::MatrixXf x = before.cast<float>();
+  EXPECT_LE(RelErr(TransportTimes(released, 0, x).cast<double>(), (A * x).cast<double>()), 1e-4);
+  EXPECT_EQ(TransportTimes(good, 0, x), A * x);  // not released: the float A itself
+
+  // Refused, and nothing changed, where the copy is not what the solve uses.
+  Model middle = BuildModel(MakeTransport(kGrid, {A}), SceneWith(1e-3, 1e-5));
+  ASSERT_LT(middle.systems[0].factor.rcond, kFixed16Rcond);
+  EXPECT_NE(ReleaseFloatTransport(&middle).find("ill-conditioned"), std::string::npos);
+  EXPECT_FALSE(middle.float_transport_released);
+  EXPECT_EQ(middle.transport.A[0].rows(), m);
+  Model stripped = good;
+  stripped.compact_a.clear();
+  EXPECT_NE(ReleaseFloatTransport(&stripped), "");
+  EXPECT_EQ(stripped.transport.A[0].rows(), m);
+}
+
 TEST(SolveDifferential, ExcludedPixelsAreRemovedExactly) {
   const int m = 200;
   const Eigen::MatrixXf A = DyadicMatrix(m, kGrid.size(), 61);
