@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
+#include <deque>
 #include <cstdio>
 #include <cmath>
 #include <filesystem>
@@ -159,7 +160,7 @@ std::string Num(double v, int precision = 3) {
 // The ground seen from above (+X right, +Y up, the origin a cross): the
 // truth's path (green) and the near fits (red: taken as near; grey: fitted,
 // not taken), into the panel at (x0, 0) of side `side` pixels.
-void DrawGroundPanel(cv::Mat* img, int x0, int side, const std::vector<FrameResult>& results,
+void DrawGroundPanel(cv::Mat* img, int x0, int side, const std::deque<FrameResult>& results,
                      const std::vector<Truth>& truth) {
   double reach = 3;
   for (const FrameResult& r : results)
@@ -192,7 +193,7 @@ void DrawGroundPanel(cv::Mat* img, int x0, int side, const std::vector<FrameResu
               cv::Scalar(80, 80, 80), 1);
 }
 
-void DrawTracking(const std::string& path, const std::vector<FrameResult>& results, const std::vector<Truth>& truth,
+void DrawTracking(const std::string& path, const std::deque<FrameResult>& results, const std::vector<Truth>& truth,
                   const std::vector<std::optional<double>>& event_az, double tolerance) {
   const int w = 900, h = 420, left = 60, right = 20, top = 30, bottom = 50;
   // A top-down panel beside the azimuth plot when there is anything on the ground to show.
@@ -252,7 +253,7 @@ void KeepOldEventLog(const std::string& out) {
 // Scores every frame against the ground truth (counts into *s, the azimuth of
 // the best event per frame, the azimuth errors and the timings) and writes
 // frames.csv, one line per frame.
-void ScoreFrames(const std::vector<FrameResult>& results, const std::vector<Truth>& truth, long settle,
+void ScoreFrames(const std::deque<FrameResult>& results, const std::vector<Truth>& truth, long settle,
                  double tolerance_deg, const fs::path& csv_path, ReplaySummary* s,
                  std::vector<std::optional<double>>* event_az, std::vector<double>* errors, std::vector<double>* solve,
                  std::vector<double>* total, std::vector<double>* near_distance_errors,
@@ -466,7 +467,7 @@ ReplaySummary RunReplay(const ReplayOptions& o) {
   }
   ReplaySummary s;
   s.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  const std::vector<FrameResult>& results = sink.results();
+  const std::deque<FrameResult>& results = sink.results();
   s.frames = static_cast<long>(results.size());
   s.fps = s.seconds > 0 ? s.frames / s.seconds : 0;
   const long last_index = results.empty() ? 0 : results.back().index + 1;

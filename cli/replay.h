@@ -32,7 +32,7 @@ struct ReplayOptions {
   double tolerance_deg = 6;
   double fps = 0;               // override the recording's frame rate (needed for plain image folders)
   bool realtime = false;
-  int batch_frames = 64;         // frames solved per batch when not --realtime (1 = frame by frame)
+  int batch_frames = 16;         // frames solved per batch when not --realtime (1 = frame by frame)
   bool quiet = false;
 };
 

@@ -26,7 +26,7 @@ void AddReplayCommands(CLI::App& app, std::function<int()>& run) {
   rp->add_option("--tolerance", o->tolerance_deg, "azimuth tolerance for the ground-truth score, degrees");
   rp->add_flag("--realtime", o->realtime, "pace the frames at the recorded rate");
   rp->add_option("--batch", o->batch_frames,
-                 "frames solved together when not --realtime (default 64; 1 = frame by frame, the live path; the "
+                 "frames solved together when not --realtime (default 16; 1 = frame by frame, the live path; the "
                  "events are the same)")
       ->check(CLI::Range(1, 4096));
   rp->add_option("--fps", o->fps, "frame rate (needed for a plain folder of images; overrides a recording's)");

@@ -240,7 +240,7 @@ struct RunOptions {
   // A recording replayed as fast as possible (not live, not paced): frames
   // go to CameraPipeline::Prefetch this many at a time, their maps solved
   // in one batch. 1 = frame by frame (what a live camera always gets).
-  int batch_frames = 64;
+  int batch_frames = 16;
   // Where the noise propagation is cached between starts (empty: not cached).
   std::string noise_cache_dir = DefaultCacheDirectory();
 };

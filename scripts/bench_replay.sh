@@ -4,7 +4,7 @@
 # the demo scene: recordings/demo/walk (256 x 256 sRGB PNG, 175 frames)
 # looped to N frames (default 10000) by links in out/bench/walkN/, replayed
 # frame by frame (--batch 1, the live path's arithmetic) and batched
-# (--batch 64), and the two event logs compared. Prints frames/s, CPU
+# (--batch 16, the default), and the two event logs compared. Prints frames/s, CPU
 # seconds, max RSS and the start-up (model load to noise propagation ready).
 #   scripts/bench_replay.sh [N]      (after scripts/setup.sh and scripts/demo.sh's model build)
 set -euo pipefail
@@ -17,7 +17,7 @@ source scripts/loop_walk.sh
 loop_walk "$N"
 REC="$LOOPED"
 echo "machine: $(lscpu | sed -n 's/^Model name: *//p'), $(nproc) cores, load $(cut -d' ' -f1-3 /proc/loadavg)"
-for batch in 1 64; do
+for batch in 1 16; do
   out="out/bench/replay-b$batch"
   rm -rf "$out"
   /usr/bin/time -f "%e %U %S %M" -o "$out.time" $U replay scenes/bench/replay.yaml "$REC" --batch "$batch" --out "$out" \
@@ -31,7 +31,7 @@ for batch in 1 64; do
   read -r f b s <<<"$fps"
   echo "batch $batch: $N frames, $f frames/s (replay loop), wall $wall s, CPU $(python3 -c "print(round($user+$sys,2))") s, max RSS $((rss / 1024)) MB, start-up $startup s, batched $b of $s solved"
 done
-python3 - "$ROOT/out/bench/replay-b1/events.jsonl" "$ROOT/out/bench/replay-b64/events.jsonl" <<'PY'
+python3 - "$ROOT/out/bench/replay-b1/events.jsonl" "$ROOT/out/bench/replay-b16/events.jsonl" <<'PY'
 import json, sys
 a = [json.loads(l) for l in open(sys.argv[1])]
 b = [json.loads(l) for l in open(sys.argv[2])]

@@ -134,8 +134,13 @@ void StandardSink::OnFrame(const FrameResult& r, const PipelineView& view) {
     if (write && maps_) WriteMap(r, view);
   }
   if (keep_results_) {
+    // What the summary reads: no map, no residual regions, no reason text
+    // (a frame's map alone is 8.7 KB for the demo).
     results_.push_back(r);
-    results_.back().map.resize(0);  // maps are not kept in memory
+    FrameResult& kept = results_.back();
+    Eigen::VectorXd().swap(kept.map);
+    std::vector<ResidualRegion>().swap(kept.residual_regions);
+    std::string().swap(kept.invalid_reason);
   }
   const double now = NowUnix();
   if (fps_window_start_ == 0) fps_window_start_ = now;

@@ -8,6 +8,7 @@
 // thread-safe.
 #pragma once
 
+#include <deque>
 #include <functional>
 #include <memory>
 #include <string>
@@ -32,7 +33,8 @@ class StandardSink final : public EventSink {
   CalibrationStatus calibration;  // the threshold's status as last reported by the pipeline
   // When set, status.json's "mqtt" object (StatusSnapshot::mqtt_json), asked at each status write.
   std::function<std::string()> mqtt_status;
-  const std::vector<FrameResult>& results() const { return results_; }  // when keep_results
+  // When keep_results; a deque: no reallocation that holds the list twice.
+  const std::deque<FrameResult>& results() const { return results_; }
   const std::vector<DaemonEvent>& events() const { return events_; }
   const EventLog& event_log() const { return *log_; }
   long events_written() const { return events_written_; }  // events reported to OnEvent (not all may be in the file)
@@ -58,7 +60,7 @@ class StandardSink final : public EventSink {
   std::unique_ptr<MapStore> maps_;
   std::unique_ptr<HookRunner> hooks_;
   LatencyWindow solve_ms_, frame_ms_;
-  std::vector<FrameResult> results_;
+  std::deque<FrameResult> results_;
   std::vector<DaemonEvent> events_;
   long events_written_ = 0, open_events_ = 0;
   std::string run_id_;
