@@ -51,16 +51,16 @@ struct Truth {
   double x_m = 0, y_m = 0;
 };
 
-std::vector<Truth> LoadTruth(const std::string& recording_dir, const RecordingInfo& info, long frames) {
-  std::vector<Truth> truth(static_cast<size_t>(std::max(0L, frames)));
-  if (recording_dir.empty() || info.ground_truth.per_frame.empty()) return truth;
-  for (long i = 0; i < frames; ++i) {
+// Frame i's ground truth (its file of the recording's per_frame pattern), or unknown.
+Truth LoadTruthOf(const std::string& recording_dir, const RecordingInfo& info, long i) {
+  Truth t;
+  if (recording_dir.empty() || info.ground_truth.per_frame.empty() || i < 0 || i > INT_MAX) return t;
+  {
     const fs::path p = fs::path(recording_dir) / FormatFramePattern(info.ground_truth.per_frame, static_cast<int>(i));
-    if (!fs::exists(p)) continue;
+    if (!fs::exists(p)) return t;
     try {
       CheckRegularFileSize(p.string(), limits::kMaxYamlFileBytes, "ground truth file");
       const YAML::Node n = YAML::LoadFile(p.string());
-      Truth& t = truth[i];
       t.known = true;
       const YAML::Node o = n["occluder"];
       if (o && o.IsMap() && o["azimuth_deg"]) {
@@ -89,7 +89,7 @@ std::vector<Truth> LoadTruth(const std::string& recording_dir, const RecordingIn
       throw std::runtime_error("ground truth '" + p.string() + "': " + e.what());
     }
   }
-  return truth;
+  return t;
 }
 
 CameraConfig ResolveCamera(const ReplayOptions& o) {
@@ -157,16 +157,27 @@ std::string Num(double v, int precision = 3) {
   return s.str();
 }
 
+// What tracking.png draws of each frame (FrameScorer keeps them): a point
+// of the azimuth panel (NaN: nothing to draw) ...
+struct PlotFrame {
+  float single_az = std::numeric_limits<float>::quiet_NaN();  // a blocked single-frame peak
+  float event_az = std::numeric_limits<float>::quiet_NaN();   // the frame's best event
+  float truth_az = std::numeric_limits<float>::quiet_NaN();   // an occluder's truth
+};
+// ... and of the ground panel: a near fit or a truth position.
+struct GroundPoint {
+  float x_m, y_m;
+  bool flag;  // near fit: taken as near; truth: an occluder is there
+};
+
 // The ground seen from above (+X right, +Y up, the origin a cross): the
 // truth's path (green) and the near fits (red: taken as near; grey: fitted,
 // not taken), into the panel at (x0, 0) of side `side` pixels.
-void DrawGroundPanel(cv::Mat* img, int x0, int side, const std::deque<FrameResult>& results,
-                     const std::vector<Truth>& truth) {
+void DrawGroundPanel(cv::Mat* img, int x0, int side, const std::vector<GroundPoint>& near_fits,
+                     const std::vector<GroundPoint>& truth_positions) {
   double reach = 3;
-  for (const FrameResult& r : results)
-    if (r.near_fitted) reach = std::max(reach, std::hypot(r.near_x_m, r.near_y_m));
-  for (const Truth& t : truth)
-    if (t.has_position) reach = std::max(reach, std::hypot(t.x_m, t.y_m));
+  for (const GroundPoint& g : near_fits) reach = std::max(reach, std::hypot(double{g.x_m}, double{g.y_m}));
+  for (const GroundPoint& g : truth_positions) reach = std::max(reach, std::hypot(double{g.x_m}, double{g.y_m}));
   reach = std::min(reach * 1.1, 15.0);
   const int margin = 30, span = side - 2 * margin;
   auto P = [&](double x, double y) {
@@ -178,12 +189,10 @@ void DrawGroundPanel(cv::Mat* img, int x0, int side, const std::deque<FrameResul
     cv::circle(*img, P(0, 0), static_cast<int>(span * 0.5 * m / reach), cv::Scalar(235, 235, 235), 1);
   cv::line(*img, P(-0.15 * reach, 0), P(0.15 * reach, 0), cv::Scalar(120, 120, 120), 1);
   cv::line(*img, P(0, -0.15 * reach), P(0, 0.15 * reach), cv::Scalar(120, 120, 120), 1);
-  for (const Truth& t : truth)
-    if (t.present && t.has_position) cv::circle(*img, P(t.x_m, t.y_m), 2, cv::Scalar(0, 140, 0), -1);
-  for (const FrameResult& r : results)
-    if (r.near_fitted)
-      cv::circle(*img, P(r.near_x_m, r.near_y_m), r.near ? 3 : 2,
-                 r.near ? cv::Scalar(0, 0, 220) : cv::Scalar(170, 170, 170), -1);
+  for (const GroundPoint& g : truth_positions)
+    if (g.flag) cv::circle(*img, P(g.x_m, g.y_m), 2, cv::Scalar(0, 140, 0), -1);
+  for (const GroundPoint& g : near_fits)
+    cv::circle(*img, P(g.x_m, g.y_m), g.flag ? 3 : 2, g.flag ? cv::Scalar(0, 0, 220) : cv::Scalar(170, 170, 170), -1);
   cv::putText(*img, "ground from above, rings 1 m", {x0 + 5, 18}, cv::FONT_HERSHEY_SIMPLEX, 0.45, cv::Scalar(0, 0, 0), 1);
   cv::putText(*img, "green = truth, red = near fit taken, grey = not taken", {x0 + 5, side - 8},
               cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(0, 0, 0), 1);
@@ -193,15 +202,15 @@ void DrawGroundPanel(cv::Mat* img, int x0, int side, const std::deque<FrameResul
               cv::Scalar(80, 80, 80), 1);
 }
 
-void DrawTracking(const std::string& path, const std::deque<FrameResult>& results, const std::vector<Truth>& truth,
-                  const std::vector<std::optional<double>>& event_az, double tolerance) {
+void DrawTracking(const std::string& path, const std::vector<PlotFrame>& plots,
+                  const std::vector<GroundPoint>& near_fits, const std::vector<GroundPoint>& truth_positions,
+                  double tolerance) {
   const int w = 900, h = 420, left = 60, right = 20, top = 30, bottom = 50;
   // A top-down panel beside the azimuth plot when there is anything on the ground to show.
-  const bool ground = std::any_of(results.begin(), results.end(), [](const FrameResult& r) { return r.near_fitted; }) ||
-                      std::any_of(truth.begin(), truth.end(), [](const Truth& t) { return t.has_position; });
+  const bool ground = !near_fits.empty() || !truth_positions.empty();
   cv::Mat img(h, ground ? w + h : w, CV_8UC3, cv::Scalar(255, 255, 255));
-  if (ground) DrawGroundPanel(&img, w, h, results, truth);
-  const long n = static_cast<long>(results.size());
+  if (ground) DrawGroundPanel(&img, w, h, near_fits, truth_positions);
+  const long n = static_cast<long>(plots.size());
   auto X = [&](long i) { return left + static_cast<int>((w - left - right) * (n > 1 ? double(i) / (n - 1) : 0.5)); };
   auto Y = [&](double az) { return top + static_cast<int>((h - top - bottom) * (180.0 - WrapDeg(az)) / 360.0); };
   for (int a = -180; a <= 180; a += 45) {
@@ -209,14 +218,13 @@ void DrawTracking(const std::string& path, const std::deque<FrameResult>& result
     cv::putText(img, std::to_string(a), {5, Y(a) + 4}, cv::FONT_HERSHEY_SIMPLEX, 0.4, cv::Scalar(80, 80, 80), 1);
   }
   for (long i = 0; i < n; ++i) {
-    if (results[i].single_peak && results[i].single_peak->sign < 0)
-      cv::circle(img, {X(i), Y(results[i].single_peak->azimuth_deg)}, 2, cv::Scalar(170, 170, 170), -1);
-    if (i < static_cast<long>(truth.size()) && truth[i].present) {
-      cv::line(img, {X(i), Y(truth[i].azimuth_deg - tolerance)}, {X(i), Y(truth[i].azimuth_deg + tolerance)},
-               cv::Scalar(160, 220, 160), 3);
-      cv::circle(img, {X(i), Y(truth[i].azimuth_deg)}, 2, cv::Scalar(0, 140, 0), -1);
+    const PlotFrame& f = plots[static_cast<size_t>(i)];
+    if (std::isfinite(f.single_az)) cv::circle(img, {X(i), Y(f.single_az)}, 2, cv::Scalar(170, 170, 170), -1);
+    if (std::isfinite(f.truth_az)) {
+      cv::line(img, {X(i), Y(f.truth_az - tolerance)}, {X(i), Y(f.truth_az + tolerance)}, cv::Scalar(160, 220, 160), 3);
+      cv::circle(img, {X(i), Y(f.truth_az)}, 2, cv::Scalar(0, 140, 0), -1);
     }
-    if (event_az[i]) cv::circle(img, {X(i), Y(*event_az[i])}, 3, cv::Scalar(0, 0, 220), -1);
+    if (std::isfinite(f.event_az)) cv::circle(img, {X(i), Y(f.event_az)}, 3, cv::Scalar(0, 0, 220), -1);
   }
   cv::putText(img, "azimuth (deg) vs frame: green = truth +/- tolerance, red = event, grey = single-frame peak",
               {left, 18}, cv::FONT_HERSHEY_SIMPLEX, 0.45, cv::Scalar(0, 0, 0), 1);
@@ -250,42 +258,66 @@ void KeepOldEventLog(const std::string& out) {
   }
 }
 
-// Scores every frame against the ground truth (counts into *s, the azimuth of
-// the best event per frame, the azimuth errors and the timings) and writes
-// frames.csv, one line per frame.
-void ScoreFrames(const std::deque<FrameResult>& results, const std::vector<Truth>& truth, long settle,
-                 double tolerance_deg, const fs::path& csv_path, ReplaySummary* s,
-                 std::vector<std::optional<double>>* event_az, std::vector<double>* errors, std::vector<double>* solve,
-                 std::vector<double>* total, std::vector<double>* near_distance_errors,
-                 std::vector<double>* near_azimuth_errors) {
-  long first_present = -1;
-  std::ostringstream csv;  // written atomically at the end, like every other output
-  csv << "frame,time_s,kind,gain,excluded_pixels,solve_ms,total_ms,blobs,peak_azimuth_deg,peak_elevation_deg,peak_score,"
-         "single_azimuth_deg,single_elevation_deg,single_score,event_id,event_azimuth_deg,event_elevation_deg,"
-         "truth_azimuth_deg,truth_elevation_deg,error_deg,residual_q_dy,residual_q_r,residual_region_ratio,explained,"
-         "unexplained,batched,near_fitted,near,near_x_m,near_y_m,near_distance_m,near_azimuth_deg,near_z,"
-         "near_z_distant,near_log_lr,near_amplitude,near_ms,coarse_blobs,peak_scale_deg,gain_ambiguous_blobs\n";
-  for (size_t k = 0; k < results.size(); ++k) {
-    const FrameResult& r = results[k];
+// Scores the frames against the ground truth as the pipeline reports them
+// (counts into the summary, the azimuth errors and the timings), writes
+// frames.csv a line at a time and keeps what tracking.png draws: a few
+// numbers per frame, so that a replay of a day of video holds no list of
+// its frames' results.
+class FrameScorer {
+ public:
+  FrameScorer(std::string recording_dir, RecordingInfo info, double tolerance_deg, fs::path csv_path,
+              ReplaySummary* s, long min_frames, double fps, const double* latency_s)
+      : recording_dir_(std::move(recording_dir)), info_(std::move(info)), tolerance_deg_(tolerance_deg),
+        csv_path_(std::move(csv_path)), tmp_path_(csv_path_.string() + ".tmp"), s_(s), min_frames_(min_frames),
+        fps_(fps), latency_s_(latency_s) {
+    CheckWritableRegularPath(csv_path_.string());
+    std::error_code ec;
+    fs::remove(tmp_path_, ec);
+    csv_.open(tmp_path_, std::ios::binary | std::ios::trunc);
+    if (!csv_) throw std::runtime_error("cannot write '" + tmp_path_ + "'");
+    csv_ << "frame,time_s,kind,gain,excluded_pixels,solve_ms,total_ms,blobs,peak_azimuth_deg,peak_elevation_deg,peak_score,"
+           "single_azimuth_deg,single_elevation_deg,single_score,event_id,event_azimuth_deg,event_elevation_deg,"
+           "truth_azimuth_deg,truth_elevation_deg,error_deg,residual_q_dy,residual_q_r,residual_region_ratio,explained,"
+           "unexplained,batched,near_fitted,near,near_x_m,near_y_m,near_distance_m,near_azimuth_deg,near_z,"
+           "near_z_distant,near_log_lr,near_amplitude,near_ms,coarse_blobs,peak_scale_deg,gain_ambiguous_blobs\n";
+  }
+
+  // A replay that failed leaves no frames.csv.tmp behind.
+  ~FrameScorer() {
+    if (finished_) return;
+    csv_.close();
+    std::error_code ec;
+    fs::remove(tmp_path_, ec);
+  }
+  FrameScorer(const FrameScorer&) = delete;
+  FrameScorer& operator=(const FrameScorer&) = delete;
+
+  void Add(const FrameResult& r) {
+    ++s_->frames;
+    // The settling time after an occluder appears: the event's min_frames and the filter's latency.
+    const long settle = min_frames_ + static_cast<long>(std::ceil(*latency_s_ * fps_));
+    PlotFrame plot;
+    if (r.single_peak && r.single_peak->sign < 0) plot.single_az = static_cast<float>(r.single_peak->azimuth_deg);
+    if (r.near_fitted) near_fits.push_back({static_cast<float>(r.near_x_m), static_cast<float>(r.near_y_m), r.near});
     const long i = r.index;
     if (r.kind == FrameResult::Kind::kSolved) {
-      ++s->solved;
-      if (r.batched) ++s->batched;
-      solve->push_back(r.solve_ms);
-      total->push_back(r.total_ms);
+      ++s_->solved;
+      if (r.batched) ++s_->batched;
+      solve.push_back(r.solve_ms);
+      total.push_back(r.total_ms);
     } else if (r.kind == FrameResult::Kind::kReference) {
-      ++s->reference;
+      ++s_->reference;
     } else {
-      ++s->invalid;
+      ++s_->invalid;
     }
-    const Truth t = i < static_cast<long>(truth.size()) ? truth[i] : Truth{};
+    const Truth t = LoadTruthOf(recording_dir_, info_, i);
     // The event at this frame closest to the truth (or the strongest, without truth).
     const TrackEvent* best = nullptr;
     double best_err = 1e9;
     for (const TrackEvent& e : r.events) {
       if (e.type == TrackEvent::Type::kStart) {
-        ++s->events;
-        if (t.known && !t.present) ++s->false_alarm_events;
+        ++s_->events;
+        if (t.known && !t.present) ++s_->false_alarm_events;
       }
       if (e.type == TrackEvent::Type::kEnd) continue;
       const double err = t.present ? std::fabs(WrapDeg(e.blob.azimuth_deg - t.azimuth_deg)) : -e.blob.score;
@@ -295,44 +327,44 @@ void ScoreFrames(const std::deque<FrameResult>& results, const std::vector<Truth
       }
     }
     if (best) {
-      ++s->event_frames;
-      (*event_az)[k] = best->blob.azimuth_deg;
+      ++s_->event_frames;
+      plot.event_az = static_cast<float>(best->blob.azimuth_deg);
     }
-    if (t.known) ++s->truth_frames;
+    if (t.known) ++s_->truth_frames;
     if (t.present) {
-      ++s->present_frames;
-      if (first_present < 0) first_present = i;
+      ++s_->present_frames;
+      if (first_present_ < 0) first_present_ = i;
     } else {
-      first_present = -1;
+      first_present_ = -1;
       if (t.known) {
-        ++s->absent_frames;
-        if (best) ++s->false_alarm_frames;
+        ++s_->absent_frames;
+        if (best) ++s_->false_alarm_frames;
       }
     }
     if (r.near) {
-      ++s->near_frames;
+      ++s_->near_frames;
       if (t.present && t.has_position) {
         const double d = std::hypot(t.x_m, t.y_m);
-        if (d > 0) near_distance_errors->push_back(100 * std::fabs(r.near_distance_m - d) / d);
-        near_azimuth_errors->push_back(std::fabs(WrapDeg(r.near_azimuth_deg - std::atan2(t.y_m, t.x_m) * 180 / kPi)));
+        if (d > 0) near_distance_errors.push_back(100 * std::fabs(r.near_distance_m - d) / d);
+        near_azimuth_errors.push_back(std::fabs(WrapDeg(r.near_azimuth_deg - std::atan2(t.y_m, t.x_m) * 180 / kPi)));
       }
     }
-    const bool detectable = t.present && first_present >= 0 && i - first_present >= settle &&
+    const bool detectable = t.present && first_present_ >= 0 && i - first_present_ >= settle &&
                             r.kind == FrameResult::Kind::kSolved;
     double err = std::numeric_limits<double>::quiet_NaN();
     if (detectable) {
-      ++s->detectable_frames;
+      ++s_->detectable_frames;
       if (best) {
         err = best_err;
-        errors->push_back(err);
-        if (err <= tolerance_deg) ++s->tracked_frames;
+        errors.push_back(err);
+        if (err <= tolerance_deg_) ++s_->tracked_frames;
       }
       if (r.single_peak && r.single_peak->sign < 0 &&
-          std::fabs(WrapDeg(r.single_peak->azimuth_deg - t.azimuth_deg)) <= tolerance_deg)
-        ++s->single_localised_frames;
+          std::fabs(WrapDeg(r.single_peak->azimuth_deg - t.azimuth_deg)) <= tolerance_deg_)
+        ++s_->single_localised_frames;
     }
     static const char* kKinds[] = {"invalid", "reference", "solved", "failed"};
-    csv << i << ',' << Num(r.timestamp_s, 4) << ',' << kKinds[static_cast<int>(r.kind)] << ',' << Num(r.gain, 5)
+    csv_ << i << ',' << Num(r.timestamp_s, 4) << ',' << kKinds[static_cast<int>(r.kind)] << ',' << Num(r.gain, 5)
         << ',' << r.excluded_pixels << ',' << Num(r.solve_ms) << ',' << Num(r.total_ms) << ',' << r.blobs << ','
         << (r.filtered_peak ? Num(r.filtered_peak->azimuth_deg, 2) : "") << ','
         << (r.filtered_peak ? Num(r.filtered_peak->elevation_deg, 2) : "") << ','
@@ -348,19 +380,53 @@ void ScoreFrames(const std::deque<FrameResult>& results, const std::vector<Truth
         << (r.unexplained ? Num(r.residual_explained, 3) : "") << ',' << (r.unexplained ? 1 : 0) << ','
         << (r.batched ? 1 : 0) << ',' << (r.near_fitted ? 1 : 0) << ',' << (r.near ? 1 : 0);
     if (r.near_fitted) {
-      csv << ',' << Num(r.near_x_m, 3) << ',' << Num(r.near_y_m, 3) << ',' << Num(r.near_distance_m, 3) << ','
+      csv_ << ',' << Num(r.near_x_m, 3) << ',' << Num(r.near_y_m, 3) << ',' << Num(r.near_distance_m, 3) << ','
           << Num(r.near_azimuth_deg, 2) << ',' << Num(r.near_z, 2) << ',' << Num(r.near_z_distant, 2) << ','
           << Num(r.near_log_lr, 2) << ',' << Num(r.near_amplitude, 3) << ',' << Num(r.near_ms, 1);
     } else {
-      csv << ",,,,,,,,,";
+      csv_ << ",,,,,,,,,";
     }
-    csv << ',' << r.coarse_blobs << ','
+    csv_ << ',' << r.coarse_blobs << ','
         << (r.filtered_peak && r.filtered_peak->scale_deg > 0 ? Num(r.filtered_peak->scale_deg, 1) : "") << ','
         << r.gain_ambiguous_blobs << '\n';
+    if (t.present) plot.truth_az = static_cast<float>(t.azimuth_deg);
+    if (t.has_position) truth_positions.push_back({static_cast<float>(t.x_m), static_cast<float>(t.y_m), t.present});
+    plots.push_back(plot);
   }
-  const std::string csv_text = csv.str();
-  WriteFileAtomically(csv_path.string(), csv_text.data(), csv_text.size());
-}
+
+  // frames.csv into place (written through PATH.tmp, like every other
+  // output); throws naming it on a write failure (a full disk).
+  void Finish() {
+    csv_.flush();
+    const bool ok = csv_.good();
+    csv_.close();
+    if (!ok || csv_.fail()) {
+      std::error_code ec;
+      fs::remove(tmp_path_, ec);
+      throw std::runtime_error("cannot write '" + csv_path_.string() + "' (disk full?)");
+    }
+    fs::rename(tmp_path_, csv_path_);
+    finished_ = true;
+  }
+
+  std::vector<PlotFrame> plots;
+  std::vector<GroundPoint> near_fits, truth_positions;
+  std::vector<double> errors, solve, total, near_distance_errors, near_azimuth_errors;
+
+ private:
+  std::string recording_dir_;
+  RecordingInfo info_;
+  double tolerance_deg_;
+  fs::path csv_path_;
+  std::string tmp_path_;
+  ReplaySummary* s_;
+  long min_frames_;
+  double fps_;
+  const double* latency_s_;
+  long first_present_ = -1;
+  std::ofstream csv_;
+  bool finished_ = false;
+};
 
 // summary.json: the replay's settings and every figure of the summary.
 void WriteSummaryJson(const ReplayOptions& o, const CameraConfig& camera, const Regularization& solved_at,
@@ -457,7 +523,22 @@ ReplaySummary RunReplay(const ReplayOptions& o) {
   const RecordingInfo info = source->recording() ? *source->recording() : RecordingInfo{};
   const std::string recording_dir = source->recording() ? info.directory : std::string();
   StandardSink sink(camera, out, /*keep_results=*/true);
+  ReplaySummary s;
+  const double fps = source->fps() > 0 ? source->fps() : 10;
+  FrameScorer scorer(recording_dir, info, o.tolerance_deg, fs::path(out) / "frames.csv", &s, camera.events.min_frames,
+                     fps, &sink.filter_latency_s);
   std::atomic<bool> stop{false};
+  // A frame the scorer cannot take (a bad ground-truth file) ends the run; the error is the replay's.
+  std::exception_ptr scorer_error;
+  sink.on_frame_result = [&](const FrameResult& r) {
+    if (scorer_error) return;
+    try {
+      scorer.Add(r);
+    } catch (...) {
+      scorer_error = std::current_exception();
+      stop = true;
+    }
+  };
   const auto start = std::chrono::steady_clock::now();
   double latency_s = 0;
   {
@@ -465,13 +546,10 @@ ReplaySummary RunReplay(const ReplayOptions& o) {
     options.batch_frames = o.batch_frames;
     RunCamera(camera, std::move(model), source.get(), &sink, stop, options);
   }
-  ReplaySummary s;
   s.seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  const std::deque<FrameResult>& results = sink.results();
-  s.frames = static_cast<long>(results.size());
+  if (scorer_error) std::rethrow_exception(scorer_error);
+  scorer.Finish();
   s.fps = s.seconds > 0 ? s.frames / s.seconds : 0;
-  const long last_index = results.empty() ? 0 : results.back().index + 1;
-  const std::vector<Truth> truth = LoadTruth(recording_dir, info, last_index);
 
   latency_s = sink.filter_latency_s;
   s.filter_latency_s = latency_s;
@@ -482,13 +560,9 @@ ReplaySummary RunReplay(const ReplayOptions& o) {
   s.null_maps = sink.calibration.maps;
   s.null_z_sd = sink.calibration.null_sd;
   s.coarse_threshold_z = sink.calibration.coarse_threshold_z;
-  const double fps = source->fps() > 0 ? source->fps() : 10;
-  const long settle = camera.events.min_frames + static_cast<long>(std::ceil(latency_s * fps));
-
-  std::vector<std::optional<double>> event_az(results.size());
-  std::vector<double> errors, solve, total, near_distance_errors, near_azimuth_errors;
-  ScoreFrames(results, truth, settle, o.tolerance_deg, fs::path(out) / "frames.csv", &s, &event_az, &errors, &solve,
-              &total, &near_distance_errors, &near_azimuth_errors);
+  const std::vector<double>&errors = scorer.errors, &solve = scorer.solve, &total = scorer.total,
+                            &near_distance_errors = scorer.near_distance_errors,
+                            &near_azimuth_errors = scorer.near_azimuth_errors;
   s.near_truth_frames = static_cast<long>(near_distance_errors.size());
   s.median_near_distance_error_pct = Percentile(near_distance_errors, 50);
   s.median_near_azimuth_error_deg = Percentile(near_azimuth_errors, 50);
@@ -499,7 +573,8 @@ ReplaySummary RunReplay(const ReplayOptions& o) {
   s.solve_ms_p99 = Percentile(solve, 99);
   s.frame_ms_p50 = Percentile(total, 50);
   s.frame_ms_p99 = Percentile(total, 99);
-  DrawTracking((fs::path(out) / "tracking.png").string(), results, truth, event_az, o.tolerance_deg);
+  DrawTracking((fs::path(out) / "tracking.png").string(), scorer.plots, scorer.near_fits, scorer.truth_positions,
+               o.tolerance_deg);
 
   WriteSummaryJson(o, camera, solved_at, s);
 

@@ -133,15 +133,7 @@ void StandardSink::OnFrame(const FrameResult& r, const PipelineView& view) {
     }
     if (write && maps_) WriteMap(r, view);
   }
-  if (keep_results_) {
-    // What the summary reads: no map, no residual regions, no reason text
-    // (a frame's map alone is 8.7 KB for the demo).
-    results_.push_back(r);
-    FrameResult& kept = results_.back();
-    Eigen::VectorXd().swap(kept.map);
-    std::vector<ResidualRegion>().swap(kept.residual_regions);
-    std::string().swap(kept.invalid_reason);
-  }
+  if (on_frame_result) on_frame_result(r);
   const double now = NowUnix();
   if (fps_window_start_ == 0) fps_window_start_ = now;
   if (now - fps_window_start_ >= 2.0) {

@@ -8,7 +8,6 @@
 // thread-safe.
 #pragma once
 
-#include <deque>
 #include <functional>
 #include <memory>
 #include <string>
@@ -22,7 +21,7 @@ namespace umbra {
 
 class StandardSink final : public EventSink {
  public:
-  // keep_results: remember every FrameResult (without its map) and event, for `umbra replay`'s summary.
+  // keep_results: remember every event, for `umbra replay`'s summary.
   StandardSink(const CameraConfig& camera, const std::string& dir, bool keep_results);
   ~StandardSink() override;
   void OnEvent(const DaemonEvent& event) override;
@@ -33,8 +32,9 @@ class StandardSink final : public EventSink {
   CalibrationStatus calibration;  // the threshold's status as last reported by the pipeline
   // When set, status.json's "mqtt" object (StatusSnapshot::mqtt_json), asked at each status write.
   std::function<std::string()> mqtt_status;
-  // When keep_results; a deque: no reallocation that holds the list twice.
-  const std::deque<FrameResult>& results() const { return results_; }
+  // When set, called with every frame's result (the pipeline's thread), after
+  // filter_latency_s and calibration are updated: `umbra replay`'s scoring.
+  std::function<void(const FrameResult&)> on_frame_result;
   const std::vector<DaemonEvent>& events() const { return events_; }
   const EventLog& event_log() const { return *log_; }
   long events_written() const { return events_written_; }  // events reported to OnEvent (not all may be in the file)
@@ -60,7 +60,6 @@ class StandardSink final : public EventSink {
   std::unique_ptr<MapStore> maps_;
   std::unique_ptr<HookRunner> hooks_;
   LatencyWindow solve_ms_, frame_ms_;
-  std::deque<FrameResult> results_;
   std::vector<DaemonEvent> events_;
   long events_written_ = 0, open_events_ = 0;
   std::string run_id_;

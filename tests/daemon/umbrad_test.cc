@@ -264,6 +264,42 @@ TEST_F(DemoReplay, BadFramesAreDroppedNotFatal) {
   EXPECT_EQ(s.reference + s.solved, 13);
 }
 
+// The replay scores frames as they come (frames.csv a line at a time): a
+// ground-truth file with a bad value ends the run with an error naming its
+// file and line, and leaves neither frames.csv nor its temporary file.
+TEST_F(DemoReplay, ABadTruthFileFailsTheReplayNamingItAndLeavesNoPartialCsv) {
+  const fs::path rec = testing::ScratchDir("umbrad_bad_truth");
+  fs::copy(Demo("walk"), rec / "walk", fs::copy_options::recursive);
+  const fs::path bad = rec / "walk/truth/frame_00030.yaml";
+  ASSERT_TRUE(fs::exists(bad));
+  std::ifstream in(bad);
+  std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  in.close();
+  const std::size_t at = text.find("azimuth_deg:");
+  ASSERT_NE(at, std::string::npos) << text;
+  text.replace(at, text.find('\n', at) - at, "azimuth_deg: .nan");
+  std::ofstream(bad) << text;
+  const fs::path out = rec / "out";
+  try {
+    Replay((rec / "walk").string(), out);
+    FAIL() << "the replay took a NaN truth azimuth";
+  } catch (const std::exception& e) {
+    EXPECT_NE(std::string(e.what()).find("frame_00030.yaml:"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("not a finite number"), std::string::npos) << e.what();
+  }
+  EXPECT_FALSE(fs::exists(out / "frames.csv"));
+  EXPECT_FALSE(fs::exists(out / "frames.csv.tmp"));
+  // The same recording with its truth intact scores every frame into frames.csv.
+  fs::copy_file(Demo("walk/truth/frame_00030.yaml"), bad, fs::copy_options::overwrite_existing);
+  const ReplaySummary s = Replay((rec / "walk").string(), out);
+  std::ifstream csv(out / "frames.csv");
+  long lines = 0;
+  for (std::string line; std::getline(csv, line);) ++lines;
+  EXPECT_EQ(lines, s.frames + 1) << "a header and a line per frame";
+  EXPECT_EQ(s.truth_frames, s.frames);
+  EXPECT_FALSE(fs::exists(out / "frames.csv.tmp"));
+}
+
 // near_field (docs/NEAR_FIELD.md) on recordings/demo/near_sun, a person
 // walking 2.0-2.2 m from the bunny across the low sun, with the surveyed sky
 // (the park HDRI at 32 x 64, times 2.4 for the recording's exposure): the
