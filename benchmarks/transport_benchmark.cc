@@ -49,7 +49,7 @@ void BM_BuildTransport(benchmark::State& state) {
     builder_seconds += t.stats.seconds;
     kept_pixels = t.stats.pixels_kept;
     kept_texels = t.stats.texels_kept;
-    benchmark::DoNotOptimize(t.A.data());
+    benchmark::DoNotOptimize(t.A[0].data());
   }
   state.counters["rays/s"] = benchmark::Counter(static_cast<double>(rays), benchmark::Counter::kIsRate);
   state.counters["pixels/s"] = benchmark::Counter(static_cast<double>(pixels), benchmark::Counter::kIsRate);

@@ -8,6 +8,9 @@
 #include <cstdlib>
 #include <cstring>
 #include <filesystem>
+#include <map>
+#include <memory>
+#include <mutex>
 #include <thread>
 #include <type_traits>
 #include <variant>
@@ -33,6 +36,33 @@ double Ms(std::chrono::steady_clock::time_point since) {
 }  // namespace
 
 namespace {
+
+// Cameras of one model file in one process hold one A (71 MB for the demo):
+// a model loaded again finds the first one's matrices by the file's
+// checksum and takes them instead of its own copy (Transport's matrices are
+// shared copy-on-write, and no stage writes them). The registry does not
+// keep them alive: when the last camera of a model goes, so does its A.
+Model LoadSharedModel(const std::string& path) {
+  Model model = LoadModel(path, /*derive_compact=*/false);
+  if (model.content_hash == 0 || model.transport.A.empty()) return model;
+  static std::mutex mutex;
+  static std::map<std::uint64_t, std::weak_ptr<std::vector<Eigen::MatrixXf>>> loaded;
+  const std::lock_guard<std::mutex> lock(mutex);
+  std::weak_ptr<std::vector<Eigen::MatrixXf>>& entry = loaded[model.content_hash];
+  if (TransportMatrices::Storage held = entry.lock(); held && held->size() == model.transport.A.size()) {
+    bool same_shape = true;
+    for (size_t c = 0; c < held->size(); ++c)
+      same_shape = same_shape && (*held)[c].rows() == model.transport.A[c].rows() &&
+                   (*held)[c].cols() == model.transport.A[c].cols();
+    if (same_shape) {
+      model.transport.A = TransportMatrices::FromStorage(std::move(held));
+      Log()->info("model '{}': transport shared with another camera of this model file", path);
+      return model;
+    }
+  }
+  entry = model.transport.A.WeakHandle();
+  return model;
+}
 
 // The 16-bit copy of A only where the solve will use it (ResolvePrecision:
 // rcond >= kFixed16Rcond): elsewhere it would cost a tenth of a second at
@@ -79,7 +109,7 @@ Model LoadOrBuildModel(const CameraConfig& camera, const std::string& state_dir,
   const std::string path = SceneModelPath(camera, state_dir);
   if (camera.scene.empty()) {
     say("loading model '" + path + "'");
-    return WithCameraRegularization(LoadModel(path, /*derive_compact=*/false), camera, say);
+    return WithCameraRegularization(LoadSharedModel(path), camera, say);
   }
   const Scene scene = LoadScene(camera.scene);
   if (camera.albedo.refresh) {
@@ -95,7 +125,7 @@ Model LoadOrBuildModel(const CameraConfig& camera, const std::string& state_dir,
     const std::string refreshed = AlbedoRefresher::ModelPath(state_dir);
     if (fs::exists(refreshed)) {
       try {
-        Model model = LoadModel(refreshed, /*derive_compact=*/false);
+        Model model = LoadSharedModel(refreshed);
         if (model.scene_hash == scene.hash + "+albedo") {
           say("loading the refreshed albedo model '" + refreshed + "' (of '" + camera.scene + "')");
           return WithCameraRegularization(std::move(model), camera, say);
@@ -112,7 +142,7 @@ Model LoadOrBuildModel(const CameraConfig& camera, const std::string& state_dir,
     // Loaded once: the check of the scene hash is on the model in hand.
     say("loading model '" + path + "'");
     try {
-      Model model = LoadModel(path, /*derive_compact=*/false);
+      Model model = LoadSharedModel(path);
       if (ModelMatchesScene(model, scene.hash, &reason)) {
         say("model '" + path + "' is up to date with '" + camera.scene + "'");
         return WithCameraRegularization(std::move(model), camera, say);

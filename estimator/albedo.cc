@@ -166,7 +166,7 @@ Model WithPixelAlbedo(const Model& model, const Eigen::VectorXd& albedo) {
   out.transport_version = model.transport_version;
   const Eigen::VectorXf factor = albedo.cast<float>();
   for (size_t c = 0; c < out.transport.A.size(); ++c) {
-    out.transport.A[c] = factor.asDiagonal() * out.transport.A[c];
+    out.transport.A.Mutable()[c] = factor.asDiagonal() * out.transport.A[c];
     const std::string what = out.transport.A.size() == 1 ? std::string("albedo-scaled model")
                                                          : fmt::format("albedo-scaled model channel {}", "RGB"[c]);
     out.systems.push_back(BuildChannelSystem(out.transport.A[c], out.transport.grid, out.transport.kept_texels,

@@ -157,7 +157,8 @@ std::string ReleaseFloatTransport(Model* model) {
       return fmt::format("the system is too ill-conditioned for 16-bit products (condition {:.3g})",
                          1.0 / model->systems[c].factor.rcond);
   }
-  for (Eigen::MatrixXf& a : model->transport.A) Eigen::MatrixXf().swap(a);
+  // (new storage: a copy shared with another camera stays with it)
+  model->transport.A.Reset(std::vector<Eigen::MatrixXf>(model->transport.A.size()));
   model->float_transport_released = true;
   return "";
 }

@@ -276,7 +276,7 @@ void PruneTexels(Transport* t, double threshold) {
   if (static_cast<int>(keep.size()) != n) {
     std::vector<int> texels;
     for (int j : keep) texels.push_back(t->kept_texels[j]);
-    for (Eigen::MatrixXf& a : t->A) {
+    for (Eigen::MatrixXf& a : t->A.Mutable()) {
       Eigen::MatrixXf kept(a.rows(), static_cast<Eigen::Index>(keep.size()));
       for (size_t j = 0; j < keep.size(); ++j) kept.col(static_cast<Eigen::Index>(j)) = a.col(keep[j]);
       a.swap(kept);
@@ -347,7 +347,7 @@ Transport BuildTransport(const Scene& scene, const ProgressCallback& progress_ca
   if (t.kept_pixels.empty())
     throw std::runtime_error("scene '" + scene.source + "': no model pixel sees a modelled, observed surface " +
                              "(check the camera pose and the mask)");
-  t.A.resize(t.channels);
+  t.A.Mutable().resize(t.channels);
   for (int c = 0; c < t.channels; ++c) {
     // Gather the kept rows to the top in place (kept_pixels ascends, so
     // kept_pixels[i] >= i), then one transposing copy into column-major A.
@@ -355,7 +355,7 @@ Transport BuildTransport(const Scene& scene, const ProgressCallback& progress_ca
     for (size_t i = 0; i < t.kept_pixels.size(); ++i)
       if (t.kept_pixels[i] != static_cast<int>(i))
         rows.row(static_cast<Eigen::Index>(i)) = rows.row(t.kept_pixels[i]);
-    t.A[c] = rows.topRows(static_cast<Eigen::Index>(t.kept_pixels.size()));
+    t.A.Mutable()[c] = rows.topRows(static_cast<Eigen::Index>(t.kept_pixels.size()));
     rows = transport_detail::PixelRows();
   }
   t.kept_texels.resize(texels);

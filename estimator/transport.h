@@ -3,7 +3,10 @@
 // what the scene does not need is left out and counted in TransportStats.
 #pragma once
 
+#include <cstddef>
 #include <cstdint>
+#include <initializer_list>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -36,6 +39,63 @@ struct TransportStats {
   double RaysPerSecond() const { return seconds > 0 ? rays / seconds : 0; }
 };
 
+// The transport matrices, one per channel, held by a shared pointer:
+// copies of a Transport (and so of a Model) share them until one is
+// written (copy on write), so that cameras of one model file in one umbrad
+// hold one A (71 MB for the demo) instead of one each. Reading goes
+// through the const accessors; a writer takes Mutable(), which first makes
+// a private copy if another Transport shares the matrices.
+class TransportMatrices {
+ public:
+  TransportMatrices() = default;
+  TransportMatrices(std::initializer_list<Eigen::MatrixXf> matrices)
+      : data_(std::make_shared<std::vector<Eigen::MatrixXf>>(matrices)) {}
+  explicit TransportMatrices(std::vector<Eigen::MatrixXf> matrices)
+      : data_(std::make_shared<std::vector<Eigen::MatrixXf>>(std::move(matrices))) {}
+
+  std::size_t size() const { return data_ ? data_->size() : 0; }
+  bool empty() const { return size() == 0; }
+  const Eigen::MatrixXf& operator[](std::size_t c) const { return (*data_)[c]; }
+  const Eigen::MatrixXf& front() const { return data_->front(); }
+  const Eigen::MatrixXf& back() const { return data_->back(); }
+  std::vector<Eigen::MatrixXf>::const_iterator begin() const { return data_ ? data_->cbegin() : kEmpty.cbegin(); }
+  std::vector<Eigen::MatrixXf>::const_iterator end() const { return data_ ? data_->cend() : kEmpty.cend(); }
+
+  // The matrices to write: a private copy first when shared.
+  std::vector<Eigen::MatrixXf>& Mutable() {
+    if (!data_) {
+      data_ = std::make_shared<std::vector<Eigen::MatrixXf>>();
+    } else if (data_.use_count() > 1) {
+      data_ = std::make_shared<std::vector<Eigen::MatrixXf>>(*data_);
+    }
+    return *data_;
+  }
+  void push_back(Eigen::MatrixXf m) { Mutable().push_back(std::move(m)); }
+  // Replaces the matrices (no copy of the old ones is made).
+  void Reset(std::vector<Eigen::MatrixXf> matrices) {
+    data_ = std::make_shared<std::vector<Eigen::MatrixXf>>(std::move(matrices));
+  }
+  TransportMatrices& operator=(std::vector<Eigen::MatrixXf> matrices) {
+    Reset(std::move(matrices));
+    return *this;
+  }
+  // True when both hold the same storage (not merely equal matrices).
+  bool SharesWith(const TransportMatrices& o) const { return data_ && data_ == o.data_; }
+  // A handle on the storage that does not keep it alive (a registry of
+  // loaded models), and the matrices back from a live one.
+  using Storage = std::shared_ptr<std::vector<Eigen::MatrixXf>>;
+  std::weak_ptr<std::vector<Eigen::MatrixXf>> WeakHandle() const { return data_; }
+  static TransportMatrices FromStorage(Storage storage) {
+    TransportMatrices m;
+    m.data_ = std::move(storage);
+    return m;
+  }
+
+ private:
+  static inline const std::vector<Eigen::MatrixXf> kEmpty{};
+  std::shared_ptr<std::vector<Eigen::MatrixXf>> data_;
+};
+
 struct Transport {
   EnvGrid grid;
   int image_width = 0;   // model image
@@ -44,7 +104,7 @@ struct Transport {
   std::vector<int> kept_texels;  // env texel indices (row * W + col), ascending
   std::vector<int> kept_pixels;  // model pixel indices (v * width + u), ascending
   // A[c]: [kept_pixels x kept_texels], column-major float, linear image value per unit radiance.
-  std::vector<Eigen::MatrixXf> A;
+  TransportMatrices A;
   TransportStats stats;
 };
 

@@ -10,15 +10,20 @@
 // the solve's robust step (clip) keeping hot pixels from starting events,
 // the map without the gain compensation that tells a gain from a large
 // occluder, and the two scales of the matched filter.
+#include <unistd.h>
+
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
 #include <cstdio>
 #include <memory>
+#include <string>
+#include <filesystem>
 #include <vector>
 
 #include <gtest/gtest.h>
 
+#include "daemon/pipeline.h"
 #include "daemon/pipeline/calibrate.h"
 #include "daemon/pipeline/detect.h"
 #include "daemon/pipeline/filter.h"
@@ -28,11 +33,14 @@
 #include "daemon/pipeline/track.h"
 #include "estimator/detector.h"
 #include "estimator/random.h"
+#include "io/model_file.h"
 #include "tests/estimator/shadow_world.h"
 #include "tests/estimator/small_model.h"
 
 namespace umbra {
 namespace {
+
+namespace fs = std::filesystem;
 
 constexpr int kSide = 40;  // 1600 pixels
 constexpr int kReference = 20;
@@ -203,6 +211,45 @@ TEST(PipelineFilter, CamerasOfOneModelShareTheNoisePropagation) {
   EXPECT_TRUE(gone.expired()) << "the registry keeps no propagation alive by itself";
   const FilterStage again(w.model, 3, options);
   EXPECT_NE(again.noise_note(), "shared with another camera of this model");
+}
+
+// Cameras of one model file hold one A (daemon/pipeline.cc LoadSharedModel):
+// the second load takes the first one's matrices; a camera that writes its
+// copy gets a private one (copy on write) and the other keeps the file's;
+// the registry keeps no A alive by itself.
+TEST(PipelineModel, CamerasOfOneModelFileShareTheTransport) {
+  World w = MakeWorld();
+  const fs::path dir = fs::temp_directory_path() / ("umbra_shared_model_" + std::to_string(::getpid()));
+  fs::create_directories(dir);
+  const std::string path = (dir / "small.umbramdl").string();
+  w.model.camera.width = w.model.transport.image_width;  // (a model file states its camera)
+  w.model.camera.height = w.model.transport.image_height;
+  w.model.camera.fx = w.model.camera.fy = 40;
+  w.model.camera.cx = w.model.camera.cy = 20;
+  SaveModel(w.model, path);
+  CameraConfig camera;
+  camera.name = "a";
+  camera.model = path;
+  camera.lambda_s = camera.lambda_r = -1;  // the model's own lambdas: nothing refactored
+  std::weak_ptr<std::vector<Eigen::MatrixXf>> first_storage;
+  {
+    Model a = LoadOrBuildModel(camera, dir.string(), {});
+    camera.name = "b";
+    Model b = LoadOrBuildModel(camera, dir.string(), {});
+    EXPECT_TRUE(a.transport.A.SharesWith(b.transport.A));
+    ASSERT_EQ(a.transport.A[0].rows(), w.model.kept_pixels());
+    EXPECT_EQ(a.transport.A[0], w.model.transport.A[0]);
+    first_storage = a.transport.A.WeakHandle();
+    // A write goes to a private copy.
+    b.transport.A.Mutable()[0](0, 0) += 1.0f;
+    EXPECT_FALSE(a.transport.A.SharesWith(b.transport.A));
+    EXPECT_EQ(a.transport.A[0], w.model.transport.A[0]);
+    EXPECT_NE(b.transport.A[0](0, 0), a.transport.A[0](0, 0));
+  }
+  EXPECT_TRUE(first_storage.expired()) << "the registry keeps no transport alive by itself";
+  const Model again = LoadOrBuildModel(camera, dir.string(), {});
+  EXPECT_EQ(again.transport.A[0], w.model.transport.A[0]);
+  fs::remove_all(dir);
 }
 
 // The propagated variance overstates the map's noise 6x (z has sd 0.4, as a

@@ -265,7 +265,7 @@ TEST(Albedo, WithPixelAlbedoEqualsBuildingTheScaledTransport) {
   const Eigen::VectorXd rho = TrueAlbedo(white.kept_pixels());
   const Model scaled = WithPixelAlbedo(white, rho);
   Transport t = white.transport;
-  t.A[0] = rho.cast<float>().asDiagonal() * t.A[0];
+  t.A.Mutable()[0] = rho.cast<float>().asDiagonal() * t.A[0];
   Scene scene;
   scene.regularization = white.regularization;
   const Model built = BuildModel(std::move(t), scene);

@@ -221,7 +221,7 @@ TEST(Stability, RankDeficientTransport) {
   };
   for (const Variant& v : variants) {
     Transport t = base;
-    v.edit(t.A[0]);
+    v.edit(t.A.Mutable()[0]);
     for (double ls : {1e-2, 0.0}) {
       const std::string name = fmt::format("{}, lambda_s {:.0e}, lambda_r 1e-04", v.name, ls);
       const Model model = BuildModel(t, SphereScene(ls, 1e-4));

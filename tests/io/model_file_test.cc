@@ -473,7 +473,7 @@ TEST_F(ModelFile, RefusesInconsistentContentsWithAValidChecksum) {
 // load would otherwise be garbage.
 TEST_F(ModelFile, RefusesANonFiniteTransportEntry) {
   Model m = RealModel();
-  m.transport.A[0](3, 5) = std::numeric_limits<float>::quiet_NaN();
+  m.transport.A.Mutable()[0](3, 5) = std::numeric_limits<float>::quiet_NaN();
   const fs::path path = dir_ / "nan.umbra";
   SaveModel(m, path.string());
   const std::string message = LoadError(path);
@@ -486,8 +486,8 @@ TEST_F(ModelFile, RefusesANonFiniteTransportEntry) {
 // to int16 (UBSan; found by the model fuzz target). It loads, that column zero.
 TEST_F(ModelFile, LoadsATransportColumnTooSmallForFixedPoint) {
   Model m = RealModel();
-  m.transport.A[0].col(2).setConstant(1e-44f);
-  m.transport.A[0](0, 2) = 0.0f;
+  m.transport.A.Mutable()[0].col(2).setConstant(1e-44f);
+  m.transport.A.Mutable()[0](0, 2) = 0.0f;
   const fs::path path = dir_ / "denormal.umbra";
   SaveModel(m, path.string());
   const Model loaded = LoadModel(path.string());
@@ -717,7 +717,7 @@ TEST(MemoryOf, CountsTheBytesOfEveryArray) {
   // Three channels: three A's, B's and L's.
   Model rgb = m;
   rgb.transport.channels = 3;
-  rgb.transport.A = {m.transport.A[0], m.transport.A[0], m.transport.A[0]};
+  rgb.transport.A = std::vector<Eigen::MatrixXf>{m.transport.A[0], m.transport.A[0], m.transport.A[0]};
   rgb.systems = {m.systems[0], m.systems[0], m.systems[0]};
   const ModelMemory mem3 = MemoryOf(rgb);
   EXPECT_EQ(mem3.transport_bytes, 3 * p * n * 4);
