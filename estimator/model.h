@@ -153,7 +153,9 @@ constexpr double kFixed16MaxRelativeError = 1e-4;
 // (~1e-7 relative) would dominate the solution error, so A^T y is
 // accumulated in double.
 constexpr double kDoubleAccumulationRcond = 1e-6;
-// The precision kAuto resolves to for a model's channel system.
+// The precision kAuto resolves to for a model's channel system. Once the
+// float transport is released (ReleaseFloatTransport) every request
+// resolves to kFixed16, the only copy left.
 ProductPrecision ResolvePrecision(const Model& model, int system, ProductPrecision requested);
 // A^T y for the columns of y [kept_pixels x C] with system `system`'s
 // transport, at the precision ResolvePrecision picks for `requested`. Every
