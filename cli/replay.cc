@@ -7,7 +7,6 @@
 #include <algorithm>
 #include <atomic>
 #include <chrono>
-#include <deque>
 #include <cstdio>
 #include <cmath>
 #include <filesystem>
@@ -55,39 +54,37 @@ struct Truth {
 Truth LoadTruthOf(const std::string& recording_dir, const RecordingInfo& info, long i) {
   Truth t;
   if (recording_dir.empty() || info.ground_truth.per_frame.empty() || i < 0 || i > INT_MAX) return t;
-  {
-    const fs::path p = fs::path(recording_dir) / FormatFramePattern(info.ground_truth.per_frame, static_cast<int>(i));
-    if (!fs::exists(p)) return t;
-    try {
-      CheckRegularFileSize(p.string(), limits::kMaxYamlFileBytes, "ground truth file");
-      const YAML::Node n = YAML::LoadFile(p.string());
-      t.known = true;
-      const YAML::Node o = n["occluder"];
-      if (o && o.IsMap() && o["azimuth_deg"]) {
-        t.present = true;
-        // A NaN (.nan) or infinite truth value would go into frames.csv as if measured.
-        auto finite = [&](const YAML::Node& node, const char* key) {
-          const double v = node.as<double>();
-          if (!std::isfinite(v))
-            throw TruthValueError(fmt::format("{}:{}: occluder.{}: not a finite number", p.string(),
-                                                 node.Mark().line + 1, key));
-          return v;
-        };
-        t.azimuth_deg = finite(o["azimuth_deg"], "azimuth_deg");
-        t.elevation_deg = o["elevation_centre_deg"]    ? finite(o["elevation_centre_deg"], "elevation_centre_deg")
-                          : o["elevation_deg"].IsSequence() ? 0.0
-                                                            : finite(o["elevation_deg"], "elevation_deg");
-        if (const YAML::Node pos = o["position_m"]; pos && pos.IsSequence() && pos.size() >= 2) {
-          t.has_position = true;
-          t.x_m = finite(pos[0], "position_m");
-          t.y_m = finite(pos[1], "position_m");
-        }
+  const fs::path p = fs::path(recording_dir) / FormatFramePattern(info.ground_truth.per_frame, static_cast<int>(i));
+  if (!fs::exists(p)) return t;
+  try {
+    CheckRegularFileSize(p.string(), limits::kMaxYamlFileBytes, "ground truth file");
+    const YAML::Node n = YAML::LoadFile(p.string());
+    t.known = true;
+    const YAML::Node o = n["occluder"];
+    if (o && o.IsMap() && o["azimuth_deg"]) {
+      t.present = true;
+      // A NaN (.nan) or infinite truth value would go into frames.csv as if measured.
+      auto finite = [&](const YAML::Node& node, const char* key) {
+        const double v = node.as<double>();
+        if (!std::isfinite(v))
+          throw TruthValueError(fmt::format("{}:{}: occluder.{}: not a finite number", p.string(),
+                                               node.Mark().line + 1, key));
+        return v;
+      };
+      t.azimuth_deg = finite(o["azimuth_deg"], "azimuth_deg");
+      t.elevation_deg = o["elevation_centre_deg"]    ? finite(o["elevation_centre_deg"], "elevation_centre_deg")
+                        : o["elevation_deg"].IsSequence() ? 0.0
+                                                          : finite(o["elevation_deg"], "elevation_deg");
+      if (const YAML::Node pos = o["position_m"]; pos && pos.IsSequence() && pos.size() >= 2) {
+        t.has_position = true;
+        t.x_m = finite(pos[0], "position_m");
+        t.y_m = finite(pos[1], "position_m");
       }
-    } catch (const TruthValueError&) {
-      throw;  // already names the file and line
-    } catch (const std::exception& e) {
-      throw std::runtime_error("ground truth '" + p.string() + "': " + e.what());
     }
+  } catch (const TruthValueError&) {
+    throw;  // already names the file and line
+  } catch (const std::exception& e) {
+    throw std::runtime_error("ground truth '" + p.string() + "': " + e.what());
   }
   return t;
 }
@@ -522,7 +519,7 @@ ReplaySummary RunReplay(const ReplayOptions& o) {
   std::unique_ptr<FrameSource> source = OpenSource(camera);
   const RecordingInfo info = source->recording() ? *source->recording() : RecordingInfo{};
   const std::string recording_dir = source->recording() ? info.directory : std::string();
-  StandardSink sink(camera, out, /*keep_results=*/true);
+  StandardSink sink(camera, out);
   ReplaySummary s;
   const double fps = source->fps() > 0 ? source->fps() : 10;
   FrameScorer scorer(recording_dir, info, o.tolerance_deg, fs::path(out) / "frames.csv", &s, camera.events.min_frames,

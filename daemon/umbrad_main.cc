@@ -115,7 +115,7 @@ void RunOneCamera(CameraRun* run, const std::string& state_root) {
     run->preloaded.reset();
     std::unique_ptr<FrameSource> source = OpenSource(c);
     if (run->stop.load()) throw StopRequested{};
-    StandardSink standard(c, dir, /*keep_results=*/false);
+    StandardSink standard(c, dir);
     MonitorSink sink(c, &standard, g_monitoring);
     // The albedo refresh sees every frame after the other sinks (docs/ALBEDO.md).
     std::optional<AlbedoRefresher> refresher;

@@ -21,8 +21,7 @@ std::shared_ptr<spdlog::logger> Log() { return DaemonLogger(); }
 
 }  // namespace
 
-StandardSink::StandardSink(const CameraConfig& camera, const std::string& dir, bool keep_results)
-    : camera_(camera), dir_(dir), keep_results_(keep_results) {
+StandardSink::StandardSink(const CameraConfig& camera, const std::string& dir) : camera_(camera), dir_(dir) {
   fs::create_directories(dir_);
   const std::string events_path = (fs::path(dir_) / "events.jsonl").string();
   log_ = std::make_unique<EventLog>(events_path);  // opening it cuts a torn last line first
@@ -77,7 +76,6 @@ void StandardSink::OnEvent(const DaemonEvent& event) {
   last_event_ = EventToJson(e);
   if (e.type == "start") ++open_events_;
   if (e.type == "end") open_events_ = std::max(0L, open_events_ - 1);
-  if (keep_results_) events_.push_back(e);
   const std::vector<std::string>* hook = nullptr;
   if (e.type == "start") hook = &camera_.hook_on_start;
   if (e.type == "end") hook = &camera_.hook_on_end;

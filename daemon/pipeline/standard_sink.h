@@ -21,8 +21,7 @@ namespace umbra {
 
 class StandardSink final : public EventSink {
  public:
-  // keep_results: remember every event, for `umbra replay`'s summary.
-  StandardSink(const CameraConfig& camera, const std::string& dir, bool keep_results);
+  StandardSink(const CameraConfig& camera, const std::string& dir);
   ~StandardSink() override;
   void OnEvent(const DaemonEvent& event) override;
   void OnFrame(const FrameResult& result, const PipelineView& view) override;
@@ -35,7 +34,6 @@ class StandardSink final : public EventSink {
   // When set, called with every frame's result (the pipeline's thread), after
   // filter_latency_s and calibration are updated: `umbra replay`'s scoring.
   std::function<void(const FrameResult&)> on_frame_result;
-  const std::vector<DaemonEvent>& events() const { return events_; }
   const EventLog& event_log() const { return *log_; }
   long events_written() const { return events_written_; }  // events reported to OnEvent (not all may be in the file)
   // Retries the event log's queue; true if every line is in the file now.
@@ -55,12 +53,10 @@ class StandardSink final : public EventSink {
 
   CameraConfig camera_;
   std::string dir_;
-  bool keep_results_;
   std::unique_ptr<EventLog> log_;
   std::unique_ptr<MapStore> maps_;
   std::unique_ptr<HookRunner> hooks_;
   LatencyWindow solve_ms_, frame_ms_;
-  std::vector<DaemonEvent> events_;
   long events_written_ = 0, open_events_ = 0;
   std::string run_id_;
   long id_offset_ = 0;  // added to the tracker's ids
