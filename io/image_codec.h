@@ -5,8 +5,8 @@
 // imgcodecs and videoio, which are loaded only when such a file comes
 // (io/cv_plugin.h): linking them pulls in about 230 shared libraries (GDAL,
 // Poppler, FFmpeg, GStreamer, ...) that cost every umbra and umbrad process
-// 0.15 s of start-up and 50 MB of resident memory whether it reads one PNG
-// or none.
+// about 0.16 s of start-up and 57 MB of resident memory whether it reads one
+// PNG or none (docs/THROUGHPUT.md).
 //
 // The results are what cv::imread gives for the same file, channel order
 // (BGR, BGRA) included, so that either path feeds the rest of umbra the same
